@@ -1,0 +1,53 @@
+// shadowgt frame batch. Generated from povtemplates/batch.pov: every slot
+// below is filled with validated numbers only, never with request text.
+#version 3.7;
+
+#declare FrameCount = ${frame_count};
+#declare SunDirs = array[FrameCount] { ${sun_dirs} };
+#declare Passes = array[FrameCount] { ${passes} };
+// Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
+#declare K = frame_number;
+#declare Pass = Passes[K];
+#declare SunDir = SunDirs[K];
+
+global_settings {
+  assumed_gamma 1.0
+  max_trace_level ${max_trace_level}
+  ambient_light rgb 1
+}
+
+camera {
+  perspective
+  location <${cam_x}, ${cam_y}, ${cam_z}>
+  direction <${dir_x}, ${dir_y}, ${dir_z}>
+  right <${right_x}, ${right_y}, ${right_z}>
+  up <${up_x}, ${up_y}, ${up_z}>
+}
+
+#if (Pass = 0)
+  // Flat finish with brilliance 0: a channel is exactly 1 where its light
+  // reaches a surface facing it and 0 elsewhere, whatever the sun's angle.
+  // Red: the sun with shadows. Green: the same sun, shadowless. Blue: any surface.
+  background { rgb 0 }
+  light_source { SunDir * ${light_distance} color rgb <1, 0, 0> parallel point_at <0, 0, 0> }
+  light_source { SunDir * ${light_distance} color rgb <0, 1, 0> parallel point_at <0, 0, 0> shadowless }
+  #macro Material(Albedo)
+    pigment { rgb 1 }
+    finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
+  #end
+#else
+  background { rgb <${sky_r}, ${sky_g}, ${sky_b}> }
+  light_source {
+    SunDir * ${light_distance} color rgb ${sun_intensity}
+    parallel point_at <0, 0, 0>
+    #if (Pass = 2) shadowless #end
+  }
+  #macro Material(Albedo)
+    pigment { rgb Albedo }
+    finish { ambient ${sky_ambient} emission 0 diffuse 1 specular 0 phong 0 }
+  #end
+#end
+
+plane { y, 0 Material(<${ground_r}, ${ground_g}, ${ground_b}>) }
+
+${objects}

@@ -1,0 +1,1 @@
+cylinder { <${x}, ${y0}, ${z}>, <${x}, ${y1}, ${z}>, ${radius} Material(<${r}, ${g}, ${b}>) }

@@ -1,0 +1,1 @@
+sphere { <${x}, ${y}, ${z}>, ${radius} Material(<${r}, ${g}, ${b}>) }

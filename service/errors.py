@@ -1,0 +1,67 @@
+"""shadowgt's exceptions, in one place.
+
+::
+
+    ShadowgtError
+    ├── RenderError                 a frame could not be rendered
+    │   ├── PovrayNotFound          the POV-Ray binary is missing
+    │   ├── PovrayFailed            POV-Ray exited non-zero (its stderr is kept)
+    │   ├── PovrayTimeout           POV-Ray ran past its time limit and was killed
+    │   └── PovrayOutputInvalid     POV-Ray's output image is missing or malformed
+    ├── StorageError                a job's files could not be written or read
+    └── JobNotFound                 no job has that id (for this caller)
+
+Request validation errors are pydantic's ``ValidationError``; checks that span
+fields raise :class:`service.models.RequestFieldError`, which names the field.
+"""
+
+from __future__ import annotations
+
+
+class ShadowgtError(Exception):
+    """Base of every shadowgt error."""
+
+
+class RenderError(ShadowgtError):
+    """A frame (or a batch of frames) could not be rendered."""
+
+
+class PovrayNotFound(RenderError):
+    pass
+
+
+class PovrayFailed(RenderError):
+    def __init__(self, returncode: int, stderr_tail: str):
+        super().__init__(f"POV-Ray exited with status {returncode}: {stderr_tail.strip()[-2000:]}")
+        self.returncode = returncode
+        self.stderr_tail = stderr_tail
+
+
+class PovrayTimeout(RenderError):
+    def __init__(self, timeout_s: float):
+        super().__init__(f"POV-Ray ran past its {timeout_s:g} s limit and was killed")
+        self.timeout_s = timeout_s
+
+
+class PovrayOutputInvalid(RenderError):
+    pass
+
+
+class StorageError(ShadowgtError):
+    pass
+
+
+class JobNotFound(ShadowgtError):
+    pass
+
+
+__all__ = [
+    "ShadowgtError",
+    "RenderError",
+    "PovrayNotFound",
+    "PovrayFailed",
+    "PovrayTimeout",
+    "PovrayOutputInvalid",
+    "StorageError",
+    "JobNotFound",
+]

@@ -1,0 +1,460 @@
+"""The contract's job request (``../shared/CONTRACT.md``) as pydantic v2 models.
+
+One request model is shared by the CLI, the API and the workers. Every model
+forbids unknown fields, so a typo such as ``heigth_m`` is an error that names
+the field instead of being silently ignored. Units ride in field names
+(``_m`` metres, ``_deg`` degrees, ``_s`` seconds, ``_px`` pixels).
+
+World frame: ENU metres, x = East, y = North, z = Up.
+"""
+
+from __future__ import annotations
+
+import math
+from datetime import datetime, time as dtime, timedelta, timezone
+from enum import Enum
+from functools import lru_cache
+from typing import Annotated, Literal, Union
+from zoneinfo import ZoneInfo, available_timezones
+
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    field_validator,
+    model_validator,
+)
+
+from service import settings as limits
+
+# ---------------------------------------------------------------------------
+# shared field types
+
+
+def _finite_vector(n: int):
+    def check(v: list[float]) -> list[float]:
+        if len(v) != n:
+            raise ValueError(f"must have exactly {n} numbers, got {len(v)}")
+        for x in v:
+            if not math.isfinite(x):
+                raise ValueError("must be finite numbers")
+            if abs(x) > limits.MAX_SCENE_EXTENT_M:
+                raise ValueError(f"coordinates must lie within {limits.MAX_SCENE_EXTENT_M:g} m of the origin")
+        return v
+
+    return check
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+Vec3 = Annotated[
+    list[float],
+    Field(min_length=3, max_length=3, description="ENU metres [east, north, up]"),
+    AfterValidator(lambda v: _check_vec(v)),
+]
+Vec2 = Annotated[
+    list[float],
+    Field(min_length=2, max_length=2, description="ENU metres [east, north]"),
+    AfterValidator(lambda v: _check_vec(v)),
+]
+Color = Annotated[
+    list[Annotated[float, Field(ge=0.0, le=1.0)]],
+    Field(min_length=3, max_length=3, description="linear RGB, each channel in [0, 1]"),
+]
+PositiveLength = Annotated[float, Field(gt=limits.MIN_OBJECT_SIZE_M, le=limits.MAX_SCENE_EXTENT_M)]
+
+
+def _check_vec(v: list[float]) -> list[float]:
+    return _finite_vector(len(v))(v)
+
+
+# ---------------------------------------------------------------------------
+# location
+
+
+class NorthReference(str, Enum):
+    true = "true"
+    magnetic = "magnetic"
+
+
+@lru_cache(maxsize=1)
+def _iana_zones() -> frozenset[str]:
+    return frozenset(available_timezones())
+
+
+class Location(_Strict):
+    """Where the scene stands on Earth."""
+
+    latitude_deg: float = Field(ge=-90.0, le=90.0, description="degrees, north-positive")
+    longitude_deg: float = Field(ge=-180.0, le=180.0, description="degrees, east-positive")
+    elevation_m: float = Field(default=0.0, ge=-1000.0, le=10000.0, description="metres above sea level")
+    timezone: str = Field(description="IANA time zone name, e.g. America/Mexico_City")
+    north_reference: NorthReference = NorthReference.true
+    pressure_pa: float | None = Field(
+        default=None, gt=10000.0, lt=120000.0, description="air pressure (Pa); default from elevation"
+    )
+    temperature_c: float | None = Field(
+        default=None, ge=-90.0, le=60.0, description="air temperature (°C); default 12 °C"
+    )
+
+    @field_validator("timezone")
+    @classmethod
+    def _known_zone(cls, v: str) -> str:
+        if v not in _iana_zones():
+            raise ValueError(f"unknown IANA time zone {v[:64]!r}")
+        return v
+
+    @property
+    def zone(self) -> ZoneInfo:
+        return ZoneInfo(self.timezone)
+
+
+# ---------------------------------------------------------------------------
+# time
+
+
+def _parse_clock(v: str) -> dtime:
+    try:
+        t = dtime.fromisoformat(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"must be a local time of day HH:MM or HH:MM:SS, got {str(v)[:32]!r}") from None
+    if t.tzinfo is not None:
+        raise ValueError("daily_window times are local times and take no offset")
+    return t
+
+
+def localize(dt: datetime, zone: ZoneInfo) -> datetime:
+    """An aware datetime for ``dt``: naive values are local wall time in ``zone``.
+
+    Raises ValueError for wall times that a DST change skips or repeats, since
+    either guess would silently shift the sun by an hour.
+    """
+    if dt.tzinfo is not None:
+        return dt
+    a = dt.replace(tzinfo=zone, fold=0)
+    b = dt.replace(tzinfo=zone, fold=1)
+    if a.utcoffset() != b.utcoffset():
+        # Either ambiguous (repeated) or non-existent (skipped) wall time.
+        back = a.astimezone(timezone.utc).astimezone(zone).replace(tzinfo=None)
+        if back != dt:
+            raise ValueError(f"{dt.isoformat()} does not exist in {zone.key} (skipped by a DST change); give a UTC offset")
+        raise ValueError(f"{dt.isoformat()} happens twice in {zone.key} (DST change); give a UTC offset to say which")
+    return a
+
+
+class TimeRange(_Strict):
+    """Frames are stepped in UTC from ``start`` to ``end`` inclusive."""
+
+    start: datetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
+    end: datetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
+    step_s: float = Field(gt=0.0, le=366 * 86400.0, description="seconds between frames")
+    daily_window: list[str] | None = Field(
+        default=None,
+        min_length=2,
+        max_length=2,
+        description='local times of day ["HH:MM", "HH:MM"]: start inclusive, end exclusive; may wrap past midnight',
+    )
+    skip_night: bool = Field(default=False, description="drop frames whose sun is at or below the horizon")
+
+    @field_validator("daily_window")
+    @classmethod
+    def _window(cls, v: list[str] | None) -> list[str] | None:
+        if v is None:
+            return v
+        a, b = (_parse_clock(x) for x in v)
+        if a == b:
+            raise ValueError("daily_window start and end must differ")
+        return v
+
+    def window_clock(self) -> tuple[dtime, dtime] | None:
+        if self.daily_window is None:
+            return None
+        return _parse_clock(self.daily_window[0]), _parse_clock(self.daily_window[1])
+
+
+# ---------------------------------------------------------------------------
+# camera
+
+
+class Camera(_Strict):
+    """A calibrated pinhole camera (square pixels, row 0 at the top)."""
+
+    position_m: Vec3
+    look_at_m: Vec3
+    up_m: Vec3 | None = Field(default=None, description="image top points along it; default Up [0, 0, 1]")
+    hfov_deg: float | None = Field(default=None, gt=0.0, lt=180.0, description="horizontal field of view")
+    sensor_width_mm: float | None = Field(default=None, gt=0.0, le=1000.0)
+    focal_length_mm: float | None = Field(default=None, gt=0.0, le=10000.0)
+    width_px: int = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
+    height_px: int = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
+
+
+    @field_validator("up_m")
+    @classmethod
+    def _up_nonzero(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None and math.hypot(*v) < 1e-12:
+            raise ValueError("must not be the zero vector")
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Camera":
+        has_fov = self.hfov_deg is not None
+        has_lens = self.sensor_width_mm is not None or self.focal_length_mm is not None
+        if has_fov and has_lens:
+            raise ValueError("give either hfov_deg or sensor_width_mm with focal_length_mm, not both")
+        if not has_fov:
+            if self.sensor_width_mm is None or self.focal_length_mm is None:
+                raise ValueError("give hfov_deg, or both sensor_width_mm and focal_length_mm")
+        d = [b - a for a, b in zip(self.position_m, self.look_at_m)]
+        if math.hypot(*d) < 1e-9 * max(1.0, math.hypot(*self.position_m)):
+            raise ValueError("look_at_m must differ from position_m (the camera cannot look at itself)")
+        if self.width_px * self.height_px > limits.MAX_IMAGE_PIXELS:
+            raise ValueError(f"width_px × height_px must be at most {limits.MAX_IMAGE_PIXELS} pixels")
+        return self
+
+    @property
+    def horizontal_fov_deg(self) -> float:
+        """hfov, or 2·atan(d / 2f) from the sensor width and focal length (the paper's eq. 1)."""
+        if self.hfov_deg is not None:
+            return self.hfov_deg
+        return math.degrees(2.0 * math.atan(self.sensor_width_mm / (2.0 * self.focal_length_mm)))
+
+
+# ---------------------------------------------------------------------------
+# scene
+
+DEFAULT_OBJECT_COLOR = [0.7, 0.7, 0.7]
+
+
+class _Object(_Strict):
+    color: Color = Field(default_factory=lambda: list(DEFAULT_OBJECT_COLOR))
+
+
+class Box(_Object):
+    """An axis-aligned box turned by ``yaw_deg`` about the vertical through its centre."""
+
+    type: Literal["box"]
+    center_m: Vec3
+    size_m: Annotated[list[PositiveLength], Field(min_length=3, max_length=3, description="[east, north, up] extents")]
+    yaw_deg: float = Field(default=0.0, ge=-360.0, le=360.0, description="counter-clockwise seen from above")
+
+
+
+class Cylinder(_Object):
+    """A vertical cylinder standing on ``base_m``."""
+
+    type: Literal["cylinder"]
+    base_m: Vec3
+    radius_m: PositiveLength
+    height_m: PositiveLength
+
+
+
+class Sphere(_Object):
+    type: Literal["sphere"]
+    center_m: Vec3
+    radius_m: PositiveLength
+
+
+
+class Cone(_Object):
+    """A vertical (truncated) cone: ``radius_m`` at the base, ``top_radius_m`` at the top."""
+
+    type: Literal["cone"]
+    base_m: Vec3
+    radius_m: PositiveLength
+    height_m: PositiveLength
+    top_radius_m: float = Field(default=0.0, ge=0.0, le=limits.MAX_SCENE_EXTENT_M)
+
+
+
+def _segments_cross(p, q, r, s) -> bool:
+    def orient(a, b, c):
+        v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        return (v > 0) - (v < 0)
+
+    o1, o2, o3, o4 = orient(p, q, r), orient(p, q, s), orient(r, s, p), orient(r, s, q)
+    return o1 != o2 and o3 != o4 and 0 not in (o1, o2, o3, o4)
+
+
+class Prism(_Object):
+    """A footprint polygon (ENU east, north) extruded upwards: buildings."""
+
+    type: Literal["prism"]
+    footprint_m: Annotated[list[Vec2], Field(min_length=3, max_length=limits.MAX_PRISM_VERTICES)]
+    base_z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)
+    height_m: PositiveLength
+
+    @field_validator("footprint_m")
+    @classmethod
+    def _simple_polygon(cls, v: list[list[float]]) -> list[list[float]]:
+        pts = [tuple(p) for p in v]
+        if pts[0] == pts[-1]:
+            pts = pts[:-1]
+        if len(pts) < 3:
+            raise ValueError("needs at least 3 distinct vertices")
+        if len(set(pts)) != len(pts):
+            raise ValueError("vertices must not repeat")
+        area2 = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(pts, pts[1:] + pts[:1]))
+        span = max(max(abs(c) for c in p) for p in pts) or 1.0
+        if abs(area2) <= 1e-12 * span * span:
+            raise ValueError("polygon has zero area")
+        n = len(pts)
+        edges = [(pts[i], pts[(i + 1) % n]) for i in range(n)]
+        for i in range(n):
+            for j in range(i + 2, n):
+                if i == 0 and j == n - 1:
+                    continue
+                if _segments_cross(*edges[i], *edges[j]):
+                    raise ValueError(f"polygon edges {i} and {j} cross (the footprint must be a simple polygon)")
+        return [list(p) for p in pts]
+
+
+class CrownShape(str, Enum):
+    ellipsoid = "ellipsoid"
+    cone = "cone"
+
+
+class Tree(_Strict):
+    """A trunk (vertical cylinder) and a crown (ellipsoid or cone) above it."""
+
+    type: Literal["tree"]
+    base_m: Vec3
+    trunk_radius_m: PositiveLength
+    trunk_height_m: PositiveLength
+    crown_radius_m: PositiveLength
+    crown_height_m: PositiveLength
+    crown_shape: CrownShape = CrownShape.ellipsoid
+    trunk_color: Color = Field(default_factory=lambda: [0.35, 0.25, 0.15])
+    crown_color: Color = Field(default_factory=lambda: [0.2, 0.45, 0.15])
+
+
+
+SceneObject = Annotated[Union[Box, Cylinder, Sphere, Cone, Prism, Tree], Field(discriminator="type")]
+
+
+class Ground(_Strict):
+    color: Color = Field(default_factory=lambda: [0.6, 0.6, 0.6])
+    z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
+
+
+class Scene(_Strict):
+    ground: Ground = Field(default_factory=Ground)
+    objects: list[SceneObject] = Field(default_factory=list, max_length=limits.MAX_OBJECTS_PER_SCENE)
+
+
+# ---------------------------------------------------------------------------
+# output
+
+
+class MaskMethod(str, Enum):
+    exact = "exact"
+    difference = "difference"
+
+
+class Output(_Strict):
+    mask_method: MaskMethod = MaskMethod.exact
+    threshold: float | None = Field(
+        default=None,
+        gt=0.0,
+        le=1.0,
+        description="difference method: linear-light drop (largest channel) that marks a cast shadow; default from the sun",
+    )
+    images: bool = Field(default=True, description="also store the image with shadows and the shadowless one")
+    antialias: bool = Field(default=False, description="anti-alias the rendered images (the exact mask is always sampled at pixel centres)")
+
+    @model_validator(mode="after")
+    def _threshold_only_for_difference(self) -> "Output":
+        if self.threshold is not None and self.mask_method is not MaskMethod.difference:
+            raise ValueError('threshold applies only to mask_method "difference"')
+        return self
+
+
+# ---------------------------------------------------------------------------
+# the job request
+
+
+class JobRequest(_Strict):
+    """A whole job: where, when, seen from where, what, and what to deliver."""
+
+    location: Location
+    time: TimeRange
+    camera: Camera
+    scene: Scene = Field(default_factory=Scene)
+    output: Output = Field(default_factory=Output)
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> "JobRequest":
+        zone = self.location.zone
+        try:
+            start = localize(self.time.start, zone)
+        except ValueError as e:
+            raise _field_error(("time", "start"), str(e)) from None
+        try:
+            end = localize(self.time.end, zone)
+        except ValueError as e:
+            raise _field_error(("time", "end"), str(e)) from None
+        if end < start:
+            raise _field_error(("time", "end"), "must not be before time.start")
+        steps = math.floor((end - start).total_seconds() / self.time.step_s) + 1
+        if steps > limits.MAX_TIME_STEPS:
+            raise _field_error(
+                ("time", "step_s"), f"start to end makes {steps} steps; at most {limits.MAX_TIME_STEPS} are allowed"
+            )
+        if self.camera.position_m[2] <= self.scene.ground.z_m:
+            raise _field_error(("camera", "position_m"), "the camera must be above the ground plane")
+        if self.location.north_reference is NorthReference.magnetic:
+            from worker.sun import magnetic_model_years
+
+            lo, hi = magnetic_model_years()
+            for name, t in (("start", start), ("end", end)):
+                y = t.year + (t.timetuple().tm_yday - 1) / 365.25
+                if not lo <= y < hi:
+                    raise _field_error(
+                        ("time", name),
+                        f"north_reference magnetic needs a date the World Magnetic Model covers ({lo:.0f}–{hi:.0f})",
+                    )
+        return self
+
+    @property
+    def start_utc(self) -> datetime:
+        return localize(self.time.start, self.location.zone).astimezone(timezone.utc)
+
+    @property
+    def end_utc(self) -> datetime:
+        return localize(self.time.end, self.location.zone).astimezone(timezone.utc)
+
+
+class RequestFieldError(ValueError):
+    """A cross-field check that names the field it is about."""
+
+    def __init__(self, loc: tuple[str, ...], msg: str):
+        super().__init__(f"{'.'.join(loc)}: {msg}")
+        self.loc = loc
+        self.msg = msg
+
+
+def _field_error(loc: tuple[str, ...], msg: str) -> ValueError:
+    # pydantic reports a ValueError raised in a model validator at the model's
+    # own location; prefixing the field path keeps the error naming the field.
+    return RequestFieldError(loc, msg)
+
+
+def format_validation_errors(exc) -> list[str]:
+    """``pydantic.ValidationError`` → lines ``field.path: reason``."""
+    lines = []
+    for err in exc.errors():
+        loc = [str(x) for x in err.get("loc", ())]
+        msg = err.get("msg", "")
+        ctx = err.get("ctx") or {}
+        inner = ctx.get("error")
+        if isinstance(inner, RequestFieldError):
+            loc = loc + list(inner.loc)
+            msg = inner.msg
+        elif msg.startswith("Value error, "):
+            msg = msg[len("Value error, ") :]
+        lines.append(f"{'.'.join(loc) or '(body)'}: {msg}")
+    return lines

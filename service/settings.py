@@ -1,0 +1,66 @@
+"""One place for shadowgt's limits, defaults and environment settings.
+
+Module constants are the defaults, named with their units; :class:`Settings`
+reads the environment (``REDIS_URL``, ``SHADOWGT_DATA_DIR``, ``SHADOWGT_POVRAY``
+and the ``SHADOWGT_*`` limits) once, through pydantic-settings.
+"""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+# --- request limits -------------------------------------------------------
+MAX_FRAMES_PER_JOB = 100_000
+"""Frames a job may plan after the daily window (the paper's urban week is 17,640)."""
+MAX_TIME_STEPS = 2_000_000
+"""Time steps from start to end before the daily window is applied (bounds planning)."""
+MAX_IMAGE_SIDE_PX = 4096
+MAX_IMAGE_PIXELS = 4096 * 3072
+MAX_OBJECTS_PER_SCENE = 5_000
+MAX_PRISM_VERTICES = 256
+MAX_SCENE_EXTENT_M = 1.0e6
+"""No coordinate may lie further than this from the origin."""
+MIN_OBJECT_SIZE_M = 1.0e-6
+
+# --- sun ------------------------------------------------------------------
+DEFAULT_TEMPERATURE_C = 12.0
+"""Air temperature for the refraction correction when the request gives none."""
+
+# --- rendering ------------------------------------------------------------
+POVRAY_TIMEOUT_S = 120.0
+"""Wall-clock limit of one POV-Ray process (one batch of frames)."""
+POVRAY_FRAME_TIMEOUT_S = 30.0
+"""Extra wall-clock allowance per frame in a batch."""
+FRAMES_PER_POVRAY_PROCESS = 8
+"""Frames rendered by one POV-Ray process (animation mode amortises its start-up)."""
+SKY_AMBIENT = 0.2
+"""Share of a surface's albedo lit by the sky in the beauty images (linear)."""
+SUN_INTENSITY = 0.8
+"""Direct sun on a surface facing it, in the beauty images (linear)."""
+
+
+def default_render_processes() -> int:
+    """POV-Ray processes run at once: POV-Ray 3.7 mostly waits, so oversubscribe."""
+    return max(2, 4 * (os.cpu_count() or 1))
+
+
+class Settings(BaseSettings):
+    """Settings read from the environment."""
+
+    model_config = SettingsConfigDict(env_prefix="", extra="ignore")
+
+    redis_url: str | None = Field(default=None, alias="REDIS_URL")
+    data_dir: Path = Field(default=Path("./data"), alias="SHADOWGT_DATA_DIR")
+    povray: str = Field(default="povray", alias="SHADOWGT_POVRAY")
+    render_processes: int = Field(default_factory=default_render_processes, alias="SHADOWGT_RENDER_PROCESSES", ge=1, le=256)
+    povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    return Settings()

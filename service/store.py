@@ -1,0 +1,91 @@
+"""Where a job's files live, written atomically.
+
+Layout of one job's folder (the contract's archive layout)::
+
+    masks/000000.png        cast-shadow mask, 8-bit grey, 255 = cast shadow
+    images/000000.png       rendered with shadows (8-bit sRGB), when asked for
+    shadowless/000000.png   rendered without shadows, when asked for
+    frames.csv              the frame table
+    request.json            the validated request
+
+Every file is written under a temporary name in the same folder and renamed
+into place, so a reader never sees half a PNG and a retried frame overwrites
+cleanly. Paths are built from integers and fixed names only.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from enum import Enum
+from pathlib import Path
+
+from service.errors import StorageError
+
+
+class FileKind(str, Enum):
+    mask = "masks"
+    image = "images"
+    shadowless = "shadowless"
+
+
+FRAME_FILE_FORMAT = "{:06d}.png"
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
+    except OSError as e:
+        raise StorageError(f"cannot write {path.name}: {e.strerror or e}") from e
+
+
+class FrameStore:
+    """The files of one job (or one ``shadowgt render --out`` folder)."""
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root)
+
+    def frame_path(self, kind: FileKind, index: int) -> Path:
+        if not isinstance(index, int) or index < 0:
+            raise ValueError("frame index must be a non-negative int")
+        return self.root / FileKind(kind).value / FRAME_FILE_FORMAT.format(index)
+
+    def write_frame_file(self, kind: FileKind, index: int, png: bytes) -> None:
+        atomic_write(self.frame_path(kind, index), png)
+
+    def has_frame_file(self, kind: FileKind, index: int) -> bool:
+        return self.frame_path(kind, index).is_file()
+
+    @property
+    def request_path(self) -> Path:
+        return self.root / "request.json"
+
+    @property
+    def frames_csv_path(self) -> Path:
+        return self.root / "frames.csv"
+
+    def write_request(self, request_json: dict) -> None:
+        atomic_write(self.request_path, json.dumps(request_json, indent=2, sort_keys=False).encode())
+
+    def write_frames_csv(self, columns: list[str], rows: list[dict]) -> None:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        for row in rows:
+            w.writerow(row)
+        atomic_write(self.frames_csv_path, buf.getvalue().encode())

@@ -1,0 +1,117 @@
+"""Cast-shadow masks from rendered frames, and image encoding.
+
+Two methods (CONTRACT.md ``output.mask_method``):
+
+* :func:`exact_cast_shadow_mask` reads one flat-shaded render whose red
+  channel is the sun with shadows, green the same sun shadowless and blue any
+  surface: a surface facing the sun (green) that the sun does not reach (no
+  red) is in a cast shadow. A surface facing away (no green) is in its own,
+  attached shadow, which is not a cast shadow. No threshold, no material, no
+  sun brightness enters.
+* :func:`difference_cast_shadow_mask` is the paper's method: the shadowless
+  render minus the render with shadows, in linear light, thresholded.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+QUANTUM_16BIT = 1.0 / 65535.0
+"""One step of POV-Ray's 16-bit output."""
+MIN_DIFFERENCE_THRESHOLD = 2.0 * QUANTUM_16BIT
+"""The default threshold never drops below this, safely above 16-bit quantisation."""
+DEFAULT_THRESHOLD_FRACTION = 0.5
+"""The default threshold is this fraction of the weakest direct sun on a horizontal surface."""
+
+
+def exact_cast_shadow_mask(mask_pass: np.ndarray) -> np.ndarray:
+    """Cast-shadow mask from an exact-mask render.
+
+    Parameters
+    ----------
+    mask_pass : ndarray, shape (H, W, 3)
+        Linear values in [0, 1]: red = lit by the sun with shadows, green =
+        faces the sun (shadowless light), blue = a surface was hit.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+        True where a surface faces the sun but the sun does not reach it.
+
+    Examples
+    --------
+    >>> px = np.array([[[1, 1, 1], [0, 1, 1], [0, 0, 1], [0, 0, 0]]], dtype=float)
+    >>> exact_cast_shadow_mask(px)
+    array([[False,  True, False, False]])
+    """
+    r, g, b = mask_pass[..., 0], mask_pass[..., 1], mask_pass[..., 2]
+    return (g > 0.5) & (r < 0.5) & (b > 0.5)
+
+
+def attached_shadow_mask(mask_pass: np.ndarray) -> np.ndarray:
+    """Self (attached) shadow: surfaces facing away from the sun, shape ``(H, W)``."""
+    return (mask_pass[..., 2] > 0.5) & (mask_pass[..., 1] < 0.5)
+
+
+def default_difference_threshold(sun_apparent_elevation_deg: float, darkest_albedo: float, sun_intensity: float) -> float:
+    """The difference method's default threshold for one frame (linear light).
+
+    A cast shadow removes the direct sun, which on a horizontal surface of
+    albedo ``a`` is ``a · I · sin(elevation)``: half of that for the darkest
+    colour in the scene separates shadow from light at any sun height, where a
+    fixed 8-bit threshold finds nothing once the sun is low and the ground dark.
+    Outside shadows the two renders are identical, so any positive threshold
+    above quantisation keeps them out.
+    """
+    direct = darkest_albedo * sun_intensity * np.sin(np.radians(max(sun_apparent_elevation_deg, 0.0)))
+    return float(max(DEFAULT_THRESHOLD_FRACTION * direct, MIN_DIFFERENCE_THRESHOLD))
+
+
+def difference_cast_shadow_mask(with_shadows: np.ndarray, shadowless: np.ndarray, *, threshold: float) -> np.ndarray:
+    """The paper's mask: ``shadowless − with_shadows`` > ``threshold`` in any channel.
+
+    Parameters
+    ----------
+    with_shadows, shadowless : ndarray, shape (H, W, 3)
+        Linear light in [0, 1].
+    threshold : float
+        Linear-light drop that marks a cast shadow.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+
+    Examples
+    --------
+    >>> lit = np.full((1, 2, 3), 0.5); shade = lit.copy(); shade[0, 1] = 0.1
+    >>> difference_cast_shadow_mask(shade, lit, threshold=0.01)
+    array([[False,  True]])
+    """
+    drop = (shadowless - with_shadows).max(axis=-1)
+    return drop > threshold
+
+
+def linear_to_srgb8(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB in [0, 1] → 8-bit sRGB (IEC 61966-2-1), same shape."""
+    x = np.clip(linear, 0.0, 1.0)
+    s = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
+    return np.round(s * 255.0).astype(np.uint8)
+
+
+def encode_png(array: np.ndarray, *, compress_level: int = 1) -> bytes:
+    """``(H, W)`` uint8/bool → 8-bit grey PNG; ``(H, W, 3)`` uint8 → RGB PNG."""
+    if array.dtype == bool:
+        array = array.astype(np.uint8) * 255
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(array)).save(buf, format="PNG", compress_level=compress_level)
+    return buf.getvalue()
+
+
+def read_mask_png(path: Path | str) -> np.ndarray:
+    """A stored mask PNG as bool, shape ``(H, W)``."""
+    with Image.open(path) as im:
+        return np.asarray(im.convert("L")) > 127

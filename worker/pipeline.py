@@ -1,0 +1,244 @@
+"""Render planned frames into masks and images: the core of a job.
+
+``render_frames`` takes a validated request, its frame plan and the indices to
+do; it groups daylight frames into batches (one POV-Ray process each), runs
+several batches at once, turns each batch's renders into masks and images and
+stores them. A batch that fails is split and its frames retried one by one, so
+one bad frame fails alone, with POV-Ray's reason. Frames whose sun is at or
+below the horizon get an all-zero mask and no render.
+"""
+
+from __future__ import annotations
+
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from enum import Enum
+from typing import Callable, Iterable
+
+import numpy as np
+
+from service import settings as cfg
+from service.errors import RenderError, StorageError
+from service.models import JobRequest, MaskMethod, Tree
+from service.store import FileKind, FrameStore
+from worker.mask import (
+    default_difference_threshold,
+    difference_cast_shadow_mask,
+    encode_png,
+    exact_cast_shadow_mask,
+    linear_to_srgb8,
+)
+from worker.plan import FramePlan
+from worker.render import PovrayRunner
+from worker.scene import Pass, PreparedScene, batch_scene_text, prepare_scene
+
+
+class FrameStatus(str, Enum):
+    pending = "pending"
+    done = "done"
+    failed = "failed"
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    index: int
+    status: FrameStatus
+    shadow_pixels: int = 0
+    error: str = ""
+
+
+def passes_for(request: JobRequest) -> list[Pass]:
+    """The renders one daylight frame needs: only what the mask and images need."""
+    out = request.output
+    if out.mask_method is MaskMethod.exact:
+        return [Pass.mask] + ([Pass.image, Pass.shadowless] if out.images else [])
+    return [Pass.image, Pass.shadowless]
+
+
+def darkest_albedo(request: JobRequest) -> float:
+    """The smallest largest-channel albedo of any surface (difference threshold)."""
+    colors = [request.scene.ground.color]
+    for obj in request.scene.objects:
+        if isinstance(obj, Tree):
+            colors += [obj.trunk_color, obj.crown_color]
+        else:
+            colors.append(obj.color)
+    return max(min(max(c) for c in colors), 1e-3)
+
+
+class FrameRenderer:
+    """Renders frames of one job into a :class:`FrameStore`."""
+
+    def __init__(
+        self,
+        request: JobRequest,
+        plan: FramePlan,
+        store: FrameStore,
+        *,
+        runner: PovrayRunner | None = None,
+        processes: int | None = None,
+        frames_per_process: int = cfg.FRAMES_PER_POVRAY_PROCESS,
+    ):
+        self.request = request
+        self.plan = plan
+        self.store = store
+        self.runner = runner or PovrayRunner()
+        self.processes = processes or cfg.default_render_processes()
+        self.frames_per_process = max(1, frames_per_process)
+        self.passes = passes_for(request)
+        self._scene: PreparedScene | None = None
+        self._scene_lock = threading.Lock()
+        self._darkest = darkest_albedo(request)
+
+    @property
+    def scene(self) -> PreparedScene:
+        with self._scene_lock:
+            if self._scene is None:
+                self._scene = prepare_scene(self.request)
+            return self._scene
+
+    # -- one batch -------------------------------------------------------
+
+    def _render_passes(self, indices: list[int]) -> dict[int, dict[Pass, np.ndarray]]:
+        cam = self.request.camera
+        sun = self.plan.sun_direction_enu
+        aa = self.request.output.antialias
+        groups = [self.passes] if not aa else [[p for p in self.passes if p is Pass.mask], [p for p in self.passes if p is not Pass.mask]]
+        out: dict[int, dict[Pass, np.ndarray]] = {i: {} for i in indices}
+        for group in groups:
+            if not group:
+                continue
+            frames = [(i, p) for i in indices for p in group]
+            text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
+            images = self.runner.render_batch(
+                text, len(frames), cam.width_px, cam.height_px, antialias=aa and Pass.mask not in group
+            )
+            for (i, p), img in zip(frames, images):
+                out[i][p] = img
+        return out
+
+    def _finish_frame(self, index: int, renders: dict[Pass, np.ndarray]) -> FrameResult:
+        out = self.request.output
+        if out.mask_method is MaskMethod.exact:
+            mask = exact_cast_shadow_mask(renders[Pass.mask])
+        else:
+            threshold = out.threshold
+            if threshold is None:
+                threshold = default_difference_threshold(
+                    float(self.plan.sun_apparent_elevation_deg[index]), self._darkest, cfg.SUN_INTENSITY
+                )
+            mask = difference_cast_shadow_mask(renders[Pass.image], renders[Pass.shadowless], threshold=threshold)
+        if out.images:
+            self.store.write_frame_file(FileKind.image, index, encode_png(linear_to_srgb8(renders[Pass.image])))
+            self.store.write_frame_file(FileKind.shadowless, index, encode_png(linear_to_srgb8(renders[Pass.shadowless])))
+        self.store.write_frame_file(FileKind.mask, index, encode_png(mask))
+        return FrameResult(index, FrameStatus.done, int(mask.sum()))
+
+    def _night_frame(self, index: int) -> FrameResult:
+        cam = self.request.camera
+        empty = np.zeros((cam.height_px, cam.width_px), dtype=np.uint8)
+        if self.request.output.images:
+            # The sun is down: no direct light, the sky alone lights nothing we model.
+            black = encode_png(np.zeros((cam.height_px, cam.width_px, 3), dtype=np.uint8))
+            self.store.write_frame_file(FileKind.image, index, black)
+            self.store.write_frame_file(FileKind.shadowless, index, black)
+        self.store.write_frame_file(FileKind.mask, index, encode_png(empty))
+        return FrameResult(index, FrameStatus.done, 0)
+
+    def render_batch(self, indices: list[int]) -> list[FrameResult]:
+        """Render a batch; on failure retry its frames one by one."""
+        try:
+            renders = self._render_passes(indices)
+            return [self._finish_frame(i, renders[i]) for i in indices]
+        except RenderError as e:
+            if len(indices) == 1:
+                return [FrameResult(indices[0], FrameStatus.failed, 0, str(e))]
+            return [r for i in indices for r in self.render_batch([i])]
+
+    # -- many frames -----------------------------------------------------
+
+    def batches(self, indices: Iterable[int]) -> tuple[list[int], list[list[int]]]:
+        """Split indices into night frames and daylight batches."""
+        up = self.plan.sun_up
+        night = [i for i in indices if not up[i]]
+        day = [i for i in indices if up[i]]
+        n = self.frames_per_process
+        # Enough batches to keep every process busy, each at most n frames.
+        per = max(1, min(n, -(-len(day) // self.processes))) if day else n
+        return night, [day[k : k + per] for k in range(0, len(day), per)]
+
+    def render(
+        self,
+        indices: Iterable[int],
+        *,
+        on_result: Callable[[FrameResult], None] | None = None,
+        should_stop: Callable[[], bool] | None = None,
+    ) -> list[FrameResult]:
+        """Render frames ``indices`` of the plan, calling ``on_result`` as each ends.
+
+        Raises
+        ------
+        StorageError
+            When a file cannot be written (a full disk, say): no frame is
+            reported done whose files are not all in place.
+        """
+        indices = list(indices)
+        night, batches = self.batches(indices)
+        results: list[FrameResult] = []
+        lock = threading.Lock()
+
+        def report(rs: list[FrameResult]) -> None:
+            with lock:
+                results.extend(rs)
+                if on_result:
+                    for r in rs:
+                        on_result(r)
+
+        for i in night:
+            report([self._night_frame(i)])
+
+        def work(batch: list[int]) -> None:
+            if should_stop and should_stop():
+                return
+            report(self.render_batch(batch))
+
+        if batches:
+            with ThreadPoolExecutor(max_workers=min(self.processes, len(batches))) as pool:
+                futures = [pool.submit(work, b) for b in batches]
+                errors = []
+                for f in futures:
+                    try:
+                        f.result()
+                    except StorageError as e:
+                        errors.append(e)
+                if errors:
+                    raise errors[0]
+        return sorted(results, key=lambda r: r.index)
+
+
+FRAME_TABLE_COLUMNS = [
+    "index",
+    "time_utc",
+    "time_local",
+    "sun_azimuth_deg",
+    "sun_elevation_deg",
+    "sun_apparent_elevation_deg",
+    "shadow_pixels",
+    "status",
+    "error",
+    "magnetic_declination_deg",
+    "sun_azimuth_scene_deg",
+]
+
+
+def frame_table_rows(plan: FramePlan, results: dict[int, FrameResult]) -> list[dict]:
+    rows = []
+    for i in range(len(plan)):
+        row = plan.row(i)
+        r = results.get(i)
+        row["shadow_pixels"] = r.shadow_pixels if r else 0
+        row["status"] = (r.status if r else FrameStatus.pending).value
+        row["error"] = r.error if r else ""
+        rows.append(row)
+    return rows

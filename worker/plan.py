@@ -1,0 +1,146 @@
+"""Frame planning: which instants a job renders, and the sun at each.
+
+Frames are stepped in UTC from start to end inclusive, so a DST change neither
+drops nor repeats a frame; the daily window is applied in local wall time; with
+``skip_night`` frames whose sun is at or below the horizon are dropped. All of
+it is vectorised: tens of thousands of frames plan in a fraction of a second.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from service import settings as limits
+from service.models import JobRequest, NorthReference, RequestFieldError
+from worker.sun import decimal_year, spa_sun_position, sun_direction_enu, wmm_declination_deg
+
+
+@dataclass(frozen=True)
+class FramePlan:
+    """Every planned frame of a job; arrays have shape ``(N,)`` (``(N, 3)`` for vectors)."""
+
+    times_utc: pd.DatetimeIndex
+    times_local: pd.DatetimeIndex
+    sun_azimuth_deg: np.ndarray
+    """Clockwise from true north."""
+    sun_elevation_deg: np.ndarray
+    sun_apparent_elevation_deg: np.ndarray
+    magnetic_declination_deg: np.ndarray
+    """East-positive; zeros when the scene's north is true north."""
+    sun_azimuth_scene_deg: np.ndarray
+    """Clockwise from the scene's +y axis: the azimuth the renderer uses."""
+
+    def __len__(self) -> int:
+        return len(self.times_utc)
+
+    @property
+    def sun_up(self) -> np.ndarray:
+        return self.sun_apparent_elevation_deg > 0.0
+
+    @property
+    def sun_direction_enu(self) -> np.ndarray:
+        """Unit vectors towards the sun in the scene's ENU frame, shape ``(N, 3)``."""
+        return sun_direction_enu(self.sun_azimuth_scene_deg, self.sun_apparent_elevation_deg)
+
+    def select(self, keep: np.ndarray) -> "FramePlan":
+        """The frames where ``keep`` (a boolean or index array) says so."""
+        return FramePlan(**{f: getattr(self, f)[keep] for f in self.__dataclass_fields__})
+
+    def row(self, i: int) -> dict:
+        """The contract's frame-table columns for frame ``i``."""
+        return {
+            "index": i,
+            "time_utc": _iso_utc(self.times_utc[i]),
+            "time_local": self.times_local[i].isoformat(),
+            "sun_azimuth_deg": round(float(self.sun_azimuth_deg[i]), 6),
+            "sun_elevation_deg": round(float(self.sun_elevation_deg[i]), 6),
+            "sun_apparent_elevation_deg": round(float(self.sun_apparent_elevation_deg[i]), 6),
+            "magnetic_declination_deg": round(float(self.magnetic_declination_deg[i]), 6),
+            "sun_azimuth_scene_deg": round(float(self.sun_azimuth_scene_deg[i]), 6),
+        }
+
+
+SUN_COLUMNS = [
+    "index",
+    "time_utc",
+    "time_local",
+    "sun_azimuth_deg",
+    "sun_elevation_deg",
+    "sun_apparent_elevation_deg",
+    "magnetic_declination_deg",
+    "sun_azimuth_scene_deg",
+]
+
+
+def _iso_utc(t: pd.Timestamp) -> str:
+    return t.tz_convert("UTC").isoformat().replace("+00:00", "Z")
+
+
+def plan_times(request: JobRequest) -> tuple[pd.DatetimeIndex, pd.DatetimeIndex]:
+    """UTC instants from start to end inclusive, then the daily window in local time."""
+    start = pd.Timestamp(request.start_utc)
+    end = pd.Timestamp(request.end_utc)
+    step = pd.Timedelta(seconds=request.time.step_s)
+    n = int((end - start) // step) + 1
+    offsets = np.arange(n, dtype=np.int64) * step.value
+    times_utc = pd.DatetimeIndex(start.value + offsets, tz="UTC")
+    times_local = times_utc.tz_convert(request.location.timezone)
+    window = request.time.window_clock()
+    if window is not None:
+        a, b = window
+        # Seconds since local midnight, wall clock (a DST day still runs 00:00-24:00 on the wall).
+        tod = (
+            times_local.hour.to_numpy() * 3600
+            + times_local.minute.to_numpy() * 60
+            + times_local.second.to_numpy()
+            + times_local.microsecond.to_numpy() / 1e6
+        )
+        sa = a.hour * 3600 + a.minute * 60 + a.second + a.microsecond / 1e6
+        sb = b.hour * 3600 + b.minute * 60 + b.second + b.microsecond / 1e6
+        keep = (tod >= sa) & (tod < sb) if sa < sb else (tod >= sa) | (tod < sb)
+        times_utc, times_local = times_utc[keep], times_local[keep]
+    return times_utc, times_local
+
+
+def plan_frames(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> FramePlan:
+    """The job's frames and the sun at each.
+
+    Raises
+    ------
+    RequestFieldError
+        When the plan has more than ``max_frames`` frames (names ``time``).
+    """
+    times_utc, times_local = plan_times(request)
+    if len(times_utc) > max_frames:
+        raise RequestFieldError(
+            ("time",), f"the request makes {len(times_utc)} frames; at most {max_frames} are allowed per job"
+        )
+    loc = request.location
+    sun = spa_sun_position(
+        times_utc,
+        loc.latitude_deg,
+        loc.longitude_deg,
+        loc.elevation_m,
+        pressure_pa=loc.pressure_pa,
+        temperature_c=loc.temperature_c,
+    )
+    if loc.north_reference is NorthReference.magnetic and len(times_utc):
+        decl = wmm_declination_deg(decimal_year(times_utc), loc.latitude_deg, loc.longitude_deg, loc.elevation_m)
+    else:
+        decl = np.zeros(len(times_utc))
+    plan = FramePlan(
+        times_utc=times_utc,
+        times_local=times_local,
+        sun_azimuth_deg=sun.azimuth_deg,
+        sun_elevation_deg=sun.elevation_deg,
+        sun_apparent_elevation_deg=sun.apparent_elevation_deg,
+        magnetic_declination_deg=decl,
+        sun_azimuth_scene_deg=np.mod(sun.azimuth_deg - decl, 360.0),
+    )
+    if request.time.skip_night:
+        plan = plan.select(plan.sun_up)
+    return plan
+

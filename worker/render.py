@@ -1,0 +1,207 @@
+"""Running POV-Ray 3.7: one process renders a batch of frames.
+
+POV-Ray 3.7 spends most of a small render's wall time waiting between its
+front end and back end, not tracing, so a batch renders several frames as one
+animation (``+KFI0 +KFF{n-1}``, the scene picks its sun by ``frame_number``),
+and callers run several batches at once.
+
+Every process runs in a folder of its own, with ``HOME`` pointing there so
+that shadowgt's strict ``povray.conf`` (file I/O only in that folder, no
+shell-outs) is the user-level policy, and with ``POVINI`` pointing at an empty
+INI so no stray ``povray.ini`` is read. Output is 16-bit linear PPM
+(``File_Gamma=1.0``), parsed with numpy.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from service.errors import PovrayFailed, PovrayNotFound, PovrayOutputInvalid, PovrayTimeout
+from service.settings import POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
+
+_STDERR_TAIL_CHARS = 4000
+
+
+def _scratch_root() -> str | None:
+    shm = Path("/dev/shm")
+    return str(shm) if shm.is_dir() and os.access(shm, os.W_OK) else None
+
+
+@dataclass
+class PovrayRunner:
+    """How to run POV-Ray: the binary, limits, and where to work."""
+
+    povray: str = "povray"
+    timeout_s: float = POVRAY_TIMEOUT_S
+    per_frame_timeout_s: float = POVRAY_FRAME_TIMEOUT_S
+    scratch_dir: str | None = field(default_factory=_scratch_root)
+
+    def binary(self) -> str:
+        path = shutil.which(self.povray)
+        if path is None:
+            raise PovrayNotFound(f"POV-Ray binary {self.povray!r} not found (install Debian's povray package)")
+        return path
+
+    def render_batch(
+        self,
+        scene_text: str,
+        frame_count: int,
+        width_px: int,
+        height_px: int,
+        *,
+        antialias: bool = False,
+        rows: tuple[int, int] | None = None,
+    ) -> list[np.ndarray]:
+        """Render ``frame_count`` animation frames of ``scene_text``.
+
+        Parameters
+        ----------
+        rows : (first, last), optional
+            Render only image rows ``first..last`` (0-based, inclusive); the
+            rest of each returned image is zero.
+
+        Returns
+        -------
+        list of ndarray
+            One float32 array a frame, shape ``(height_px, width_px, 3)``, linear light in [0, 1].
+        """
+        binary = self.binary()
+        with tempfile.TemporaryDirectory(prefix="shadowgt-pov-", dir=self.scratch_dir) as work:
+            work_dir = Path(work)
+            conf_dir = work_dir / ".povray" / "3.7"
+            conf_dir.mkdir(parents=True)
+            conf_text = resources.files("povtemplates").joinpath("povray.conf").read_text(encoding="utf-8")
+            (conf_dir / "povray.conf").write_text(conf_text, encoding="utf-8")
+            (work_dir / "empty.ini").write_text("", encoding="utf-8")
+            (work_dir / "scene.pov").write_text(scene_text, encoding="utf-8")
+            args = [
+                binary,
+                "+Iscene.pov",
+                "+Oframe.ppm",
+                "+FP16",
+                f"+W{width_px}",
+                f"+H{height_px}",
+                "-D",
+                "-P",
+                "-V",
+                "-GA",
+                "+Q4",
+                "File_Gamma=1.0",
+                "+WT1",
+                f"+KFI0",
+                f"+KFF{frame_count - 1}",
+                "+KI0",
+                f"+KF{max(frame_count - 1, 1)}",
+            ]
+            if antialias:
+                args += ["+A0.05", "+AM2", "+R2"]
+            else:
+                args += ["-A"]
+            if rows is not None:
+                # POV-Ray's rows are 1-based and inclusive.
+                args += [f"+SR{rows[0] + 1}", f"+ER{rows[1] + 1}"]
+            env = {
+                "HOME": str(work_dir),
+                "POVINI": str(work_dir / "empty.ini"),
+                "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
+                "LANG": "C",
+            }
+            timeout = self.timeout_s + self.per_frame_timeout_s * frame_count
+            proc = subprocess.Popen(
+                args,
+                cwd=work_dir,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+                start_new_session=True,
+            )
+            try:
+                _, stderr = proc.communicate(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.communicate()
+                raise PovrayTimeout(timeout) from None
+            err_text = stderr.decode("utf-8", "replace")[-_STDERR_TAIL_CHARS:]
+            if proc.returncode != 0:
+                raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
+            files = _frame_files(work_dir, frame_count)
+            return [_read_frame(p, width_px, height_px, rows) for p in files]
+
+
+def _useful_stderr(text: str) -> str:
+    # Drop the banner and progress lines; keep what says why.
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("Rendered ")]
+    return "\n".join(lines[-25:])
+
+
+def _frame_files(work_dir: Path, frame_count: int) -> list[Path]:
+    found = {}
+    for p in work_dir.glob("frame*.ppm"):
+        m = re.fullmatch(r"frame(\d*)\.ppm", p.name)
+        if m:
+            found[int(m.group(1) or 0)] = p
+    if sorted(found) != list(range(frame_count)):
+        raise PovrayOutputInvalid(f"POV-Ray wrote frames {sorted(found)} where {frame_count} were expected")
+    return [found[i] for i in range(frame_count)]
+
+
+def read_ppm(path: Path) -> np.ndarray:
+    """A binary PPM (P6, 8 or 16 bit) as float32 in [0, 1], shape ``(H, W, 3)``."""
+    data = path.read_bytes()
+    tokens: list[bytes] = []
+    i = 0
+    while len(tokens) < 4:
+        while i < len(data) and data[i : i + 1].isspace():
+            i += 1
+        if data[i : i + 1] == b"#":
+            while i < len(data) and data[i : i + 1] != b"\n":
+                i += 1
+            continue
+        j = i
+        while j < len(data) and not data[j : j + 1].isspace():
+            j += 1
+        if j == i:
+            raise PovrayOutputInvalid(f"{path.name}: truncated PPM header")
+        tokens.append(data[i:j])
+        i = j
+    i += 1  # the single whitespace byte after maxval
+    if tokens[0] != b"P6":
+        raise PovrayOutputInvalid(f"{path.name}: not a binary PPM")
+    try:
+        w, h, maxval = int(tokens[1]), int(tokens[2]), int(tokens[3])
+    except ValueError:
+        raise PovrayOutputInvalid(f"{path.name}: malformed PPM header") from None
+    dtype = np.dtype(">u2") if maxval > 255 else np.dtype("u1")
+    need = w * h * 3 * dtype.itemsize
+    if len(data) - i < need:
+        raise PovrayOutputInvalid(f"{path.name}: PPM holds {len(data) - i} bytes of pixels, needs {need}")
+    arr = np.frombuffer(data, dtype=dtype, count=w * h * 3, offset=i).reshape(h, w, 3)
+    return arr.astype(np.float32) * np.float32(1.0 / maxval)
+
+
+def _read_frame(path: Path, width_px: int, height_px: int, rows: tuple[int, int] | None) -> np.ndarray:
+    img = read_ppm(path)
+    if rows is None:
+        if img.shape != (height_px, width_px, 3):
+            raise PovrayOutputInvalid(f"{path.name}: {img.shape[1]}×{img.shape[0]}, expected {width_px}×{height_px}")
+        return img
+    full = np.zeros((height_px, width_px, 3), dtype=np.float32)
+    n = rows[1] - rows[0] + 1
+    if img.shape == (height_px, width_px, 3):
+        full[rows[0] : rows[1] + 1] = img[rows[0] : rows[1] + 1]
+    elif img.shape == (n, width_px, 3):
+        full[rows[0] : rows[1] + 1] = img
+    else:
+        raise PovrayOutputInvalid(f"{path.name}: partial render of shape {img.shape} for rows {rows}")
+    return full

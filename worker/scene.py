@@ -1,0 +1,280 @@
+"""The scene model → POV-Ray scene language, through ``povtemplates``.
+
+Two things happen on the way:
+
+* **Normalisation.** The whole world (camera, ground, objects) is translated
+  and scaled uniformly so the scene spans about ``NORMALISED_RADIUS`` POV-Ray
+  units. A pinhole camera under a parallel sun sees the same picture at any
+  scale, and POV-Ray's fixed intersection tolerances then work the same for a
+  5 cm model 30 cm from the camera and a 100 m tower a kilometre away.
+* **Grounding.** An object standing on the ground gets its bottom extended
+  below it, so no coplanar bottom face fights with the ground plane (speckle
+  where they meet). The part below ground is never seen and never shadows
+  anything above it, since the sun is above the horizon whenever we render.
+
+The ENU point (e, n, u) is POV-Ray's ``<e, u, n>``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+import povtemplates
+from service import settings as cfg
+from service.models import Box, Cone, CrownShape, Cylinder, JobRequest, Prism, Sphere, Tree
+from worker.camera import CameraFrame, camera_frame
+
+NORMALISED_RADIUS = 100.0
+"""Size of the normalised scene, POV-Ray units."""
+LIGHT_DISTANCE = 1.0e6
+"""Where the parallel sun is placed, POV-Ray units from the origin."""
+GROUND_TOUCH_TOLERANCE = 1.0e-6
+"""An object whose bottom is this close to the ground (relative to the scene) stands on it."""
+GROUND_SINK = 0.01
+"""How far a grounded object is extended below the ground, relative to the scene."""
+SKY_COLOR = (0.55, 0.70, 0.95)
+
+
+class Pass(IntEnum):
+    """What one POV-Ray frame of a batch renders."""
+
+    mask = 0
+    """Exact-mask pass: red = sun with shadows, green = shadowless sun, blue = any surface."""
+    image = 1
+    """The image with shadows."""
+    shadowless = 2
+    """The same image with a shadowless sun."""
+
+
+class _Num(str):
+    """Text made only of numbers by this module: the one kind a template slot takes."""
+
+
+def _n(x: float) -> _Num:
+    x = float(x)
+    if not math.isfinite(x):
+        raise ValueError("a template slot got a non-finite number")
+    return _Num(repr(0.0 if x == 0.0 else x))
+
+
+def _vec(v) -> _Num:
+    return _Num("<" + ", ".join(_n(c) for c in v) + ">")
+
+
+def _fill(name: str, **slots) -> _Num:
+    values = {}
+    for key, val in slots.items():
+        if isinstance(val, _Num):
+            values[key] = val
+        elif isinstance(val, (int, float, np.integer, np.floating)) and not isinstance(val, bool):
+            values[key] = _n(val) if not isinstance(val, (int, np.integer)) else _Num(str(int(val)))
+        else:
+            raise TypeError(f"template slot {key!r} takes numbers only, got {type(val).__name__}")
+    return _Num(povtemplates.load(name).substitute(values))
+
+
+@dataclass(frozen=True)
+class SceneTransform:
+    """World ENU metres → normalised POV-Ray units: ``pov = swap((p - offset) * scale)``."""
+
+    offset: np.ndarray
+    scale: float
+
+    def point(self, p) -> np.ndarray:
+        """ENU point(s), shape ``(..., 3)`` → POV-Ray ``<x, y, z>`` = ``<e, u, n>``."""
+        q = (np.asarray(p, dtype=float) - self.offset) * self.scale
+        return q[..., [0, 2, 1]]
+
+    def direction(self, d) -> np.ndarray:
+        """ENU direction(s) → POV-Ray axes (no translation or scaling)."""
+        return np.asarray(d, dtype=float)[..., [0, 2, 1]]
+
+    def length(self, x: float) -> float:
+        return float(x) * self.scale
+
+
+def object_bounds(obj) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned ENU bounds (low, high) of a scene object, shape ``(3,)`` each."""
+    if isinstance(obj, Box):
+        c = np.asarray(obj.center_m)
+        half = np.asarray(obj.size_m) / 2.0
+        yaw = math.radians(obj.yaw_deg)
+        ex = abs(math.cos(yaw)) * half[0] + abs(math.sin(yaw)) * half[1]
+        ey = abs(math.sin(yaw)) * half[0] + abs(math.cos(yaw)) * half[1]
+        h = np.array([ex, ey, half[2]])
+        return c - h, c + h
+    if isinstance(obj, (Cylinder, Cone)):
+        b = np.asarray(obj.base_m)
+        r = max(obj.radius_m, getattr(obj, "top_radius_m", 0.0))
+        return b - [r, r, 0.0], b + [r, r, obj.height_m]
+    if isinstance(obj, Sphere):
+        c = np.asarray(obj.center_m)
+        return c - obj.radius_m, c + obj.radius_m
+    if isinstance(obj, Prism):
+        fp = np.asarray(obj.footprint_m)
+        lo = np.append(fp.min(axis=0), obj.base_z_m)
+        hi = np.append(fp.max(axis=0), obj.base_z_m + obj.height_m)
+        return lo, hi
+    if isinstance(obj, Tree):
+        b = np.asarray(obj.base_m)
+        r = max(obj.trunk_radius_m, obj.crown_radius_m)
+        return b - [r, r, 0.0], b + [r, r, obj.trunk_height_m + obj.crown_height_m]
+    raise TypeError(type(obj).__name__)
+
+
+def scene_transform(request: JobRequest) -> SceneTransform:
+    """Centre the scene over the ground and scale it to ``NORMALISED_RADIUS``."""
+    pts = [np.asarray(request.camera.position_m, dtype=float)]
+    for obj in request.scene.objects:
+        lo, hi = object_bounds(obj)
+        pts += [lo, hi]
+    if len(pts) == 1:
+        pts.append(np.asarray(request.camera.look_at_m, dtype=float))
+    pts = np.array(pts)
+    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
+    centre[2] = request.scene.ground.z_m
+    radius = float(np.max(np.linalg.norm(pts - centre, axis=1)))
+    radius = max(radius, cfg.MIN_OBJECT_SIZE_M)
+    return SceneTransform(offset=centre, scale=NORMALISED_RADIUS / radius)
+
+
+def _grounded_bottom(bottom_z: float, ground_z: float, scene_span: float) -> float:
+    """The bottom to model: extended below ground when the object stands on it."""
+    if abs(bottom_z - ground_z) <= GROUND_TOUCH_TOLERANCE * scene_span:
+        return ground_z - GROUND_SINK * scene_span
+    return bottom_z
+
+
+def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_Num]:
+    def color(c):
+        return {"r": c[0], "g": c[1], "b": c[2]}
+
+    if isinstance(obj, Box):
+        half = np.asarray(obj.size_m, dtype=float) / 2.0
+        c = np.asarray(obj.center_m, dtype=float)
+        bottom = _grounded_bottom(c[2] - half[2], ground_z, span)
+        lo = np.array([-half[0], -half[1], bottom - c[2]])
+        hi = np.array([half[0], half[1], half[2]])
+        lo_p, hi_p = lo[[0, 2, 1]] * tf.scale, hi[[0, 2, 1]] * tf.scale
+        t = tf.point(c)
+        # POV-Ray is left-handed: a positive turn about y goes from +x (east)
+        # towards -z (south), clockwise seen from above; ENU yaw is counter-clockwise.
+        return [
+            _fill("box", x0=lo_p[0], y0=lo_p[1], z0=lo_p[2], x1=hi_p[0], y1=hi_p[1], z1=hi_p[2],
+                  rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2], **color(obj.color))
+        ]
+    if isinstance(obj, Cylinder):
+        b = np.asarray(obj.base_m, dtype=float)
+        bottom = _grounded_bottom(b[2], ground_z, span)
+        p0 = tf.point([b[0], b[1], bottom])
+        y1 = tf.point([b[0], b[1], b[2] + obj.height_m])[1]
+        return [_fill("cylinder", x=p0[0], z=p0[2], y0=p0[1], y1=y1, radius=tf.length(obj.radius_m), **color(obj.color))]
+    if isinstance(obj, Cone):
+        b = np.asarray(obj.base_m, dtype=float)
+        r0, r1, h = obj.radius_m, obj.top_radius_m, obj.height_m
+        bottom = _grounded_bottom(b[2], ground_z, span)
+        sink = b[2] - bottom
+        if sink > 0 and r1 > r0:
+            # Keep the extrapolated base radius positive for a cone widening upwards.
+            sink = min(sink, 0.5 * r0 * h / (r1 - r0))
+        r_bottom = r0 - (r1 - r0) * sink / h
+        p0 = tf.point([b[0], b[1], b[2] - sink])
+        y1 = tf.point([b[0], b[1], b[2] + h])[1]
+        return [_fill("cone", x=p0[0], z=p0[2], y0=p0[1], y1=y1, radius0=tf.length(r_bottom),
+                      radius1=tf.length(r1), **color(obj.color))]
+    if isinstance(obj, Sphere):
+        p = tf.point(obj.center_m)
+        return [_fill("sphere", x=p[0], y=p[1], z=p[2], radius=tf.length(obj.radius_m), **color(obj.color))]
+    if isinstance(obj, Prism):
+        fp = np.asarray(obj.footprint_m, dtype=float)
+        bottom = _grounded_bottom(obj.base_z_m, ground_z, span)
+        y0 = tf.point([0, 0, bottom])[1]
+        y1 = tf.point([0, 0, obj.base_z_m + obj.height_m])[1]
+        closed = np.vstack([fp, fp[:1]])
+        q = tf.point(np.column_stack([closed, np.full(len(closed), ground_z)]))
+        points = _Num(", ".join(_vec((x, z)) for x, z in q[:, [0, 2]]))
+        return [_fill("prism", y0=y0, y1=y1, point_count=len(closed), points=points, **color(obj.color))]
+    if isinstance(obj, Tree):
+        b = np.asarray(obj.base_m, dtype=float)
+        trunk_top = b[2] + obj.trunk_height_m
+        crown_mid = trunk_top + obj.crown_height_m / 2.0
+        trunk = Cylinder(type="cylinder", base_m=list(b), radius_m=obj.trunk_radius_m,
+                         # The trunk reaches into the crown so no gap shows between them.
+                         height_m=obj.trunk_height_m + obj.crown_height_m / 2.0, color=obj.trunk_color)
+        out = _object_pov(trunk, tf, ground_z, span)
+        if obj.crown_shape is CrownShape.cone:
+            crown = Cone(type="cone", base_m=[b[0], b[1], trunk_top], radius_m=obj.crown_radius_m,
+                         height_m=obj.crown_height_m, color=obj.crown_color)
+            out += _object_pov(crown, tf, ground_z, span)
+        else:
+            p = tf.point([b[0], b[1], crown_mid])
+            rr, rh = tf.length(obj.crown_radius_m), tf.length(obj.crown_height_m / 2.0)
+            out.append(_fill("ellipsoid", sx=rr, sy=rh, sz=rr, x=p[0], y=p[1], z=p[2], **color(obj.crown_color)))
+        return out
+    raise TypeError(type(obj).__name__)
+
+
+@dataclass(frozen=True)
+class PreparedScene:
+    """What every frame of a job shares: the camera and the objects, in POV-Ray units."""
+
+    transform: SceneTransform
+    camera: CameraFrame
+    objects_text: str
+    camera_slots: dict
+    ground_color: tuple[float, float, float]
+
+
+def prepare_scene(request: JobRequest) -> PreparedScene:
+    """Normalise the scene and write its objects once for all frames."""
+    tf = scene_transform(request)
+    cam = camera_frame(request.camera)
+    span = NORMALISED_RADIUS / tf.scale
+    ground_z = request.scene.ground.z_m
+    parts: list[_Num] = []
+    for obj in request.scene.objects:
+        parts += _object_pov(obj, tf, ground_z, span)
+    loc = tf.point(cam.position)
+    d, r, u = (tf.direction(v) for v in (cam.forward, cam.right, cam.up))
+    r = r * 2.0 * cam.tan_half_hfov
+    u = u * 2.0 * cam.tan_half_vfov
+    slots = dict(
+        cam_x=loc[0], cam_y=loc[1], cam_z=loc[2],
+        dir_x=d[0], dir_y=d[1], dir_z=d[2],
+        right_x=r[0], right_y=r[1], right_z=r[2],
+        up_x=u[0], up_y=u[1], up_z=u[2],
+    )
+    return PreparedScene(
+        transform=tf,
+        camera=cam,
+        objects_text=_Num("\n".join(parts)),
+        camera_slots=slots,
+        ground_color=tuple(request.scene.ground.color),
+    )
+
+
+def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass]) -> str:
+    """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
+    ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector)."""
+    if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
+        raise ValueError("one sun direction per pass")
+    sun = scene.transform.direction(np.asarray(sun_dirs_enu, dtype=float))
+    # Only images trace more than one bounce; masks need camera rays and shadow rays.
+    return _fill(
+        "batch",
+        frame_count=len(passes),
+        sun_dirs=_Num(", ".join(_vec(s) for s in sun)),
+        passes=_Num(", ".join(str(int(Pass(p))) for p in passes)),
+        max_trace_level=1,
+        light_distance=LIGHT_DISTANCE,
+        sun_intensity=cfg.SUN_INTENSITY,
+        sky_ambient=cfg.SKY_AMBIENT,
+        sky_r=SKY_COLOR[0], sky_g=SKY_COLOR[1], sky_b=SKY_COLOR[2],
+        ground_r=scene.ground_color[0], ground_g=scene.ground_color[1], ground_b=scene.ground_color[2],
+        objects=_Num(scene.objects_text),
+        **scene.camera_slots,
+    )

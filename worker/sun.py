@@ -1,0 +1,165 @@
+"""Where the sun is: NREL SPA through pvlib, the sun vector, magnetic declination.
+
+References
+----------
+.. [1] I. Reda and A. Andreas, "Solar position algorithm for solar radiation
+   applications", Solar Energy 76(5), 577-589, 2004.
+.. [2] NOAA NCEI and BGS, "The US/UK World Magnetic Model", through pygeomag.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import pandas as pd
+import pvlib
+
+from service.settings import DEFAULT_TEMPERATURE_C
+
+# pygeomag ships one coefficient file per five-year WMM epoch.
+_WMM_FILES = {
+    2010: "wmm/WMM_2010.COF",
+    2015: "wmm/WMM_2015v2.COF",
+    2020: "wmm/WMM_2020.COF",
+    2025: "wmm/WMM_2025.COF",
+}
+
+
+@dataclass(frozen=True)
+class SunPositions:
+    """Sun angles for a series of instants; every array has shape ``(N,)``."""
+
+    azimuth_deg: np.ndarray
+    """Clockwise from true north (0 = N, 90 = E)."""
+    elevation_deg: np.ndarray
+    """Geometric (true) elevation above the horizon, no refraction."""
+    apparent_elevation_deg: np.ndarray
+    """Elevation corrected for atmospheric refraction: what lights the scene."""
+
+
+def spa_sun_position(
+    times_utc: pd.DatetimeIndex,
+    latitude_deg: float,
+    longitude_deg: float,
+    elevation_m: float = 0.0,
+    *,
+    pressure_pa: float | None = None,
+    temperature_c: float | None = None,
+    delta_t_s: float | None = None,
+    atmos_refract_deg: float = 0.5667,
+) -> SunPositions:
+    """Sun position by the NREL Solar Position Algorithm [1]_ (pvlib ``spa_python``).
+
+    Parameters
+    ----------
+    times_utc : pandas.DatetimeIndex
+        Instants, tz-aware (any zone) or naive UTC.
+    latitude_deg : float
+        Degrees, north-positive.
+    longitude_deg : float
+        Degrees, east-positive.
+    elevation_m : float
+        Metres above sea level.
+    pressure_pa : float, optional
+        Air pressure in Pa; default ``pvlib.atmosphere.alt2pres(elevation_m)``.
+    temperature_c : float, optional
+        Air temperature in °C; default 12 °C.
+    delta_t_s : float, optional
+        TT − UT1 in seconds; default pvlib's estimate for each instant.
+    atmos_refract_deg : float
+        Refraction of the sun's centre at the horizon, degrees.
+
+    Returns
+    -------
+    SunPositions
+    """
+    if times_utc.tz is None:
+        times_utc = times_utc.tz_localize("UTC")
+    if pressure_pa is None:
+        pressure_pa = float(pvlib.atmosphere.alt2pres(elevation_m))
+    if temperature_c is None:
+        temperature_c = DEFAULT_TEMPERATURE_C
+    if len(times_utc) == 0:
+        empty = np.zeros(0)
+        return SunPositions(empty, empty.copy(), empty.copy())
+    df = pvlib.solarposition.spa_python(
+        times_utc,
+        latitude_deg,
+        longitude_deg,
+        altitude=elevation_m,
+        pressure=pressure_pa,
+        temperature=temperature_c,
+        delta_t=delta_t_s,
+        atmos_refract=atmos_refract_deg,
+        how="numpy",
+    )
+    return SunPositions(
+        azimuth_deg=df["azimuth"].to_numpy(dtype=float),
+        elevation_deg=df["elevation"].to_numpy(dtype=float),
+        apparent_elevation_deg=df["apparent_elevation"].to_numpy(dtype=float),
+    )
+
+
+def sun_direction_enu(azimuth_deg, elevation_deg) -> np.ndarray:
+    """Unit vectors towards the sun in ENU, shape ``(..., 3)``.
+
+    ``(sin az cos el, cos az cos el, sin el)`` with the azimuth clockwise from
+    the scene's north (+y). The paper's decomposition leaves out ``cos el``.
+
+    >>> np.round(sun_direction_enu(90.0, 0.0), 12)
+    array([1., 0., 0.])
+    """
+    az = np.radians(np.asarray(azimuth_deg, dtype=float))
+    el = np.radians(np.asarray(elevation_deg, dtype=float))
+    return np.stack([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)], axis=-1)
+
+
+def magnetic_model_years() -> tuple[float, float]:
+    """First and last decimal year the shipped World Magnetic Models cover."""
+    first = min(_WMM_FILES)
+    return float(first), float(max(_WMM_FILES) + 5)
+
+
+@lru_cache(maxsize=8)
+def _geomag(epoch: int):
+    from pygeomag import GeoMag
+
+    return GeoMag(coefficients_file=_WMM_FILES[epoch])
+
+
+def wmm_declination_deg(
+    decimal_years: np.ndarray, latitude_deg: float, longitude_deg: float, elevation_m: float = 0.0
+) -> np.ndarray:
+    """Magnetic declination by the World Magnetic Model [2]_, degrees east-positive.
+
+    Magnetic north lies ``D`` degrees clockwise (east) of true north. Each date
+    uses the model epoch that covers it; dates outside every epoch raise
+    ``ValueError``. Shape ``(N,)`` in, ``(N,)`` out; one model call per distinct
+    day, since declination changes by a few arc-minutes a year.
+    """
+    years = np.asarray(decimal_years, dtype=float)
+    lo, hi = magnetic_model_years()
+    if years.size and (years.min() < lo or years.max() >= hi):
+        raise ValueError(f"the World Magnetic Model covers {lo:.0f}–{hi:.0f}; dates outside it have no declination")
+    days = np.round(years * 365.25) / 365.25
+    uniq, inverse = np.unique(days, return_inverse=True)
+    out = np.empty(uniq.shape)
+    for i, y in enumerate(uniq):
+        epoch = max(e for e in _WMM_FILES if e <= y)
+        res = _geomag(epoch).calculate(
+            glat=latitude_deg, glon=longitude_deg, alt=elevation_m / 1000.0, time=float(y), allow_date_outside_lifespan=False
+        )
+        out[i] = res.d
+    return out[inverse]
+
+
+def decimal_year(times_utc: pd.DatetimeIndex) -> np.ndarray:
+    """Decimal years of the instants, as the WMM takes them."""
+    t = times_utc.tz_convert("UTC") if times_utc.tz is not None else times_utc
+    year = t.year.to_numpy()
+    start = pd.to_datetime({"year": year, "month": 1, "day": 1}).to_numpy()
+    nxt = pd.to_datetime({"year": year + 1, "month": 1, "day": 1}).to_numpy()
+    now = t.tz_localize(None).to_numpy()
+    return year + (now - start) / (nxt - start)
