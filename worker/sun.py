@@ -143,7 +143,7 @@ def wmm_declination_deg(
     lo, hi = magnetic_model_years()
     if years.size and (years.min() < lo or years.max() >= hi):
         raise ValueError(f"the World Magnetic Model covers {lo:.0f}–{hi:.0f}; dates outside it have no declination")
-    days = np.round(years * 365.25) / 365.25
+    days = np.clip(np.round(years * 365.25) / 365.25, lo, np.nextafter(hi, lo))
     uniq, inverse = np.unique(days, return_inverse=True)
     out = np.empty(uniq.shape)
     for i, y in enumerate(uniq):

@@ -1,0 +1,66 @@
+"""Shared fixtures: requests, and rendering under known suns."""
+
+from __future__ import annotations
+
+import copy
+import shutil
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from service.models import JobRequest
+from service.store import FileKind, FrameStore
+from worker.mask import read_mask_png
+from worker.pipeline import FrameRenderer, FrameStatus
+from worker.plan import FramePlan
+
+BASE_REQUEST = {
+    "location": {"latitude_deg": 20.57, "longitude_deg": -100.37, "elevation_m": 1857,
+                 "timezone": "America/Mexico_City", "north_reference": "true"},
+    "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:10:00", "step_s": 60},
+    "camera": {"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50,
+               "width_px": 128, "height_px": 96},
+    "scene": {"ground": {"color": [0.6, 0.6, 0.6]},
+              "objects": [{"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0,
+                           "color": [0.9, 0.8, 0.2]}]},
+    "output": {"mask_method": "exact", "images": False},
+}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _povray_present():
+    # Rendering tests need the real POV-Ray: fail loudly, never skip.
+    assert shutil.which("povray"), "POV-Ray is not installed (apt-get install povray)"
+
+
+def make_request(**overrides) -> dict:
+    """A fresh copy of the base request with top-level sections replaced or updated."""
+    req = copy.deepcopy(BASE_REQUEST)
+    for key, val in overrides.items():
+        if isinstance(val, dict) and isinstance(req.get(key), dict):
+            req[key].update(copy.deepcopy(val))
+        else:
+            req[key] = copy.deepcopy(val)
+    return req
+
+
+def known_sun_plan(suns: list[tuple[float, float]]) -> FramePlan:
+    """A frame plan whose frames have the given (azimuth, elevation) suns, degrees."""
+    n = len(suns)
+    t = pd.date_range("2012-06-23T20:00:00Z", periods=n, freq="60s")
+    az = np.array([s[0] for s in suns], float)
+    el = np.array([s[1] for s in suns], float)
+    return FramePlan(times_utc=t, times_local=t.tz_convert("America/Mexico_City"), sun_azimuth_deg=az,
+                     sun_elevation_deg=el, sun_apparent_elevation_deg=el, magnetic_declination_deg=np.zeros(n),
+                     sun_azimuth_scene_deg=az)
+
+
+def render_known_suns(request: dict, suns: list[tuple[float, float]], out_dir) -> list[np.ndarray]:
+    """Render ``request`` under the given suns; the cast-shadow masks, (H, W) bool each."""
+    req = JobRequest.model_validate(request)
+    plan = known_sun_plan(suns)
+    store = FrameStore(out_dir)
+    results = FrameRenderer(req, plan, store).render(range(len(plan)))
+    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+    return [read_mask_png(store.frame_path(FileKind.mask, i)) for i in range(len(plan))]

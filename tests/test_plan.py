@@ -1,0 +1,101 @@
+"""Frame planning: UTC stepping, DST days, daily windows, polar day and night."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from service.models import JobRequest
+from tests.conftest import make_request
+from worker.plan import plan_frames
+
+
+def plan_for(**time_and_location):
+    loc = time_and_location.pop("location", None)
+    req = make_request(time=time_and_location, **({"location": loc} if loc else {}))
+    return plan_frames(JobRequest.model_validate(req))
+
+
+def test_dst_day_has_25_hourly_frames():
+    # Mexico City left DST on 2011-10-30 at 02:00: that local day lasts 25 hours.
+    p = plan_for(start="2011-10-30T00:00:00", end="2011-10-30T23:00:00", step_s=3600)
+    assert len(p) == 25
+    steps = np.diff(p.times_utc.asi8) / 1e9
+    assert (steps == 3600).all()
+    local = [t.isoformat() for t in p.times_local]
+    assert local.count("2011-10-30T01:00:00-05:00") == 1 and local.count("2011-10-30T01:00:00-06:00") == 1
+    assert p.row(0)["time_utc"] == "2011-10-30T05:00:00Z"
+    assert p.row(24)["time_local"] == "2011-10-30T23:00:00-06:00"
+
+
+def test_spring_forward_day_has_23_hourly_frames():
+    p = plan_for(start="2011-04-03T00:00:00", end="2011-04-03T23:00:00", step_s=3600)
+    assert len(p) == 23
+
+
+def test_offset_times_are_honoured():
+    p = plan_for(start="2012-06-23T20:00:00Z", end="2012-06-23T21:00:00+00:00", step_s=1800)
+    assert [r["time_utc"] for r in map(p.row, range(len(p)))] == [
+        "2012-06-23T20:00:00Z", "2012-06-23T20:30:00Z", "2012-06-23T21:00:00Z"]
+    assert p.row(0)["time_local"] == "2012-06-23T15:00:00-05:00"
+
+
+def test_daily_window_start_inclusive_end_exclusive():
+    # The paper's urban week: 7 days x 10:00-17:00 every 10 s = 17,640 frames.
+    p = plan_for(start="2011-10-27T00:00:00", end="2011-11-02T23:59:59", step_s=10, daily_window=["10:00", "17:00"])
+    assert len(p) == 17_640
+    hours = p.times_local.hour
+    assert hours.min() == 10 and hours.max() == 16
+
+
+def test_daily_window_wrapping_midnight():
+    p = plan_for(start="2012-06-23T00:00:00", end="2012-06-23T23:00:00", step_s=3600, daily_window=["22:00", "02:00"])
+    assert list(p.times_local.hour) == [0, 1, 22, 23]
+
+
+LONGYEARBYEN = {"latitude_deg": 78.22, "longitude_deg": 15.65, "elevation_m": 10, "timezone": "Arctic/Longyearbyen"}
+
+
+def test_polar_night_is_a_clean_empty_result():
+    p = plan_for(location=LONGYEARBYEN, start="2021-12-21T00:00:00", end="2021-12-21T23:00:00", step_s=3600,
+                 skip_night=True)
+    assert len(p) == 0
+    p = plan_for(location=LONGYEARBYEN, start="2021-12-21T00:00:00", end="2021-12-21T23:00:00", step_s=3600)
+    assert len(p) == 24 and not p.sun_up.any()
+
+
+def test_polar_day_keeps_every_frame():
+    p = plan_for(location=LONGYEARBYEN, start="2021-06-21T00:00:00", end="2021-06-21T23:00:00", step_s=3600,
+                 skip_night=True)
+    assert len(p) == 24 and p.sun_up.all()
+    # The midnight sun stands low in the north.
+    midnight = p.row(0)
+    assert midnight["sun_apparent_elevation_deg"] < 15
+    assert min(midnight["sun_azimuth_deg"], 360 - midnight["sun_azimuth_deg"]) < 20
+
+
+def test_skip_night_uses_apparent_elevation():
+    p = plan_for(start="2012-06-23T05:00:00", end="2012-06-23T21:00:00", step_s=60, skip_night=True)
+    assert (p.sun_apparent_elevation_deg > 0).all()
+    # Refraction lifts the sun: the first kept frame's geometric elevation may still be negative.
+    assert p.sun_elevation_deg.min() < p.sun_apparent_elevation_deg.min()
+
+
+def test_planning_60000_frames_is_fast():
+    req = JobRequest.model_validate(make_request(time={"start": "2012-01-01T00:00:00", "end": "2012-12-31T23:59:00",
+                                                       "step_s": 60, "daily_window": ["07:00", "09:44"]}))
+    t0 = time.perf_counter()
+    p = plan_frames(req)
+    elapsed = time.perf_counter() - t0
+    assert len(p) == 366 * 164 == 60_024
+    assert elapsed < 1.0, f"planning took {elapsed:.2f} s"
+
+
+def test_magnetic_north_turns_the_scene_azimuth():
+    loc = {**make_request()["location"], "north_reference": "magnetic"}
+    p = plan_for(location=loc, start="2012-06-23T15:00:00", end="2012-06-23T15:10:00", step_s=600)
+    d = p.magnetic_declination_deg
+    assert 3.0 < d[0] < 8.0  # Queretaro, 2012: about 5-6 deg east
+    np.testing.assert_allclose((p.sun_azimuth_deg - d) % 360, p.sun_azimuth_scene_deg)
