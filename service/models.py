@@ -11,6 +11,7 @@ World frame: ENU metres, x = East, y = North, z = Up.
 from __future__ import annotations
 
 import math
+import re
 from datetime import datetime, time as dtime, timedelta, timezone
 from enum import Enum
 from functools import lru_cache
@@ -116,14 +117,16 @@ class Location(_Strict):
 # time
 
 
+_CLOCK = re.compile(r"([01]\d|2[0-3]):([0-5]\d)(?::([0-5]\d))?")
+
+
 def _parse_clock(v: str) -> dtime:
-    try:
-        t = dtime.fromisoformat(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"must be a local time of day HH:MM or HH:MM:SS, got {str(v)[:32]!r}") from None
-    if t.tzinfo is not None:
+    m = _CLOCK.fullmatch(v) if isinstance(v, str) else None
+    if m is None and isinstance(v, str) and re.fullmatch(r"[\d:.]+(Z|[+-][\d:]+)", v):
         raise ValueError("daily_window times are local times and take no offset")
-    return t
+    if m is None:
+        raise ValueError(f"must be a local time of day HH:MM or HH:MM:SS, got {str(v)[:32]!r}")
+    return dtime(int(m.group(1)), int(m.group(2)), int(m.group(3) or 0))
 
 
 def localize(dt: datetime, zone: ZoneInfo) -> datetime:
@@ -271,13 +274,27 @@ class Cone(_Object):
 
 
 
-def _segments_cross(p, q, r, s) -> bool:
-    def orient(a, b, c):
-        v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-        return (v > 0) - (v < 0)
+def _orient(a, b, c) -> int:
+    v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+    return (v > 0) - (v < 0)
 
-    o1, o2, o3, o4 = orient(p, q, r), orient(p, q, s), orient(r, s, p), orient(r, s, q)
-    return o1 != o2 and o3 != o4 and 0 not in (o1, o2, o3, o4)
+
+def _on_segment(a, b, c) -> bool:
+    """c lies on segment ab, given the three are collinear."""
+    return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
+
+
+def _segments_meet(p, q, r, s) -> bool:
+    """Closed segments pq and rs share at least one point (touching counts)."""
+    o1, o2, o3, o4 = _orient(p, q, r), _orient(p, q, s), _orient(r, s, p), _orient(r, s, q)
+    if o1 != o2 and o3 != o4:
+        return True
+    return (
+        (o1 == 0 and _on_segment(p, q, r))
+        or (o2 == 0 and _on_segment(p, q, s))
+        or (o3 == 0 and _on_segment(r, s, p))
+        or (o4 == 0 and _on_segment(r, s, q))
+    )
 
 
 class Prism(_Object):
@@ -298,18 +315,29 @@ class Prism(_Object):
             raise ValueError("needs at least 3 distinct vertices")
         if len(set(pts)) != len(pts):
             raise ValueError("vertices must not repeat")
-        area2 = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(pts, pts[1:] + pts[:1]))
-        span = max(max(abs(c) for c in p) for p in pts) or 1.0
-        if abs(area2) <= 1e-12 * span * span:
+        # Relative to the first vertex, so a small footprint far from the origin keeps its precision.
+        x0, y0 = pts[0]
+        rel = [(x - x0, y - y0) for x, y in pts]
+        area2 = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(rel, rel[1:] + rel[:1]))
+        size = max(max(abs(c) for c in p) for p in rel)
+        if abs(area2) <= 1e-12 * size * size:
             raise ValueError("polygon has zero area")
         n = len(pts)
-        edges = [(pts[i], pts[(i + 1) % n]) for i in range(n)]
+        edges = [(rel[i], rel[(i + 1) % n]) for i in range(n)]
         for i in range(n):
-            for j in range(i + 2, n):
-                if i == 0 and j == n - 1:
-                    continue
-                if _segments_cross(*edges[i], *edges[j]):
-                    raise ValueError(f"polygon edges {i} and {j} cross (the footprint must be a simple polygon)")
+            for j in range(i + 1, n):
+                adjacent = j == i + 1 or (i == 0 and j == n - 1)
+                if adjacent:
+                    # Neighbours share one vertex; they must not fold back over each other.
+                    a, b = edges[i]
+                    c, d = edges[j]
+                    shared, other_i, other_j = (b, a, d) if j == i + 1 else (a, b, c)
+                    if _orient(other_i, shared, other_j) == 0 and (
+                        (other_j[0] - shared[0]) * (other_i[0] - shared[0]) + (other_j[1] - shared[1]) * (other_i[1] - shared[1])
+                    ) > 0:
+                        raise ValueError(f"polygon edges {i} and {j} overlap (the footprint must be a simple polygon)")
+                elif _segments_meet(*edges[i], *edges[j]):
+                    raise ValueError(f"polygon edges {i} and {j} cross or touch (the footprint must be a simple polygon)")
         return [list(p) for p in pts]
 
 
