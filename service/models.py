@@ -416,35 +416,9 @@ class JobRequest(_Strict):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "JobRequest":
-        zone = self.location.zone
-        try:
-            start = localize(self.time.start, zone)
-        except ValueError as e:
-            raise _field_error(("time", "start"), str(e)) from None
-        try:
-            end = localize(self.time.end, zone)
-        except ValueError as e:
-            raise _field_error(("time", "end"), str(e)) from None
-        if end < start:
-            raise _field_error(("time", "end"), "must not be before time.start")
-        steps = math.floor((end - start).total_seconds() / self.time.step_s) + 1
-        if steps > limits.MAX_TIME_STEPS:
-            raise _field_error(
-                ("time", "step_s"), f"start to end makes {steps} steps; at most {limits.MAX_TIME_STEPS} are allowed"
-            )
+        check_time_range(self.location, self.time)
         if self.camera.position_m[2] <= self.scene.ground.z_m:
             raise _field_error(("camera", "position_m"), "the camera must be above the ground plane")
-        if self.location.north_reference is NorthReference.magnetic:
-            from worker.sun import magnetic_model_years
-
-            lo, hi = magnetic_model_years()
-            for name, t in (("start", start), ("end", end)):
-                y = t.year + (t.timetuple().tm_yday - 1) / 365.25
-                if not lo <= y < hi:
-                    raise _field_error(
-                        ("time", name),
-                        f"north_reference magnetic needs a date the World Magnetic Model covers ({lo:.0f}–{hi:.0f})",
-                    )
         return self
 
     @property
@@ -454,6 +428,38 @@ class JobRequest(_Strict):
     @property
     def end_utc(self) -> datetime:
         return localize(self.time.end, self.location.zone).astimezone(timezone.utc)
+
+
+def check_time_range(location: Location, time_range: TimeRange) -> tuple[datetime, datetime]:
+    """Cross-checks of a time range at a place; the aware (start, end)."""
+    zone = location.zone
+    try:
+        start = localize(time_range.start, zone)
+    except ValueError as e:
+        raise _field_error(("time", "start"), str(e)) from None
+    try:
+        end = localize(time_range.end, zone)
+    except ValueError as e:
+        raise _field_error(("time", "end"), str(e)) from None
+    if end < start:
+        raise _field_error(("time", "end"), "must not be before time.start")
+    steps = math.floor((end - start).total_seconds() / time_range.step_s) + 1
+    if steps > limits.MAX_TIME_STEPS:
+        raise _field_error(
+            ("time", "step_s"), f"start to end makes {steps} steps; at most {limits.MAX_TIME_STEPS} are allowed"
+        )
+    if location.north_reference is NorthReference.magnetic:
+        from worker.sun import magnetic_model_years
+
+        lo, hi = magnetic_model_years()
+        for name, t in (("start", start), ("end", end)):
+            y = t.year + (t.timetuple().tm_yday - 1) / 365.25
+            if not lo <= y < hi:
+                raise _field_error(
+                    ("time", name),
+                    f"north_reference magnetic needs a date the World Magnetic Model covers ({lo:.0f}–{hi:.0f})",
+                )
+    return start, end
 
 
 class RequestFieldError(ValueError):

@@ -22,6 +22,7 @@ import os
 import tempfile
 from enum import Enum
 from pathlib import Path
+from typing import Iterator
 
 from service.errors import StorageError
 
@@ -89,3 +90,67 @@ class FrameStore:
         for row in rows:
             w.writerow(row)
         atomic_write(self.frames_csv_path, buf.getvalue().encode())
+
+
+class DataDir:
+    """The shared data directory: one folder a job, found by its id only."""
+
+    def __init__(self, root: Path | str):
+        self.root = Path(root)
+
+    def job_store(self, job_id: str) -> FrameStore:
+        from service.queue import is_job_id
+
+        if not is_job_id(job_id):
+            raise ValueError("not a job id")
+        return FrameStore(self.root / "jobs" / job_id)
+
+
+def iter_zip(members) -> "Iterator[bytes]":
+    """Stream a zip archive while it is written: ``members`` yields (name, path or bytes).
+
+    PNGs are already compressed, so members are stored; zipfile writes data
+    descriptors to a stream it cannot seek, and each member's bytes are
+    yielded as soon as they are written: memory stays flat for any job size.
+    """
+    import zipfile
+
+    class _Sink(io.RawIOBase):
+        def __init__(self):
+            self.chunks: list[bytes] = []
+            self.pos = 0
+
+        def writable(self):
+            return True
+
+        def write(self, b):
+            self.chunks.append(bytes(b))
+            self.pos += len(b)
+            return len(b)
+
+        def tell(self):
+            return self.pos
+
+        def flush(self):
+            pass
+
+    sink = _Sink()
+    with zipfile.ZipFile(sink, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, src in members:
+            if isinstance(src, (bytes, bytearray)):
+                zf.writestr(zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0)), bytes(src))
+            else:
+                try:
+                    with open(src, "rb") as f, zf.open(zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0)), "w", force_zip64=True) as out:
+                        while True:
+                            block = f.read(1 << 16)
+                            if not block:
+                                break
+                            out.write(block)
+                except FileNotFoundError:
+                    continue
+            if sink.chunks:
+                yield b"".join(sink.chunks)
+                sink.chunks.clear()
+    if sink.chunks:
+        yield b"".join(sink.chunks)

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from service import settings as limits
-from service.models import JobRequest, NorthReference, RequestFieldError
+from service.models import JobRequest, Location, NorthReference, RequestFieldError, TimeRange, check_time_range
 from worker.sun import decimal_year, spa_sun_position, sun_direction_enu, wmm_declination_deg
 
 
@@ -79,16 +79,17 @@ def _iso_utc(t: pd.Timestamp) -> str:
     return t.tz_convert("UTC").isoformat().replace("+00:00", "Z")
 
 
-def plan_times(request: JobRequest) -> tuple[pd.DatetimeIndex, pd.DatetimeIndex]:
+def plan_times(location: Location, time_range: TimeRange) -> tuple[pd.DatetimeIndex, pd.DatetimeIndex]:
     """UTC instants from start to end inclusive, then the daily window in local time."""
-    start = pd.Timestamp(request.start_utc)
-    end = pd.Timestamp(request.end_utc)
-    step = pd.Timedelta(seconds=request.time.step_s)
+    start_dt, end_dt = check_time_range(location, time_range)
+    start = pd.Timestamp(start_dt).tz_convert("UTC")
+    end = pd.Timestamp(end_dt).tz_convert("UTC")
+    step = pd.Timedelta(seconds=time_range.step_s)
     n = int((end - start) // step) + 1
     offsets = np.arange(n, dtype=np.int64) * step.value
     times_utc = pd.DatetimeIndex(start.value + offsets, tz="UTC")
-    times_local = times_utc.tz_convert(request.location.timezone)
-    window = request.time.window_clock()
+    times_local = times_utc.tz_convert(location.timezone)
+    window = time_range.window_clock()
     if window is not None:
         a, b = window
         # Seconds since local midnight, wall clock (a DST day still runs 00:00-24:00 on the wall).
@@ -106,19 +107,24 @@ def plan_times(request: JobRequest) -> tuple[pd.DatetimeIndex, pd.DatetimeIndex]
 
 
 def plan_frames(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> FramePlan:
-    """The job's frames and the sun at each.
+    """The job's frames and the sun at each (see :func:`plan_sun`)."""
+    return plan_sun(request.location, request.time, max_frames=max_frames)
+
+
+def plan_sun(location: Location, time_range: TimeRange, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> FramePlan:
+    """The frames of a time range at a place, and the sun at each.
 
     Raises
     ------
     RequestFieldError
         When the plan has more than ``max_frames`` frames (names ``time``).
     """
-    times_utc, times_local = plan_times(request)
+    times_utc, times_local = plan_times(location, time_range)
     if len(times_utc) > max_frames:
         raise RequestFieldError(
             ("time",), f"the request makes {len(times_utc)} frames; at most {max_frames} are allowed per job"
         )
-    loc = request.location
+    loc = location
     sun = spa_sun_position(
         times_utc,
         loc.latitude_deg,
@@ -140,7 +146,7 @@ def plan_frames(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_
         magnetic_declination_deg=decl,
         sun_azimuth_scene_deg=np.mod(sun.azimuth_deg - decl, 360.0),
     )
-    if request.time.skip_night:
+    if time_range.skip_night:
         plan = plan.select(plan.sun_up)
     return plan
 

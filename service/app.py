@@ -1,0 +1,74 @@
+"""The FastAPI app factory."""
+
+from __future__ import annotations
+
+import redis
+from fastapi import FastAPI, HTTPException, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from service.deps import make_redis
+from service.errors import JobNotFound, StorageError
+from service.models import RequestFieldError
+from service.queue import JobQueue
+from service.routes import health, jobs, sun
+from service.settings import Settings, get_settings
+from service.store import DataDir
+
+
+def field_error_response(e: RequestFieldError) -> HTTPException:
+    """A cross-field error as FastAPI's 422 shape, located at the field it names."""
+    return HTTPException(status_code=422, detail=[{"type": "value_error", "loc": ["body", *e.loc], "msg": e.msg}])
+
+
+def _validation_errors(exc: RequestValidationError) -> list[dict]:
+    out = []
+    for err in exc.errors():
+        err = dict(err)
+        inner = (err.get("ctx") or {}).get("error")
+        if isinstance(inner, RequestFieldError):
+            err["loc"] = [*err.get("loc", ()), *inner.loc]
+            err["msg"] = inner.msg
+        elif isinstance(err.get("msg"), str) and err["msg"].startswith("Value error, "):
+            err["msg"] = err["msg"][len("Value error, "):]
+        err.pop("ctx", None)
+        err.pop("url", None)
+        out.append(err)
+    return out
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    if not settings.redis_url:
+        raise RuntimeError("REDIS_URL is not set (shadowgt up starts a local redis-server and sets it)")
+    app = FastAPI(
+        title="shadowgt",
+        version="1.0",
+        description="Ground-truth data sets of shadows cast by static objects outdoors: jobs, frames, downloads.",
+    )
+    app.state.settings = settings
+    app.state.queue = JobQueue(make_redis(settings.redis_url))
+    app.state.data_dir = DataDir(settings.data_dir)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError):
+        return JSONResponse({"detail": jsonable_encoder(_validation_errors(exc))}, status_code=422)
+
+    @app.exception_handler(JobNotFound)
+    async def _not_found(request: Request, exc: JobNotFound):
+        return JSONResponse({"detail": "not found"}, status_code=404)
+
+    @app.exception_handler(redis.RedisError)
+    async def _redis_down(request: Request, exc: redis.RedisError):
+        return JSONResponse({"detail": f"the job store (Redis) is unavailable: {type(exc).__name__}"}, status_code=503,
+                            headers={"Retry-After": "5"})
+
+    @app.exception_handler(StorageError)
+    async def _storage(request: Request, exc: StorageError):
+        return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
+
+    app.include_router(jobs.router)
+    app.include_router(sun.router)
+    app.include_router(health.router)
+    return app

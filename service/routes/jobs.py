@@ -1,0 +1,160 @@
+"""``/v1/jobs``: submit, follow, list, cancel and download jobs."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from functools import lru_cache
+
+from fastapi import APIRouter, Response, status
+from fastapi.responses import FileResponse, StreamingResponse
+
+from service.deps import DataDirDep, QueueDep
+from service.errors import JobNotFound
+from service.models import JobRequest, RequestFieldError
+from service.queue import JobState, new_job_id
+from service.schemas import FramePublic, JobAccepted, JobPublic, JobSummary
+from service.store import FRAME_FILE_FORMAT, FileKind, iter_zip
+from worker.pipeline import FRAME_TABLE_COLUMNS, FrameStatus
+from worker.plan import FramePlan, plan_frames
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+NOT_FOUND = {404: {"description": "no job with that id (or frame with that index)"}}
+UNAVAILABLE = {503: {"description": "Redis is unreachable; the reason is in the body"}}
+INVALID = {422: {"description": "the request is not valid: each error names its field"}}
+
+FILE_KINDS = {"mask.png": FileKind.mask, "image.png": FileKind.image, "shadowless.png": FileKind.shadowless}
+
+
+@lru_cache(maxsize=32)
+def _plan_for(job_id: str, request_json: str) -> FramePlan:
+    return plan_frames(JobRequest.model_validate_json(request_json))
+
+
+def plan_of(state: JobState) -> FramePlan:
+    return _plan_for(state.id, json.dumps(state.request, sort_keys=True))
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=JobAccepted,
+    responses={**INVALID, **UNAVAILABLE, 202: {"description": "accepted; follow status_url",
+                                               "headers": {"Location": {"description": "the job's status URL",
+                                                                        "schema": {"type": "string"}}}}},
+)
+def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataDirDep) -> JobAccepted:
+    """Validate a job request, plan its frames and enqueue them."""
+    try:
+        plan = plan_frames(job)
+    except RequestFieldError as e:
+        from service.app import field_error_response
+
+        raise field_error_response(e)
+    job_id = new_job_id()
+    request_json = job.model_dump(mode="json")
+    data.job_store(job_id).write_request(request_json)
+    queue.create(job_id, request_json, len(plan))
+    url = f"/v1/jobs/{job_id}"
+    response.headers["Location"] = url
+    return JobAccepted(id=job_id, status_url=url)
+
+
+@router.get("", response_model=list[JobSummary], responses=UNAVAILABLE)
+def list_jobs(queue: QueueDep, limit: int = 50) -> list[JobSummary]:
+    """Recent jobs, newest first."""
+    limit = max(1, min(limit, 500))
+    return [JobSummary(**{k: v for k, v in s.public().items() if k != "request" and k != "error"}) for s in queue.recent(limit)]
+
+
+@router.get("/{job_id}", response_model=JobPublic, responses={**NOT_FOUND, **UNAVAILABLE})
+def get_job(job_id: str, queue: QueueDep) -> JobPublic:
+    """A job's status, counters and request."""
+    return JobPublic(**queue.get(job_id).public())
+
+
+@router.delete("/{job_id}", response_model=JobPublic, responses={**NOT_FOUND, **UNAVAILABLE})
+def cancel_job(job_id: str, queue: QueueDep) -> JobPublic:
+    """Cancel: no further frames are rendered; what is done stays downloadable."""
+    queue.get(job_id)
+    return JobPublic(**queue.cancel(job_id).public())
+
+
+def frame_rows(state: JobState, queue) -> list[dict]:
+    plan = plan_of(state)
+    results = queue.frame_results(state.id)
+    images = bool(state.request.get("output", {}).get("images", True))
+    base = f"/v1/jobs/{state.id}/frames"
+    rows = []
+    for i in range(len(plan)):
+        row = plan.row(i)
+        st, px, err = results.get(i, (FrameStatus.pending.value, 0, ""))
+        done = st == FrameStatus.done.value
+        row.update(
+            shadow_pixels=px,
+            status=st,
+            error=err,
+            mask_url=f"{base}/{i}/mask.png" if done else None,
+            image_url=f"{base}/{i}/image.png" if done and images else None,
+            shadowless_url=f"{base}/{i}/shadowless.png" if done and images else None,
+        )
+        rows.append(row)
+    return rows
+
+
+@router.get("/{job_id}/frames", response_model=list[FramePublic], responses={**NOT_FOUND, **UNAVAILABLE})
+def list_frames(job_id: str, queue: QueueDep) -> list[dict]:
+    """The frame table: one entry a frame, with its sun, status and file URLs."""
+    return frame_rows(queue.get(job_id), queue)
+
+
+@router.get(
+    "/{job_id}/frames/{index}/{name}",
+    response_class=FileResponse,
+    responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}}, "description": "the PNG"}},
+)
+def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep):
+    """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``."""
+    queue.get(job_id)
+    kind = FILE_KINDS.get(name)
+    if kind is None or index < 0:
+        raise JobNotFound(f"no file {name!r}")
+    path = data.job_store(job_id).frame_path(kind, index)
+    if not path.is_file():
+        raise JobNotFound("frame file not rendered")
+    return FileResponse(path, media_type="image/png")
+
+
+@router.get(
+    "/{job_id}/archive.zip",
+    response_class=StreamingResponse,
+    responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"application/zip": {}}, "description": "the sequence"}},
+)
+def archive(job_id: str, queue: QueueDep, data: DataDirDep):
+    """The whole sequence as a zip, streamed while it is written."""
+    state = queue.get(job_id)
+    rows = frame_rows(state, queue)
+    store = data.job_store(job_id)
+
+    def members():
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=FRAME_TABLE_COLUMNS, extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+        yield "frames.csv", buf.getvalue().encode()
+        yield "request.json", json.dumps(state.request, indent=2).encode()
+        for r in rows:
+            if r["status"] != FrameStatus.done.value:
+                continue
+            i = r["index"]
+            for kind in (FileKind.mask, FileKind.image, FileKind.shadowless):
+                yield f"{kind.value}/{FRAME_FILE_FORMAT.format(i)}", store.frame_path(kind, i)
+
+    return StreamingResponse(
+        iter_zip(members()),
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="shadowgt-{job_id}.zip"'},
+    )

@@ -1,0 +1,24 @@
+"""``/v1/sun``: the sun for a place and time, synchronously."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from service.models import RequestFieldError
+from service.schemas import SunFrame, SunRequest
+from worker.plan import plan_sun
+
+router = APIRouter(prefix="/v1", tags=["sun"])
+MAX_SUN_FRAMES = 100_000
+
+
+@router.post("/sun", response_model=list[SunFrame], responses={422: {"description": "each error names its field"}})
+def sun(body: SunRequest) -> list[dict]:
+    """The frame table's time and sun columns for a place and time; nothing is rendered."""
+    try:
+        plan = plan_sun(body.location, body.time_range, max_frames=MAX_SUN_FRAMES)
+    except RequestFieldError as e:
+        from service.app import field_error_response
+
+        raise field_error_response(e)
+    return [plan.row(i) for i in range(len(plan))]

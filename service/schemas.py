@@ -1,0 +1,133 @@
+"""The API's response models (the request model is ``service.models.JobRequest``)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from service.models import JobRequest, Location, TimeRange, check_time_range
+from service.queue import JobStatus
+from worker.pipeline import FrameStatus
+
+JobCreate = JobRequest
+"""What ``POST /v1/jobs`` takes: the contract's job request."""
+
+EXAMPLE_REQUEST = {
+    "location": {"latitude_deg": 20.57, "longitude_deg": -100.37, "elevation_m": 1857,
+                 "timezone": "America/Mexico_City", "north_reference": "true"},
+    "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 60},
+    "camera": {"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50,
+               "width_px": 512, "height_px": 384},
+    "scene": {"ground": {"color": [0.6, 0.6, 0.6]},
+              "objects": [{"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0,
+                           "color": [0.9, 0.8, 0.2]}]},
+    "output": {"mask_method": "exact", "images": True},
+}
+EXAMPLE_ID = "3f0c7d1e9a2b4c5d8e7f6a5b4c3d2e1f"
+
+
+class JobAccepted(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"id": EXAMPLE_ID, "status_url": f"/v1/jobs/{EXAMPLE_ID}"}]})
+    id: str
+    status_url: str
+
+
+class JobPublic(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": EXAMPLE_ID, "status": "running", "frames_total": 301, "frames_done": 120, "frames_failed": 0,
+        "created_at": "2026-12-12T08:00:00.000Z", "finished_at": None, "error": None, "request": EXAMPLE_REQUEST}]})
+    id: str
+    status: JobStatus
+    frames_total: int
+    frames_done: int
+    frames_failed: int
+    created_at: str
+    finished_at: str | None
+    error: str | None
+    request: dict
+
+
+class JobSummary(BaseModel):
+    id: str
+    status: JobStatus
+    frames_total: int
+    frames_done: int
+    frames_failed: int
+    created_at: str
+    finished_at: str | None
+
+
+class FramePublic(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "index": 0, "time_utc": "2012-06-23T20:00:00Z", "time_local": "2012-06-23T15:00:00-05:00",
+        "sun_azimuth_deg": 282.643527, "sun_elevation_deg": 72.136777, "sun_apparent_elevation_deg": 72.141101,
+        "shadow_pixels": 1462, "status": "done", "mask_url": f"/v1/jobs/{EXAMPLE_ID}/frames/0/mask.png",
+        "image_url": f"/v1/jobs/{EXAMPLE_ID}/frames/0/image.png",
+        "shadowless_url": f"/v1/jobs/{EXAMPLE_ID}/frames/0/shadowless.png"}]})
+    index: int
+    time_utc: str
+    time_local: str
+    sun_azimuth_deg: float
+    sun_elevation_deg: float
+    sun_apparent_elevation_deg: float
+    shadow_pixels: int
+    status: FrameStatus
+    mask_url: str | None
+    image_url: str | None
+    shadowless_url: str | None
+    error: str = ""
+    magnetic_declination_deg: float = 0.0
+    sun_azimuth_scene_deg: float
+
+
+class SunRequest(BaseModel):
+    """``POST /v1/sun``: a location and a time, one instant or a range like a job's."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"location": EXAMPLE_REQUEST["location"], "time": "2012-06-23T15:00:00"},
+        {"location": EXAMPLE_REQUEST["location"],
+         "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 3600}}]})
+    location: Location
+    time: datetime | TimeRange = Field(description="an ISO 8601 instant, or {start, end, step_s, daily_window, skip_night}")
+
+    @model_validator(mode="after")
+    def _check(self) -> "SunRequest":
+        check_time_range(self.location, self.time_range)
+        return self
+
+    @property
+    def time_range(self) -> TimeRange:
+        if isinstance(self.time, TimeRange):
+            return self.time
+        return TimeRange(start=self.time, end=self.time, step_s=1.0)
+
+
+class SunFrame(BaseModel):
+    index: int
+    time_utc: str
+    time_local: str
+    sun_azimuth_deg: float
+    sun_elevation_deg: float
+    sun_apparent_elevation_deg: float
+    magnetic_declination_deg: float
+    sun_azimuth_scene_deg: float
+
+
+class Health(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{"status": "ok", "redis": True, "povray": True,
+                                                               "povray_version": "3.7.0.10"}]})
+    status: str
+    redis: bool
+    povray: bool
+    povray_version: str | None = None
+    detail: str | None = None
+
+
+class ErrorBody(BaseModel):
+    detail: str | list
+
+
+class PreviewAccepted(BaseModel):
+    id: str
+    status_url: str
