@@ -140,6 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("request")
     s.set_defaults(func=cmd_sun)
 
+    from service.runner import add_commands
+
+    add_commands(sub)
     return p
 
 
