@@ -46,7 +46,11 @@ SUN_INTENSITY = 0.8
 
 def default_render_processes() -> int:
     """POV-Ray processes run at once: POV-Ray 3.7 mostly waits, so oversubscribe."""
-    return max(2, 4 * (os.cpu_count() or 1))
+    try:
+        cpus = len(os.sched_getaffinity(0))  # the CPUs this process may use (containers, taskset)
+    except AttributeError:
+        cpus = os.cpu_count() or 1
+    return max(2, 4 * cpus)
 
 
 class Settings(BaseSettings):
