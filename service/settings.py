@@ -50,7 +50,7 @@ def default_render_processes() -> int:
         cpus = len(os.sched_getaffinity(0))  # the CPUs this process may use (containers, taskset)
     except AttributeError:
         cpus = os.cpu_count() or 1
-    return max(2, 4 * cpus)
+    return max(2, 8 * cpus)
 
 
 class Settings(BaseSettings):

@@ -31,7 +31,8 @@ from worker.mask import (
 )
 from worker.plan import FramePlan
 from worker.render import PovrayRunner
-from worker.scene import Pass, PreparedScene, batch_scene_text, prepare_scene
+from worker.region import PixelRegion, cast_shadow_region
+from worker.scene import Pass, PreparedScene, batch_scene_text, object_bounds, prepare_scene
 
 
 class FrameStatus(str, Enum):
@@ -90,6 +91,7 @@ class FrameRenderer:
         self._scene: PreparedScene | None = None
         self._scene_lock = threading.Lock()
         self._darkest = darkest_albedo(request)
+        self._bounds = [object_bounds(o) for o in request.scene.objects]
 
     @property
     def scene(self) -> PreparedScene:
@@ -100,20 +102,49 @@ class FrameRenderer:
 
     # -- one batch -------------------------------------------------------
 
+    def _shadow_region(self, index: int) -> PixelRegion | None:
+        return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
+                                  self.request.scene.ground.z_m)
+
     def _render_passes(self, indices: list[int]) -> dict[int, dict[Pass, np.ndarray]]:
+        """Render every pass the frames need, in as few POV-Ray processes as the options allow.
+
+        Passes whose pixels matter only where a cast shadow can fall (the exact
+        mask; the difference pair when no images are kept) are traced only in
+        that region, and not at all when no cast shadow can be seen.
+        """
         cam = self.request.camera
         sun = self.plan.sun_direction_enu
-        aa = self.request.output.antialias
-        groups = [self.passes] if not aa else [[p for p in self.passes if p is Pass.mask], [p for p in self.passes if p is not Pass.mask]]
+        out_opts = self.request.output
+        croppable = {Pass.mask} | (set() if out_opts.images else {Pass.image, Pass.shadowless})
+        aa = out_opts.antialias
+        groups: list[tuple[list[Pass], bool]] = []
+        cropped = [p for p in self.passes if p in croppable]
+        whole = [p for p in self.passes if p not in croppable]
+        if cropped:
+            groups.append((cropped, aa and Pass.mask not in cropped))
+        if whole:
+            groups.append((whole, aa))
         out: dict[int, dict[Pass, np.ndarray]] = {i: {} for i in indices}
-        for group in groups:
-            if not group:
+        blank = np.zeros((cam.height_px, cam.width_px, 3), dtype=np.float32)
+        for group, antialias in groups:
+            region = None
+            todo = list(indices)
+            if group is cropped:
+                regions = {i: self._shadow_region(i) for i in indices}
+                todo = [i for i in indices if regions[i] is not None]
+                for i in indices:
+                    if regions[i] is None:
+                        # No cast shadow can be seen: every pass is known to be empty.
+                        out[i].update({p: blank for p in group})
+                for i in todo:
+                    region = regions[i].union(region)
+            if not todo:
                 continue
-            frames = [(i, p) for i in indices for p in group]
+            frames = [(i, p) for i in todo for p in group]
             text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
-            images = self.runner.render_batch(
-                text, len(frames), cam.width_px, cam.height_px, antialias=aa and Pass.mask not in group
-            )
+            images = self.runner.render_batch(text, len(frames), cam.width_px, cam.height_px,
+                                              antialias=antialias, region=region)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
         return out

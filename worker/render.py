@@ -28,6 +28,7 @@ import numpy as np
 
 from service.errors import PovrayFailed, PovrayNotFound, PovrayOutputInvalid, PovrayTimeout
 from service.settings import POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
+from worker.region import PixelRegion
 
 _STDERR_TAIL_CHARS = 4000
 
@@ -60,15 +61,15 @@ class PovrayRunner:
         height_px: int,
         *,
         antialias: bool = False,
-        rows: tuple[int, int] | None = None,
+        region: PixelRegion | None = None,
     ) -> list[np.ndarray]:
         """Render ``frame_count`` animation frames of ``scene_text``.
 
         Parameters
         ----------
-        rows : (first, last), optional
-            Render only image rows ``first..last`` (0-based, inclusive); the
-            rest of each returned image is zero.
+        region : PixelRegion, optional
+            Trace only these rows and columns; the rest of each returned
+            image is zero.
 
         Returns
         -------
@@ -107,9 +108,10 @@ class PovrayRunner:
                 args += ["+A0.05", "+AM2", "+R2"]
             else:
                 args += ["-A"]
-            if rows is not None:
-                # POV-Ray's rows are 1-based and inclusive.
-                args += [f"+SR{rows[0] + 1}", f"+ER{rows[1] + 1}"]
+            if region is not None:
+                # POV-Ray's rows and columns are 1-based and inclusive.
+                args += [f"+SR{region.row0 + 1}", f"+ER{region.row1 + 1}",
+                         f"+SC{region.col0 + 1}", f"+EC{region.col1 + 1}"]
             env = {
                 "HOME": str(work_dir),
                 "POVINI": str(work_dir / "empty.ini"),
@@ -136,7 +138,7 @@ class PovrayRunner:
             if proc.returncode != 0:
                 raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
             files = _frame_files(work_dir, frame_count)
-            return [_read_frame(p, width_px, height_px, rows) for p in files]
+            return [_read_frame(p, width_px, height_px, region) for p in files]
 
 
 def _useful_stderr(text: str) -> str:
@@ -190,18 +192,11 @@ def read_ppm(path: Path) -> np.ndarray:
     return arr.astype(np.float32) * np.float32(1.0 / maxval)
 
 
-def _read_frame(path: Path, width_px: int, height_px: int, rows: tuple[int, int] | None) -> np.ndarray:
+def _read_frame(path: Path, width_px: int, height_px: int, region: PixelRegion | None) -> np.ndarray:
     img = read_ppm(path)
-    if rows is None:
-        if img.shape != (height_px, width_px, 3):
-            raise PovrayOutputInvalid(f"{path.name}: {img.shape[1]}×{img.shape[0]}, expected {width_px}×{height_px}")
-        return img
-    full = np.zeros((height_px, width_px, 3), dtype=np.float32)
-    n = rows[1] - rows[0] + 1
-    if img.shape == (height_px, width_px, 3):
-        full[rows[0] : rows[1] + 1] = img[rows[0] : rows[1] + 1]
-    elif img.shape == (n, width_px, 3):
-        full[rows[0] : rows[1] + 1] = img
-    else:
-        raise PovrayOutputInvalid(f"{path.name}: partial render of shape {img.shape} for rows {rows}")
-    return full
+    if img.shape != (height_px, width_px, 3):
+        raise PovrayOutputInvalid(f"{path.name}: {img.shape[1]}×{img.shape[0]}, expected {width_px}×{height_px}")
+    if region is not None:
+        # POV-Ray writes the whole frame; what it did not trace must read as nothing.
+        img = img * region.mask(height_px, width_px)[..., None]
+    return img
