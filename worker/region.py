@@ -53,6 +53,24 @@ def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.where(idx == 1, hi, lo)
 
 
+def _clip_in_front(camera: CameraFrame, points: np.ndarray) -> np.ndarray | None:
+    """Points whose hull is hull(points) ∩ {depth ≥ near}: the front points and
+    every crossing of the near plane by a segment between a front and a back point."""
+    depth = (points - camera.position) @ camera.forward
+    span = float(np.ptp(points, axis=0).max()) + float(np.abs(depth).max())
+    near = max(_MIN_DEPTH, 1e-9 * span)
+    front, back = points[depth >= near], points[depth < near]
+    if len(front) == 0:
+        return None
+    if len(back) == 0:
+        return front
+    df = depth[depth >= near][:, None]
+    db = depth[depth < near][None, :]
+    t = (df - near) / (df - db)  # (F, B): where each front-back segment meets the near plane
+    cross = front[:, None, :] + t[..., None] * (back[None, :, :] - front[:, None, :])
+    return np.vstack([front, cross.reshape(-1, 3)])
+
+
 def cast_shadow_region(
     camera: CameraFrame,
     bounds: list[tuple[np.ndarray, np.ndarray]],
@@ -72,7 +90,6 @@ def cast_shadow_region(
         None when no cast shadow can be seen.
     """
     w, h = camera.width_px, camera.height_px
-    full = PixelRegion(0, h - 1, 0, w - 1)
     if sun_enu[2] <= 0:
         return None
     region: PixelRegion | None = None
@@ -80,11 +97,10 @@ def cast_shadow_region(
         corners = box_corners(np.asarray(lo, float), np.asarray(hi, float))
         drop = np.maximum(corners[:, 2] - ground_z, 0.0) / sun_enu[2]
         shadows = corners - drop[:, None] * sun_enu[None, :]
-        hull = np.vstack([corners, shadows])
+        hull = _clip_in_front(camera, np.vstack([corners, shadows]))
+        if hull is None:
+            continue
         col, row, depth = camera.project(hull)
-        if (depth <= _MIN_DEPTH).any():
-            # Part of the volume is behind the camera: its image is unbounded.
-            return full
         c0 = int(np.floor(col.min() - 0.5)) - _MARGIN_PX
         c1 = int(np.ceil(col.max() - 0.5)) + _MARGIN_PX
         r0 = int(np.floor(row.min() - 0.5)) - _MARGIN_PX
