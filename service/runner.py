@@ -55,9 +55,9 @@ def start_local_redis(data_dir: Path, port: int | None = None) -> tuple[subproce
 
 def cmd_worker(args: argparse.Namespace) -> int:
     import redis
-    from rq import Worker
 
     from service.queue import PREVIEW_QUEUE, RENDER_QUEUE
+    from worker.worker import ShadowgtWorker
     from service.settings import get_settings
 
     settings = get_settings()
@@ -66,7 +66,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
         return 2
     conn = redis.Redis.from_url(settings.redis_url)
     # The preview queue first: a lab preview is one frame and someone is waiting for it.
-    worker = Worker([PREVIEW_QUEUE, RENDER_QUEUE], connection=conn)
+    worker = ShadowgtWorker([PREVIEW_QUEUE, RENDER_QUEUE], connection=conn)
     worker.work(burst=args.burst, logging_level="WARNING", with_scheduler=True)
     return 0
 

@@ -64,3 +64,39 @@ def render_known_suns(request: dict, suns: list[tuple[float, float]], out_dir) -
     results = FrameRenderer(req, plan, store).render(range(len(plan)))
     assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
     return [read_mask_png(store.frame_path(FileKind.mask, i)) for i in range(len(plan))]
+
+
+# --- the real stack: Redis, the API app, worker processes -------------------------------
+
+@pytest.fixture(scope="module")
+def redis_server(tmp_path_factory):
+    from tests.stack import RedisServer
+
+    server = RedisServer(tmp_path_factory.mktemp("redis"))
+    yield server
+    server.stop()
+
+
+@pytest.fixture()
+def stack(redis_server, tmp_path):
+    """A flushed Redis, a fresh data dir, the API app and a factory for worker processes."""
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+    from tests.stack import stack_env, start_worker, stop_process
+
+    redis_server.client().flushall()
+    data = tmp_path / "data"
+    settings = Settings(REDIS_URL=redis_server.url, SHADOWGT_DATA_DIR=data)
+    client = TestClient(create_app(settings))
+    workers = []
+
+    def worker(**env_extra):
+        p = start_worker(stack_env(redis_server.url, data, **env_extra), log=tmp_path / "worker.log")
+        workers.append(p)
+        return p
+
+    yield client, worker, data, tmp_path
+    for p in workers:
+        stop_process(p)

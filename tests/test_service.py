@@ -15,35 +15,7 @@ from PIL import Image
 from service.settings import Settings
 from tests.analytic import boundary_band, iou, reference_masks
 from tests.conftest import make_request
-from tests.stack import RedisServer, stack_env, start_worker, stop_process, wait_for
-
-
-@pytest.fixture(scope="module")
-def redis_server(tmp_path_factory):
-    server = RedisServer(tmp_path_factory.mktemp("redis"))
-    yield server
-    server.stop()
-
-
-@pytest.fixture()
-def stack(redis_server, tmp_path):
-    """A flushed Redis, a fresh data dir, the API app and a factory for worker processes."""
-    redis_server.client().flushall()
-    data = tmp_path / "data"
-    settings = Settings(REDIS_URL=redis_server.url, SHADOWGT_DATA_DIR=data)
-    from service.app import create_app
-
-    client = TestClient(create_app(settings))
-    workers = []
-
-    def worker(**env_extra):
-        p = start_worker(stack_env(redis_server.url, data, **env_extra), log=tmp_path / "worker.log")
-        workers.append(p)
-        return p
-
-    yield client, worker, data, tmp_path
-    for p in workers:
-        stop_process(p)
+from tests.stack import wait_for
 
 
 CYLINDER_JOB = make_request(
