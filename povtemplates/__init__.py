@@ -8,9 +8,22 @@ write files, so request strings must not reach it.
 
 from __future__ import annotations
 
+import re
 from functools import lru_cache
 from importlib import resources
 from string import Template
+
+_WORD = re.compile(r"#?[A-Za-z_][A-Za-z0-9_]*")
+_COMMENT = re.compile(r"//[^\n]*|/\*.*?\*/", re.S)
+_NUMBER = re.compile(r"(?<![A-Za-z_])\d*\.?\d+(?:[eE][+-]?\d+)?")
+_SLOT = re.compile(r"\$\{[A-Za-z_][A-Za-z0-9_]*\}")
+
+
+def _words(text: str) -> set[str]:
+    text = _COMMENT.sub(" ", text)
+    text = _SLOT.sub(" ", text)
+    text = _NUMBER.sub(" ", text)
+    return set(_WORD.findall(text))
 
 
 @lru_cache(maxsize=None)
@@ -19,3 +32,26 @@ def load(name: str) -> Template:
     if not name.isidentifier():
         raise ValueError(f"bad template name {name!r}")
     return Template(resources.files(__name__).joinpath(f"{name}.pov").read_text(encoding="utf-8"))
+
+
+@lru_cache(maxsize=1)
+def vocabulary() -> frozenset[str]:
+    """Every word (keyword, directive, identifier) the templates themselves use."""
+    words: set[str] = set()
+    for entry in resources.files(__name__).iterdir():
+        if entry.name.endswith(".pov"):
+            words |= _words(entry.read_text(encoding="utf-8"))
+    return frozenset(words)
+
+
+def foreign_words(scene_text: str) -> list[str]:
+    """Words of ``scene_text`` that no template uses, and any string literal.
+
+    POV-Ray 3.7 does not apply its I/O restrictions to ``#fopen``, so this is
+    the check that keeps scene text to the templates' vocabulary: without
+    string literals and file directives, the scene language cannot name a file.
+    """
+    bad = sorted(_words(scene_text) - vocabulary())
+    if '"' in _COMMENT.sub(" ", scene_text):
+        bad.append('"')
+    return bad

@@ -8,6 +8,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
+from service.auth import BodySizeLimit, parse_keys
 from service.deps import make_redis
 from service.errors import JobNotFound, StorageError
 from service.models import RequestFieldError
@@ -50,6 +51,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.queue = JobQueue(make_redis(settings.redis_url))
     app.state.data_dir = DataDir(settings.data_dir)
+    app.state.api_keys = parse_keys(settings.api_keys)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):

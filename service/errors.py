@@ -7,7 +7,8 @@
     │   ├── PovrayNotFound          the POV-Ray binary is missing
     │   ├── PovrayFailed            POV-Ray exited non-zero (its stderr is kept)
     │   ├── PovrayTimeout           POV-Ray ran past its time limit and was killed
-    │   └── PovrayOutputInvalid     POV-Ray's output image is missing or malformed
+    │   ├── PovrayOutputInvalid     POV-Ray's output image is missing or malformed
+    │   └── SceneRejected           scene text outside the templates' vocabulary (never run)
     ├── StorageError                a job's files could not be written or read
     └── JobNotFound                 no job has that id (for this caller)
 
@@ -47,6 +48,10 @@ class PovrayOutputInvalid(RenderError):
     pass
 
 
+class SceneRejected(RenderError):
+    pass
+
+
 class StorageError(ShadowgtError):
     pass
 
@@ -62,6 +67,7 @@ __all__ = [
     "PovrayFailed",
     "PovrayTimeout",
     "PovrayOutputInvalid",
+    "SceneRejected",
     "StorageError",
     "JobNotFound",
 ]

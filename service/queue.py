@@ -226,6 +226,10 @@ class JobQueue:
                 break
         return out
 
+    def active_jobs(self, owner: str) -> int:
+        """Queued or running jobs of ``owner`` among the most recent ones."""
+        return sum(1 for s in self.recent(500, owner=owner) if s.status not in TERMINAL)
+
     # -- changing ---------------------------------------------------------
 
     def set_status(self, job_id: str, status: JobStatus, error: str = "") -> bool:

@@ -26,6 +26,10 @@ MAX_PRISM_VERTICES = 256
 MAX_SCENE_EXTENT_M = 1.0e6
 """No coordinate may lie further than this from the origin."""
 MIN_OBJECT_SIZE_M = 1.0e-6
+MAX_BODY_BYTES = 8 * 1024 * 1024
+"""Largest request body the API reads."""
+MAX_ACTIVE_JOBS_PER_KEY = 20
+"""Queued or running jobs one API key (or the open service) may have at once."""
 
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
@@ -63,6 +67,9 @@ class Settings(BaseSettings):
     povray: str = Field(default="povray", alias="SHADOWGT_POVRAY")
     render_processes: int = Field(default_factory=default_render_processes, alias="SHADOWGT_RENDER_PROCESSES", ge=1, le=256)
     povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
+    api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
+    max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
+    max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
 
 
 @lru_cache(maxsize=1)

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from service.errors import PovrayFailed, PovrayNotFound, PovrayOutputInvalid, PovrayTimeout
+import povtemplates
+from service.errors import PovrayFailed, PovrayNotFound, PovrayOutputInvalid, PovrayTimeout, SceneRejected
 from service.settings import POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
 from worker.region import PixelRegion
 
@@ -76,6 +77,9 @@ class PovrayRunner:
         list of ndarray
             One float32 array a frame, shape ``(height_px, width_px, 3)``, linear light in [0, 1].
         """
+        foreign = povtemplates.foreign_words(scene_text)
+        if foreign:
+            raise SceneRejected(f"scene text uses words no template has: {', '.join(foreign[:10])}")
         binary = self.binary()
         with tempfile.TemporaryDirectory(prefix="shadowgt-pov-", dir=self.scratch_dir) as work:
             work_dir = Path(work)

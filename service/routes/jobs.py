@@ -10,7 +10,8 @@ from functools import lru_cache
 from fastapi import APIRouter, Response, status
 from fastapi.responses import FileResponse, StreamingResponse
 
-from service.deps import DataDirDep, QueueDep
+from service.auth import CallerDep, owned_job
+from service.deps import DataDirDep, QueueDep, SettingsDep
 from service.errors import JobNotFound
 from service.models import JobRequest, RequestFieldError
 from service.queue import JobState, new_job_id
@@ -21,9 +22,12 @@ from worker.plan import FramePlan, plan_frames
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
-NOT_FOUND = {404: {"description": "no job with that id (or frame with that index)"}}
+NOT_FOUND = {404: {"description": "no job with that id (or frame with that index)"},
+             401: {"description": "an API key is required (when the service has keys)"}}
 UNAVAILABLE = {503: {"description": "Redis is unreachable; the reason is in the body"}}
-INVALID = {422: {"description": "the request is not valid: each error names its field"}}
+INVALID = {422: {"description": "the request is not valid: each error names its field or the limit"},
+           413: {"description": "the request body is over max_body_bytes"},
+           401: {"description": "an API key is required (when the service has keys)"}}
 
 FILE_KINDS = {"mask.png": FileKind.mask, "image.png": FileKind.image, "shadowless.png": FileKind.shadowless}
 
@@ -45,40 +49,47 @@ def plan_of(state: JobState) -> FramePlan:
                                                "headers": {"Location": {"description": "the job's status URL",
                                                                         "schema": {"type": "string"}}}}},
 )
-def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataDirDep) -> JobAccepted:
+def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
+               settings: SettingsDep) -> JobAccepted:
     """Validate a job request, plan its frames and enqueue them."""
+    from service.app import field_error_response
+
     try:
         plan = plan_frames(job)
     except RequestFieldError as e:
-        from service.app import field_error_response
-
         raise field_error_response(e)
+    active = queue.active_jobs(owner)
+    if active >= settings.max_active_jobs_per_key:
+        raise field_error_response(RequestFieldError(
+            (), f"{active} jobs are queued or running for this key; max_active_jobs_per_key is "
+                f"{settings.max_active_jobs_per_key}: wait for one to end or cancel one"))
     job_id = new_job_id()
     request_json = job.model_dump(mode="json")
     data.job_store(job_id).write_request(request_json)
-    queue.create(job_id, request_json, len(plan))
+    queue.create(job_id, request_json, len(plan), owner=owner)
     url = f"/v1/jobs/{job_id}"
     response.headers["Location"] = url
     return JobAccepted(id=job_id, status_url=url)
 
 
 @router.get("", response_model=list[JobSummary], responses=UNAVAILABLE)
-def list_jobs(queue: QueueDep, limit: int = 50) -> list[JobSummary]:
-    """Recent jobs, newest first."""
+def list_jobs(queue: QueueDep, owner: CallerDep, limit: int = 50) -> list[JobSummary]:
+    """Recent jobs (of this key), newest first."""
     limit = max(1, min(limit, 500))
-    return [JobSummary(**{k: v for k, v in s.public().items() if k != "request" and k != "error"}) for s in queue.recent(limit)]
+    return [JobSummary(**{k: v for k, v in s.public().items() if k not in ("request", "error")})
+            for s in queue.recent(limit, owner=owner)]
 
 
 @router.get("/{job_id}", response_model=JobPublic, responses={**NOT_FOUND, **UNAVAILABLE})
-def get_job(job_id: str, queue: QueueDep) -> JobPublic:
+def get_job(job_id: str, queue: QueueDep, owner: CallerDep) -> JobPublic:
     """A job's status, counters and request."""
-    return JobPublic(**queue.get(job_id).public())
+    return JobPublic(**owned_job(queue, job_id, owner).public())
 
 
 @router.delete("/{job_id}", response_model=JobPublic, responses={**NOT_FOUND, **UNAVAILABLE})
-def cancel_job(job_id: str, queue: QueueDep) -> JobPublic:
+def cancel_job(job_id: str, queue: QueueDep, owner: CallerDep) -> JobPublic:
     """Cancel: no further frames are rendered; what is done stays downloadable."""
-    queue.get(job_id)
+    owned_job(queue, job_id, owner)
     return JobPublic(**queue.cancel(job_id).public())
 
 
@@ -105,9 +116,9 @@ def frame_rows(state: JobState, queue) -> list[dict]:
 
 
 @router.get("/{job_id}/frames", response_model=list[FramePublic], responses={**NOT_FOUND, **UNAVAILABLE})
-def list_frames(job_id: str, queue: QueueDep) -> list[dict]:
+def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
     """The frame table: one entry a frame, with its sun, status and file URLs."""
-    return frame_rows(queue.get(job_id), queue)
+    return frame_rows(owned_job(queue, job_id, owner), queue)
 
 
 @router.get(
@@ -115,9 +126,9 @@ def list_frames(job_id: str, queue: QueueDep) -> list[dict]:
     response_class=FileResponse,
     responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}}, "description": "the PNG"}},
 )
-def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep):
+def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``."""
-    queue.get(job_id)
+    owned_job(queue, job_id, owner)
     kind = FILE_KINDS.get(name)
     if kind is None or index < 0:
         raise JobNotFound(f"no file {name!r}")
@@ -132,9 +143,9 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
     response_class=StreamingResponse,
     responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"application/zip": {}}, "description": "the sequence"}},
 )
-def archive(job_id: str, queue: QueueDep, data: DataDirDep):
+def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """The whole sequence as a zip, streamed while it is written."""
-    state = queue.get(job_id)
+    state = owned_job(queue, job_id, owner)
     rows = frame_rows(state, queue)
     store = data.job_store(job_id)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from service.auth import CallerDep
 from service.models import RequestFieldError
 from service.schemas import SunFrame, SunRequest
 from worker.plan import plan_sun
@@ -13,7 +14,7 @@ MAX_SUN_FRAMES = 100_000
 
 
 @router.post("/sun", response_model=list[SunFrame], responses={422: {"description": "each error names its field"}})
-def sun(body: SunRequest) -> list[dict]:
+def sun(body: SunRequest, owner: CallerDep) -> list[dict]:
     """The frame table's time and sun columns for a place and time; nothing is rendered."""
     try:
         plan = plan_sun(body.location, body.time_range, max_frames=MAX_SUN_FRAMES)
