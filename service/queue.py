@@ -33,7 +33,8 @@ CHUNK_FRAMES = 24
 CHUNK_TIMEOUT_S = 3600
 """RQ's limit for one chunk (POV-Ray's own per-process limits are much tighter)."""
 CHUNK_RETRIES = 2
-CHUNK_RETRY_INTERVALS_S = [2, 10]
+"""A failed or abandoned chunk is re-queued at once (a delayed retry would wait on
+RQ's scheduler, whose lock a Redis restart can leave held)."""
 KEY_PREFIX = "shadowgt"
 
 
@@ -182,7 +183,7 @@ class JobQueue:
                 b,
                 job_id=f"{job_id}-{a:06d}",
                 job_timeout=CHUNK_TIMEOUT_S,
-                retry=Retry(max=CHUNK_RETRIES, interval=CHUNK_RETRY_INTERVALS_S),
+                retry=Retry(max=CHUNK_RETRIES),
                 on_failure=Callback("worker.jobs.on_chunk_failure"),
                 result_ttl=600,
                 failure_ttl=7 * 86400,

@@ -16,6 +16,8 @@ REDIS_START_TIMEOUT_S = 15.0
 STOP_GRACE_S = 10.0
 DEFAULT_API_PORT = 8000
 DEFAULT_WORKERS = 2
+REDIS_RECONNECT_MIN_S = 1.0
+REDIS_RECONNECT_MAX_S = 10.0
 
 
 def free_port() -> int:
@@ -64,11 +66,20 @@ def cmd_worker(args: argparse.Namespace) -> int:
     if not settings.redis_url:
         print("shadowgt: REDIS_URL is not set", file=sys.stderr)
         return 2
-    conn = redis.Redis.from_url(settings.redis_url)
-    # The preview queue first: a lab preview is one frame and someone is waiting for it.
-    worker = ShadowgtWorker([PREVIEW_QUEUE, RENDER_QUEUE], connection=conn)
-    worker.work(burst=args.burst, logging_level="WARNING", with_scheduler=True)
-    return 0
+    delay_s = REDIS_RECONNECT_MIN_S
+    while True:
+        conn = redis.Redis.from_url(settings.redis_url)
+        try:
+            # The preview queue first: a lab preview is one frame and someone is waiting for it.
+            worker = ShadowgtWorker([PREVIEW_QUEUE, RENDER_QUEUE], connection=conn)
+            worker.work(burst=args.burst, logging_level="WARNING", with_scheduler=True)
+            return 0
+        except (redis.ConnectionError, redis.TimeoutError) as e:
+            # Redis went away (a restart, a failover): wait and join again. Chunks that were
+            # running are found abandoned and retried once their heartbeat has expired.
+            print(f"shadowgt worker: Redis unreachable ({e}); retrying in {delay_s:.0f} s", file=sys.stderr)
+            time.sleep(delay_s)
+            delay_s = min(delay_s * 2, REDIS_RECONNECT_MAX_S)
 
 
 def cmd_api(args: argparse.Namespace) -> int:

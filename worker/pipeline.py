@@ -35,6 +35,10 @@ from worker.region import PixelRegion, cast_shadow_region
 from worker.scene import Pass, PreparedScene, batch_scene_text, object_bounds, prepare_scene
 
 
+FRAME_ATTEMPTS = 2
+"""Tries of a single frame before it is marked failed (after its batch failed)."""
+
+
 class FrameStatus(str, Enum):
     pending = "pending"
     done = "done"
@@ -178,14 +182,22 @@ class FrameRenderer:
         return FrameResult(index, FrameStatus.done, 0)
 
     def render_batch(self, indices: list[int]) -> list[FrameResult]:
-        """Render a batch; on failure retry its frames one by one."""
+        """Render a batch; on failure retry its frames one by one, each up to
+        ``FRAME_ATTEMPTS`` times, so one bad frame fails alone with its reason."""
         try:
             renders = self._render_passes(indices)
             return [self._finish_frame(i, renders[i]) for i in indices]
         except RenderError as e:
-            if len(indices) == 1:
-                return [FrameResult(indices[0], FrameStatus.failed, 0, str(e))]
-            return [r for i in indices for r in self.render_batch([i])]
+            if len(indices) > 1:
+                return [r for i in indices for r in self.render_batch([i])]
+            error = e
+        for _ in range(FRAME_ATTEMPTS - 1):
+            try:
+                renders = self._render_passes(indices)
+                return [self._finish_frame(indices[0], renders[indices[0]])]
+            except RenderError as e:
+                error = e
+        return [FrameResult(indices[0], FrameStatus.failed, 0, str(error))]
 
     # -- many frames -----------------------------------------------------
 

@@ -9,8 +9,10 @@ would leave such a chunk waiting up to ~12 minutes; these settings bound it to
 
 from __future__ import annotations
 
-from rq import Worker
+from rq import Worker, worker_registration
 from rq.job import Job
+from rq.registry import clean_registries
+from rq.utils import now
 
 HEARTBEAT_INTERVAL_S = 5
 """How often a busy worker refreshes its chunk's heartbeat."""
@@ -18,6 +20,10 @@ HEARTBEAT_SLACK_S = 10
 """How long past a missed heartbeat a chunk counts as abandoned."""
 MAINTENANCE_INTERVAL_S = 15
 """How often each worker looks for abandoned chunks."""
+MAINTENANCE_LOCK_S = MAINTENANCE_INTERVAL_S
+"""RQ holds its maintenance lock for 899 s; a worker that dies holding it (Redis went
+away mid-maintenance, and append-only Redis kept the lock) would stop everyone's
+maintenance, abandoned chunks included, for 15 minutes."""
 ABANDONED_CHUNK_BOUND_S = HEARTBEAT_INTERVAL_S + HEARTBEAT_SLACK_S + MAINTENANCE_INTERVAL_S
 """Longest wait before a dead worker's chunk is retried (plus the retry interval)."""
 
@@ -26,7 +32,20 @@ class ShadowgtWorker(Worker):
     def __init__(self, *args, **kwargs):
         kwargs.setdefault("job_monitoring_interval", HEARTBEAT_INTERVAL_S)
         kwargs.setdefault("maintenance_interval", MAINTENANCE_INTERVAL_S)
+        # An idle worker blocks on the queue for worker_ttl - 15 s between maintenance checks.
+        kwargs.setdefault("worker_ttl", MAINTENANCE_INTERVAL_S + 15)
         super().__init__(*args, **kwargs)
 
     def get_heartbeat_ttl(self, job: Job, working_time: float = 0.0) -> int:
         return self.job_monitoring_interval + HEARTBEAT_SLACK_S
+
+    def clean_registries(self) -> None:
+        for queue in self.queues:
+            if self.connection.set(queue.registry_cleaning_key, 1, nx=True, ex=MAINTENANCE_LOCK_S):
+                try:
+                    clean_registries(queue, self._exc_handlers)
+                    worker_registration.clean_worker_registry(queue)
+                    queue.intermediate_queue.cleanup(self, queue)
+                finally:
+                    queue.release_maintenance_lock()
+        self.last_cleaned_at = now()
