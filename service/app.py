@@ -7,13 +7,14 @@ from fastapi import FastAPI, HTTPException, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
 
 from service.auth import BodySizeLimit, parse_keys
 from service.deps import make_redis
 from service.errors import JobNotFound, StorageError
 from service.models import RequestFieldError
 from service.queue import JobQueue
-from service.routes import health, jobs, sun
+from service.routes import health, jobs, lab, previews, sun
 from service.settings import Settings, get_settings
 from service.store import DataDir
 
@@ -74,4 +75,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(jobs.router)
     app.include_router(sun.router)
     app.include_router(health.router)
+    app.include_router(previews.router)
+    app.include_router(lab.router)
+    app.mount("/static", StaticFiles(directory=lab.STATIC_DIR), name="static")
     return app

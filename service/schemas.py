@@ -131,3 +131,41 @@ class ErrorBody(BaseModel):
 class PreviewAccepted(BaseModel):
     id: str
     status_url: str
+
+
+class PreviewCreate(BaseModel):
+    """``POST /v1/previews``: a job request and the planned frame to render now."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"request": EXAMPLE_REQUEST, "frame_index": 0}]})
+    request: JobRequest
+    frame_index: int = Field(default=0, description="index into the request's planned frames (0 = the first)")
+
+
+class PreviewPublic(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": EXAMPLE_ID, "status": "finished", "error": None, "render_s": 1.1, "width_px": 512, "height_px": 384,
+        "frame": {"index": 0, "time_utc": "2012-06-23T20:00:00Z", "time_local": "2012-06-23T15:00:00-05:00",
+                  "sun_azimuth_deg": 282.643527, "sun_elevation_deg": 72.136777,
+                  "sun_apparent_elevation_deg": 72.141101, "magnetic_declination_deg": 0.0,
+                  "sun_azimuth_scene_deg": 282.643527, "shadow_pixels": 1462},
+        "image_url": f"/v1/previews/{EXAMPLE_ID}/image.png", "mask_url": f"/v1/previews/{EXAMPLE_ID}/mask.png",
+        "overlay_url": f"/v1/previews/{EXAMPLE_ID}/overlay.png"}]})
+    id: str
+    status: str = Field(description="queued | running | finished | failed")
+    error: str | None
+    frame: dict = Field(description="the frame-table row of the chosen frame (time and sun); shadow_pixels once rendered")
+    render_s: float | None = Field(description="seconds the worker took to render the preview frame")
+    width_px: int = Field(description="the preview's image size (the request's aspect, at most 512 px a side)")
+    height_px: int
+    image_url: str | None
+    mask_url: str | None
+    overlay_url: str | None
+
+
+class EstimateRates(BaseModel):
+    """What the lab form uses to estimate how long a job takes (an estimate, not a promise)."""
+
+    frame_overhead_s: float = Field(description="seconds a frame costs whatever its size (one worker)")
+    s_per_megapixel: float = Field(description="seconds a frame costs per million pixels (one worker)")
+    preview_startup_s: float = Field(description="extra seconds a one-frame preview costs (POV-Ray start, imports)")
+    workers: int = Field(description="RQ workers registered now")

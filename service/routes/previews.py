@@ -1,0 +1,139 @@
+"""``/v1/previews``: render one frame of a request now, to check camera and sun before a job.
+
+The API never runs POV-Ray: a preview is a one-frame RQ job on the preview queue
+(workers take it before any job chunk), rendered small (the request's aspect,
+at most 512 px a side) with images on. See ``worker/preview.py`` for the files
+and the Redis state.
+"""
+
+from __future__ import annotations
+
+import json
+
+from fastapi import APIRouter, status
+from fastapi.responses import FileResponse
+from rq.job import Callback
+
+from service.auth import CallerDep
+from service.deps import DataDirDep, QueueDep
+from service.errors import JobNotFound
+from service.models import JobRequest, RequestFieldError
+from service.queue import is_job_id, new_job_id, utc_now_iso
+from service.schemas import PreviewAccepted, PreviewCreate, PreviewPublic
+from service.store import FileKind
+from worker.plan import plan_frames
+from worker.preview import (
+    OVERLAY_FILE,
+    PREVIEW_JOB_TIMEOUT_S,
+    PREVIEW_TTL_S,
+    preview_image_size,
+    preview_key,
+    preview_store,
+)
+
+router = APIRouter(prefix="/v1/previews", tags=["previews"])
+
+NOT_FOUND = {404: {"description": "no preview with that id (or it expired, is another key's, or the file is not rendered yet)"},
+             401: {"description": "an API key is required (when the service has keys)"}}
+UNAVAILABLE = {503: {"description": "Redis is unreachable; the reason is in the body"}}
+INVALID = {422: {"description": "the request or frame_index is not valid: each error names its field"},
+           401: {"description": "an API key is required (when the service has keys)"}}
+
+
+def _invalid(loc: tuple, msg: str):
+    from service.app import field_error_response
+
+    return field_error_response(RequestFieldError(loc, msg))
+
+
+def _urls(preview_id: str) -> dict:
+    base = f"/v1/previews/{preview_id}"
+    return {"image_url": f"{base}/image.png", "mask_url": f"{base}/mask.png", "overlay_url": f"{base}/{OVERLAY_FILE}"}
+
+
+@router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=PreviewAccepted,
+             responses={**INVALID, **UNAVAILABLE})
+def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
+    """Validate a job request, pick one planned frame and enqueue a small render of it."""
+    try:
+        plan = plan_frames(body.request)
+    except RequestFieldError as e:
+        raise _invalid(("request", *e.loc), e.msg)
+    n = len(plan)
+    if n == 0:
+        raise _invalid(("frame_index",), "the request plans no frames (the range, window or night leave none)")
+    if not 0 <= body.frame_index < n:
+        raise _invalid(("frame_index",), f"must be a planned frame, from 0 to {n - 1}")
+    request_json = body.request.model_dump(mode="json")
+    w, h = preview_image_size(body.request.camera.width_px, body.request.camera.height_px)
+    request_json["camera"].update(width_px=w, height_px=h)
+    request_json["output"]["images"] = True
+    JobRequest.model_validate(request_json)  # the small request is still a valid request
+    preview_id = new_job_id()
+    store = preview_store(data.root, preview_id)
+    store.write_request(request_json)
+    key = preview_key(preview_id)
+    pipe = queue.redis.pipeline()
+    pipe.hset(key, mapping={
+        "status": "queued", "frame_index": body.frame_index, "frame": json.dumps(plan.row(body.frame_index)),
+        "created_at": utc_now_iso(), "width_px": w, "height_px": h, "error": "", "render_s": "", "owner": owner,
+    })
+    pipe.expire(key, PREVIEW_TTL_S)
+    pipe.execute()
+    queue.preview_queue.enqueue(
+        "worker.preview.render_preview",
+        preview_id,
+        job_id=f"preview-{preview_id}",
+        job_timeout=PREVIEW_JOB_TIMEOUT_S,
+        result_ttl=600,
+        failure_ttl=PREVIEW_TTL_S,
+        on_failure=Callback("worker.preview.on_preview_failure"),
+    )
+    return PreviewAccepted(id=preview_id, status_url=f"/v1/previews/{preview_id}")
+
+
+def _state(queue, preview_id: str, owner: str) -> dict:
+    """The preview's state, if it exists and belongs to ``owner`` (as jobs do); else 404."""
+    h = queue.redis.hgetall(preview_key(preview_id)) if is_job_id(preview_id) else {}
+    st = {k.decode(): v.decode() for k, v in h.items()}
+    if not st or st.get("owner", "") != owner:
+        raise JobNotFound(preview_id)
+    return st
+
+
+@router.get("/{preview_id}", response_model=PreviewPublic, responses={**NOT_FOUND, **UNAVAILABLE})
+def get_preview(preview_id: str, queue: QueueDep, owner: CallerDep) -> PreviewPublic:
+    """A preview's status; the image, mask and overlay URLs once it has finished."""
+    st = _state(queue, preview_id, owner)
+    done = st.get("status") == "finished"
+    urls = _urls(preview_id) if done else {"image_url": None, "mask_url": None, "overlay_url": None}
+    return PreviewPublic(
+        id=preview_id,
+        status=st.get("status", "queued"),
+        error=st.get("error") or None,
+        frame=json.loads(st.get("frame") or "{}"),
+        render_s=float(st["render_s"]) if st.get("render_s") else None,
+        width_px=int(st.get("width_px") or 0),
+        height_px=int(st.get("height_px") or 0),
+        **urls,
+    )
+
+
+FILES = {"image.png": FileKind.image, "mask.png": FileKind.mask, "shadowless.png": FileKind.shadowless}
+
+
+@router.get("/{preview_id}/{name}", response_class=FileResponse,
+            responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}}, "description": "the PNG"}})
+def preview_file(preview_id: str, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
+    """The preview's ``image.png``, ``mask.png``, ``overlay.png`` (the image with the mask in red) or ``shadowless.png``."""
+    _state(queue, preview_id, owner)
+    store = preview_store(data.root, preview_id)
+    if name == OVERLAY_FILE:
+        path = store.root / OVERLAY_FILE
+    elif name in FILES:
+        path = store.frame_path(FILES[name], 0)
+    else:
+        raise JobNotFound(f"no file {name!r}")
+    if not path.is_file():
+        raise JobNotFound("not rendered (yet)")
+    return FileResponse(path, media_type="image/png")
