@@ -58,6 +58,10 @@ def start_local_redis(data_dir: Path, port: int | None = None) -> tuple[subproce
 def cmd_worker(args: argparse.Namespace) -> int:
     import redis
 
+    # Import the job code (pandas, pvlib, numpy) once here: RQ forks a work horse per
+    # chunk, and a horse that inherits these modules starts rendering at once.
+    import worker.jobs  # noqa: F401
+    import worker.preview  # noqa: F401
     from service.queue import PREVIEW_QUEUE, RENDER_QUEUE
     from worker.worker import ShadowgtWorker
     from service.settings import get_settings
