@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import re
+
 import redis
 from fastapi import FastAPI, HTTPException, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.auth import BodySizeLimit, parse_keys
 from service.deps import make_redis
@@ -40,6 +43,22 @@ def _validation_errors(exc: RequestValidationError) -> list[dict]:
     return out
 
 
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """Every method the OpenAPI schema documents for ``path``."""
+    patterns = getattr(app.state, "path_patterns", None)
+    if patterns is None:
+        patterns = []
+        for template, ops in app.openapi().get("paths", {}).items():
+            rx = re.compile("^" + re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template)) + "$")
+            patterns.append((rx, sorted(m.upper() for m in ops)))
+        app.state.path_patterns = patterns
+    out: set[str] = set()
+    for rx, methods in patterns:
+        if rx.match(path):
+            out.update(methods)
+    return sorted(out)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     if not settings.redis_url:
@@ -58,6 +77,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
         return JSONResponse({"detail": jsonable_encoder(_validation_errors(exc))}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            # Starlette lists only the first matching route's methods; a path served by
+            # several routes (GET and POST /v1/jobs) must list them all.
+            methods = allowed_methods(app, request.url.path)
+            if methods:
+                headers["Allow"] = ", ".join(methods)
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(JobNotFound)
     async def _not_found(request: Request, exc: JobNotFound):

@@ -19,6 +19,7 @@ from typing import Annotated, Literal, Union
 from zoneinfo import ZoneInfo, available_timezones
 
 from pydantic import (
+    BeforeValidator,
     AfterValidator,
     BaseModel,
     ConfigDict,
@@ -47,8 +48,22 @@ def _finite_vector(n: int):
     return check
 
 
+def _holds_bool(v) -> bool:
+    return isinstance(v, bool) or (isinstance(v, list) and any(_holds_bool(x) for x in v))
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_booleans_for_numbers(cls, data):
+        # Lax pydantic reads true as 1.0: a typo'd boolean must not become a coordinate.
+        if isinstance(data, dict):
+            for name, field in cls.model_fields.items():
+                if field.annotation is not bool and _holds_bool(data.get(name)):
+                    raise RequestFieldError((name,), "must be a number, not true or false")
+        return data
 
 
 Vec3 = Annotated[
@@ -148,11 +163,21 @@ def localize(dt: datetime, zone: ZoneInfo) -> datetime:
     return a
 
 
+def _not_a_number(v):
+    if isinstance(v, (int, float)):
+        raise ValueError("must be an ISO 8601 date and time string, not a number")
+    return v
+
+
+IsoDatetime = Annotated[datetime, BeforeValidator(_not_a_number)]
+"""An ISO 8601 string only: a bare number is not taken for seconds since 1970."""
+
+
 class TimeRange(_Strict):
     """Frames are stepped in UTC from ``start`` to ``end`` inclusive."""
 
-    start: datetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
-    end: datetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
+    start: IsoDatetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
+    end: IsoDatetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
     step_s: float = Field(gt=0.0, le=366 * 86400.0, description="seconds between frames")
     daily_window: list[str] | None = Field(
         default=None,

@@ -6,7 +6,7 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from service.models import JobRequest, Location, TimeRange, check_time_range
+from service.models import IsoDatetime, JobRequest, Location, TimeRange, check_time_range
 from service.queue import JobStatus
 from worker.pipeline import FrameStatus
 
@@ -89,7 +89,7 @@ class SunRequest(BaseModel):
         {"location": EXAMPLE_REQUEST["location"],
          "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 3600}}]})
     location: Location
-    time: datetime | TimeRange = Field(description="an ISO 8601 instant, or {start, end, step_s, daily_window, skip_night}")
+    time: IsoDatetime | TimeRange = Field(description="an ISO 8601 instant, or {start, end, step_s, daily_window, skip_night}")
 
     @model_validator(mode="after")
     def _check(self) -> "SunRequest":
@@ -122,6 +122,9 @@ class Health(BaseModel):
     povray: bool
     povray_version: str | None = None
     detail: str | None = None
+
+
+BAD_BODY = {400: {"description": "the body could not be read as JSON (bytes that are not UTF-8, say)"}}
 
 
 class ErrorBody(BaseModel):

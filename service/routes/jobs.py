@@ -15,7 +15,7 @@ from service.deps import DataDirDep, QueueDep, SettingsDep
 from service.errors import JobNotFound
 from service.models import JobRequest, RequestFieldError
 from service.queue import JobState, new_job_id
-from service.schemas import FramePublic, JobAccepted, JobPublic, JobSummary
+from service.schemas import BAD_BODY, FramePublic, JobAccepted, JobPublic, JobSummary
 from service.store import FRAME_FILE_FORMAT, FileKind, iter_zip
 from worker.pipeline import FRAME_TABLE_COLUMNS, FrameStatus
 from worker.plan import FramePlan, plan_frames
@@ -25,7 +25,8 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 NOT_FOUND = {404: {"description": "no job with that id (or frame with that index)"},
              401: {"description": "an API key is required (when the service has keys)"}}
 UNAVAILABLE = {503: {"description": "Redis is unreachable; the reason is in the body"}}
-INVALID = {422: {"description": "the request is not valid: each error names its field or the limit"},
+INVALID = {**BAD_BODY,
+           422: {"description": "the request is not valid: each error names its field or the limit"},
            413: {"description": "the request body is over max_body_bytes"},
            401: {"description": "an API key is required (when the service has keys)"}}
 

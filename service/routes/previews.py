@@ -19,7 +19,7 @@ from service.deps import DataDirDep, QueueDep
 from service.errors import JobNotFound
 from service.models import JobRequest, RequestFieldError
 from service.queue import is_job_id, new_job_id, utc_now_iso
-from service.schemas import PreviewAccepted, PreviewCreate, PreviewPublic
+from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic
 from service.store import FileKind
 from worker.plan import plan_frames
 from worker.preview import (
@@ -36,7 +36,7 @@ router = APIRouter(prefix="/v1/previews", tags=["previews"])
 NOT_FOUND = {404: {"description": "no preview with that id (or it expired, is another key's, or the file is not rendered yet)"},
              401: {"description": "an API key is required (when the service has keys)"}}
 UNAVAILABLE = {503: {"description": "Redis is unreachable; the reason is in the body"}}
-INVALID = {422: {"description": "the request or frame_index is not valid: each error names its field"},
+INVALID = {**BAD_BODY, 422: {"description": "the request or frame_index is not valid: each error names its field"},
            401: {"description": "an API key is required (when the service has keys)"}}
 
 

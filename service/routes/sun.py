@@ -6,14 +6,15 @@ from fastapi import APIRouter
 
 from service.auth import CallerDep
 from service.models import RequestFieldError
-from service.schemas import SunFrame, SunRequest
+from service.schemas import BAD_BODY, SunFrame, SunRequest
 from worker.plan import plan_sun
 
 router = APIRouter(prefix="/v1", tags=["sun"])
 MAX_SUN_FRAMES = 100_000
 
 
-@router.post("/sun", response_model=list[SunFrame], responses={422: {"description": "each error names its field"}})
+@router.post("/sun", response_model=list[SunFrame], responses={**BAD_BODY, 422: {"description": "each error names its field"},
+                                                                   401: {"description": "an API key is required"}})
 def sun(body: SunRequest, owner: CallerDep) -> list[dict]:
     """The frame table's time and sun columns for a place and time; nothing is rendered."""
     try:
