@@ -44,7 +44,9 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack):
                   ABANDONED_CHUNK_BOUND_S + 180, what="the job to finish after the kill")
     assert st["status"] == "finished"
     assert_every_frame_exactly_once(client, job)
-    assert time.monotonic() - killed_at < ABANDONED_CHUNK_BOUND_S + 180
+    recovered_s = time.monotonic() - killed_at
+    print(f"\nkill to finished: {recovered_s:.1f} s ({done_at_kill} of 120 frames done at the kill)")
+    assert recovered_s < ABANDONED_CHUNK_BOUND_S + 180
 
 
 def _wrapper(tmp, name, body):

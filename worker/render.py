@@ -131,6 +131,7 @@ class PovrayRunner:
                 stdout=subprocess.DEVNULL,
                 stderr=subprocess.PIPE,
                 start_new_session=True,
+                preexec_fn=_die_with_parent,
             )
             try:
                 _, stderr = proc.communicate(timeout=timeout)
@@ -143,6 +144,18 @@ class PovrayRunner:
                 raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
             files = _frame_files(work_dir, frame_count)
             return [_read_frame(p, width_px, height_px, region) for p in files]
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGKILL when the thread that started us dies, so a
+    killed worker leaves no POV-Ray running on (Linux; elsewhere a no-op)."""
+    try:
+        import ctypes
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
 
 
 def _useful_stderr(text: str) -> str:
