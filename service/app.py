@@ -17,7 +17,7 @@ from service.deps import make_redis
 from service.errors import JobNotFound, StorageError
 from service.models import RequestFieldError
 from service.queue import JobQueue
-from service.routes import health, jobs, lab, previews, sun
+from service.routes import calibrations, evaluate, health, jobs, lab, previews, sun
 from service.settings import Settings, get_settings
 from service.store import DataDir
 
@@ -103,6 +103,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
 
     app.include_router(jobs.router)
+    app.include_router(evaluate.router)
+    app.include_router(calibrations.router)
     app.include_router(sun.router)
     app.include_router(health.router)
     app.include_router(previews.router)

@@ -4,6 +4,7 @@
 
     shadowgt render REQUEST.json --out DIR   render the whole sequence into DIR (archive layout)
     shadowgt sun REQUEST.json                print the frame table's time and sun columns as CSV
+    shadowgt evaluate TRUTH_DIR PREDICTED_DIR   score predicted masks against ground truth
     shadowgt up [--workers N]                redis-server (when REDIS_URL is unset), workers and the API
     shadowgt api [--host H] [--port P]       the HTTP API and the lab form
     shadowgt worker [--burst]                one render worker on the job queue
@@ -126,6 +127,31 @@ def cmd_sun(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from worker.evaluate import EvaluationError, evaluate, format_summary, pair_folders, precision_recall_plot_png
+
+    try:
+        report = evaluate(pair_folders(args.truth_dir, args.predicted_dir))
+    except EvaluationError as e:
+        print(f"shadowgt: evaluate: {e}", file=sys.stderr)
+        return EXIT_BAD_REQUEST
+    # The summary goes to stdout, or to stderr when the JSON report does.
+    print(format_summary(report), file=sys.stderr if args.json == "-" else sys.stdout)
+    try:
+        if args.json:
+            text = json.dumps(report, indent=2) + "\n"
+            if args.json == "-":
+                sys.stdout.write(text)
+            else:
+                Path(args.json).write_text(text, encoding="utf-8")
+        if args.plot:
+            Path(args.plot).write_bytes(precision_recall_plot_png(report["frames"]))
+    except OSError as e:
+        print(f"shadowgt: evaluate: cannot write {e.filename}: {e.strerror}", file=sys.stderr)
+        return EXIT_BAD_REQUEST
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="shadowgt", description="Ground truth of shadows cast by static objects outdoors.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -139,6 +165,19 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sun", help="print the frame table (time and sun) as CSV, no rendering")
     s.add_argument("request")
     s.set_defaults(func=cmd_sun)
+
+    e = sub.add_parser(
+        "evaluate",
+        help="score predicted masks against ground truth (precision, recall, F-beta, IoU, BER)",
+        description="Pairs same-named PNG masks of the two folders (their masks/ subfolder when they have one, "
+                    "as a shadowgt render output does), binarises both at 127.5, sums TP/FP/FN/TN over the set and "
+                    "prints precision, recall, F-beta (beta^2 = 0.3), IoU and BER (percent). A missing or extra "
+                    "mask, or a size mismatch, is an error (exit 2).")
+    e.add_argument("truth_dir", metavar="TRUTH_DIR", help="ground-truth masks (a shadowgt output or hand-labelled PNGs)")
+    e.add_argument("predicted_dir", metavar="PREDICTED_DIR", help="predicted masks with the same file names")
+    e.add_argument("--json", metavar="OUT", help="write the full report (per-frame and overall) as JSON; - for stdout")
+    e.add_argument("--plot", metavar="OUT.png", help="write the per-frame precision and recall plot")
+    e.set_defaults(func=cmd_evaluate)
 
     from service.runner import add_commands
 

@@ -128,15 +128,17 @@ class JobState:
         }
 
 
-def encode_frame_result(status: str, shadow_pixels: int, error: str) -> str:
-    return f"{status}|{int(shadow_pixels)}|{error}"
+def encode_frame_result(status: str, shadow_pixels: int, error: str, reused_from: int | None = None) -> str:
+    reused = "" if reused_from is None else str(int(reused_from))
+    return f"{status}|{int(shadow_pixels)}|{reused}|{error}"
 
 
-def decode_frame_result(text: str | bytes) -> tuple[str, int, str]:
+def decode_frame_result(text: str | bytes) -> tuple[str, int, str, int | None]:
+    """(status, shadow_pixels, error, reused_from)."""
     if isinstance(text, bytes):
         text = text.decode()
-    status, pixels, error = text.split("|", 2)
-    return status, int(pixels), error
+    status, pixels, reused, error = text.split("|", 3)
+    return status, int(pixels), error, (int(reused) if reused else None)
 
 
 class JobQueue:
@@ -209,7 +211,7 @@ class JobQueue:
             owner=d.get("owner", ""),
         )
 
-    def frame_results(self, job_id: str) -> dict[int, tuple[str, int, str]]:
+    def frame_results(self, job_id: str) -> dict[int, tuple[str, int, str, int | None]]:
         raw = self.redis.hgetall(frames_key(job_id))
         return {int(k): decode_frame_result(v) for k, v in raw.items()}
 
@@ -237,8 +239,10 @@ class JobQueue:
         """Move the job to ``status`` unless it has already ended; True when it moved."""
         return self._status(keys=[job_key(job_id)], args=[status.value, utc_now_iso(), error]) == 1
 
-    def record_frame(self, job_id: str, index: int, status: str, shadow_pixels: int, error: str = "") -> None:
-        self._record(keys=[job_key(job_id), frames_key(job_id)], args=[index, status, encode_frame_result(status, shadow_pixels, error)])
+    def record_frame(self, job_id: str, index: int, status: str, shadow_pixels: int, error: str = "",
+                     reused_from: int | None = None) -> None:
+        self._record(keys=[job_key(job_id), frames_key(job_id)],
+                     args=[index, status, encode_frame_result(status, shadow_pixels, error, reused_from)])
 
     def chunk_ended(self, job_id: str) -> bool:
         """Count a chunk as ended; True for the last one."""

@@ -79,6 +79,7 @@ class FramePublic(BaseModel):
     error: str = ""
     magnetic_declination_deg: float = 0.0
     sun_azimuth_scene_deg: float
+    reused_from: int | None = Field(default=None, description="the rendered frame whose files this one reuses")
 
 
 class SunRequest(BaseModel):
@@ -172,3 +173,111 @@ class EstimateRates(BaseModel):
     s_per_megapixel: float = Field(description="seconds a frame costs per million pixels (one worker)")
     preview_startup_s: float = Field(description="extra seconds a one-frame preview costs (POV-Ray start, imports)")
     workers: int = Field(description="RQ workers registered now")
+
+
+# --- calibrated cameras, evaluation, export -------------------------------------------
+
+
+class FrameWithAttached(FramePublic):
+    """A frame-table entry with the self-shadow mask's URL (``output.attached_shadow_mask``)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        **FramePublic.model_config["json_schema_extra"]["examples"][0],
+        "attached_url": f"/v1/jobs/{EXAMPLE_ID}/frames/0/attached.png"}]})
+    attached_url: str | None = Field(default=None, description="the self (attached) shadow mask, when the job asked for it")
+
+
+class IntrinsicsOut(BaseModel):
+    fx_px: float
+    fy_px: float
+    cx_px: float = Field(description="the contract's pixel coordinates (pixel centres at i + 0.5): OpenCV's cx + 0.5")
+    cy_px: float
+
+
+class DistortionOut(BaseModel):
+    k1: float
+    k2: float
+    p1: float
+    p2: float
+    k3: float
+
+
+class CalibratedCamera(BaseModel):
+    """What a job's ``camera`` takes as it is; add ``position_m`` and an orientation."""
+
+    intrinsics: IntrinsicsOut
+    distortion: DistortionOut
+    width_px: int
+    height_px: int
+
+
+class CalibrationView(BaseModel):
+    file: str
+    reprojection_error_px: float = Field(description="RMS over this image's corners")
+
+
+class CalibrationPublic(BaseModel):
+    """``POST /v1/calibrations``: the calibrated camera and how well it fits."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "camera": {"intrinsics": {"fx_px": 600.95, "fy_px": 630.91, "cx_px": 329.68, "cy_px": 249.07},
+                   "distortion": {"k1": -0.0037, "k2": 0.0397, "p1": 0.0002, "p2": -0.0001, "k3": -0.05},
+                   "width_px": 640, "height_px": 480},
+        "reprojection_error_px": 0.079, "images_used": 6, "image_size": [640, 480],
+        "views": [{"file": "view0.png", "reprojection_error_px": 0.052}],
+        "images_without_chessboard": ["blurred.png"],
+        "opencv": {"camera_matrix": [[600.95, 0.0, 329.18], [0.0, 630.91, 248.57], [0.0, 0.0, 1.0]],
+                   "dist_coeffs": [-0.0037, 0.0397, 0.0002, -0.0001, -0.05],
+                   "note": "OpenCV's pixel convention (pixel centres at integers): cx = cx_px - 0.5"}}]})
+    camera: CalibratedCamera
+    reprojection_error_px: float = Field(description="RMS reprojection error over every corner of every view (OpenCV's)")
+    images_used: int = Field(description="images in which the chessboard was found")
+    image_size: list[int] = Field(description="[width, height] in pixels")
+    views: list[CalibrationView]
+    images_without_chessboard: list[str]
+    opencv: dict = Field(description="camera_matrix and dist_coeffs in OpenCV's own convention")
+
+
+class EvaluationScores(BaseModel):
+    tp: int
+    fp: int
+    fn: int
+    tn: int
+    precision: float | None = Field(description="TP / (TP + FP); null when nothing is predicted shadow")
+    recall: float | None = Field(description="TP / (TP + FN); null when the truth has no shadow")
+    f_beta: float | None = Field(description="(1 + β²) P R / (β² P + R), β² = 0.3")
+    iou: float | None = Field(description="TP / (TP + FP + FN)")
+    ber: float | None = Field(description="balanced error rate, percent: 100 (1 − (TP/(TP+FN) + TN/(TN+FP)) / 2)")
+    shadow_error: float | None = Field(description="percent: 100 (1 − TP/(TP+FN))")
+    non_shadow_error: float | None = Field(description="percent: 100 (1 − TN/(TN+FP))")
+    accuracy: float | None = Field(description="(TP + TN) / pixels")
+
+
+class EvaluationFrame(EvaluationScores):
+    name: str = Field(description="the mask's file name, 000000.png")
+    index: int | None = Field(default=None, description="the job's frame index")
+
+
+class EvaluationOverall(EvaluationScores):
+    frames: int = Field(description="frames scored; the counts are summed over them")
+
+
+class EvaluationReport(BaseModel):
+    """``POST /v1/jobs/{id}/evaluate``: scores of predicted masks against the job's cast-shadow masks."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "job_id": EXAMPLE_ID,
+        "conventions": {"threshold": 127.5, "beta_squared": 0.3, "ber_units": "percent",
+                        "overall": "from TP, FP, FN, TN summed over all frames"},
+        "overall": {"frames": 2, "tp": 2900, "fp": 120, "fn": 340, "tn": 95000, "precision": 0.9603, "recall": 0.8951,
+                    "f_beta": 0.9445, "iou": 0.8631, "ber": 5.3092, "shadow_error": 10.4938,
+                    "non_shadow_error": 0.1262, "accuracy": 0.9953},
+        "frames": [{"name": "000000.png", "index": 0, "tp": 1450, "fp": 60, "fn": 170, "tn": 47500,
+                    "precision": 0.9603, "recall": 0.8951, "f_beta": 0.9445, "iou": 0.8631, "ber": 5.3,
+                    "shadow_error": 10.49, "non_shadow_error": 0.13, "accuracy": 0.9953}],
+        "plot_png_base64": "iVBORw0KGgo..."}]})
+    job_id: str | None = None
+    conventions: dict
+    overall: EvaluationOverall
+    frames: list[EvaluationFrame]
+    plot_png_base64: str = Field(description="PNG of each frame's precision and recall against its index (like the paper's Fig. 10)")

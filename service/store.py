@@ -69,6 +69,18 @@ class FrameStore:
     def write_frame_file(self, kind: FileKind, index: int, png: bytes) -> None:
         atomic_write(self.frame_path(kind, index), png)
 
+    def copy_frame_file(self, kind: FileKind, source: int, target: int) -> bool:
+        """Copy frame ``source``'s file to frame ``target`` (atomically); False if there is none."""
+        src = self.frame_path(kind, source)
+        try:
+            data = src.read_bytes()
+        except FileNotFoundError:
+            return False
+        except OSError as e:
+            raise StorageError(f"cannot read {src.name}: {e.strerror or e}") from e
+        atomic_write(self.frame_path(kind, target), data)
+        return True
+
     def has_frame_file(self, kind: FileKind, index: int) -> bool:
         return self.frame_path(kind, index).is_file()
 

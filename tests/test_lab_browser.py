@@ -526,3 +526,25 @@ def test_with_api_keys_the_page_asks_for_one_and_previews_are_per_key(browser, t
         assert not errors, errors
     finally:
         keyed.close()
+
+
+def test_preview_scales_calibrated_intrinsics(redis_server, tmp_path):
+    """A preview shrinks the picture; a calibrated camera's pixels shrink with it."""
+    import json as _json
+
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.settings import Settings
+
+    redis_server.client().flushall()
+    c = TestClient(create_app(Settings(REDIS_URL=redis_server.url, SHADOWGT_DATA_DIR=tmp_path / "d")))
+    req = _json.loads((ROOT / "examples" / "paper_cylinder.json").read_text())
+    req["camera"].pop("hfov_deg")
+    req["camera"].update(width_px=1024, height_px=768,
+                         intrinsics={"fx_px": 1000.0, "fy_px": 1100.0, "cx_px": 500.0, "cy_px": 400.0})
+    r = c.post("/v1/previews", json={"request": req, "frame_index": 0})
+    assert r.status_code == 202, r.text
+    stored = _json.loads((tmp_path / "d" / "previews" / r.json()["id"] / "request.json").read_text())
+    assert stored["camera"]["width_px"] == 512 and stored["camera"]["height_px"] == 384
+    assert stored["camera"]["intrinsics"] == {"fx_px": 500.0, "fy_px": 550.0, "cx_px": 250.0, "cy_px": 200.0}

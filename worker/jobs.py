@@ -64,7 +64,7 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
     ]
 
     def on_result(r: FrameResult) -> None:
-        q.record_frame(job_id, r.index, r.status.value, r.shadow_pixels, r.error)
+        q.record_frame(job_id, r.index, r.status.value, r.shadow_pixels, r.error, r.reused_from)
 
     def should_stop() -> bool:
         return q.get(job_id).status in (JobStatus.canceled, JobStatus.failed)
@@ -92,7 +92,7 @@ def finish_job(q: JobQueue, job_id: str) -> None:
         request = load_job_request(job_id)
         plan = plan_frames(request)
         results = {
-            i: FrameResult(i, FrameStatus(s), px, err) for i, (s, px, err) in q.frame_results(job_id).items()
+            i: FrameResult(i, FrameStatus(s), px, err, reused) for i, (s, px, err, reused) in q.frame_results(job_id).items()
         }
         store = DataDir(get_settings().data_dir).job_store(job_id)
         store.write_frames_csv(FRAME_TABLE_COLUMNS, frame_table_rows(plan, results))

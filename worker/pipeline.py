@@ -20,9 +20,12 @@ import numpy as np
 
 from service import settings as cfg
 from service.errors import RenderError, StorageError
-from service.models import JobRequest, MaskMethod, Tree
-from service.store import FileKind, FrameStore
+from service.models import DistortionOutput, JobRequest, MaskMethod, Tree
+from service.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
+from worker.camera import CameraFrame, camera_frame
+from worker.distortion import DistortionWarp, build_warp
 from worker.mask import (
+    attached_shadow_mask,
     default_difference_threshold,
     difference_cast_shadow_mask,
     encode_png,
@@ -31,12 +34,25 @@ from worker.mask import (
 )
 from worker.plan import FramePlan
 from worker.render import PovrayRunner
-from worker.region import PixelRegion, cast_shadow_region
+from worker.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
 from worker.scene import Pass, PreparedScene, batch_scene_text, object_bounds, prepare_scene
 
 
 FRAME_ATTEMPTS = 2
 """Tries of a single frame before it is marked failed (after its batch failed)."""
+CANVAS_SUPERSAMPLE = 2
+"""With ``output.distortion: "apply"`` the undistorted canvas is rendered at this many samples a pixel
+side: the masks' nearest-neighbour resampling then moves an edge by at most ¼ pixel instead of ½, and
+the images' bilinear resampling keeps chessboard corners as sharp as in an undistorted render."""
+ATTACHED_DIR = "attached"
+"""Folder of the self (attached) shadow masks, beside ``masks/`` (``output.attached_shadow_mask``)."""
+
+
+def attached_path(store: FrameStore, index: int):
+    """Where frame ``index``'s attached-shadow mask lives: ``attached/000000.png``."""
+    if not isinstance(index, int) or index < 0:
+        raise ValueError("frame index must be a non-negative int")
+    return store.root / ATTACHED_DIR / FRAME_FILE_FORMAT.format(index)
 
 
 class FrameStatus(str, Enum):
@@ -51,6 +67,8 @@ class FrameResult:
     status: FrameStatus
     shadow_pixels: int = 0
     error: str = ""
+    reused_from: int | None = None
+    """The rendered frame whose files this one reuses (``output.reuse_tolerance_px``)."""
 
 
 def passes_for(request: JobRequest) -> list[Pass]:
@@ -96,12 +114,40 @@ class FrameRenderer:
         self._scene_lock = threading.Lock()
         self._darkest = darkest_albedo(request)
         self._bounds = [object_bounds(o) for o in request.scene.objects]
+        self._warp: DistortionWarp | None = None
+        self._warp_built = False
+
+    @property
+    def warp(self) -> DistortionWarp | None:
+        """The resampling into the distorted frame (``output.distortion: "apply"``), else None."""
+        with self._scene_lock:
+            return self._warp_locked()
+
+    def _warp_locked(self) -> DistortionWarp | None:
+        if not self._warp_built:
+            cam = self.request.camera
+            if (self.request.output.distortion is DistortionOutput.apply and cam.distortion is not None
+                    and not cam.distortion.is_zero):
+                self._warp = build_warp(camera_frame(cam), cam.distortion)
+            self._warp_built = True
+        return self._warp
+
+    @property
+    def canvas_scale(self) -> int:
+        """Samples a canvas pixel side: ``CANVAS_SUPERSAMPLE`` when renders are resampled into a distorted frame."""
+        return CANVAS_SUPERSAMPLE if self.warp is not None else 1
+
+    @property
+    def render_camera(self) -> CameraFrame:
+        """The pinhole POV-Ray renders: the request's, or the padded undistorted canvas of the warp."""
+        return self.scene.camera
 
     @property
     def scene(self) -> PreparedScene:
         with self._scene_lock:
             if self._scene is None:
-                self._scene = prepare_scene(self.request)
+                warp = self._warp_locked()
+                self._scene = prepare_scene(self.request, warp.render_camera if warp is not None else None)
             return self._scene
 
     # -- one batch -------------------------------------------------------
@@ -115,48 +161,60 @@ class FrameRenderer:
 
         Passes whose pixels matter only where a cast shadow can fall (the exact
         mask; the difference pair when no images are kept) are traced only in
-        that region, and not at all when no cast shadow can be seen.
+        that region, and not at all when no cast shadow can be seen. The
+        attached-shadow mask needs the whole mask pass (self shadows are not
+        bounded by the cast-shadow region). The mask pass is never anti-aliased.
         """
-        cam = self.request.camera
+        cam = self.render_camera
         sun = self.plan.sun_direction_enu
         out_opts = self.request.output
-        croppable = {Pass.mask} | (set() if out_opts.images else {Pass.image, Pass.shadowless})
         aa = out_opts.antialias
-        groups: list[tuple[list[Pass], bool]] = []
-        cropped = [p for p in self.passes if p in croppable]
-        whole = [p for p in self.passes if p not in croppable]
-        if cropped:
-            groups.append((cropped, aa and Pass.mask not in cropped))
-        if whole:
-            groups.append((whole, aa))
+        # Each pass has a way to be rendered: (cropped to the shadow region, anti-aliased, supersampling).
+        # Passes that share one share a POV-Ray process.
+        scale = self.canvas_scale
+        mask_way = (not out_opts.attached_shadow_mask, False, scale)
+        image_way = (not out_opts.images, aa, scale)
+        groups: dict[tuple[bool, bool, int], list[Pass]] = {}
+        for p in self.passes:
+            groups.setdefault(mask_way if p is Pass.mask else image_way, []).append(p)
         out: dict[int, dict[Pass, np.ndarray]] = {i: {} for i in indices}
-        blank = np.zeros((cam.height_px, cam.width_px, 3), dtype=np.float32)
-        for group, antialias in groups:
+        regions: dict[int, PixelRegion | None] | None = None
+        for (crop, antialias, scale), group in groups.items():
+            w, h = cam.width_px * scale, cam.height_px * scale
             region = None
             todo = list(indices)
-            if group is cropped:
-                regions = {i: self._shadow_region(i) for i in indices}
+            if crop:
+                if regions is None:
+                    regions = {i: self._shadow_region(i) for i in indices}
                 todo = [i for i in indices if regions[i] is not None]
+                blank = np.zeros((h, w, 3), dtype=np.float32)
                 for i in indices:
                     if regions[i] is None:
                         # No cast shadow can be seen: every pass is known to be empty.
                         out[i].update({p: blank for p in group})
                 for i in todo:
                     region = regions[i].union(region)
+                if region is not None and scale > 1:
+                    region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
+                                         region.col0 * scale, (region.col1 + 1) * scale - 1)
             if not todo:
                 continue
             frames = [(i, p) for i in todo for p in group]
             text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
-            images = self.runner.render_batch(text, len(frames), cam.width_px, cam.height_px,
-                                              antialias=antialias, region=region)
+            # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
         return out
 
     def _finish_frame(self, index: int, renders: dict[Pass, np.ndarray]) -> FrameResult:
         out = self.request.output
+        warp = self.warp
+        attached = None
         if out.mask_method is MaskMethod.exact:
             mask = exact_cast_shadow_mask(renders[Pass.mask])
+            if out.attached_shadow_mask:
+                attached = attached_shadow_mask(renders[Pass.mask])
         else:
             threshold = out.threshold
             if threshold is None:
@@ -164,9 +222,16 @@ class FrameRenderer:
                     float(self.plan.sun_apparent_elevation_deg[index]), self._darkest, cfg.SUN_INTENSITY
                 )
             mask = difference_cast_shadow_mask(renders[Pass.image], renders[Pass.shadowless], threshold=threshold)
+        if warp is not None:
+            # Rendered undistorted on a padded canvas: resample into the distorted frame.
+            mask = warp.mask(mask)
+            attached = None if attached is None else warp.mask(attached)
         if out.images:
-            self.store.write_frame_file(FileKind.image, index, encode_png(linear_to_srgb8(renders[Pass.image])))
-            self.store.write_frame_file(FileKind.shadowless, index, encode_png(linear_to_srgb8(renders[Pass.shadowless])))
+            for kind, p in ((FileKind.image, Pass.image), (FileKind.shadowless, Pass.shadowless)):
+                img = renders[p] if warp is None else warp.image(renders[p])
+                self.store.write_frame_file(kind, index, encode_png(linear_to_srgb8(img)))
+        if attached is not None:
+            atomic_write(attached_path(self.store, index), encode_png(attached))
         self.store.write_frame_file(FileKind.mask, index, encode_png(mask))
         return FrameResult(index, FrameStatus.done, int(mask.sum()))
 
@@ -178,6 +243,8 @@ class FrameRenderer:
             black = encode_png(np.zeros((cam.height_px, cam.width_px, 3), dtype=np.uint8))
             self.store.write_frame_file(FileKind.image, index, black)
             self.store.write_frame_file(FileKind.shadowless, index, black)
+        if self.request.output.attached_shadow_mask:
+            atomic_write(attached_path(self.store, index), encode_png(empty))
         self.store.write_frame_file(FileKind.mask, index, encode_png(empty))
         return FrameResult(index, FrameStatus.done, 0)
 
@@ -227,7 +294,8 @@ class FrameRenderer:
             reported done whose files are not all in place.
         """
         indices = list(indices)
-        night, batches = self.batches(indices)
+        reuse = self.reuse_map(indices)
+        night, batches = self.batches([i for i in indices if i not in reuse])
         results: list[FrameResult] = []
         lock = threading.Lock()
 
@@ -257,7 +325,42 @@ class FrameRenderer:
                         errors.append(e)
                 if errors:
                     raise errors[0]
+        if reuse and not (should_stop and should_stop()):
+            done = {r.index: r for r in results if r.status is FrameStatus.done}
+            for target, source in sorted(reuse.items()):
+                src = done.get(source)
+                if src is None:
+                    report(self.render_batch([target]))
+                    continue
+                if self.request.output.attached_shadow_mask:
+                    src_attached = attached_path(self.store, source)
+                    if src_attached.is_file():
+                        atomic_write(attached_path(self.store, target), src_attached.read_bytes())
+                for kind in FileKind:
+                    self.store.copy_frame_file(kind, source, target)
+                report([FrameResult(target, FrameStatus.done, src.shadow_pixels, reused_from=source)])
         return sorted(results, key=lambda r: r.index)
+
+    def reuse_map(self, indices: list[int]) -> dict[int, int]:
+        """Frames that reuse an earlier rendered one: {frame: rendered frame}.
+
+        Opt-in with ``output.reuse_tolerance_px``: decided from geometry alone,
+        a daylight frame reuses the last rendered frame while no shadow tip
+        (the ground shadow of an object's bounding-box corner) has moved by the
+        tolerance in the image since it.
+        """
+        tol = self.request.output.reuse_tolerance_px
+        if tol is None:
+            return {}
+        up = self.plan.sun_up
+        day = sorted(i for i in indices if up[i])
+        if len(day) < 2:
+            return {}
+        sun = self.plan.sun_direction_enu
+        ground_z = self.request.scene.ground.z_m
+        tips = np.stack([shadow_tip_pixels(self.scene.camera, self._bounds, sun[i], ground_z) for i in day])
+        key = reuse_keyframes(tips, tol)
+        return {day[k]: day[int(key[k])] for k in range(len(day)) if key[k] != k}
 
 
 FRAME_TABLE_COLUMNS = [
@@ -272,6 +375,7 @@ FRAME_TABLE_COLUMNS = [
     "error",
     "magnetic_declination_deg",
     "sun_azimuth_scene_deg",
+    "reused_from",
 ]
 
 
@@ -283,5 +387,6 @@ def frame_table_rows(plan: FramePlan, results: dict[int, FrameResult]) -> list[d
         row["shadow_pixels"] = r.shadow_pixels if r else 0
         row["status"] = (r.status if r else FrameStatus.pending).value
         row["error"] = r.error if r else ""
+        row["reused_from"] = None if r is None else r.reused_from
         rows.append(row)
     return rows

@@ -47,10 +47,12 @@ class PixelRegion:
         return m
 
 
+_CORNER_INDEX = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)])
+
+
 def box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The 8 corners of an axis-aligned box, shape ``(8, 3)``."""
-    idx = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)])
-    return np.where(idx == 1, hi, lo)
+    return np.where(_CORNER_INDEX == 1, hi, lo)
 
 
 def _clip_in_front(camera: CameraFrame, points: np.ndarray) -> np.ndarray | None:
@@ -90,23 +92,75 @@ def cast_shadow_region(
         None when no cast shadow can be seen.
     """
     w, h = camera.width_px, camera.height_px
-    if sun_enu[2] <= 0:
+    if sun_enu[2] <= 0 or not bounds:
         return None
-    region: PixelRegion | None = None
-    for lo, hi in bounds:
-        corners = box_corners(np.asarray(lo, float), np.asarray(hi, float))
-        drop = np.maximum(corners[:, 2] - ground_z, 0.0) / sun_enu[2]
-        shadows = corners - drop[:, None] * sun_enu[None, :]
-        hull = _clip_in_front(camera, np.vstack([corners, shadows]))
-        if hull is None:
-            continue
-        col, row, depth = camera.project(hull)
-        c0 = int(np.floor(col.min() - 0.5)) - _MARGIN_PX
-        c1 = int(np.ceil(col.max() - 0.5)) + _MARGIN_PX
-        r0 = int(np.floor(row.min() - 0.5)) - _MARGIN_PX
-        r1 = int(np.ceil(row.max() - 0.5)) + _MARGIN_PX
-        if c1 < 0 or r1 < 0 or c0 > w - 1 or r0 > h - 1:
-            continue
-        one = PixelRegion(max(r0, 0), min(r1, h - 1), max(c0, 0), min(c1, w - 1))
-        region = one.union(region)
-    return region
+    lo = np.array([b[0] for b in bounds], dtype=float)
+    hi = np.array([b[1] for b in bounds], dtype=float)
+    corners = np.where(_CORNER_INDEX[None] == 1, hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
+    drop = np.maximum(corners[..., 2] - ground_z, 0.0) / sun_enu[2]
+    hull = np.concatenate([corners, corners - drop[..., None] * sun_enu], axis=1)  # (N, 16, 3)
+    depth = (hull - camera.position) @ camera.forward
+    span = np.ptp(hull, axis=1).max(axis=1) + np.abs(depth).max(axis=1)
+    near = np.maximum(_MIN_DEPTH, 1e-9 * span)[:, None]
+    in_front = depth >= near
+    boxes = []  # (c0, c1, r0, r1) of each object's volume, before clipping to the image
+    whole = in_front.all(axis=1)
+    if whole.any():
+        # Entirely in front of the camera (the usual case): all objects at once.
+        col, row, _ = camera.project(hull[whole].reshape(-1, 3))
+        col, row = col.reshape(-1, 16), row.reshape(-1, 16)
+        boxes.append(np.column_stack([col.min(1), col.max(1), row.min(1), row.max(1)]))
+    for k in np.flatnonzero(in_front.any(axis=1) & ~whole):
+        clipped = _clip_in_front(camera, hull[k])
+        col, row, _ = camera.project(clipped)
+        boxes.append(np.array([[col.min(), col.max(), row.min(), row.max()]]))
+    if not boxes:
+        return None
+    b = np.vstack(boxes)
+    c0 = np.floor(b[:, 0] - 0.5) - _MARGIN_PX
+    c1 = np.ceil(b[:, 1] - 0.5) + _MARGIN_PX
+    r0 = np.floor(b[:, 2] - 0.5) - _MARGIN_PX
+    r1 = np.ceil(b[:, 3] - 0.5) + _MARGIN_PX
+    seen = (c1 >= 0) & (r1 >= 0) & (c0 <= w - 1) & (r0 <= h - 1)
+    if not seen.any():
+        return None
+    return PixelRegion(int(max(r0[seen].min(), 0)), int(min(r1[seen].max(), h - 1)),
+                       int(max(c0[seen].min(), 0)), int(min(c1[seen].max(), w - 1)))
+
+
+def shadow_tip_pixels(
+    camera: CameraFrame, bounds: list[tuple[np.ndarray, np.ndarray]], sun_enu: np.ndarray, ground_z: float
+) -> np.ndarray:
+    """Image positions of the ground shadows of every bounding-box corner, shape ``(8·N, 2)``.
+
+    A shadow point's displacement between two suns grows with its caster's
+    height above the ground, so the shadows of the corners bound how far any
+    shadow edge on the ground moves. Points behind the camera are NaN.
+    """
+    if not bounds or sun_enu[2] <= 0:
+        return np.full((8 * len(bounds), 2), np.nan)
+    corners = np.vstack([box_corners(np.asarray(lo, float), np.asarray(hi, float)) for lo, hi in bounds])
+    drop = np.maximum(corners[:, 2] - ground_z, 0.0) / sun_enu[2]
+    shadows = corners - drop[:, None] * sun_enu[None, :]
+    col, row, depth = camera.project(shadows)
+    out = np.column_stack([col, row])
+    out[depth <= _MIN_DEPTH] = np.nan
+    return out
+
+
+def reuse_keyframes(tips: np.ndarray, tolerance_px: float) -> np.ndarray:
+    """For frames in order, the index of the frame each one reuses (itself when rendered).
+
+    ``tips`` has shape ``(F, P, 2)``: frame ``k`` reuses the last rendered frame
+    while every tip lies within ``tolerance_px`` of where it was there.
+    """
+    key = np.arange(len(tips))
+    last = None
+    for k in range(len(tips)):
+        if last is not None:
+            d = np.linalg.norm(tips[k] - tips[last], axis=-1)
+            if np.all(np.isfinite(d)) and d.size and d.max() < tolerance_px:
+                key[k] = last
+                continue
+        last = k
+    return key

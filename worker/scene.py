@@ -133,7 +133,10 @@ def scene_transform(request: JobRequest) -> SceneTransform:
         lo, hi = object_bounds(obj)
         pts += [lo, hi]
     if len(pts) == 1:
-        pts.append(np.asarray(request.camera.look_at_m, dtype=float))
+        # No objects: the camera and a point one unit along its axis (its target, with look_at_m).
+        cam = camera_frame(request.camera)
+        pts.append(np.asarray(request.camera.look_at_m, dtype=float) if request.camera.look_at_m is not None
+                   else cam.position + cam.forward)
     pts = np.array(pts)
     centre = (pts.min(axis=0) + pts.max(axis=0)) / 2.0
     centre[2] = request.scene.ground.z_m
@@ -229,19 +232,23 @@ class PreparedScene:
     ground_color: tuple[float, float, float]
 
 
-def prepare_scene(request: JobRequest) -> PreparedScene:
-    """Normalise the scene and write its objects once for all frames."""
+def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> PreparedScene:
+    """Normalise the scene and write its objects once for all frames.
+
+    ``camera`` is the pinhole to render with: by default the request's own; a
+    larger undistorted one when the output is distorted afterwards (``worker.distortion``).
+    """
     tf = scene_transform(request)
-    cam = camera_frame(request.camera)
+    cam = camera if camera is not None else camera_frame(request.camera)
     span = NORMALISED_RADIUS / tf.scale
     ground_z = request.scene.ground.z_m
     parts: list[_Num] = []
     for obj in request.scene.objects:
         parts += _object_pov(obj, tf, ground_z, span)
     loc = tf.point(cam.position)
-    d, r, u = (tf.direction(v) for v in (cam.forward, cam.right, cam.up))
-    r = r * 2.0 * cam.tan_half_hfov
-    u = u * 2.0 * cam.tan_half_vfov
+    # Explicit direction/right/up (no look_at): fx ≠ fy and an off-centre principal point
+    # are exact (CameraFrame.povray_vectors derives them).
+    d, r, u = (tf.direction(v) for v in cam.povray_vectors())
     slots = dict(
         cam_x=loc[0], cam_y=loc[1], cam_z=loc[2],
         dir_x=d[0], dir_y=d[1], dir_z=d[2],

@@ -6,8 +6,9 @@ import csv
 import io
 import json
 from functools import lru_cache
+from typing import Literal
 
-from fastapi import APIRouter, Response, status
+from fastapi import APIRouter, Query, Response, status
 from fastapi.responses import FileResponse, StreamingResponse
 
 from service.auth import CallerDep, owned_job
@@ -15,9 +16,9 @@ from service.deps import DataDirDep, QueueDep, SettingsDep
 from service.errors import JobNotFound
 from service.models import JobRequest, RequestFieldError
 from service.queue import JobState, new_job_id
-from service.schemas import BAD_BODY, FramePublic, JobAccepted, JobPublic, JobSummary
+from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from service.store import FRAME_FILE_FORMAT, FileKind, iter_zip
-from worker.pipeline import FRAME_TABLE_COLUMNS, FrameStatus
+from worker.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path
 from worker.plan import FramePlan, plan_frames
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -31,6 +32,9 @@ INVALID = {**BAD_BODY,
            401: {"description": "an API key is required (when the service has keys)"}}
 
 FILE_KINDS = {"mask.png": FileKind.mask, "image.png": FileKind.image, "shadowless.png": FileKind.shadowless}
+ATTACHED_FILE = "attached.png"
+ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowless}
+"""ISTD (Wang et al. 2018): ``<split>_A`` shadow images, ``<split>_B`` shadow masks, ``<split>_C`` shadow-free images."""
 
 
 @lru_cache(maxsize=32)
@@ -98,25 +102,28 @@ def frame_rows(state: JobState, queue) -> list[dict]:
     plan = plan_of(state)
     results = queue.frame_results(state.id)
     images = bool(state.request.get("output", {}).get("images", True))
+    attached = bool(state.request.get("output", {}).get("attached_shadow_mask", False))
     base = f"/v1/jobs/{state.id}/frames"
     rows = []
     for i in range(len(plan)):
         row = plan.row(i)
-        st, px, err = results.get(i, (FrameStatus.pending.value, 0, ""))
+        st, px, err, reused = results.get(i, (FrameStatus.pending.value, 0, "", None))
         done = st == FrameStatus.done.value
         row.update(
             shadow_pixels=px,
             status=st,
             error=err,
+            reused_from=reused,
             mask_url=f"{base}/{i}/mask.png" if done else None,
             image_url=f"{base}/{i}/image.png" if done and images else None,
             shadowless_url=f"{base}/{i}/shadowless.png" if done and images else None,
+            attached_url=f"{base}/{i}/attached.png" if done and attached else None,
         )
         rows.append(row)
     return rows
 
 
-@router.get("/{job_id}/frames", response_model=list[FramePublic], responses={**NOT_FOUND, **UNAVAILABLE})
+@router.get("/{job_id}/frames", response_model=list[FrameWithAttached], responses={**NOT_FOUND, **UNAVAILABLE})
 def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
     """The frame table: one entry a frame, with its sun, status and file URLs."""
     return frame_rows(owned_job(queue, job_id, owner), queue)
@@ -128,12 +135,14 @@ def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
     responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}}, "description": "the PNG"}},
 )
 def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
-    """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``."""
+    """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``; ``attached.png`` (the self-shadow
+    mask) when the job asked for ``output.attached_shadow_mask``."""
     owned_job(queue, job_id, owner)
     kind = FILE_KINDS.get(name)
-    if kind is None or index < 0:
+    if (kind is None and name != ATTACHED_FILE) or index < 0:
         raise JobNotFound(f"no file {name!r}")
-    path = data.job_store(job_id).frame_path(kind, index)
+    store = data.job_store(job_id)
+    path = attached_path(store, index) if kind is None else store.frame_path(kind, index)
     if not path.is_file():
         raise JobNotFound("frame file not rendered")
     return FileResponse(path, media_type="image/png")
@@ -142,13 +151,37 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
 @router.get(
     "/{job_id}/archive.zip",
     response_class=StreamingResponse,
-    responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"application/zip": {}}, "description": "the sequence"}},
+    responses={**NOT_FOUND, **UNAVAILABLE,
+               200: {"content": {"application/zip": {}},
+                     "description": "the sequence. layout=default: masks/, images/, shadowless/ (and attached/ when "
+                                    "asked for), frames.csv, request.json. layout=istd: train_A/ (images with shadows), "
+                                    "train_B/ (masks), train_C/ (shadow-free images), frames.csv, request.json; "
+                                    "split=test names them test_A/, test_B/, test_C/"},
+               422: {"description": "layout=istd for a job without images (output.images false), or an unknown "
+                                    "layout or split"}},
 )
-def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
+def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
+            layout: Literal["default", "istd"] = Query(
+                "default", description="default: the contract's folders; istd: the ISTD data set's folders"),
+            split: Literal["train", "test"] = Query(
+                "train", description="layout=istd: the folders' prefix (train_A… or test_A…)")):
     """The whole sequence as a zip, streamed while it is written."""
     state = owned_job(queue, job_id, owner)
+    output = state.request.get("output", {})
+    if layout == "istd" and not output.get("images", True):
+        from fastapi import HTTPException
+
+        raise HTTPException(status_code=422, detail=[{
+            "type": "value_error", "loc": ["query", "layout"],
+            "msg": "the ISTD layout needs the shadow and shadow-free images; this job was submitted with "
+                   "output.images false"}])
     rows = frame_rows(state, queue)
     store = data.job_store(job_id)
+    if layout == "istd":
+        folders = [(f"{split}_{letter}", kind) for letter, kind in ISTD_FOLDERS.items()]
+    else:
+        folders = [(kind.value, kind) for kind in (FileKind.mask, FileKind.image, FileKind.shadowless)]
+    with_attached = layout == "default" and bool(output.get("attached_shadow_mask", False))
 
     def members():
         buf = io.StringIO()
@@ -162,11 +195,14 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
             if r["status"] != FrameStatus.done.value:
                 continue
             i = r["index"]
-            for kind in (FileKind.mask, FileKind.image, FileKind.shadowless):
-                yield f"{kind.value}/{FRAME_FILE_FORMAT.format(i)}", store.frame_path(kind, i)
+            name = FRAME_FILE_FORMAT.format(i)
+            for folder, kind in folders:
+                yield f"{folder}/{name}", store.frame_path(kind, i)
+            if with_attached:
+                yield f"attached/{name}", attached_path(store, i)
 
     return StreamingResponse(
         iter_zip(members()),
         media_type="application/zip",
-        headers={"Content-Disposition": f'attachment; filename="shadowgt-{job_id}.zip"'},
+        headers={"Content-Disposition": f'attachment; filename="shadowgt-{job_id}{"-istd" if layout == "istd" else ""}.zip"'},
     )

@@ -66,7 +66,13 @@ def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner
         raise _invalid(("frame_index",), f"must be a planned frame, from 0 to {n - 1}")
     request_json = body.request.model_dump(mode="json")
     w, h = preview_image_size(body.request.camera.width_px, body.request.camera.height_px)
+    sx, sy = w / body.request.camera.width_px, h / body.request.camera.height_px
     request_json["camera"].update(width_px=w, height_px=h)
+    intr = request_json["camera"].get("intrinsics")
+    if intr:
+        # A calibrated camera keeps its framing at the preview's size: pixels scale with it.
+        request_json["camera"]["intrinsics"] = {"fx_px": intr["fx_px"] * sx, "fy_px": intr["fy_px"] * sy,
+                                                "cx_px": intr["cx_px"] * sx, "cy_px": intr["cy_px"] * sy}
     request_json["output"]["images"] = True
     JobRequest.model_validate(request_json)  # the small request is still a valid request
     preview_id = new_job_id()

@@ -1,0 +1,268 @@
+"""Evaluation of predicted masks: hand-computed numbers on tiny masks, the CLI, and the API on a real job."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from tests.conftest import make_request
+from tests.stack import wait_for
+from worker.evaluate import Counts, FramePair, confusion, decode_mask, evaluate, precision_recall_plot_png, scores
+
+# Frame A, 2 × 3: TP at (0,0), FN at (0,1), FP at (0,2) and (1,0), TN at (1,1) and (1,2).
+TRUTH_A = np.array([[255, 255, 0], [0, 0, 0]], np.uint8)
+PRED_A = np.array([[255, 0, 255], [255, 0, 0]], np.uint8)
+# Frame B, 2 × 2: no true shadow, one false positive.
+TRUTH_B = np.zeros((2, 2), np.uint8)
+PRED_B = np.array([[0, 255], [0, 0]], np.uint8)
+
+
+def png(a: np.ndarray, mode: str | None = None) -> bytes:
+    buf = io.BytesIO()
+    im = Image.fromarray(a)
+    if mode:
+        im = im.convert(mode)
+    im.save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def test_hand_computed_frame():
+    c = confusion(TRUTH_A, PRED_A)
+    assert c == Counts(tp=1, fp=2, fn=1, tn=2)
+    s = scores(c)
+    assert s["precision"] == pytest.approx(1 / 3)
+    assert s["recall"] == pytest.approx(1 / 2)
+    # F-beta with beta^2 = 0.3: 1.3 * (1/3)(1/2) / (0.3 * 1/3 + 1/2) = 0.21667 / 0.6
+    assert s["f_beta"] == pytest.approx(1.3 * (1 / 6) / 0.6) == pytest.approx(0.3611111)
+    assert s["iou"] == pytest.approx(0.25)
+    assert s["shadow_error"] == pytest.approx(50.0)  # percent: 1 of 2 shadow pixels missed
+    assert s["non_shadow_error"] == pytest.approx(50.0)  # 2 of 4 non-shadow pixels marked
+    assert s["ber"] == pytest.approx(50.0)
+    assert s["accuracy"] == pytest.approx(0.5)
+
+
+def test_frame_without_true_shadow_has_undefined_recall_and_ber():
+    s = scores(confusion(TRUTH_B, PRED_B))
+    assert s["precision"] == 0.0 and s["iou"] == 0.0
+    assert s["recall"] is None and s["f_beta"] is None and s["ber"] is None and s["shadow_error"] is None
+    assert s["non_shadow_error"] == pytest.approx(25.0)
+    assert s["accuracy"] == pytest.approx(0.75)
+    empty = scores(confusion(TRUTH_B, TRUTH_B))
+    assert empty["precision"] is None and empty["iou"] is None and empty["non_shadow_error"] == 0.0
+    perfect = scores(confusion(TRUTH_A, TRUTH_A))
+    assert perfect["f_beta"] == 1.0 and perfect["ber"] == 0.0 and perfect["iou"] == 1.0
+    missed = scores(confusion(TRUTH_A, np.zeros_like(TRUTH_A)))
+    assert missed["precision"] is None and missed["recall"] == 0.0 and missed["ber"] == 50.0
+
+
+def test_threshold_is_127_5_on_both_sides():
+    truth = np.array([[128, 127, 255, 0]], np.uint8)
+    pred = np.array([[128, 128, 127, 127]], np.uint8)
+    # (128,128) TP; (127,128) FP; (255,127) FN; (0,127) TN.
+    assert confusion(truth, pred) == Counts(tp=1, fp=1, fn=1, tn=1)
+
+
+def test_overall_sums_counts_over_the_set():
+    pairs = [FramePair("000000.png", 0, lambda: TRUTH_A, lambda size: PRED_A),
+             FramePair("000001.png", 1, lambda: TRUTH_B, lambda size: PRED_B)]
+    report = evaluate(pairs)
+    o = report["overall"]
+    assert (o["frames"], o["tp"], o["fp"], o["fn"], o["tn"]) == (2, 1, 3, 1, 5)
+    assert o["precision"] == pytest.approx(0.25)
+    assert o["recall"] == pytest.approx(0.5)
+    assert o["f_beta"] == pytest.approx(1.3 * 0.125 / (0.3 * 0.25 + 0.5))  # 0.282609
+    assert o["iou"] == pytest.approx(0.2)
+    assert o["shadow_error"] == pytest.approx(50.0)
+    assert o["non_shadow_error"] == pytest.approx(37.5)  # 3 of 8 non-shadow pixels marked
+    assert o["ber"] == pytest.approx(43.75)
+    # Not the mean of the per-frame precisions (1/3 and 0).
+    assert o["precision"] != pytest.approx((1 / 3 + 0) / 2)
+    assert [f["index"] for f in report["frames"]] == [0, 1]
+    assert report["frames"][1]["recall"] is None
+    assert report["conventions"]["threshold"] == 127.5 and report["conventions"]["beta_squared"] == 0.3
+
+
+@pytest.mark.parametrize("mode", ["L", "RGB", "RGBA", "P", "1", "I;16"])
+def test_mask_formats_decode_to_the_8_bit_scale(mode):
+    a = np.array([[0, 255, 0], [255, 255, 0]], np.uint8)
+    if mode == "I;16":
+        im = Image.fromarray((a.astype(np.uint16) * 257))
+        buf = io.BytesIO()
+        im.save(buf, format="PNG")
+        data = buf.getvalue()
+    else:
+        data = png(a, mode)
+    out = decode_mask(data, "x.png")
+    assert out.shape == (2, 3) and ((out > 127.5) == (a > 127)).all()
+
+
+def test_size_is_checked_before_decoding():
+    from worker.evaluate import EvaluationError
+
+    with pytest.raises(EvaluationError, match=r"000003.png: predicted mask is 3×2 px, the truth is 4×4 px"):
+        decode_mask(png(TRUTH_A), "000003.png", (4, 4))
+    with pytest.raises(EvaluationError, match="not an image"):
+        decode_mask(b"not a png", "000004.png")
+
+
+def test_plot_is_a_png_with_both_curves():
+    frames = [{"index": i, "precision": 0.5 + 0.05 * (i % 5), "recall": 0.9 - 0.03 * i} for i in range(12)]
+    frames[4]["recall"] = None  # a gap
+    im = Image.open(io.BytesIO(precision_recall_plot_png(frames)))
+    assert im.format == "PNG" and im.size == (900, 420)
+    rgb = np.asarray(im.convert("RGB")).reshape(-1, 3).astype(int)
+    blue = ((np.abs(rgb - [31, 119, 180]).sum(axis=1)) < 30).sum()
+    orange = ((np.abs(rgb - [255, 127, 14]).sum(axis=1)) < 30).sum()
+    assert blue > 200 and orange > 200
+    precision_recall_plot_png([])  # no frames: still a picture
+    precision_recall_plot_png([{"index": 3, "precision": None, "recall": None}])
+
+
+# --- the command line --------------------------------------------------------
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+def write_set(folder, masks: dict[str, np.ndarray]):
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, a in masks.items():
+        (folder / name).write_bytes(png(a))
+
+
+def test_cli_evaluate_prints_and_writes_the_report(tmp_path):
+    # The truth as a shadowgt output folder (masks/ inside), the predictions as a plain folder.
+    write_set(tmp_path / "truth" / "masks", {"000000.png": TRUTH_A, "000001.png": TRUTH_B})
+    write_set(tmp_path / "pred", {"000000.png": PRED_A, "000001.png": PRED_B})
+    out = tmp_path / "report.json"
+    plot = tmp_path / "pr.png"
+    r = run_cli("evaluate", str(tmp_path / "truth"), str(tmp_path / "pred"), "--json", str(out), "--plot", str(plot))
+    assert r.returncode == 0, r.stderr
+    assert "BER               43.75 %" in r.stdout and "precision         0.2500" in r.stdout
+    report = json.loads(out.read_text())
+    assert report["overall"]["ber"] == pytest.approx(43.75)
+    assert [f["name"] for f in report["frames"]] == ["000000.png", "000001.png"]
+    assert Image.open(plot).format == "PNG"
+    # --json - : the report on stdout, the summary on stderr.
+    r = run_cli("evaluate", str(tmp_path / "truth"), str(tmp_path / "pred"), "--json", "-")
+    assert r.returncode == 0 and json.loads(r.stdout)["overall"]["tp"] == 1 and "BER" in r.stderr
+
+
+def test_cli_evaluate_hand_labelled_names(tmp_path):
+    """Hand-labelled real masks need not use frame numbers: same names are paired."""
+    write_set(tmp_path / "truth", {"IMG_0001.png": TRUTH_A})
+    write_set(tmp_path / "pred", {"IMG_0001.png": PRED_A})
+    r = run_cli("evaluate", str(tmp_path / "truth"), str(tmp_path / "pred"), "--json", "-")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["frames"][0] == {**json.loads(r.stdout)["frames"][0], "name": "IMG_0001.png", "tp": 1}
+
+
+@pytest.mark.parametrize(
+    "pred, words",
+    [
+        ({"000000.png": PRED_A}, ["000001.png", "no predicted mask"]),
+        ({"000000.png": PRED_A, "000001.png": PRED_B, "000002.png": PRED_B}, ["000002.png", "no truth frame"]),
+        ({"000000.png": PRED_A, "000001.png": np.zeros((3, 3), np.uint8)}, ["000001.png", "3×3", "2×2"]),
+    ],
+    ids=["missing", "extra", "size"],
+)
+def test_cli_evaluate_errors_name_the_frame(tmp_path, pred, words):
+    write_set(tmp_path / "truth", {"000000.png": TRUTH_A, "000001.png": TRUTH_B})
+    write_set(tmp_path / "pred", pred)
+    r = run_cli("evaluate", str(tmp_path / "truth"), str(tmp_path / "pred"))
+    assert r.returncode == 2
+    assert all(w in r.stderr for w in words), r.stderr
+
+
+# --- the API, on a real job ------------------------------------------------------
+
+
+SMALL_JOB = make_request(
+    time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:20:00", "step_s": 600},
+    camera={"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50, "width_px": 64,
+            "height_px": 48},
+    output={"mask_method": "exact", "images": False},
+)
+
+
+def zip_of(members: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+def post_eval(client, job_id, data: bytes):
+    return client.post(f"/v1/jobs/{job_id}/evaluate", files={"predictions": ("pred.zip", data, "application/zip")})
+
+
+def test_api_evaluate_a_job(stack):
+    client, worker, data, tmp = stack
+    job = client.post("/v1/jobs", json=SMALL_JOB).json()
+    # Still queued: nothing to evaluate against yet.
+    r = post_eval(client, job["id"], zip_of({}))
+    assert r.status_code == 409 and "queued" in r.json()["detail"]
+    worker()
+    wait_for(lambda: client.get(job["status_url"]).json()["status"] == "finished", 120, what="the job")
+    frames = client.get(f"{job['status_url']}/frames").json()
+    assert len(frames) == 3
+    truth = {f["index"]: np.asarray(Image.open(io.BytesIO(client.get(f["mask_url"]).content))) for f in frames}
+    assert all(t.any() for t in truth.values())
+
+    # The truth itself: a perfect score. Either naming is accepted, hidden files are skipped.
+    perfect = {f"masks/{i:06d}.png": png(t) for i, t in truth.items()}
+    perfect[".DS_Store"] = b"junk"
+    r = post_eval(client, job["id"], zip_of(perfect))
+    assert r.status_code == 200, r.text
+    rep = r.json()
+    assert rep["overall"]["precision"] == 1.0 and rep["overall"]["recall"] == 1.0 and rep["overall"]["ber"] == 0.0
+    assert rep["overall"]["frames"] == 3 and [f["index"] for f in rep["frames"]] == [0, 1, 2]
+    assert Image.open(io.BytesIO(base64.b64decode(rep["plot_png_base64"]))).format == "PNG"
+
+    # A detector that finds frame 0's shadow only, and marks one false pixel in frame 1's.
+    pred = {0: truth[0].copy(), 1: np.zeros_like(truth[1]), 2: np.zeros_like(truth[2])}
+    ys, xs = np.nonzero(truth[1] == 0)
+    pred[1][ys[0], xs[0]] = 255
+    r = post_eval(client, job["id"], zip_of({f"{i:06d}.png": png(p) for i, p in pred.items()}))
+    assert r.status_code == 200, r.text
+    rep = r.json()
+    t = {i: int((m > 127).sum()) for i, m in truth.items()}
+    n = truth[0].size
+    o = rep["overall"]
+    assert (o["tp"], o["fp"], o["fn"], o["tn"]) == (t[0], 1, t[1] + t[2], 3 * n - t[0] - t[1] - t[2] - 1)
+    assert o["precision"] == pytest.approx(t[0] / (t[0] + 1))
+    assert o["recall"] == pytest.approx(t[0] / (t[0] + t[1] + t[2]))
+    f0, f1, f2 = rep["frames"]
+    assert f0["recall"] == 1.0 and f1["precision"] == 0.0 and f2["precision"] is None and f2["recall"] == 0.0
+    assert f1["non_shadow_error"] == pytest.approx(100.0 / (n - t[1]))
+
+    # Clear errors, each naming the frame or the file.
+    def err(members):
+        r = post_eval(client, job["id"], zip_of(members))
+        assert r.status_code == 422, r.text
+        return r.json()["detail"][0]
+
+    d = err({"000000.png": png(truth[0]), "000002.png": png(truth[2])})
+    assert d["loc"] == ["body", "predictions", "000001.png"] and "frame 1" in d["msg"]
+    d = err({**{f"{i:06d}.png": png(t) for i, t in truth.items()}, "000003.png": png(truth[0])})
+    assert "frame 3" in d["msg"] and "no rendered ground truth" in d["msg"]
+    d = err({**{f"{i:06d}.png": png(t) for i, t in truth.items()}, "000001.png": png(np.zeros((48, 60), np.uint8))})
+    assert d["loc"][-1] == "000001.png" and "60×48" in d["msg"] and "64×48" in d["msg"]
+    d = err({**{f"{i:06d}.png": png(t) for i, t in truth.items()}, "frame1.png": png(truth[1])})
+    assert "frame1.png" in d["msg"] and "masks/000000.png" in d["msg"]
+    d = err({"000000.png": png(truth[0]), "masks/000000.png": png(truth[0])})
+    assert "twice" in d["msg"]
+    r = post_eval(client, job["id"], b"this is not a zip")
+    assert r.status_code == 422 and "zip" in r.json()["detail"][0]["msg"]
+    assert client.post(f"/v1/jobs/{job['id']}/evaluate").status_code == 422  # no file at all
+    assert post_eval(client, "0" * 32, zip_of({})).status_code == 404

@@ -1,0 +1,369 @@
+"""Scoring shadow detections against ground-truth masks (pure numpy and Pillow).
+
+Conventions follow the shadow-detection literature (Vicente et al. 2016 for
+BER; the salient-object F-measure with β² = 0.3, as in the SBU/ISTD papers):
+
+* Both the truth and the prediction are binarised at **127.5** on the 8-bit
+  scale: a pixel is shadow when its value is > 127.5 (128…255). 16-bit PNGs are
+  scaled to 8 bits first, colour PNGs are converted to grey (ITU-R 601 luma).
+* Per frame: TP, FP, FN, TN pixel counts. **Overall** numbers come from the
+  counts *summed over the set* (not from averaging per-frame scores).
+* ``precision = TP / (TP + FP)``, ``recall = TP / (TP + FN)``,
+  ``f_beta = (1 + β²) P R / (β² P + R)`` with β² = 0.3, ``iou = TP / (TP + FP + FN)``,
+  ``accuracy = (TP + TN) / N``.
+* ``ber = 100 · (1 − ½ (TP / (TP + FN) + TN / (TN + FP)))`` in **percent**, with
+  its parts ``shadow_error = 100 · (1 − TP / (TP + FN))`` and
+  ``non_shadow_error = 100 · (1 − TN / (TN + FP))`` (also percent);
+  ``ber = ½ (shadow_error + non_shadow_error)``.
+* A ratio whose denominator is zero (precision of a frame with no predicted
+  shadow, recall and shadow error of a frame with no true shadow, …) is
+  undefined and reported as ``None`` (JSON ``null``); it is never silently 0 or 1.
+  ``f_beta`` is 0 when both precision and recall are 0, ``None`` when either is undefined.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+from PIL import Image
+
+THRESHOLD = 127.5
+"""A pixel is shadow when its 8-bit value is above this (truth and prediction alike)."""
+BETA_SQUARED = 0.3
+"""β² of the F-measure: precision weighs more than recall (the literature's choice)."""
+MAX_MASK_PIXELS = 4096 * 3072 * 4
+"""Largest mask decoded (a guard against decompression bombs; real masks are the frame's size)."""
+
+CONVENTIONS = {
+    "threshold": THRESHOLD,
+    "beta_squared": BETA_SQUARED,
+    "positive": "shadow: 8-bit value > 127.5, in truth and prediction",
+    "overall": "from TP, FP, FN, TN summed over all frames",
+    "ber_units": "percent",
+    "ber": "100 * (1 - (TP/(TP+FN) + TN/(TN+FP)) / 2)",
+    "shadow_error": "100 * (1 - TP/(TP+FN))",
+    "non_shadow_error": "100 * (1 - TN/(TN+FP))",
+    "undefined": "null where a denominator is zero",
+}
+
+
+class EvaluationError(ValueError):
+    """A predicted set that cannot be scored: names the frame (or file) and the reason."""
+
+    def __init__(self, name: str, msg: str):
+        super().__init__(f"{name}: {msg}" if name else msg)
+        self.name = name
+        self.msg = msg
+
+
+@dataclass(frozen=True)
+class Counts:
+    tp: int = 0
+    fp: int = 0
+    fn: int = 0
+    tn: int = 0
+
+    def __add__(self, other: "Counts") -> "Counts":
+        return Counts(self.tp + other.tp, self.fp + other.fp, self.fn + other.fn, self.tn + other.tn)
+
+    @property
+    def pixels(self) -> int:
+        return self.tp + self.fp + self.fn + self.tn
+
+
+def _ratio(num: int, den: int) -> float | None:
+    return None if den == 0 else num / den
+
+
+def scores(c: Counts, beta_squared: float = BETA_SQUARED) -> dict:
+    """Precision, recall, F-β, IoU, BER and its parts, accuracy from counts (see the module's conventions)."""
+    p = _ratio(c.tp, c.tp + c.fp)
+    r = _ratio(c.tp, c.tp + c.fn)
+    tnr = _ratio(c.tn, c.tn + c.fp)
+    if p is None or r is None:
+        f = None
+    elif p == 0.0 and r == 0.0:
+        f = 0.0
+    else:
+        f = (1.0 + beta_squared) * p * r / (beta_squared * p + r)
+    shadow_error = None if r is None else 100.0 * (1.0 - r)
+    non_shadow_error = None if tnr is None else 100.0 * (1.0 - tnr)
+    ber = None if r is None or tnr is None else 100.0 * (1.0 - 0.5 * (r + tnr))
+    return {
+        "precision": p,
+        "recall": r,
+        "f_beta": f,
+        "iou": _ratio(c.tp, c.tp + c.fp + c.fn),
+        "ber": ber,
+        "shadow_error": shadow_error,
+        "non_shadow_error": non_shadow_error,
+        "accuracy": _ratio(c.tp + c.tn, c.pixels),
+    }
+
+
+def binarize(mask: np.ndarray) -> np.ndarray:
+    """8-bit-scale values → bool, shadow where > 127.5."""
+    m = np.asarray(mask)
+    if m.dtype == bool:
+        return m
+    return m > THRESHOLD
+
+
+def confusion(truth: np.ndarray, predicted: np.ndarray, name: str = "") -> Counts:
+    """TP, FP, FN, TN of one frame; both masks on the 8-bit scale (or bool), the same shape."""
+    t = binarize(truth)
+    p = binarize(predicted)
+    if t.shape != p.shape:
+        raise EvaluationError(name, f"predicted mask is {p.shape[1]}×{p.shape[0]} px, the truth is {t.shape[1]}×{t.shape[0]} px")
+    tp = int(np.count_nonzero(t & p))
+    fp = int(np.count_nonzero(~t & p))
+    fn = int(np.count_nonzero(t & ~p))
+    return Counts(tp, fp, fn, int(t.size) - tp - fp - fn)
+
+
+def decode_mask(data: bytes | Path | str, name: str = "", expect_size: tuple[int, int] | None = None) -> np.ndarray:
+    """A mask image → ``(H, W)`` values on the 8-bit scale (uint8).
+
+    ``expect_size`` (width, height) is checked from the header, before the
+    pixels are decoded. Grey, palette, colour (→ luma) and 16-bit images are accepted.
+    """
+    try:
+        im = Image.open(io.BytesIO(data) if isinstance(data, (bytes, bytearray)) else data)
+    except FileNotFoundError:
+        raise EvaluationError(name, "file not found") from None
+    except Exception as e:  # Pillow raises several types for data that is not an image
+        raise EvaluationError(name, f"not an image Pillow can read ({type(e).__name__})") from None
+    with im:
+        w, h = im.size
+        if w * h > MAX_MASK_PIXELS:
+            raise EvaluationError(name, f"{w}×{h} px is over the {MAX_MASK_PIXELS} pixel limit")
+        if expect_size is not None and (w, h) != tuple(expect_size):
+            raise EvaluationError(name, f"predicted mask is {w}×{h} px, the truth is {expect_size[0]}×{expect_size[1]} px")
+        try:
+            if im.mode in ("I;16", "I;16B", "I;16L", "I;16N", "I"):
+                a = np.asarray(im, dtype=np.float64)
+                top = 65535.0 if im.mode.startswith("I;16") or a.max(initial=0) > 255 else 255.0
+                return np.clip(np.round(a * (255.0 / top)), 0, 255).astype(np.uint8)
+            if im.mode == "F":
+                a = np.asarray(im, dtype=np.float64)
+                scale = 255.0 if a.max(initial=0) <= 1.0 else 1.0
+                return np.clip(np.round(a * scale), 0, 255).astype(np.uint8)
+            if im.mode in ("RGBA", "LA", "PA"):
+                im = im.convert("RGBA").convert("RGB")
+            return np.asarray(im.convert("L"))
+        except (OSError, ValueError) as e:
+            raise EvaluationError(name, f"cannot decode the image ({e})") from None
+
+
+@dataclass(frozen=True)
+class FramePair:
+    """One frame to score: its name (and job index), and how to read each mask."""
+
+    name: str
+    index: int | None
+    truth: Callable[[], np.ndarray]
+    predicted: Callable[[tuple[int, int]], np.ndarray]
+    """Called with the truth's (width, height), so a wrong size fails before decoding."""
+
+
+def evaluate(pairs: Iterable[FramePair]) -> dict:
+    """Score frame pairs; the report ``{"conventions", "overall", "frames"}``.
+
+    ``overall`` holds the summed counts and the scores computed from them;
+    each entry of ``frames`` holds ``name`` (and ``index`` when known), the
+    frame's counts and its scores. Masks are read one pair at a time.
+    """
+    total = Counts()
+    frames = []
+    for pair in pairs:
+        t = pair.truth()
+        p = pair.predicted((t.shape[1], t.shape[0]))
+        c = confusion(t, p, pair.name)
+        total = total + c
+        row = {"name": pair.name}
+        if pair.index is not None:
+            row["index"] = pair.index
+        row.update(_counts_dict(c))
+        row.update(scores(c))
+        frames.append(row)
+    overall = {"frames": len(frames), **_counts_dict(total), **scores(total)}
+    return {"conventions": dict(CONVENTIONS), "overall": overall, "frames": frames}
+
+
+def _counts_dict(c: Counts) -> dict:
+    return {"tp": c.tp, "fp": c.fp, "fn": c.fn, "tn": c.tn}
+
+
+# --- folders (the CLI) -----------------------------------------------------
+
+_PNG = re.compile(r"[^/\\]+\.png", re.IGNORECASE)
+
+
+def mask_folder(path: Path | str) -> Path:
+    """The folder holding the masks: ``path/masks`` when there is one (a job's output), else ``path``."""
+    p = Path(path)
+    return p / "masks" if (p / "masks").is_dir() else p
+
+
+def pair_folders(truth_dir: Path | str, predicted_dir: Path | str) -> list[FramePair]:
+    """Pairs of same-named PNGs in two folders (``masks/`` inside each is used when present).
+
+    Raises
+    ------
+    EvaluationError
+        When a folder is missing or empty, or when a truth frame has no
+        prediction or a prediction no truth frame.
+    """
+    tdir, pdir = mask_folder(truth_dir), mask_folder(predicted_dir)
+    for label, d in (("TRUTH_DIR", tdir), ("PREDICTED_DIR", pdir)):
+        if not d.is_dir():
+            raise EvaluationError(label, f"{d} is not a folder")
+    truth = {p.name: p for p in tdir.iterdir() if p.is_file() and _PNG.fullmatch(p.name)}
+    pred = {p.name: p for p in pdir.iterdir() if p.is_file() and _PNG.fullmatch(p.name)}
+    if not truth:
+        raise EvaluationError("TRUTH_DIR", f"no PNG masks in {tdir}")
+    missing = sorted(set(truth) - set(pred))
+    extra = sorted(set(pred) - set(truth))
+    if missing:
+        raise EvaluationError(missing[0], f"no predicted mask for {len(missing)} truth frame(s): {_few(missing)} (in {pdir})")
+    if extra:
+        raise EvaluationError(extra[0], f"{len(extra)} predicted mask(s) with no truth frame: {_few(extra)} (in {tdir})")
+    out = []
+    for name in sorted(truth):
+        m = re.fullmatch(r"(\d+)\.png", name, re.IGNORECASE)
+        out.append(FramePair(
+            name=name,
+            index=int(m.group(1)) if m else None,
+            truth=lambda p=truth[name], n=name: decode_mask(p, n),
+            predicted=lambda size, p=pred[name], n=name: decode_mask(p, n, size),
+        ))
+    return out
+
+
+def _few(names: list[str], n: int = 5) -> str:
+    return ", ".join(names[:n]) + (f" and {len(names) - n} more" if len(names) > n else "")
+
+
+# --- the plot --------------------------------------------------------------
+
+PLOT_SIZE = (900, 420)
+PRECISION_COLOR = (31, 119, 180)
+RECALL_COLOR = (255, 127, 14)
+
+
+def _font(size: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow without FreeType sizes
+        return ImageFont.load_default()
+
+
+def _nice_step(span: float, target: int = 8) -> float:
+    raw = max(span, 1.0) / target
+    mag = 10 ** math.floor(math.log10(raw))
+    for m in (1, 2, 5, 10):
+        if raw <= m * mag:
+            return max(1.0, m * mag)
+    return max(1.0, 10 * mag)
+
+
+def precision_recall_plot_png(frames: list[dict], title: str = "Per-frame precision and recall") -> bytes:
+    """A line plot of each frame's precision and recall against its frame index, as PNG bytes.
+
+    Like the paper's Fig. 10. Frames with an undefined value leave a gap; the
+    x axis is the frame index (the job's index when known, else the order).
+    """
+    from PIL import ImageDraw
+
+    w, h = PLOT_SIZE
+    left, right, top, bottom = 70, 20, 46, 56
+    img = Image.new("RGB", (w, h), "white")
+    d = ImageDraw.Draw(img)
+    font, small = _font(15), _font(12)
+    xs = [f.get("index", k) for k, f in enumerate(frames)]
+    x0 = min(xs) if xs else 0
+    x1 = max(xs) if xs else 1
+    if x1 == x0:
+        x0, x1 = x0 - 0.5, x1 + 0.5
+    pw, ph = w - left - right, h - top - bottom
+
+    def px(x: float) -> float:
+        return left + (x - x0) / (x1 - x0) * pw
+
+    def py(y: float) -> float:
+        return top + (1.0 - y) * ph
+
+    # Grid and axes.
+    for k in range(6):
+        y = k / 5
+        d.line([(left, py(y)), (left + pw, py(y))], fill=(225, 225, 225))
+        d.text((left - 8, py(y)), f"{y:.1f}", fill="black", font=small, anchor="rm")
+    step = _nice_step(x1 - x0)
+    t = math.ceil(x0 / step) * step
+    while t <= x1 + 1e-9:
+        d.line([(px(t), top + ph), (px(t), top + ph + 5)], fill="black")
+        d.text((px(t), top + ph + 8), f"{t:g}", fill="black", font=small, anchor="mt")
+        t += step
+    d.rectangle([left, top, left + pw, top + ph], outline="black")
+    d.text((left + pw / 2, h - 8), "frame", fill="black", font=font, anchor="md")
+    d.text((left, 8), title, fill="black", font=font, anchor="lt")
+
+    def series(key: str, color) -> None:
+        run: list[tuple[float, float]] = []
+        for x, f in zip(xs, frames):
+            v = f.get(key)
+            if v is None:
+                if len(run) > 1:
+                    d.line(run, fill=color, width=2)
+                run = []
+                continue
+            run.append((px(x), py(v)))
+        if len(run) > 1:
+            d.line(run, fill=color, width=2)
+        if len(frames) <= 60:
+            for x, f in zip(xs, frames):
+                if f.get(key) is not None:
+                    cx, cy = px(x), py(f[key])
+                    d.ellipse([cx - 3, cy - 3, cx + 3, cy + 3], fill=color)
+
+    series("precision", PRECISION_COLOR)
+    series("recall", RECALL_COLOR)
+    # Legend, in the top margin beside the title, so it never hides a curve.
+    lx, ly = left + pw - 230, top - 14
+    for k, (label, color) in enumerate((("precision", PRECISION_COLOR), ("recall", RECALL_COLOR))):
+        xx = lx + 125 * k
+        d.line([(xx, ly), (xx + 26, ly)], fill=color, width=3)
+        d.text((xx + 32, ly), label, fill="black", font=small, anchor="lm")
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def format_summary(report: dict) -> str:
+    """A few lines of text: the overall scores (for the CLI)."""
+    o = report["overall"]
+
+    def fmt(v, pct=False):
+        if v is None:
+            return "undefined"
+        return f"{v:.2f} %" if pct else f"{v:.4f}"
+
+    lines = [
+        f"frames            {o['frames']}",
+        f"TP FP FN TN       {o['tp']} {o['fp']} {o['fn']} {o['tn']}",
+        f"precision         {fmt(o['precision'])}",
+        f"recall            {fmt(o['recall'])}",
+        f"F-beta (b2=0.3)   {fmt(o['f_beta'])}",
+        f"IoU               {fmt(o['iou'])}",
+        f"BER               {fmt(o['ber'], True)}  (shadow {fmt(o['shadow_error'], True)}, "
+        f"non-shadow {fmt(o['non_shadow_error'], True)})",
+    ]
+    return "\n".join(lines)
