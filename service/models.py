@@ -579,8 +579,23 @@ class Output(_Strict):
 # the job request
 
 
+EXAMPLE_REQUEST = {
+    "location": {"latitude_deg": 20.57, "longitude_deg": -100.37, "elevation_m": 1857,
+                 "timezone": "America/Mexico_City", "north_reference": "true"},
+    "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 60},
+    "camera": {"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50,
+               "width_px": 512, "height_px": 384},
+    "scene": {"ground": {"color": [0.6, 0.6, 0.6]},
+              "objects": [{"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0,
+                           "color": [0.9, 0.8, 0.2]}]},
+    "output": {"mask_method": "exact", "images": True},
+}
+
+
 class JobRequest(_Strict):
     """A whole job: where, when, seen from where, what, and what to deliver."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [EXAMPLE_REQUEST]})
 
     location: Location
     time: TimeRange

@@ -6,24 +6,13 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from service.models import IsoDatetime, JobRequest, Location, TimeRange, check_time_range
+from service.models import EXAMPLE_REQUEST, IsoDatetime, JobRequest, Location, TimeRange, check_time_range
 from service.queue import JobStatus
 from worker.pipeline import FrameStatus
 
 JobCreate = JobRequest
 """What ``POST /v1/jobs`` takes: the contract's job request."""
 
-EXAMPLE_REQUEST = {
-    "location": {"latitude_deg": 20.57, "longitude_deg": -100.37, "elevation_m": 1857,
-                 "timezone": "America/Mexico_City", "north_reference": "true"},
-    "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 60},
-    "camera": {"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50,
-               "width_px": 512, "height_px": 384},
-    "scene": {"ground": {"color": [0.6, 0.6, 0.6]},
-              "objects": [{"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0,
-                           "color": [0.9, 0.8, 0.2]}]},
-    "output": {"mask_method": "exact", "images": True},
-}
 EXAMPLE_ID = "3f0c7d1e9a2b4c5d8e7f6a5b4c3d2e1f"
 
 

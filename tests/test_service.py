@@ -264,3 +264,13 @@ def test_openapi_lists_status_codes(stack):
     assert {"202", "422", "503"} <= set(post)
     get = spec["paths"]["/v1/jobs/{job_id}"]["get"]["responses"]
     assert {"200", "404", "503"} <= set(get)
+
+
+def test_openapi_models_have_examples(stack):
+    client, *_ = stack
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    for name in ("JobRequest", "JobAccepted", "JobPublic", "FrameWithAttached", "SunRequest", "Health"):
+        assert schemas[name].get("examples"), name
+    from service.models import JobRequest
+
+    JobRequest.model_validate(schemas["JobRequest"]["examples"][0])

@@ -102,7 +102,10 @@ class FrameRenderer:
         runner: PovrayRunner | None = None,
         processes: int | None = None,
         frames_per_process: int = cfg.FRAMES_PER_POVRAY_PROCESS,
+        trace_only_shadow_region: bool = True,
     ):
+        self.trace_only_shadow_region = trace_only_shadow_region
+        """False traces every pixel of every pass (the benchmark measures what the region saves)."""
         self.request = request
         self.plan = plan
         self.store = store
@@ -172,20 +175,23 @@ class FrameRenderer:
         # Each pass has a way to be rendered: (cropped to the shadow region, anti-aliased, supersampling).
         # Passes that share one share a POV-Ray process.
         scale = self.canvas_scale
-        mask_way = (not out_opts.attached_shadow_mask, False, scale)
-        image_way = (not out_opts.images, aa, scale)
+        region_ok = self.trace_only_shadow_region
+        mask_way = (region_ok and not out_opts.attached_shadow_mask, False, scale)
+        image_way = (region_ok and not out_opts.images, aa, scale)
         groups: dict[tuple[bool, bool, int], list[Pass]] = {}
         for p in self.passes:
             groups.setdefault(mask_way if p is Pass.mask else image_way, []).append(p)
         out: dict[int, dict[Pass, np.ndarray]] = {i: {} for i in indices}
-        regions: dict[int, PixelRegion | None] | None = None
-        for (crop, antialias, scale), group in groups.items():
+        regions: dict[int, PixelRegion | None] = {}
+        if any(crop for crop, _, _ in groups):
+            regions = {i: self._shadow_region(i) for i in indices}
+
+        def render_group(way: tuple[bool, bool, int], group: list[Pass]) -> None:
+            crop, antialias, scale = way
             w, h = cam.width_px * scale, cam.height_px * scale
             region = None
             todo = list(indices)
             if crop:
-                if regions is None:
-                    regions = {i: self._shadow_region(i) for i in indices}
                 todo = [i for i in indices if regions[i] is not None]
                 blank = np.zeros((h, w, 3), dtype=np.float32)
                 for i in indices:
@@ -198,13 +204,22 @@ class FrameRenderer:
                     region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
                                          region.col0 * scale, (region.col1 + 1) * scale - 1)
             if not todo:
-                continue
+                return
             frames = [(i, p) for i in todo for p in group]
             text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
             # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
             images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
+
+        if len(groups) == 1:
+            render_group(*next(iter(groups.items())))
+        else:
+            # Different ways need different POV-Ray processes: run them side by side, not one
+            # after the other (a process mostly waits).
+            with ThreadPoolExecutor(max_workers=len(groups)) as pool:
+                for f in [pool.submit(render_group, way, group) for way, group in groups.items()]:
+                    f.result()
         return out
 
     def _finish_frame(self, index: int, renders: dict[Pass, np.ndarray]) -> FrameResult:
