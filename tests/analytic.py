@@ -119,14 +119,20 @@ def _normal(ob, p):
     return nl @ rot
 
 
-def reference_masks(camera: dict, objects: list[dict], sun_az_deg: float, sun_el_deg: float, ground_z: float = 0.0):
+def reference_masks(camera: dict, objects: list[dict], sun_az_deg: float, sun_el_deg: float, ground_z: float = 0.0,
+                    *, rays: tuple[np.ndarray, np.ndarray] | None = None):
     """(cast-shadow mask, object silhouette), shape (H, W), for cylinders and boxes on the ground.
 
     A pixel is in a cast shadow when the surface it sees (ground or object)
-    faces the sun and the ray from it towards the sun meets an object.
+    faces the sun and the ray from it towards the sun meets an object. ``rays``
+    (origin (3,), unit directions (H, W, 3)) replaces the pinhole's own rays,
+    e.g. for a distorted camera.
     """
-    o, d = camera_rays(camera["position_m"], camera["look_at_m"], camera["hfov_deg"], camera["width_px"],
-                       camera["height_px"], camera.get("up_m") or (0.0, 0.0, 1.0))
+    if rays is not None:
+        o, d = rays
+    else:
+        o, d = camera_rays(camera["position_m"], camera["look_at_m"], camera["hfov_deg"], camera["width_px"],
+                           camera["height_px"], camera.get("up_m") or (0.0, 0.0, 1.0))
     sun = sun_vector(sun_az_deg, sun_el_deg)
     hits = np.stack([_hit(ob, o, d) for ob in objects]) if objects else np.full((1,) + d.shape[:-1], INF)
     which = np.argmin(hits, axis=0)

@@ -10,7 +10,6 @@ shadow by ``tests/analytic.py``'s ray casting on those rays.
 from __future__ import annotations
 
 import math
-from unittest import mock
 
 import cv2
 import numpy as np
@@ -120,8 +119,7 @@ def opencv_undistort(pts: np.ndarray, k: np.ndarray, coeffs: np.ndarray) -> np.n
 
 def reference_on_rays(camera: dict, objects, sun, rays):
     """tests/analytic.py's cast shadow and silhouette, cast along the given rays."""
-    with mock.patch.object(analytic, "camera_rays", lambda *a, **k: rays):
-        return analytic.reference_masks({**camera, "hfov_deg": 1.0}, objects, *sun)
+    return analytic.reference_masks(camera, objects, *sun, rays=rays)
 
 
 def assert_mask_matches(mask, ref, sil, *, min_iou=0.97, what=""):
