@@ -21,7 +21,6 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
 
 EXAMPLES = ROOT / "examples"
 
@@ -69,13 +68,7 @@ def known_sun_plan(suns: list[tuple[float, float]]):
     """A FramePlan whose frames have the given (scene azimuth, apparent elevation) suns, degrees."""
     from worker.plan import FramePlan
 
-    n = len(suns)
-    t = pd.date_range("2012-06-23T20:00:00Z", periods=n, freq="60s")
-    az = np.array([s[0] for s in suns], float)
-    el = np.array([s[1] for s in suns], float)
-    return FramePlan(times_utc=t, times_local=t.tz_convert("America/Mexico_City"), sun_azimuth_deg=az,
-                     sun_elevation_deg=el, sun_apparent_elevation_deg=el, magnetic_declination_deg=np.zeros(n),
-                     sun_azimuth_scene_deg=az)
+    return FramePlan.for_known_suns(suns)
 
 
 def render_sequence(request_dict: dict, plan, indices=None, *, processes: int | None = None,

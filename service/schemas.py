@@ -22,21 +22,6 @@ class JobAccepted(BaseModel):
     status_url: str
 
 
-class JobPublic(BaseModel):
-    model_config = ConfigDict(json_schema_extra={"examples": [{
-        "id": EXAMPLE_ID, "status": "running", "frames_total": 301, "frames_done": 120, "frames_failed": 0,
-        "created_at": "2026-12-12T08:00:00.000Z", "finished_at": None, "error": None, "request": EXAMPLE_REQUEST}]})
-    id: str
-    status: JobStatus
-    frames_total: int
-    frames_done: int
-    frames_failed: int
-    created_at: str
-    finished_at: str | None
-    error: str | None
-    request: dict
-
-
 class JobSummary(BaseModel):
     id: str
     status: JobStatus
@@ -45,6 +30,14 @@ class JobSummary(BaseModel):
     frames_failed: int
     created_at: str
     finished_at: str | None
+
+
+class JobPublic(JobSummary):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": EXAMPLE_ID, "status": "running", "frames_total": 301, "frames_done": 120, "frames_failed": 0,
+        "created_at": "2026-12-12T08:00:00.000Z", "finished_at": None, "error": None, "request": EXAMPLE_REQUEST}]})
+    error: str | None
+    request: dict
 
 
 class FramePublic(BaseModel):

@@ -6,7 +6,6 @@ import copy
 import shutil
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from service.models import JobRequest
@@ -46,14 +45,8 @@ def make_request(**overrides) -> dict:
 
 
 def known_sun_plan(suns: list[tuple[float, float]]) -> FramePlan:
-    """A frame plan whose frames have the given (azimuth, elevation) suns, degrees."""
-    n = len(suns)
-    t = pd.date_range("2012-06-23T20:00:00Z", periods=n, freq="60s")
-    az = np.array([s[0] for s in suns], float)
-    el = np.array([s[1] for s in suns], float)
-    return FramePlan(times_utc=t, times_local=t.tz_convert("America/Mexico_City"), sun_azimuth_deg=az,
-                     sun_elevation_deg=el, sun_apparent_elevation_deg=el, magnetic_declination_deg=np.zeros(n),
-                     sun_azimuth_scene_deg=az)
+    """A FramePlan whose frames have the given (azimuth, elevation) suns, degrees."""
+    return FramePlan.for_known_suns(suns)
 
 
 def render_known_suns(request: dict, suns: list[tuple[float, float]], out_dir) -> list[np.ndarray]:

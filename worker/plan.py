@@ -9,6 +9,7 @@ it is vectorised: tens of thousands of frames plan in a fraction of a second.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
@@ -36,11 +37,11 @@ class FramePlan:
     def __len__(self) -> int:
         return len(self.times_utc)
 
-    @property
+    @cached_property
     def sun_up(self) -> np.ndarray:
         return self.sun_apparent_elevation_deg > 0.0
 
-    @property
+    @cached_property
     def sun_direction_enu(self) -> np.ndarray:
         """Unit vectors towards the sun in the scene's ENU frame, shape ``(N, 3)``."""
         return sun_direction_enu(self.sun_azimuth_scene_deg, self.sun_apparent_elevation_deg)
@@ -48,6 +49,18 @@ class FramePlan:
     def select(self, keep: np.ndarray) -> "FramePlan":
         """The frames where ``keep`` (a boolean or index array) says so."""
         return FramePlan(**{f: getattr(self, f)[keep] for f in self.__dataclass_fields__})
+
+    @classmethod
+    def for_known_suns(cls, suns: list[tuple[float, float]], start_utc: str = "2012-06-23T20:00:00Z",
+                       timezone: str = "America/Mexico_City") -> "FramePlan":
+        """A plan whose frames have the given (scene azimuth, apparent elevation) suns, degrees,
+        a minute apart: for rendering under chosen suns (tests, the benchmark)."""
+        n = len(suns)
+        t = pd.date_range(start_utc, periods=n, freq="60s")
+        az = np.array([s[0] for s in suns], float)
+        el = np.array([s[1] for s in suns], float)
+        return cls(times_utc=t, times_local=t.tz_convert(timezone), sun_azimuth_deg=az, sun_elevation_deg=el,
+                   sun_apparent_elevation_deg=el, magnetic_declination_deg=np.zeros(n), sun_azimuth_scene_deg=az)
 
     def row(self, i: int) -> dict:
         """The contract's frame-table columns for frame ``i``."""
