@@ -66,7 +66,7 @@ class Timer:
 
 def known_sun_plan(suns: list[tuple[float, float]]):
     """A FramePlan whose frames have the given (scene azimuth, apparent elevation) suns, degrees."""
-    from worker.plan import FramePlan
+    from shadowgt.plan import FramePlan
 
     return FramePlan.for_known_suns(suns)
 
@@ -77,10 +77,10 @@ def render_sequence(request_dict: dict, plan, indices=None, *, processes: int | 
 
     Returns wall seconds (FrameRenderer.render: render, masks, PNG encoding, atomic writes),
     the results, and the masks read back afterwards when asked (not timed)."""
-    from service.models import JobRequest
-    from service.store import FileKind, FrameStore
-    from worker.mask import read_mask_png
-    from worker.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.models import JobRequest
+    from shadowgt.store import FileKind, FrameStore
+    from shadowgt.mask import read_mask_png
+    from shadowgt.pipeline import FrameRenderer, FrameStatus
 
     req = JobRequest.model_validate(request_dict)
     indices = list(range(len(plan))) if indices is None else [int(i) for i in indices]

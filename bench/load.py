@@ -28,7 +28,7 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from service.runner import free_port, start_local_redis  # noqa: E402
+from shadowgt.stack import free_port, start_local_redis  # noqa: E402
 
 JOB = {
     "location": {"latitude_deg": 20.57, "longitude_deg": -100.37, "elevation_m": 1857, "timezone": "America/Mexico_City"},
@@ -61,9 +61,9 @@ def main() -> int:
     env = dict(os.environ, REDIS_URL=url, SHADOWGT_DATA_DIR=str(tmp / "data"), SHADOWGT_API_KEYS=",".join(keys),
                PYTHONPATH=str(ROOT))
     port = free_port()
-    procs = [subprocess.Popen([sys.executable, "-m", "service.cli", "worker"], env=env, cwd=ROOT,
+    procs = [subprocess.Popen([sys.executable, "-m", "shadowgt.cli", "worker"], env=env, cwd=ROOT,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for _ in range(a.workers)]
-    procs.append(subprocess.Popen([sys.executable, "-m", "service.cli", "api", "--port", str(port)], env=env, cwd=ROOT,
+    procs.append(subprocess.Popen([sys.executable, "-m", "shadowgt.cli", "api", "--port", str(port)], env=env, cwd=ROOT,
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     base = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 30

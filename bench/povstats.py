@@ -1,4 +1,4 @@
-"""One instrumented POV-Ray render: the same command line as worker/render.py's PovrayRunner,
+"""One instrumented POV-Ray render: the same command line as shadowgt/povray.py's PovrayRunner,
 with the statistics stream on (``+GS`` instead of ``-GA``), so that POV-Ray's own "Parse Time",
 "Bounding Time" and "Trace Time" can be set against the process's wall and CPU time."""
 
@@ -22,7 +22,7 @@ def _seconds(name: str, text: str) -> float:
 
 def instrumented_render(scene_text: str, width: int, height: int, *, region=None, antialias: bool = False) -> dict:
     """Render a one-frame scene; wall, parse, bounding, trace and child CPU seconds, and the PPM read time."""
-    from worker.render import read_ppm
+    from shadowgt.povray import read_ppm
 
     with tempfile.TemporaryDirectory(prefix="shadowgt-bench-pov-", dir="/dev/shm" if os.access("/dev/shm", os.W_OK) else None) as work:
         wd = Path(work)

@@ -31,11 +31,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from service.models import JobRequest  # noqa: E402
-from service.store import FileKind, FrameStore  # noqa: E402
-from worker.mask import read_mask_png  # noqa: E402
-from worker.pipeline import FrameRenderer, FrameStatus  # noqa: E402
-from worker.plan import plan_frames  # noqa: E402
+from shadowgt.models import JobRequest  # noqa: E402
+from shadowgt.store import FileKind, FrameStore  # noqa: E402
+from shadowgt.mask import read_mask_png  # noqa: E402
+from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
+from shadowgt.plan import plan_frames  # noqa: E402
 
 BEGIN, END = "<!-- savings:begin -->", "<!-- savings:end -->"
 

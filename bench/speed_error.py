@@ -120,15 +120,15 @@ def _median_time(fn, repeats: int = 5) -> float:
 
 def cost_split(cfgd: dict, pipeline: dict | None = None, grid_rows: list | None = None) -> dict:
     """Where one frame's time goes, from one instrumented render a pass (POV-Ray statistics on)."""
-    from service import settings as scfg
-    from service.models import JobRequest
-    from service.store import atomic_write
-    from worker.mask import (default_difference_threshold, difference_cast_shadow_mask, encode_png,
+    from shadowgt import settings as scfg
+    from shadowgt.models import JobRequest
+    from shadowgt.store import atomic_write
+    from shadowgt.mask import (default_difference_threshold, difference_cast_shadow_mask, encode_png,
                              exact_cast_shadow_mask, linear_to_srgb8)
-    from worker.pipeline import darkest_albedo
-    from worker.plan import plan_frames
-    from worker.region import cast_shadow_region
-    from worker.scene import Pass, batch_scene_text, object_bounds, prepare_scene
+    from shadowgt.pipeline import darkest_albedo
+    from shadowgt.plan import plan_frames
+    from shadowgt.region import cast_shadow_region
+    from shadowgt.scene import Pass, batch_scene_text, object_bounds, prepare_scene
 
     from bench.povstats import instrumented_render
 

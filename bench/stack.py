@@ -1,5 +1,5 @@
 """A real shadowgt stack for the benchmark: redis-server on a free port, worker
-processes (``python -m service.cli worker``) and the API (``python -m service.cli api``)."""
+processes (``python -m shadowgt.cli worker``) and the API (``python -m shadowgt.cli api``)."""
 
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ class Stack:
         env.update(self.extra_env)
         self.log = self.workdir / "stack.log"
         out = open(self.log, "ab")
-        me = [sys.executable, "-m", "service.cli"]
+        me = [sys.executable, "-m", "shadowgt.cli"]
         for _ in range(self.n_workers):
             self.procs.append(subprocess.Popen(me + ["worker"], env=env, cwd=ROOT, stdout=out,
                                                stderr=subprocess.STDOUT, start_new_session=True))

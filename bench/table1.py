@@ -35,8 +35,8 @@ def config(quick: bool) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    from service.models import JobRequest
-    from worker.plan import plan_frames
+    from shadowgt.models import JobRequest
+    from shadowgt.plan import plan_frames
 
     rows = []
     for name, req, sample in config(quick)["sets"]:

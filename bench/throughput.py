@@ -36,13 +36,13 @@ def config(quick: bool) -> dict:
 def paper_way(request_dict: dict, plan, indices: list[int]) -> dict:
     """The paper's way: per frame, one POV-Ray process for the image with shadows, then one
     for the shadowless image, then the difference mask in numpy; images and mask stored as PNG."""
-    from service import settings as cfg
-    from service.models import JobRequest
-    from service.store import FileKind, FrameStore
-    from worker.mask import default_difference_threshold, difference_cast_shadow_mask, encode_png, linear_to_srgb8
-    from worker.pipeline import darkest_albedo
-    from worker.render import PovrayRunner
-    from worker.scene import Pass, batch_scene_text, prepare_scene
+    from shadowgt import settings as cfg
+    from shadowgt.models import JobRequest
+    from shadowgt.store import FileKind, FrameStore
+    from shadowgt.mask import default_difference_threshold, difference_cast_shadow_mask, encode_png, linear_to_srgb8
+    from shadowgt.pipeline import darkest_albedo
+    from shadowgt.povray import PovrayRunner
+    from shadowgt.scene import Pass, batch_scene_text, prepare_scene
 
     req = JobRequest.model_validate(request_dict)
     w, h = req.camera.width_px, req.camera.height_px
@@ -69,10 +69,10 @@ def paper_way(request_dict: dict, plan, indices: list[int]) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    from service.models import JobRequest
-    from service.store import FileKind
-    from worker.mask import read_mask_png
-    from worker.plan import plan_frames
+    from shadowgt.models import JobRequest
+    from shadowgt.store import FileKind
+    from shadowgt.mask import read_mask_png
+    from shadowgt.plan import plan_frames
 
     from bench.stack import Stack, run_job
 

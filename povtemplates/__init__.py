@@ -1,6 +1,6 @@
 """POV-Ray scene-language templates with numeric slots only.
 
-Each ``*.pov`` file here is a :class:`string.Template`; ``worker.scene`` fills
+Each ``*.pov`` file here is a :class:`string.Template`; ``shadowgt.scene`` fills
 its ``${slots}`` with numbers (or with text it assembled from other filled
 templates), never with text from a request: the scene language can read and
 write files, so request strings must not reach it.

@@ -14,17 +14,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.auth import BodySizeLimit, parse_keys
 from service.deps import make_redis
-from service.errors import JobNotFound, StorageError
-from service.models import RequestFieldError
-from service.queue import JobQueue
+from shadowgt.errors import JobNotFound, StorageError
+from shadowgt.models import RequestFieldError
+from shadowgt.queue import JobQueue
+from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import calibrations, evaluate, health, jobs, lab, previews, sun
-from service.settings import Settings, get_settings
-from service.store import DataDir
-
-
-def field_error_response(e: RequestFieldError) -> HTTPException:
-    """A cross-field error as FastAPI's 422 shape, located at the field it names."""
-    return HTTPException(status_code=422, detail=[{"type": "value_error", "loc": ["body", *e.loc], "msg": e.msg}])
+from shadowgt.settings import Settings, get_settings
+from shadowgt.store import DataDir
 
 
 def _validation_errors(exc: RequestValidationError) -> list[dict]:

@@ -15,8 +15,8 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.errors import JobNotFound
-from service.queue import JobQueue, JobState
+from shadowgt.errors import JobNotFound
+from shadowgt.queue import JobQueue, JobState
 
 
 def owner_of_key(key: str) -> str:

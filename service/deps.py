@@ -7,9 +7,9 @@ from typing import Annotated
 import redis
 from fastapi import Depends, Request
 
-from service.queue import JobQueue
-from service.settings import Settings
-from service.store import DataDir
+from shadowgt.queue import JobQueue
+from shadowgt.settings import Settings
+from shadowgt.store import DataDir
 
 
 def get_settings_dep(request: Request) -> Settings:

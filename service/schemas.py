@@ -1,4 +1,4 @@
-"""The API's response models (the request model is ``service.models.JobRequest``)."""
+"""The API's response models (the request model is ``shadowgt.models.JobRequest``)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from service.models import EXAMPLE_REQUEST, IsoDatetime, JobRequest, Location, TimeRange, check_time_range
-from service.queue import JobStatus
-from worker.pipeline import FrameStatus
+from shadowgt.models import EXAMPLE_REQUEST, IsoDatetime, JobRequest, Location, TimeRange, check_time_range
+from shadowgt.queue import JobStatus
+from shadowgt.pipeline import FrameStatus
 
 JobCreate = JobRequest
 """What ``POST /v1/jobs`` takes: the contract's job request."""

@@ -8,11 +8,11 @@ import shutil
 import numpy as np
 import pytest
 
-from service.models import JobRequest
-from service.store import FileKind, FrameStore
-from worker.mask import read_mask_png
-from worker.pipeline import FrameRenderer, FrameStatus
-from worker.plan import FramePlan
+from shadowgt.models import JobRequest
+from shadowgt.store import FileKind, FrameStore
+from shadowgt.mask import read_mask_png
+from shadowgt.pipeline import FrameRenderer, FrameStatus
+from shadowgt.plan import FramePlan
 
 BASE_REQUEST = {
     "location": {"latitude_deg": 20.57, "longitude_deg": -100.37, "elevation_m": 1857,
@@ -76,7 +76,7 @@ def stack(redis_server, tmp_path):
     from fastapi.testclient import TestClient
 
     from service.app import create_app
-    from service.settings import Settings
+    from shadowgt.settings import Settings
     from tests.stack import stack_env, start_worker, stop_process
 
     redis_server.client().flushall()

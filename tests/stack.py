@@ -68,7 +68,7 @@ def stack_env(redis_url: str, data_dir: Path, **extra: str) -> dict:
 
 
 def start_worker(env: dict, *, burst: bool = False, log: Path | None = None) -> subprocess.Popen:
-    args = [sys.executable, "-m", "service.cli", "worker"] + (["--burst"] if burst else [])
+    args = [sys.executable, "-m", "shadowgt.cli", "worker"] + (["--burst"] if burst else [])
     out = open(log, "ab") if log else subprocess.DEVNULL
     return subprocess.Popen(args, env=env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 
@@ -88,7 +88,7 @@ def stop_process(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 20
 
 def start_api(env: dict, port: int, log: Path | None = None) -> subprocess.Popen:
     out = open(log, "ab") if log else subprocess.DEVNULL
-    proc = subprocess.Popen([sys.executable, "-m", "service.cli", "api", "--port", str(port)], env=env, cwd=ROOT,
+    proc = subprocess.Popen([sys.executable, "-m", "shadowgt.cli", "api", "--port", str(port)], env=env, cwd=ROOT,
                             stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
     import httpx
 

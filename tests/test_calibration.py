@@ -20,8 +20,8 @@ from fastapi.testclient import TestClient
 from PIL import Image
 
 from service.app import create_app
-from service.models import JobRequest
-from service.settings import Settings
+from shadowgt.models import JobRequest
+from shadowgt.settings import Settings
 from tests.conftest import make_request, render_known_suns
 
 COLS, ROWS, SQUARE_M = 9, 6, 0.1

@@ -15,7 +15,7 @@ from tests.conftest import make_request
 
 
 def run_cli(*args, stdin=None):
-    return subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, input=stdin,
+    return subprocess.run([sys.executable, "-m", "shadowgt.cli", *args], capture_output=True, text=True, input=stdin,
                           timeout=300)
 
 

@@ -1,6 +1,6 @@
 """The container files agree with the code: docker-compose.yml and the Dockerfile are only parsed
 here (no Docker engine needed), and every command and variable in them is checked against the real
-CLI parser and :class:`service.settings.Settings`."""
+CLI parser and :class:`shadowgt.settings.Settings`."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from urllib.parse import urlparse
 import pytest
 import yaml
 
-from service.cli import build_parser
-from service.settings import Settings
+from shadowgt.cli import build_parser
+from shadowgt.settings import Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker-compose.yml"
@@ -144,7 +144,7 @@ def test_the_helper_rejects_bad_commands():
     assert cli_error(["shadowgt", "api", "--prot", "8000"]) is not None
     assert cli_error(["shadowgt", "api", "--port", "eighty"]) is not None
     assert cli_error(["shadowgt", "worker", "--workers", "4"]) is not None
-    assert cli_error(["python", "-m", "service.cli", "worker"]) is not None
+    assert cli_error(["python", "-m", "shadowgt.cli", "worker"]) is not None
 
 
 def test_expected_services(services):

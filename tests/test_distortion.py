@@ -1,8 +1,8 @@
 """Calibrated cameras: intrinsics (fx ≠ fy, principal point anywhere), orientation by
 rotation, OpenCV lens distortion, and distorted masks against a distorted analytic reference.
 
-The references here are built independently of ``worker.camera`` and
-``worker.distortion``: the pinhole from its textbook definition in numpy, the
+The references here are built independently of ``shadowgt.camera`` and
+``shadowgt.distortion``: the pinhole from its textbook definition in numpy, the
 inverse distortion with OpenCV's own ``cv2.undistortPointsIter``, and the
 shadow by ``tests/analytic.py``'s ray casting on those rays.
 """
@@ -17,14 +17,14 @@ import pytest
 from PIL import Image
 from pydantic import ValidationError
 
-from service.models import JobRequest, format_validation_errors
+from shadowgt.models import JobRequest, format_validation_errors
 from tests import analytic
 from tests.analytic import boundary_band, iou
 from tests.conftest import make_request, render_known_suns
-from worker.camera import camera_frame
-from worker.pipeline import CANVAS_SUPERSAMPLE
-from worker.distortion import build_warp, distort_normalized, radial_fold, undistort_normalized
-from worker.scene import prepare_scene
+from shadowgt.camera import camera_frame
+from shadowgt.pipeline import CANVAS_SUPERSAMPLE
+from shadowgt.distortion import build_warp, distort_normalized, radial_fold, undistort_normalized
+from shadowgt.scene import prepare_scene
 
 CYLINDER = {"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0, "color": [0.9, 0.8, 0.2]}
 BOX = {"type": "box", "center_m": [0.9, 0.6, 0.25], "size_m": [0.5, 0.3, 0.5], "yaw_deg": 30.0, "color": [0.3, 0.4, 0.8]}
@@ -275,7 +275,7 @@ def test_output_options_validation():
 
 
 def test_distortion_apply_limits_the_image_size():
-    from service.models import DISTORTED_MAX_IMAGE_PIXELS
+    from shadowgt.models import DISTORTED_MAX_IMAGE_PIXELS
 
     req = make_request(output={"distortion": "apply"})
     req["camera"] = calibrated_camera(BARREL, width_px=4096, height_px=3072)
@@ -340,9 +340,9 @@ def test_warp_canvas_is_padded_for_barrel_and_not_for_pincushion():
 
 
 def test_shadow_region_holds_every_shadow_pixel_of_calibrated_cameras():
-    """worker/region.py bounds the traced pixels with CameraFrame.project: right for fx ≠ fy and any principal point."""
-    from worker.region import cast_shadow_region
-    from worker.scene import object_bounds
+    """shadowgt/region.py bounds the traced pixels with CameraFrame.project: right for fx ≠ fy and any principal point."""
+    from shadowgt.region import cast_shadow_region
+    from shadowgt.scene import object_bounds
 
     rng = np.random.default_rng(11)
     checked = 0

@@ -15,7 +15,7 @@ from PIL import Image
 
 from tests.conftest import make_request
 from tests.stack import wait_for
-from worker.evaluate import Counts, FramePair, confusion, decode_mask, evaluate, precision_recall_plot_png, scores
+from shadowgt.evaluation import Counts, FramePair, confusion, decode_mask, evaluate, precision_recall_plot_png, scores
 
 # Frame A, 2 × 3: TP at (0,0), FN at (0,1), FP at (0,2) and (1,0), TN at (1,1) and (1,2).
 TRUTH_A = np.array([[255, 255, 0], [0, 0, 0]], np.uint8)
@@ -105,7 +105,7 @@ def test_mask_formats_decode_to_the_8_bit_scale(mode):
 
 
 def test_size_is_checked_before_decoding():
-    from worker.evaluate import EvaluationError
+    from shadowgt.evaluation import EvaluationError
 
     with pytest.raises(EvaluationError, match=r"000003.png: predicted mask is 3×2 px, the truth is 4×4 px"):
         decode_mask(png(TRUTH_A), "000003.png", (4, 4))
@@ -130,7 +130,7 @@ def test_plot_is_a_png_with_both_curves():
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "service.cli", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run([sys.executable, "-m", "shadowgt.cli", *args], capture_output=True, text=True, timeout=120)
 
 
 def write_set(folder, masks: dict[str, np.ndarray]):

@@ -108,10 +108,10 @@ def test_attached_mask_is_the_self_shadow_of_the_analytic_cylinder(tmp_path):
 
 
 def test_attached_mask_of_a_night_frame_is_empty(tmp_path):
-    from service.models import JobRequest
-    from service.store import FrameStore
-    from worker.pipeline import FrameRenderer, attached_path
-    from worker.plan import plan_frames
+    from shadowgt.models import JobRequest
+    from shadowgt.store import FrameStore
+    from shadowgt.pipeline import FrameRenderer, attached_path
+    from shadowgt.plan import plan_frames
 
     req = JobRequest.model_validate(make_request(
         time={"start": "2012-06-23T23:00:00", "end": "2012-06-23T23:01:00", "step_s": 60},

@@ -65,9 +65,9 @@ def test_povray_that_writes_garbage_or_crashes_is_retried_then_the_frame_fails(s
     job_req = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:05:00", "step_s": 60})
     import json
 
-    from service.models import JobRequest
-    from worker.plan import plan_frames
-    from worker.scene import prepare_scene
+    from shadowgt.models import JobRequest
+    from shadowgt.plan import plan_frames
+    from shadowgt.scene import prepare_scene
 
     plan = plan_frames(JobRequest.model_validate(job_req))
     scene = prepare_scene(JobRequest.model_validate(job_req))

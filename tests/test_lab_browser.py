@@ -1,7 +1,7 @@
 """The lab form in a real browser, on a real stack.
 
-A real ``redis-server`` on a free port, the API (``python -m service.cli api``)
-and a render worker (``python -m service.cli worker``) as subprocesses, and
+A real ``redis-server`` on a free port, the API (``python -m shadowgt.cli api``)
+and a render worker (``python -m shadowgt.cli worker``) as subprocesses, and
 Debian's Chromium (``/usr/bin/chromium``) driven by Playwright. Nothing is
 mocked and nothing is skipped: a missing Chromium, redis-server or POV-Ray is
 a failure. The rendered jobs are tiny (the cylinder preset cut to 6 frames of
@@ -89,7 +89,7 @@ class LabStack:
         env.update(self.extra_env)
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
-        me = [sys.executable, "-m", "service.cli"]
+        me = [sys.executable, "-m", "shadowgt.cli"]
         self._spawn("api", me + ["api", "--port", str(self.port)], env)
         for i in range(workers):
             self._spawn(f"worker{i}", me + ["worker"], env)
@@ -535,7 +535,7 @@ def test_preview_scales_calibrated_intrinsics(redis_server, tmp_path):
     from fastapi.testclient import TestClient
 
     from service.app import create_app
-    from service.settings import Settings
+    from shadowgt.settings import Settings
 
     redis_server.client().flushall()
     c = TestClient(create_app(Settings(REDIS_URL=redis_server.url, SHADOWGT_DATA_DIR=tmp_path / "d")))

@@ -7,9 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from service.models import JobRequest
+from shadowgt.models import JobRequest
 from tests.conftest import make_request
-from worker.plan import plan_frames
+from shadowgt.plan import plan_frames
 
 
 def plan_for(**time_and_location):

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.models import JobRequest
+from shadowgt.models import JobRequest
 from tests.analytic import reference_masks, sun_vector
 from tests.conftest import make_request
-from worker.camera import camera_frame
-from worker.region import cast_shadow_region
-from worker.scene import object_bounds
+from shadowgt.camera import camera_frame
+from shadowgt.region import cast_shadow_region
+from shadowgt.scene import object_bounds
 
 
 def test_region_contains_every_reference_shadow_pixel():

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.models import JobRequest
-from service.store import FileKind, FrameStore
+from shadowgt.models import JobRequest
+from shadowgt.store import FileKind, FrameStore
 from tests.conftest import make_request
-from worker.mask import read_mask_png
-from worker.pipeline import FrameRenderer, FrameStatus
-from worker.plan import plan_frames
-from worker.region import reuse_keyframes
+from shadowgt.mask import read_mask_png
+from shadowgt.pipeline import FrameRenderer, FrameStatus
+from shadowgt.plan import plan_frames
+from shadowgt.region import reuse_keyframes
 
 
 def test_reuse_keyframes_on_tiny_tracks():

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.models import JobRequest
+from shadowgt.models import JobRequest
 from tests.analytic import boundary_band, iou, reference_masks
 from tests.conftest import make_request, render_known_suns
-from worker.camera import camera_frame
-from worker.scene import Pass, batch_scene_text, prepare_scene
+from shadowgt.camera import camera_frame
+from shadowgt.scene import Pass, batch_scene_text, prepare_scene
 
 NORTH_LOOKING = {"position_m": [0.0, -6.0, 1.5], "look_at_m": [0.0, 0.0, 0.5], "hfov_deg": 60,
                  "width_px": 128, "height_px": 96}
@@ -109,5 +109,5 @@ def test_scene_text_holds_numbers_only():
     # The only identifiers are POV-Ray keywords and the template's own names.
     assert "America" not in text and "Mexico" not in text
     with pytest.raises(TypeError):
-        from worker.scene import _fill
+        from shadowgt.scene import _fill
         _fill("sphere", x="1; #system", y=0, z=0, radius=1, r=1, g=1, b=1)

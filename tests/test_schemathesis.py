@@ -7,7 +7,7 @@ import schemathesis
 import schemathesis.specs.openapi.checks as oc
 from hypothesis import HealthCheck, settings
 
-from service.settings import Settings
+from shadowgt.settings import Settings
 
 
 @pytest.fixture(scope="module")

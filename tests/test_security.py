@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from service.errors import SceneRejected
-from service.models import JobRequest
-from service.settings import Settings
+from shadowgt.errors import SceneRejected
+from shadowgt.models import JobRequest
+from shadowgt.settings import Settings
 from tests.conftest import make_request
-from worker.render import PovrayRunner
-from worker.scene import Pass, batch_scene_text, prepare_scene
+from shadowgt.povray import PovrayRunner
+from shadowgt.scene import Pass, batch_scene_text, prepare_scene
 
 
 def app_client(redis_server, tmp_path, **settings):

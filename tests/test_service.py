@@ -12,7 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
-from service.settings import Settings
+from shadowgt.settings import Settings
 from tests.analytic import boundary_band, iou, reference_masks
 from tests.conftest import make_request
 from tests.stack import wait_for
@@ -247,7 +247,7 @@ def test_redis_down_is_503_not_500(tmp_path):
 
 
 def test_archive_is_streamed_with_flat_memory():
-    from service.store import iter_zip
+    from shadowgt.store import iter_zip
 
     blob = bytes(200_000)
     chunks = iter_zip((f"masks/{i:06d}.png", blob) for i in range(300))
@@ -271,6 +271,6 @@ def test_openapi_models_have_examples(stack):
     schemas = client.get("/openapi.json").json()["components"]["schemas"]
     for name in ("JobRequest", "JobAccepted", "JobPublic", "FrameWithAttached", "SunRequest", "Health"):
         assert schemas[name].get("examples"), name
-    from service.models import JobRequest
+    from shadowgt.models import JobRequest
 
     JobRequest.model_validate(schemas["JobRequest"]["examples"][0])

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from worker.sun import spa_sun_position, sun_direction_enu, wmm_declination_deg
+from shadowgt.sun import spa_sun_position, sun_direction_enu, wmm_declination_deg
 
 # Reda & Andreas (2004), NREL/TP-560-34302, Table A4.1 and section A5: 17 October 2003,
 # 12:30:30 local time (UTC-7), Golden, Colorado.

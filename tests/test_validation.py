@@ -1,4 +1,4 @@
-"""Every validation rule of the job request (service/models.py), each naming its field.
+"""Every validation rule of the job request (shadowgt/models.py), each naming its field.
 
 Errors are checked through ``format_validation_errors`` lines, which look like
 ``camera.hfov_deg: Input should be less than 180``: the part before ``": "`` is
@@ -16,10 +16,10 @@ from datetime import datetime, timedelta, timezone
 import pytest
 from pydantic import ValidationError
 
-from service import settings as limits
-from service.cli import EXIT_BAD_REQUEST, main
-from service.models import JobRequest, Output, RequestFieldError, format_validation_errors
-from worker.plan import plan_frames
+from shadowgt import settings as limits
+from shadowgt.cli import EXIT_BAD_REQUEST, main
+from shadowgt.models import JobRequest, Output, RequestFieldError, format_validation_errors
+from shadowgt.plan import plan_frames
 
 
 def valid_request() -> dict:
@@ -808,7 +808,7 @@ def test_valid_footprints_accepted(footprint):
     ],
 )
 def test_non_simple_footprints_touching_at_a_vertex_rejected(footprint):
-    """KNOWN BUG in Prism._simple_polygon (service/models.py): _segments_cross ignores
+    """KNOWN BUG in Prism._simple_polygon (shadowgt/models.py): _segments_cross ignores
     every touching/collinear case (``0 not in (o1, o2, o3, o4)``), so a footprint whose
     edges cross through a vertex, or overlap, passes as a "simple polygon"."""
     d = with_object(obj("prism", footprint_m=footprint))
@@ -821,7 +821,7 @@ def test_non_simple_footprints_touching_at_a_vertex_rejected(footprint):
 
 
 def test_small_footprint_far_from_the_origin_accepted():
-    """KNOWN BUG in Prism._simple_polygon (service/models.py): the zero-area tolerance is
+    """KNOWN BUG in Prism._simple_polygon (shadowgt/models.py): the zero-area tolerance is
     ``1e-12 * span**2`` with ``span`` the largest |coordinate|, i.e. the distance from the
     origin, not the polygon's size. A 0.25 m square post at UTM-like coordinates
     (400 km from the origin, 0.0625 m² of area) is rejected as "polygon has zero area"."""

@@ -16,14 +16,14 @@ import logging
 import redis
 from rq import get_current_job
 
-from service.errors import StorageError
-from service.models import JobRequest
-from service.queue import JobQueue, JobStatus
-from service.settings import get_settings
-from service.store import DataDir, FileKind
-from worker.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, frame_table_rows
-from worker.plan import plan_frames
-from worker.render import PovrayRunner
+from shadowgt.errors import StorageError
+from shadowgt.models import JobRequest
+from shadowgt.queue import JobQueue, JobStatus
+from shadowgt.settings import get_settings
+from shadowgt.store import DataDir, FileKind
+from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, frame_table_rows
+from shadowgt.plan import plan_frames
+from shadowgt.povray import PovrayRunner
 
 log = logging.getLogger("shadowgt.worker")
 

@@ -2,7 +2,7 @@
 
 Multipart form: ``files`` (the images, one field a file), ``pattern_cols`` and
 ``pattern_rows`` (inner corners), ``square_size_m``. Zhang's method through
-OpenCV (``worker/calibrate.py``). It runs synchronously in the request, so the
+OpenCV (``shadowgt/calibrate.py``). It runs synchronously in the request, so the
 number and size of images are capped (``MAX_CALIBRATION_IMAGES``,
 ``MAX_CALIBRATION_IMAGE_PIXELS``, and the body limit ``max_body_bytes``);
 nothing is stored. The response's ``camera`` is a job's ``camera.intrinsics``,
@@ -16,7 +16,7 @@ from starlette.concurrency import run_in_threadpool
 
 from service.auth import CallerDep
 from service.schemas import BAD_BODY, CalibrationPublic
-from worker.calibrate import (
+from shadowgt.calibrate import (
     MAX_CALIBRATION_IMAGE_PIXELS,
     MAX_CALIBRATION_IMAGES,
     MAX_PATTERN_SIDE,

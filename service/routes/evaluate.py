@@ -2,7 +2,7 @@
 
 The body is multipart with one file, ``predictions``: a zip of predicted masks
 named like the job's (``masks/000000.png`` or ``000000.png``), one for every
-rendered frame. Scoring follows ``worker/evaluate.py`` (threshold 127.5,
+rendered frame. Scoring follows ``shadowgt/evaluation.py`` (threshold 127.5,
 counts summed over the set, F-β with β² = 0.3, BER in percent) and the report
 carries a per-frame precision and recall plot as base64 PNG. It runs in the
 request: masks are read one at a time, memory stays flat.
@@ -18,12 +18,13 @@ from fastapi import APIRouter, File, UploadFile
 
 from service.auth import CallerDep, owned_job
 from service.deps import DataDirDep, QueueDep
-from service.models import RequestFieldError
-from service.queue import JobStatus
+from shadowgt.models import RequestFieldError
+from shadowgt.queue import JobStatus
+from service.responses import field_error_response
 from service.schemas import BAD_BODY, EvaluationReport
-from service.store import FRAME_FILE_FORMAT, FileKind
-from worker.evaluate import EvaluationError, FramePair, decode_mask, evaluate, precision_recall_plot_png
-from worker.pipeline import FrameStatus
+from shadowgt.store import FRAME_FILE_FORMAT, FileKind
+from shadowgt.evaluation import EvaluationError, FramePair, decode_mask, evaluate, precision_recall_plot_png
+from shadowgt.pipeline import FrameStatus
 
 router = APIRouter(prefix="/v1/jobs", tags=["evaluation"])
 
@@ -47,8 +48,6 @@ RESPONSES = {
 
 
 def _invalid(msg: str, *loc):
-    from service.app import field_error_response
-
     return field_error_response(RequestFieldError(("predictions", *loc), msg))
 
 

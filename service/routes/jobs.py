@@ -13,13 +13,14 @@ from fastapi.responses import FileResponse, StreamingResponse
 
 from service.auth import CallerDep, owned_job
 from service.deps import DataDirDep, QueueDep, SettingsDep
-from service.errors import JobNotFound
-from service.models import JobRequest, RequestFieldError
-from service.queue import JobState, new_job_id
+from shadowgt.errors import JobNotFound
+from shadowgt.models import JobRequest, RequestFieldError
+from shadowgt.queue import JobState, new_job_id
+from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
-from service.store import FRAME_FILE_FORMAT, FileKind, iter_zip
-from worker.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path
-from worker.plan import FramePlan, plan_frames
+from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
+from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path
+from shadowgt.plan import FramePlan, plan_frames
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -57,7 +58,6 @@ def plan_of(state: JobState) -> FramePlan:
 def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                settings: SettingsDep) -> JobAccepted:
     """Validate a job request, plan its frames and enqueue them."""
-    from service.app import field_error_response
 
     try:
         plan = plan_frames(job)

@@ -2,7 +2,7 @@
 
 The API never runs POV-Ray: a preview is a one-frame RQ job on the preview queue
 (workers take it before any job chunk), rendered small (the request's aspect,
-at most 512 px a side) with images on. See ``worker/preview.py`` for the files
+at most 512 px a side) with images on. See ``shadowgt/preview.py`` for the files
 and the Redis state.
 """
 
@@ -16,13 +16,14 @@ from rq.job import Callback
 
 from service.auth import CallerDep
 from service.deps import DataDirDep, QueueDep
-from service.errors import JobNotFound
-from service.models import JobRequest, RequestFieldError
-from service.queue import is_job_id, new_job_id, utc_now_iso
+from shadowgt.errors import JobNotFound
+from shadowgt.models import JobRequest, RequestFieldError
+from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
+from service.responses import field_error_response
 from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic
-from service.store import FileKind
-from worker.plan import plan_frames
-from worker.preview import (
+from shadowgt.store import FileKind
+from shadowgt.plan import plan_frames
+from shadowgt.preview import (
     OVERLAY_FILE,
     PREVIEW_JOB_TIMEOUT_S,
     PREVIEW_TTL_S,
@@ -41,8 +42,6 @@ INVALID = {**BAD_BODY, 422: {"description": "the request or frame_index is not v
 
 
 def _invalid(loc: tuple, msg: str):
-    from service.app import field_error_response
-
     return field_error_response(RequestFieldError(loc, msg))
 
 

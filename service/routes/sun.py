@@ -5,9 +5,10 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from service.auth import CallerDep
-from service.models import RequestFieldError
+from shadowgt.models import RequestFieldError
+from service.responses import field_error_response
 from service.schemas import BAD_BODY, SunFrame, SunRequest
-from worker.plan import plan_sun
+from shadowgt.plan import plan_sun
 
 router = APIRouter(prefix="/v1", tags=["sun"])
 MAX_SUN_FRAMES = 100_000
@@ -20,7 +21,5 @@ def sun(body: SunRequest, owner: CallerDep) -> list[dict]:
     try:
         plan = plan_sun(body.location, body.time_range, max_frames=MAX_SUN_FRAMES)
     except RequestFieldError as e:
-        from service.app import field_error_response
-
         raise field_error_response(e)
     return [plan.row(i) for i in range(len(plan))]

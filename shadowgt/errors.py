@@ -13,7 +13,7 @@
     └── JobNotFound                 no job has that id (for this caller)
 
 Request validation errors are pydantic's ``ValidationError``; checks that span
-fields raise :class:`service.models.RequestFieldError`, which names the field.
+fields raise :class:`shadowgt.models.RequestFieldError`, which names the field.
 """
 
 from __future__ import annotations
@@ -28,10 +28,12 @@ class RenderError(ShadowgtError):
 
 
 class PovrayNotFound(RenderError):
-    pass
+    """The POV-Ray binary (``SHADOWGT_POVRAY``) is not on this machine."""
 
 
 class PovrayFailed(RenderError):
+    """POV-Ray exited non-zero; ``returncode`` and the tail of its stderr are kept."""
+
     def __init__(self, returncode: int, stderr_tail: str):
         super().__init__(f"POV-Ray exited with status {returncode}: {stderr_tail.strip()[-2000:]}")
         self.returncode = returncode
@@ -39,25 +41,27 @@ class PovrayFailed(RenderError):
 
 
 class PovrayTimeout(RenderError):
+    """POV-Ray ran past ``timeout_s`` seconds and was killed with its process group."""
+
     def __init__(self, timeout_s: float):
         super().__init__(f"POV-Ray ran past its {timeout_s:g} s limit and was killed")
         self.timeout_s = timeout_s
 
 
 class PovrayOutputInvalid(RenderError):
-    pass
+    """POV-Ray's output image is missing, truncated or of the wrong size."""
 
 
 class SceneRejected(RenderError):
-    pass
+    """Scene text outside the templates' vocabulary: refused before POV-Ray runs."""
 
 
 class StorageError(ShadowgtError):
-    pass
+    """A job's files could not be written or read (the data directory is full, gone or read-only)."""
 
 
 class JobNotFound(ShadowgtError):
-    pass
+    """No job (or preview) has that id, or it belongs to another API key."""
 
 
 __all__ = [

@@ -24,7 +24,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Iterator
 
-from service.errors import StorageError
+from shadowgt.errors import StorageError
 
 
 class FileKind(str, Enum):
@@ -111,7 +111,7 @@ class DataDir:
         self.root = Path(root)
 
     def job_store(self, job_id: str) -> FrameStore:
-        from service.queue import is_job_id
+        from shadowgt.queue import is_job_id
 
         if not is_job_id(job_id):
             raise ValueError("not a job id")

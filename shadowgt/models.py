@@ -28,7 +28,7 @@ from pydantic import (
     model_validator,
 )
 
-from service import settings as limits
+from shadowgt import settings as limits
 
 # ---------------------------------------------------------------------------
 # shared field types
@@ -537,7 +537,7 @@ class DistortionOutput(str, Enum):
 
 DISTORTED_MAX_IMAGE_PIXELS = limits.MAX_IMAGE_PIXELS // 4
 """``output.distortion: "apply"`` renders an undistorted canvas sampled twice a pixel side
-(``worker.pipeline.CANVAS_SUPERSAMPLE``): the frame may have a quarter of the usual pixels."""
+(``shadowgt.pipeline.CANVAS_SUPERSAMPLE``): the frame may have a quarter of the usual pixels."""
 
 
 class Output(_Strict):
@@ -643,7 +643,7 @@ def check_time_range(location: Location, time_range: TimeRange) -> tuple[datetim
             ("time", "step_s"), f"start to end makes {steps} steps; at most {limits.MAX_TIME_STEPS} are allowed"
         )
     if location.north_reference is NorthReference.magnetic:
-        from worker.sun import magnetic_model_years
+        from shadowgt.sun import magnetic_model_years
 
         lo, hi = magnetic_model_years()
         for name, t in (("start", start), ("end", end)):

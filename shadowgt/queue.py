@@ -24,7 +24,7 @@ import redis
 from rq import Queue, Retry
 from rq.job import Callback
 
-from service.errors import JobNotFound
+from shadowgt.errors import JobNotFound
 
 RENDER_QUEUE = "shadowgt-render"
 PREVIEW_QUEUE = "shadowgt-preview"

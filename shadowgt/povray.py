@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 
 import povtemplates
-from service.errors import PovrayFailed, PovrayNotFound, PovrayOutputInvalid, PovrayTimeout, SceneRejected
-from service.settings import POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
-from worker.region import PixelRegion
+from shadowgt.errors import PovrayFailed, PovrayNotFound, PovrayOutputInvalid, PovrayTimeout, SceneRejected
+from shadowgt.settings import POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
+from shadowgt.region import PixelRegion
 
 _STDERR_TAIL_CHARS = 4000
 

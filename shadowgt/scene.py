@@ -24,9 +24,9 @@ from enum import IntEnum
 import numpy as np
 
 import povtemplates
-from service import settings as cfg
-from service.models import Box, Cone, CrownShape, Cylinder, JobRequest, Prism, Sphere, Tree
-from worker.camera import CameraFrame, camera_frame
+from shadowgt import settings as cfg
+from shadowgt.models import Box, Cone, CrownShape, Cylinder, JobRequest, Prism, Sphere, Tree
+from shadowgt.camera import CameraFrame, camera_frame
 
 NORMALISED_RADIUS = 100.0
 """Size of the normalised scene, POV-Ray units."""
@@ -236,7 +236,7 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     """Normalise the scene and write its objects once for all frames.
 
     ``camera`` is the pinhole to render with: by default the request's own; a
-    larger undistorted one when the output is distorted afterwards (``worker.distortion``).
+    larger undistorted one when the output is distorted afterwards (``shadowgt.distortion``).
     """
     tf = scene_transform(request)
     cam = camera if camera is not None else camera_frame(request.camera)

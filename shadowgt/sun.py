@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pvlib
 
-from service.settings import DEFAULT_TEMPERATURE_C
+from shadowgt.settings import DEFAULT_TEMPERATURE_C
 
 # pygeomag ships one coefficient file per five-year WMM epoch.
 _WMM_FILES = {

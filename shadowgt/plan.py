@@ -14,9 +14,9 @@ from functools import cached_property
 import numpy as np
 import pandas as pd
 
-from service import settings as limits
-from service.models import JobRequest, Location, NorthReference, RequestFieldError, TimeRange, check_time_range
-from worker.sun import decimal_year, spa_sun_position, sun_direction_enu, wmm_declination_deg
+from shadowgt import settings as limits
+from shadowgt.models import JobRequest, Location, NorthReference, RequestFieldError, TimeRange, check_time_range
+from shadowgt.sun import decimal_year, spa_sun_position, sun_direction_enu, wmm_declination_deg
 
 
 @dataclass(frozen=True)

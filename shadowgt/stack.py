@@ -62,9 +62,9 @@ def cmd_worker(args: argparse.Namespace) -> int:
     # chunk, and a horse that inherits these modules starts rendering at once.
     import worker.jobs  # noqa: F401
     import worker.preview  # noqa: F401
-    from service.queue import PREVIEW_QUEUE, RENDER_QUEUE
+    from shadowgt.queue import PREVIEW_QUEUE, RENDER_QUEUE
     from worker.worker import ShadowgtWorker
-    from service.settings import get_settings
+    from shadowgt.settings import get_settings
 
     settings = get_settings()
     if not settings.redis_url:
@@ -96,7 +96,7 @@ def cmd_api(args: argparse.Namespace) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    from service.settings import get_settings
+    from shadowgt.settings import get_settings
 
     settings = get_settings()
     data_dir = Path(settings.data_dir)
@@ -108,7 +108,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         redis_proc, url = start_local_redis(data_dir)
         env["REDIS_URL"] = url
         print(f"shadowgt: redis-server on {url} (append-only, data in {data_dir / 'redis'})", file=sys.stderr)
-    me = [sys.executable, "-m", "service.cli"]
+    me = [sys.executable, "-m", "shadowgt.cli"]
     for _ in range(args.workers):
         procs.append(subprocess.Popen(me + ["worker"], env=env))
     procs.append(subprocess.Popen(me + ["api", "--host", args.host, "--port", str(args.port)], env=env))

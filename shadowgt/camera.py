@@ -9,7 +9,7 @@ principal point is the image centre, the contract's square-pixel pinhole.
 A point at camera coordinates ``(X, Y, Z)`` (right, up, forward) lands at
 ``u = cx + fx X / Z``, ``v = cy − fy Y / Z``; the ray through ``(u, v)`` is
 ``forward + ((u − cx)/fx) right − ((v − cy)/fy) up``. Lens distortion is not
-part of this pinhole: ``worker.distortion`` resamples pinhole renders.
+part of this pinhole: ``shadowgt.distortion`` resamples pinhole renders.
 
 Orientation: ``look_at_m`` with ``up_m`` (the image top points along ``up_m``,
 default Up, or north when the view is parallel to it), or ``rotation_deg``
@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from service.models import Camera
+from shadowgt.models import Camera
 
 UP_ENU = np.array([0.0, 0.0, 1.0])
 NORTH_ENU = np.array([0.0, 1.0, 0.0])

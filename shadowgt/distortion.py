@@ -9,7 +9,7 @@ model (:func:`undistort_normalized`), and
 * masks take the undistorted sample whose centre is nearest (no blending, so a
   mask stays 0/255 and an edge moves by at most half a sample spacing, in no
   preferred direction: no systematic shift). The pipeline renders the canvas
-  supersampled (``worker.pipeline.CANVAS_SUPERSAMPLE`` = 2), so that is a
+  supersampled (``shadowgt.pipeline.CANVAS_SUPERSAMPLE`` = 2), so that is a
   quarter of a pixel;
 * images are sampled bilinearly in linear light (before sRGB encoding), from
   the same supersampled canvas.
@@ -36,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.models import Distortion
-from worker.camera import CameraFrame
+from shadowgt.models import Distortion
+from shadowgt.camera import CameraFrame
 
 MAX_PAD_FRACTION = 0.5
 """The undistorted canvas grows by at most this fraction of the image side on each side."""

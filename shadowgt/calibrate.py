@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from PIL import Image
 
-from service import settings as limits
+from shadowgt import settings as limits
 
 MAX_CALIBRATION_IMAGES = 40
 """Images one calibration request may carry (it runs synchronously in the API)."""

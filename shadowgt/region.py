@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from worker.camera import CameraFrame
+from shadowgt.camera import CameraFrame
 
 _MARGIN_PX = 1
 """Extra pixels around the bound, for rounding at pixel centres."""

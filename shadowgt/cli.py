@@ -16,12 +16,11 @@ import argparse
 import csv
 import json
 import sys
-import time
 from pathlib import Path
 
 from pydantic import ValidationError
 
-from service.models import JobRequest, RequestFieldError, format_validation_errors
+from shadowgt.models import JobRequest, RequestFieldError, format_validation_errors
 
 EXIT_BAD_REQUEST = 2
 EXIT_FRAMES_FAILED = 3
@@ -49,7 +48,7 @@ def load_request(path: str) -> JobRequest:
 
 
 def _plan_or_exit(request: JobRequest, path: str):
-    from worker.plan import plan_frames
+    from shadowgt.plan import plan_frames
 
     try:
         return plan_frames(request)
@@ -58,65 +57,27 @@ def _plan_or_exit(request: JobRequest, path: str):
         sys.exit(EXIT_BAD_REQUEST)
 
 
-class Progress:
-    """A one-line progress bar on stderr."""
-
-    def __init__(self, total: int, stream=sys.stderr, width: int = 30):
-        self.total, self.stream, self.width = total, stream, width
-        self.done = self.failed = 0
-        self.t0 = time.monotonic()
-        self._last = 0.0
-
-    def update(self, failed: bool = False) -> None:
-        self.done += 1
-        self.failed += int(failed)
-        now = time.monotonic()
-        if now - self._last > 0.2 or self.done == self.total:
-            self._last = now
-            self.draw()
-
-    def draw(self) -> None:
-        frac = self.done / self.total if self.total else 1.0
-        bar = "#" * int(frac * self.width)
-        el = time.monotonic() - self.t0
-        rate = self.done / el if el > 0 else 0.0
-        left = (self.total - self.done) / rate if rate > 0 else 0.0
-        fail = f", {self.failed} failed" if self.failed else ""
-        self.stream.write(
-            f"\r[{bar:<{self.width}}] {self.done}/{self.total} frames{fail}  {rate:5.1f} frames/s  {left:5.0f} s left "
-        )
-        if self.done == self.total:
-            self.stream.write("\n")
-        self.stream.flush()
-
-
 def cmd_render(args: argparse.Namespace) -> int:
-    from service.settings import get_settings
-    from service.store import FrameStore
-    from worker.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameStatus, frame_table_rows
-    from worker.render import PovrayRunner
+    from shadowgt.api import render_plan
+    from shadowgt.pipeline import FrameStatus
+    from shadowgt.progress import Progress
 
     request = load_request(args.request)
     plan = _plan_or_exit(request, args.request)
-    settings = get_settings()
-    store = FrameStore(args.out)
-    store.write_request(request.model_dump(mode="json"))
-    runner = PovrayRunner(povray=settings.povray, timeout_s=settings.povray_timeout_s)
-    renderer = FrameRenderer(request, plan, store, runner=runner, processes=args.processes or settings.render_processes)
     progress = Progress(len(plan))
     if len(plan) == 0:
         print("shadowgt: no frames to render (the range, window or night leave none)", file=sys.stderr)
-    results = renderer.render(range(len(plan)), on_result=lambda r: progress.update(r.status is FrameStatus.failed))
-    store.write_frames_csv(FRAME_TABLE_COLUMNS, frame_table_rows(plan, {r.index: r for r in results}))
-    failed = [r for r in results if r.status is FrameStatus.failed]
-    for r in failed[:5]:
-        print(f"shadowgt: frame {r.index} failed: {r.error}", file=sys.stderr)
-    print(f"shadowgt: {len(results) - len(failed)} of {len(plan)} frames in {Path(args.out).resolve()}", file=sys.stderr)
-    return EXIT_FRAMES_FAILED if failed else 0
+    result = render_plan(request, plan, args.out, processes=args.processes,
+                         on_result=lambda r: progress.update(r.status is FrameStatus.failed))
+    failed = result.failed
+    for index, row in failed.head(5).iterrows():
+        print(f"shadowgt: frame {index} failed: {row['error']}", file=sys.stderr)
+    print(f"shadowgt: {len(plan) - len(failed)} of {len(plan)} frames in {Path(args.out).resolve()}", file=sys.stderr)
+    return EXIT_FRAMES_FAILED if len(failed) else 0
 
 
 def cmd_sun(args: argparse.Namespace) -> int:
-    from worker.plan import SUN_COLUMNS
+    from shadowgt.plan import SUN_COLUMNS
 
     request = load_request(args.request)
     plan = _plan_or_exit(request, args.request)
@@ -128,7 +89,7 @@ def cmd_sun(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from worker.evaluate import EvaluationError, evaluate, format_summary, pair_folders, precision_recall_plot_png
+    from shadowgt.evaluation import EvaluationError, evaluate, format_summary, pair_folders, precision_recall_plot_png
 
     try:
         report = evaluate(pair_folders(args.truth_dir, args.predicted_dir))
@@ -179,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--plot", metavar="OUT.png", help="write the per-frame precision and recall plot")
     e.set_defaults(func=cmd_evaluate)
 
-    from service.runner import add_commands
+    from shadowgt.stack import add_commands
 
     add_commands(sub)
     return p

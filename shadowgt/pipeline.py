@@ -18,13 +18,13 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from service import settings as cfg
-from service.errors import RenderError, StorageError
-from service.models import DistortionOutput, JobRequest, MaskMethod, Tree
-from service.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
-from worker.camera import CameraFrame, camera_frame
-from worker.distortion import DistortionWarp, build_warp
-from worker.mask import (
+from shadowgt import settings as cfg
+from shadowgt.errors import RenderError, StorageError
+from shadowgt.models import DistortionOutput, JobRequest, MaskMethod, Tree
+from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
+from shadowgt.camera import CameraFrame, camera_frame
+from shadowgt.distortion import DistortionWarp, build_warp
+from shadowgt.mask import (
     attached_shadow_mask,
     default_difference_threshold,
     difference_cast_shadow_mask,
@@ -32,10 +32,10 @@ from worker.mask import (
     exact_cast_shadow_mask,
     linear_to_srgb8,
 )
-from worker.plan import FramePlan
-from worker.render import PovrayRunner
-from worker.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
-from worker.scene import Pass, PreparedScene, batch_scene_text, object_bounds, prepare_scene
+from shadowgt.plan import FramePlan
+from shadowgt.povray import PovrayRunner
+from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
+from shadowgt.scene import Pass, PreparedScene, batch_scene_text, object_bounds, prepare_scene
 
 
 FRAME_ATTEMPTS = 2
