@@ -14,11 +14,12 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.auth import BodySizeLimit, parse_keys
 from service.deps import make_redis
+from shadowgt.assets import AssetError
 from shadowgt.errors import JobNotFound, StorageError
 from shadowgt.models import RequestFieldError
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
-from service.routes import calibrations, evaluate, health, jobs, lab, previews, sun
+from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
 from shadowgt.settings import Settings, get_settings
 from shadowgt.store import DataDir
 
@@ -68,7 +69,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.queue = JobQueue(make_redis(settings.redis_url))
     app.state.data_dir = DataDir(settings.data_dir)
     app.state.api_keys = parse_keys(settings.api_keys)
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    # Multipart framing adds a little to the file itself.
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes,
+                       path_limits={"/v1/assets": settings.max_asset_bytes + 64 * 1024})
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
@@ -89,6 +92,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _not_found(request: Request, exc: JobNotFound):
         return JSONResponse({"detail": "not found"}, status_code=404)
 
+    @app.exception_handler(AssetError)
+    async def _bad_asset(request: Request, exc: AssetError):
+        return JSONResponse({"detail": [{"type": "value_error", "loc": ["body", *exc.loc], "msg": exc.msg}]},
+                            status_code=exc.status)
+
     @app.exception_handler(redis.RedisError)
     async def _redis_down(request: Request, exc: redis.RedisError):
         return JSONResponse({"detail": f"the job store (Redis) is unavailable: {type(exc).__name__}"}, status_code=503,
@@ -99,6 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
 
     app.include_router(jobs.router)
+    app.include_router(assets.router)
     app.include_router(evaluate.router)
     app.include_router(calibrations.router)
     app.include_router(sun.router)

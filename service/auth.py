@@ -59,17 +59,20 @@ def owned_job(queue: JobQueue, job_id: str, owner: str) -> JobState:
 class BodySizeLimit:
     """Answer 413 to request bodies over ``max_bytes``, declared or streamed."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int):
+    def __init__(self, app: ASGIApp, max_bytes: int, path_limits: dict[str, int] | None = None):
         self.app = app
         self.max_bytes = max_bytes
+        self.path_limits = path_limits or {}
+        """Larger limits for upload endpoints (exact paths), e.g. ``{"/v1/assets": max_asset_bytes}``."""
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        limit = self.path_limits.get(scope.get("path", ""), self.max_bytes)
         declared = dict(scope.get("headers") or []).get(b"content-length")
-        if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
-            await self._reject(send)
+        if declared is not None and declared.isdigit() and int(declared) > limit:
+            await self._reject(send, limit)
             return
         # Read the body up to the limit before the app sees any of it, then replay it.
         chunks: list[bytes] = []
@@ -80,8 +83,8 @@ class BodySizeLimit:
                 break
             chunks.append(msg.get("body", b""))
             seen += len(chunks[-1])
-            if seen > self.max_bytes:
-                await self._reject(send)
+            if seen > limit:
+                await self._reject(send, limit)
                 return
             if not msg.get("more_body", False):
                 break
@@ -97,10 +100,11 @@ class BodySizeLimit:
 
         await self.app(scope, replay, send)
 
-    async def _reject(self, send: Send) -> None:
+    async def _reject(self, send: Send, limit: int) -> None:
         import json
 
-        body = json.dumps({"detail": f"request body over the limit of {self.max_bytes} bytes (max_body_bytes)"}).encode()
+        name = "max_body_bytes" if limit == self.max_bytes else "max_asset_bytes"
+        body = json.dumps({"detail": f"request body over the limit of {limit} bytes ({name})"}).encode()
         await send({"type": "http.response.start", "status": 413,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})

@@ -263,3 +263,19 @@ class EvaluationReport(BaseModel):
     overall: EvaluationOverall
     frames: list[EvaluationFrame]
     plot_png_base64: str = Field(description="PNG of each frame's precision and recall against its index (like the paper's Fig. 10)")
+
+
+class AssetPublic(BaseModel):
+    """An uploaded mesh or image (``POST /v1/assets``, ``GET /v1/assets/{id}``)."""
+
+    id: str = Field(description="SHA-256 of the file's bytes, hex")
+    kind: str = Field(description='"mesh" or "image"')
+    format: str = Field(description="obj, ply, stl, off, glb, png or jpeg")
+    size_bytes: int
+    vertices: int | None = Field(default=None, description="meshes: vertex count")
+    triangles: int | None = Field(default=None, description="meshes: triangle count (faces triangulated)")
+    bounds_m: list[list[float]] | None = Field(default=None, description="meshes: [[x0, y0, z0], [x1, y1, z1]], "
+                                                                         "metres, in the file's own axes")
+    width_px: int | None = Field(default=None, description="images: width")
+    height_px: int | None = Field(default=None, description="images: height")
+    mode: str | None = Field(default=None, description="images: Pillow's mode (RGB, L, RGBA, ...)")

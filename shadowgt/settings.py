@@ -31,6 +31,12 @@ MAX_BODY_BYTES = 8 * 1024 * 1024
 MAX_ACTIVE_JOBS_PER_KEY = 20
 """Queued or running jobs one API key (or the open service) may have at once."""
 
+# --- assets (uploaded meshes and images) -----------------------------------
+MAX_ASSET_BYTES = 64 * 1024 * 1024
+"""Largest uploaded asset file (``POST /v1/assets`` alone may send a body this big)."""
+MAX_MESH_TRIANGLES = 2_000_000
+"""Largest mesh accepted, in triangles after triangulation."""
+
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
 """Air temperature for the refraction correction when the request gives none."""
@@ -70,6 +76,8 @@ class Settings(BaseSettings):
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
     max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
+    max_asset_bytes: int = Field(default=MAX_ASSET_BYTES, alias="SHADOWGT_MAX_ASSET_BYTES", gt=0)
+    max_mesh_triangles: int = Field(default=MAX_MESH_TRIANGLES, alias="SHADOWGT_MAX_MESH_TRIANGLES", gt=0)
 
 
 @lru_cache(maxsize=1)
