@@ -206,10 +206,14 @@ def _parse_mesh(data: bytes, fmt: str, digest: str, max_triangles: int) -> Parse
 
 
 class AssetStore:
-    """Assets under ``root`` (normally ``SHADOWGT_DATA_DIR/assets``)."""
+    """Assets under ``root`` (normally ``SHADOWGT_DATA_DIR/assets``: see :meth:`in_data_dir`)."""
 
     def __init__(self, root: Path | str):
         self.root = Path(root)
+
+    @classmethod
+    def in_data_dir(cls, data_dir: Path | str) -> "AssetStore":
+        return cls(Path(data_dir) / "assets")
 
     def folder(self, asset_id: str) -> Path:
         if not is_asset_id(asset_id):

@@ -117,14 +117,6 @@ class DataDir:
             raise ValueError("not a job id")
         return FrameStore(self.root / "jobs" / job_id)
 
-    @property
-    def assets(self):
-        """The uploaded meshes and images (:class:`shadowgt.assets.AssetStore`)."""
-        from shadowgt.assets import AssetStore
-
-        return AssetStore(self.root / "assets")
-
-
 def iter_zip(members) -> "Iterator[bytes]":
     """Stream a zip archive while it is written: ``members`` yields (name, path or bytes).
 

@@ -18,7 +18,7 @@ from starlette.concurrency import run_in_threadpool
 from service.auth import CallerDep
 from service.deps import DataDirDep, SettingsDep
 from service.schemas import BAD_BODY, AssetPublic
-from shadowgt.assets import AssetError, parse_asset
+from shadowgt.assets import AssetError, AssetStore, parse_asset
 
 router = APIRouter(prefix="/v1/assets", tags=["assets"])
 
@@ -59,7 +59,7 @@ async def create_asset(response: Response, owner: CallerDep, data: DataDirDep, s
     try:
         def work():
             parsed = parse_asset(blob, file.filename, max_triangles=settings.max_mesh_triangles)
-            return data.assets.put(parsed, blob, owner)
+            return AssetStore.in_data_dir(data.root).put(parsed, blob, owner)
 
         try:
             info, new = await run_in_threadpool(work)
@@ -78,4 +78,4 @@ async def create_asset(response: Response, owner: CallerDep, data: DataDirDep, s
 @router.get("/{asset_id}", response_model=AssetPublic, response_model_exclude_none=True, responses=NOT_FOUND)
 def get_asset(asset_id: str, owner: CallerDep, data: DataDirDep) -> dict:
     """An asset's description: kind, format, and a mesh's counts and bounds or an image's size."""
-    return data.assets.get(asset_id, owner).public()
+    return AssetStore.in_data_dir(data.root).get(asset_id, owner).public()
