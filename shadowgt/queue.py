@@ -4,6 +4,7 @@ Keys (``{id}`` is a job id, 32 hex digits)::
 
     shadowgt:job:{id}           hash: status, counters, timestamps, error, request JSON
     shadowgt:job:{id}:frames    hash: frame index → "status|shadow_pixels|error"
+    shadowgt:job:{id}:chunks    set: ids (first frame index) of the chunks that have ended
     shadowgt:jobs               sorted set: job ids by creation time
 
 Frame results are recorded by one Lua script that also moves the counters, so
@@ -57,6 +58,10 @@ def frames_key(job_id: str) -> str:
     return f"{KEY_PREFIX}:job:{job_id}:frames"
 
 
+def chunks_key(job_id: str) -> str:
+    return f"{KEY_PREFIX}:job:{job_id}:chunks"
+
+
 JOBS_INDEX_KEY = f"{KEY_PREFIX}:jobs"
 
 
@@ -98,6 +103,18 @@ if ARGV[1] == 'finished' or ARGV[1] == 'failed' or ARGV[1] == 'canceled' then
 end
 if ARGV[3] ~= '' then redis.call('HSET', KEYS[1], 'error', ARGV[3]) end
 return 1
+"""
+
+
+# Count a chunk as ended once, however often it reports (a retried chunk whose first try
+# was thought dead but finished): a chunk counted twice would finish its job early.
+# KEYS: job hash, ended-chunks set. ARGV: chunk id. 1 for the report that ends the last chunk.
+_CHUNK_ENDED = """
+if redis.call('SADD', KEYS[2], ARGV[1]) == 0 then return 0 end
+local ended = redis.call('HINCRBY', KEYS[1], 'chunks_ended', 1)
+local total = tonumber(redis.call('HGET', KEYS[1], 'chunks_total') or '0')
+if ended == total then return 1 end
+return 0
 """
 
 
@@ -150,6 +167,7 @@ class JobQueue:
         self.preview_queue = Queue(PREVIEW_QUEUE, connection=connection)
         self._record = connection.register_script(_RECORD_FRAME)
         self._status = connection.register_script(_SET_STATUS)
+        self._chunk_ended = connection.register_script(_CHUNK_ENDED)
 
     # -- creating ---------------------------------------------------------
 
@@ -244,13 +262,10 @@ class JobQueue:
         self._record(keys=[job_key(job_id), frames_key(job_id)],
                      args=[index, status, encode_frame_result(status, shadow_pixels, error, reused_from)])
 
-    def chunk_ended(self, job_id: str) -> bool:
-        """Count a chunk as ended; True for the last one."""
-        pipe = self.redis.pipeline()
-        pipe.hincrby(job_key(job_id), "chunks_ended", 1)
-        pipe.hget(job_key(job_id), "chunks_total")
-        ended, total = pipe.execute()
-        return int(ended) >= int(total)
+    def chunk_ended(self, job_id: str, chunk_id: int) -> bool:
+        """Count chunk ``chunk_id`` (its first frame index) as ended, once; True for the
+        report that ends the job's last chunk, False for any repeat."""
+        return self._chunk_ended(keys=[job_key(job_id), chunks_key(job_id)], args=[int(chunk_id)]) == 1
 
     def cancel(self, job_id: str) -> JobState:
         """Cancel: no further frames are rendered; what is done stays."""

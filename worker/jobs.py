@@ -51,7 +51,7 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
     q = _queue()
     state = q.get(job_id)
     if state.status in (JobStatus.canceled, JobStatus.failed):
-        _end_chunk(q, job_id)
+        _end_chunk(q, job_id, first)
         return {"skipped": True}
     q.set_status(job_id, JobStatus.running)
     request = load_job_request(job_id)
@@ -74,14 +74,14 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
     except StorageError as e:
         # A full disk or an unwritable data directory will not get better on retry.
         q.set_status(job_id, JobStatus.failed, f"storage: {e}")
-        _end_chunk(q, job_id)
+        _end_chunk(q, job_id, first)
         return {"failed": str(e)}
-    _end_chunk(q, job_id)
+    _end_chunk(q, job_id, first)
     return {"frames": len(todo)}
 
 
-def _end_chunk(q: JobQueue, job_id: str) -> None:
-    if q.chunk_ended(job_id):
+def _end_chunk(q: JobQueue, job_id: str, first: int) -> None:
+    if q.chunk_ended(job_id, first):
         finish_job(q, job_id)
 
 
@@ -119,4 +119,4 @@ def on_chunk_failure(job, connection, exc_type, exc_value, traceback) -> None:
     job_id = job.args[0]
     q = JobQueue(connection)
     q.set_status(job_id, JobStatus.failed, f"chunk {job.args[1]}-{job.args[2] - 1} failed: {exc_type.__name__}: {exc_value}")
-    _end_chunk(q, job_id)
+    _end_chunk(q, job_id, job.args[1])
