@@ -1,5 +1,7 @@
-"""An independent analytic reference: cast shadows of vertical cylinders and
-boxes on the ground plane, by ray casting in numpy.
+"""An independent analytic reference: cast shadows of vertical cylinders, boxes,
+spheres, vertical (truncated) cones, trees (a trunk cylinder and an ellipsoid or
+cone crown) and vertical prisms (any simple footprint, concave ones included)
+on the ground plane, by ray casting in numpy.
 
 Written from the contract alone (pinhole camera, pixel centres, ENU, sun
 vector), not from shadowgt's renderer, so that rendered masks can be compared
@@ -86,17 +88,164 @@ def hit_box(o, d, center, size, yaw_deg=0.0):
     return np.where(hit, t, INF)
 
 
+def hit_sphere(o, d, center, semi_axes):
+    """Nearest positive t where rays hit an axis-aligned ellipsoid (a sphere when the
+    three semi-axes are equal); inf if none."""
+    s = np.asarray(semi_axes, float)
+    q = (np.broadcast_to(np.asarray(o, float), d.shape) - np.asarray(center, float)) / s
+    e = d / s
+    a = np.sum(e * e, axis=-1)
+    b = 2 * np.sum(q * e, axis=-1)
+    c = np.sum(q * q, axis=-1) - 1.0
+    disc = b * b - 4 * a * c
+    ok = disc >= 0
+    sq = np.sqrt(np.where(ok, disc, 0))
+    best = np.full(d.shape[:-1], INF)
+    for sign in (1, -1):  # far root first, so the near one wins where both are ahead
+        t = (-b + sign * sq) / (2 * a)
+        best = np.where(ok & (t > 1e-9), t, best)
+    return best
+
+
+def hit_cone(o, d, base, radius, top_radius, height):
+    """Nearest positive t where rays hit a closed vertical truncated cone: ``radius`` at
+    ``base``, ``top_radius`` at ``height`` above it (equal radii: a cylinder); inf if none."""
+    o = np.broadcast_to(np.asarray(o, float), d.shape)
+    ox, oy, oz = o[..., 0] - base[0], o[..., 1] - base[1], o[..., 2] - base[2]
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    k = (top_radius - radius) / height  # radius gained per metre up
+    r_o = radius + k * oz  # the side's radius at the ray origin's height
+    # (ox + t dx)^2 + (oy + t dy)^2 = (r_o + k t dz)^2
+    a = dx * dx + dy * dy - k * k * dz * dz
+    b = 2 * (ox * dx + oy * dy - k * dz * r_o)
+    c = ox * ox + oy * oy - r_o * r_o
+    best = np.full(d.shape[:-1], INF)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        quad = np.abs(a) > 1e-12
+        disc = b * b - 4 * a * c
+        sq = np.sqrt(np.where(quad & (disc >= 0), disc, 0))
+        roots = [np.where(quad & (disc >= 0), (-b + sign * sq) / (2 * a), np.nan) for sign in (-1, 1)]
+        roots.append(np.where(~quad & (np.abs(b) > 1e-15), -c / b, np.nan))  # a ray parallel to the slant
+        for t in roots:
+            z = oz + t * dz
+            # 0 <= z <= height keeps the real nappe: the radius there lies between the two, >= 0.
+            good = (t > 1e-9) & (z >= 0) & (z <= height)
+            best = np.where(good & (t < best), t, best)
+        for zc, rc in ((0.0, radius), (height, top_radius)):
+            t = (zc - oz) / dz
+            px, py = ox + t * dx, oy + t * dy
+            good = (np.abs(dz) > 1e-15) & (t > 1e-9) & (px * px + py * py <= rc * rc)
+            best = np.where(good & (t < best), t, best)
+    return best
+
+
+def _ring(footprint) -> np.ndarray:
+    """The footprint as an anticlockwise ring (n, 2), seen from above."""
+    fp = np.asarray(footprint, float)
+    if np.allclose(fp[0], fp[-1]):
+        fp = fp[:-1]
+    x, y = fp[:, 0], fp[:, 1]
+    area2 = np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    return fp if area2 > 0 else fp[::-1]
+
+
+def inside_polygon(px, py, ring) -> np.ndarray:
+    """Even-odd point-in-polygon test of points (px, py) against ring (n, 2)."""
+    inside = np.zeros(np.shape(px), bool)
+    for (x0, y0), (x1, y1) in zip(ring, np.roll(ring, -1, axis=0)):
+        crosses = (y0 > py) != (y1 > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
+        inside ^= crosses & (px < xc)
+    return inside
+
+
+def hit_prism(o, d, footprint, z0, z1):
+    """Nearest positive t where rays hit a vertical prism: the footprint polygon (ENU
+    east, north) extruded from z0 to z1; inf if none."""
+    ring = _ring(footprint)
+    o = np.broadcast_to(np.asarray(o, float), d.shape)
+    ox, oy, oz = o[..., 0], o[..., 1], o[..., 2]
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    best = np.full(d.shape[:-1], INF)
+    for (x0, y0), (x1, y1) in zip(ring, np.roll(ring, -1, axis=0)):
+        ex, ey = x1 - x0, y1 - y0
+        # o + t d = (x0, y0) + u (ex, ey) in the plane: Cramer's rule.
+        den = dx * ey - dy * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((x0 - ox) * ey - (y0 - oy) * ex) / den
+            u = ((x0 - ox) * dy - (y0 - oy) * dx) / den
+        z = oz + t * dz
+        good = (np.abs(den) > 1e-15) & (t > 1e-9) & (u >= 0) & (u <= 1) & (z >= z0) & (z <= z1)
+        best = np.where(good & (t < best), t, best)
+    for zc in (z0, z1):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (zc - oz) / dz
+        good = (np.abs(dz) > 1e-15) & (t > 1e-9)
+        good &= inside_polygon(ox + np.where(good, t, 0) * dx, oy + np.where(good, t, 0) * dy, ring)
+        best = np.where(good & (t < best), t, best)
+    return best
+
+
+def primitives(objects: list[dict]) -> list[dict]:
+    """The scene's objects as the solids they are made of: a tree is its trunk (a cylinder
+    reaching half-way into the crown, as the contract's trunk-and-crown is modelled) and
+    its crown (an ellipsoid filling the crown height, or a cone on the trunk's top)."""
+    out = []
+    for ob in objects:
+        if ob["type"] != "tree":
+            out.append(ob)
+            continue
+        b = np.asarray(ob["base_m"], float)
+        top = b[2] + ob["trunk_height_m"]
+        out.append({"type": "cylinder", "base_m": b.tolist(), "radius_m": ob["trunk_radius_m"],
+                    "height_m": ob["trunk_height_m"] + ob["crown_height_m"] / 2})
+        if ob.get("crown_shape", "ellipsoid") == "cone":
+            out.append({"type": "cone", "base_m": [b[0], b[1], top], "radius_m": ob["crown_radius_m"],
+                        "top_radius_m": 0.0, "height_m": ob["crown_height_m"]})
+        else:
+            r, h = ob["crown_radius_m"], ob["crown_height_m"] / 2
+            out.append({"type": "ellipsoid", "center_m": [b[0], b[1], top + h], "semi_axes_m": [r, r, h]})
+    return out
+
+
 def _hit(ob, origin, dirs):
-    if ob["type"] == "cylinder":
+    t = ob["type"]
+    if t == "cylinder":
         return hit_cylinder(origin, dirs, np.asarray(ob["base_m"], float), ob["radius_m"], ob["height_m"])
-    if ob["type"] == "box":
+    if t == "box":
         return hit_box(origin, dirs, ob["center_m"], ob["size_m"], ob.get("yaw_deg", 0.0))
-    raise ValueError(ob["type"])
+    if t == "sphere":
+        return hit_sphere(origin, dirs, ob["center_m"], [ob["radius_m"]] * 3)
+    if t == "ellipsoid":
+        return hit_sphere(origin, dirs, ob["center_m"], ob["semi_axes_m"])
+    if t == "cone":
+        return hit_cone(origin, dirs, np.asarray(ob["base_m"], float), ob["radius_m"], ob.get("top_radius_m", 0.0),
+                        ob["height_m"])
+    if t == "prism":
+        z0 = ob.get("base_z_m", 0.0)
+        return hit_prism(origin, dirs, ob["footprint_m"], z0, z0 + ob["height_m"])
+    raise ValueError(t)
+
+
+def _size(ob) -> float:
+    """A length of the object, metres: scales the offsets that keep a ray off its own start."""
+    t = ob["type"]
+    if t == "box":
+        return float(max(ob["size_m"]))
+    if t == "sphere":
+        return float(ob["radius_m"])
+    if t == "ellipsoid":
+        return float(max(ob["semi_axes_m"]))
+    if t == "prism":
+        return float(max(ob["height_m"], np.ptp(np.asarray(ob["footprint_m"], float), axis=0).max()))
+    return float(max(ob["height_m"], ob["radius_m"]))
 
 
 def _normal(ob, p):
     """Outward unit normals of object ``ob`` at surface points ``p`` (..., 3)."""
-    if ob["type"] == "cylinder":
+    t = ob["type"]
+    if t == "cylinder":
         b = np.asarray(ob["base_m"], float)
         q = p - b
         n = np.zeros_like(p)
@@ -107,6 +256,40 @@ def _normal(ob, p):
         n[:] = side
         n[top] = [0, 0, 1]
         n[bottom] = [0, 0, -1]
+        return n
+    if t in ("sphere", "ellipsoid"):
+        s = np.asarray(ob["semi_axes_m"] if t == "ellipsoid" else [ob["radius_m"]] * 3, float)
+        n = (p - np.asarray(ob["center_m"], float)) / (s * s)
+        return n / np.linalg.norm(n, axis=-1, keepdims=True)
+    if t == "cone":
+        q = p - np.asarray(ob["base_m"], float)
+        r0, r1, h = ob["radius_m"], ob.get("top_radius_m", 0.0), ob["height_m"]
+        k = (r1 - r0) / h
+        # The gradient of x^2 + y^2 - r(z)^2, halved.
+        n = np.stack([q[..., 0], q[..., 1], -k * (r0 + k * q[..., 2])], -1)
+        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
+        eps = 1e-7 * max(h, r0, r1)
+        n[np.abs(q[..., 2] - h) < eps] = [0, 0, 1]
+        n[np.abs(q[..., 2]) < eps] = [0, 0, -1]
+        return n
+    if t == "prism":
+        ring = _ring(ob["footprint_m"])
+        z0 = ob.get("base_z_m", 0.0)
+        z1 = z0 + ob["height_m"]
+        # A wall point lies on its edge: take the nearest edge's outward normal.
+        best = np.full(p.shape[:-1], INF)
+        n = np.zeros_like(p)
+        for (x0, y0), (x1, y1) in zip(ring, np.roll(ring, -1, axis=0)):
+            ex, ey = x1 - x0, y1 - y0
+            u = np.clip(((p[..., 0] - x0) * ex + (p[..., 1] - y0) * ey) / (ex * ex + ey * ey), 0, 1)
+            dist = np.hypot(p[..., 0] - (x0 + u * ex), p[..., 1] - (y0 + u * ey))
+            closer = dist < best
+            best = np.where(closer, dist, best)
+            length = math.hypot(ex, ey)
+            n[closer] = [ey / length, -ex / length, 0.0]  # right of an anticlockwise edge: outward
+        eps = 1e-7 * _size(ob)
+        n[np.abs(p[..., 2] - z1) < eps] = [0, 0, 1]
+        n[np.abs(p[..., 2] - z0) < eps] = [0, 0, -1]
         return n
     yaw = math.radians(ob.get("yaw_deg", 0.0))
     c, s = math.cos(yaw), math.sin(yaw)
@@ -121,10 +304,11 @@ def _normal(ob, p):
 
 def reference_masks(camera: dict, objects: list[dict], sun_az_deg: float, sun_el_deg: float, ground_z: float = 0.0,
                     *, rays: tuple[np.ndarray, np.ndarray] | None = None):
-    """(cast-shadow mask, object silhouette), shape (H, W), for cylinders and boxes on the ground.
+    """(cast-shadow mask, object silhouette), shape (H, W), for the objects on the ground.
 
     A pixel is in a cast shadow when the surface it sees (ground or object)
-    faces the sun and the ray from it towards the sun meets an object. ``rays``
+    faces the sun and the ray from it towards the sun meets an object (another
+    one, or another part of a concave prism; a tree's trunk and crown are two). ``rays``
     (origin (3,), unit directions (H, W, 3)) replaces the pinhole's own rays,
     e.g. for a distorted camera.
     """
@@ -134,6 +318,7 @@ def reference_masks(camera: dict, objects: list[dict], sun_az_deg: float, sun_el
         o, d = camera_rays(camera["position_m"], camera["look_at_m"], camera["hfov_deg"], camera["width_px"],
                            camera["height_px"], camera.get("up_m") or (0.0, 0.0, 1.0))
     sun = sun_vector(sun_az_deg, sun_el_deg)
+    objects = primitives(objects)
     hits = np.stack([_hit(ob, o, d) for ob in objects]) if objects else np.full((1,) + d.shape[:-1], INF)
     which = np.argmin(hits, axis=0)
     t_obj = np.min(hits, axis=0)
@@ -161,6 +346,9 @@ def reference_masks(camera: dict, objects: list[dict], sun_az_deg: float, sun_el
         for m, other in enumerate(objects):
             if m != k:
                 blocked |= np.isfinite(_hit(other, q, s))
+            elif other["type"] == "prism":
+                # A concave footprint shadows its own walls; start the ray just off the wall.
+                blocked |= np.isfinite(_hit(other, q + 1e-6 * _size(other) * s, s))
         shadow |= on & faces & blocked
     return shadow, silhouette
 
@@ -186,3 +374,20 @@ def boundary_band(*masks: np.ndarray, width: int = 1) -> np.ndarray:
 def iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.logical_or(a, b).sum()
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+
+
+EDGE_TIES = 3
+"""Wrong pixels allowed in a frame, each on an edge of the reference or the silhouette:
+a pixel centre that lies on an edge to within POV-Ray's float precision may go either way."""
+
+
+def assert_exact_mask(mask: np.ndarray, ref: np.ndarray, silhouette: np.ndarray, what: str = "",
+                      max_edge_ties: int = EDGE_TIES) -> None:
+    """``mask`` is the reference but for at most ``max_edge_ties`` pixels, all on an edge."""
+    wrong = mask != ref
+    off_edge = wrong & ~boundary_band(ref, silhouette)
+    assert not off_edge.any(), (f"{what}: {int(off_edge.sum())} wrong pixels away from any edge, "
+                                f"e.g. (row, col) {np.argwhere(off_edge)[:5].tolist()}")
+    assert wrong.sum() <= max_edge_ties, (f"{what}: {int(wrong.sum())} wrong pixels on edges "
+                                          f"(> {max_edge_ties}; {int(ref.sum())} in the reference), "
+                                          f"e.g. {np.argwhere(wrong)[:5].tolist()}")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from shadowgt.models import JobRequest
-from tests.analytic import boundary_band, iou, reference_masks
+from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request, render_known_suns
 from shadowgt.camera import camera_frame
 from shadowgt.scene import Pass, batch_scene_text, prepare_scene
@@ -62,45 +62,72 @@ def test_sensor_and_focal_length_give_the_same_picture_as_hfov(tmp_path):
 
 
 def test_prism_matches_the_box_with_its_footprint(tmp_path):
-    """A rectangular footprint turned by 30 deg is the box of that yaw: same analytic shadow."""
+    """A rectangular footprint turned by 30 deg is the box of that yaw: the box's analytic shadow."""
     c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
     half = np.array([[-0.25, -0.15], [0.25, -0.15], [0.25, 0.15], [-0.25, 0.15]])
     fp = (half @ np.array([[c, s], [-s, c]])) + [0.2, 0.1]
     prism = {"type": "prism", "footprint_m": fp.tolist(), "height_m": 0.5}
     box = {"type": "box", "center_m": [0.2, 0.1, 0.25], "size_m": [0.5, 0.3, 0.5], "yaw_deg": 30.0}
     cam = {"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50, "width_px": 128, "height_px": 96}
-    suns = [(300.0, 20.0), (120.0, 45.0)]
+    suns = [(300.0, 20.0), (30.0, 35.0)]
     masks = render_known_suns(make_request(camera=cam, scene={"objects": [prism]}), suns, tmp_path)
     for sun, m in zip(suns, masks):
         ref, sil = reference_masks(cam, [box], *sun)
-        assert not ((m != ref) & ~boundary_band(ref, sil)).any()
-        assert iou(m, ref) >= 0.98
+        assert ref.sum() > 100
+        assert_exact_mask(m, ref, sil, f"prism as box, sun {sun}")
 
 
 def test_cone_with_equal_radii_is_the_cylinder(tmp_path):
     cone = {"type": "cone", "base_m": [0, 0, 0], "radius_m": 0.15, "top_radius_m": 0.15, "height_m": 1.0}
     cyl = {"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0}
     cam = make_request()["camera"]
-    suns = [(280.0, 15.0)]
-    (m,) = render_known_suns(make_request(scene={"objects": [cone]}), suns, tmp_path)
-    ref, sil = reference_masks(cam, [cyl], *suns[0])
-    assert not ((m != ref) & ~boundary_band(ref, sil)).any()
+    suns = [(280.0, 15.0), (60.0, 40.0)]
+    masks = render_known_suns(make_request(scene={"objects": [cone]}), suns, tmp_path)
+    for sun, m in zip(suns, masks):
+        ref, sil = reference_masks(cam, [cyl], *sun)  # the cylinder's own ray cast, not the cone's
+        assert ref.sum() > 100
+        assert_exact_mask(m, ref, sil, f"cone as cylinder, sun {sun}")
 
 
-def test_every_object_type_renders_with_a_cast_shadow(tmp_path):
-    objects = [
-        {"type": "sphere", "center_m": [-1.0, 1.0, 0.4], "radius_m": 0.3},
-        {"type": "cone", "base_m": [1.0, 1.0, 0], "radius_m": 0.3, "height_m": 0.8},
-        {"type": "tree", "base_m": [0, 2.0, 0], "trunk_radius_m": 0.06, "trunk_height_m": 0.6,
-         "crown_radius_m": 0.35, "crown_height_m": 0.6},
-        {"type": "tree", "base_m": [-0.8, 2.5, 0], "trunk_radius_m": 0.05, "trunk_height_m": 0.4,
-         "crown_radius_m": 0.3, "crown_height_m": 0.8, "crown_shape": "cone"},
-        {"type": "prism", "footprint_m": [[1.5, 2.5], [2.5, 2.5], [2.5, 3.5], [2.0, 3.0], [1.5, 3.5]], "height_m": 1.0},
-    ]
-    cam = {"position_m": [0.0, -3.0, 2.5], "look_at_m": [0.3, 1.5, 0.3], "hfov_deg": 70, "width_px": 160, "height_px": 120}
-    for k, obj in enumerate(objects):
-        (m,) = render_known_suns(make_request(camera=cam, scene={"objects": [obj]}), [(230.0, 35.0)], tmp_path / str(k))
-        assert m.sum() > 30, f"{obj['type']} cast no shadow"
+SHAPES_CAMERA = {"position_m": [0.0, -3.0, 2.5], "look_at_m": [0.3, 1.5, 0.3], "hfov_deg": 70,
+                 "width_px": 128, "height_px": 96}
+SHAPES = {
+    "sphere_floating": {"type": "sphere", "center_m": [-0.2, 1.0, 0.5], "radius_m": 0.3},
+    "sphere_on_ground": {"type": "sphere", "center_m": [0.2, 1.0, 0.3], "radius_m": 0.3},
+    "cone": {"type": "cone", "base_m": [0.5, 1.0, 0], "radius_m": 0.3, "height_m": 0.8},
+    "cone_truncated": {"type": "cone", "base_m": [0.5, 1.0, 0], "radius_m": 0.3, "top_radius_m": 0.1, "height_m": 0.8},
+    "cone_widening": {"type": "cone", "base_m": [0.5, 1.0, 0.2], "radius_m": 0.1, "top_radius_m": 0.3, "height_m": 0.6},
+    "tree_ellipsoid": {"type": "tree", "base_m": [0, 1.0, 0], "trunk_radius_m": 0.06, "trunk_height_m": 0.6,
+                       "crown_radius_m": 0.35, "crown_height_m": 0.6},
+    "tree_cone": {"type": "tree", "base_m": [0.2, 1.0, 0], "trunk_radius_m": 0.05, "trunk_height_m": 0.4,
+                  "crown_radius_m": 0.3, "crown_height_m": 0.8, "crown_shape": "cone"},
+    # A U open to the camera: the sunward wing's shadow falls on the other wing's inner wall.
+    "prism_concave": {"type": "prism", "footprint_m": [[-0.6, 0.5], [-0.2, 0.5], [-0.2, 1.1], [0.2, 1.1], [0.2, 0.5],
+                                                       [0.6, 0.5], [0.6, 1.5], [-0.6, 1.5]], "height_m": 1.0},
+    "prism_notched": {"type": "prism", "footprint_m": [[-0.5, 0.5], [0.5, 0.5], [0.5, 1.5], [0.0, 1.0], [-0.5, 1.5]],
+                      "height_m": 1.0},
+}
+
+
+@pytest.mark.parametrize("name", list(SHAPES))
+def test_every_object_type_casts_its_analytic_shadow(tmp_path, name):
+    """Each shape against its own numpy ray cast (tests/analytic.py), pixel for pixel."""
+    obj = SHAPES[name]
+    suns = [(120.0, 20.0), (300.0, 6.0)]
+    masks = render_known_suns(make_request(camera=SHAPES_CAMERA, scene={"objects": [obj]}), suns, tmp_path)
+    for sun, m in zip(suns, masks):
+        ref, sil = reference_masks(SHAPES_CAMERA, [obj], *sun)
+        assert ref.sum() > 30, f"{name} casts almost no shadow under {sun}: a weak test"
+        assert_exact_mask(m, ref, sil, f"{name}, sun {sun}")
+
+
+def test_concave_prism_shadows_its_own_wall(tmp_path):
+    """The reference's wall shadow is there (the test above would pass a renderer that only
+    shadowed the ground if it were not): cast shadow on the U's inner wall."""
+    obj = SHAPES["prism_concave"]
+    ref, sil = reference_masks(SHAPES_CAMERA, [obj], 120.0, 20.0)
+    (m,) = render_known_suns(make_request(camera=SHAPES_CAMERA, scene={"objects": [obj]}), [(120.0, 20.0)], tmp_path)
+    assert (ref & sil).sum() > 100 and (m & sil).sum() >= (ref & sil).sum() - 3
 
 
 def test_scene_text_holds_numbers_only():
