@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.analytic import boundary_band, iou, reference_masks
+from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request, render_known_suns
 
 # Low suns (1-3 deg), a near-zenith sun (> 88 deg), azimuths through north, and the rest.
@@ -22,14 +22,11 @@ BOX = {"type": "box", "center_m": [0.2, 0.1, 0.25], "size_m": [0.5, 0.3, 0.5], "
        "color": [0.3, 0.4, 0.8]}
 
 
-def assert_matches_reference(mask, camera, objects, sun, *, min_iou=0.98):
+def assert_matches_reference(mask, camera, objects, sun):
+    """The rendered mask is the analytic one but for a few edge ties (tests/analytic.EDGE_TIES)."""
     ref, silhouette = reference_masks(camera, objects, *sun)
-    band = boundary_band(ref, silhouette)
-    wrong = (mask != ref) & ~band
-    assert not wrong.any(), f"sun {sun}: {int(wrong.sum())} wrong pixels away from the boundary, e.g. {np.argwhere(wrong)[:5].tolist()}"
-    score = iou(mask, ref)
-    assert score >= min_iou, f"sun {sun}: IoU {score:.4f} < {min_iou} ({int(ref.sum())} reference pixels)"
-    return score
+    assert_exact_mask(mask, ref, silhouette, f"sun {sun}")
+    return ref
 
 
 @pytest.mark.parametrize("method", ["exact", "difference"])
