@@ -79,3 +79,32 @@ def test_tall_tower_far_away(tmp_path):
     suns = [(250.0, 25.0), (110.0, 60.0)]
     for sun, mask in zip(suns, render_known_suns(req, suns, tmp_path)):
         assert_matches_reference(mask, cam, [tower], sun)
+
+
+def test_a_sun_lifted_above_the_horizon_by_refraction_lights_the_scene(tmp_path):
+    """Querétaro, 23 June 2012 at sunset: the sun's centre is geometrically below the
+    horizon but refraction lifts it ~0.3 deg above; lighting uses the apparent elevation
+    (CONTRACT), so the 1 m pole casts its ~200 m shadow. Planned by SPA, not given."""
+    from shadowgt.mask import read_mask_png
+    from shadowgt.models import JobRequest
+    from shadowgt.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.plan import plan_frames
+    from shadowgt.store import FileKind, FrameStore
+
+    cam = {"position_m": [-1.0, -3.0, 1.6], "look_at_m": [3.0, -1.4, 0.0], "hfov_deg": 60,
+           "width_px": 128, "height_px": 96}  # looking down the shadow, which runs ESE
+    request = make_request(camera=cam, scene={"ground": {"color": [0.6, 0.6, 0.6]}, "objects": [CYLINDER]},
+                           time={"start": "2012-06-23T20:21:40", "end": "2012-06-23T20:22:00", "step_s": 20})
+    req = JobRequest.model_validate(request)
+    plan = plan_frames(req)
+    assert len(plan) == 2
+    assert (plan.sun_elevation_deg < -0.05).all(), plan.sun_elevation_deg
+    assert ((plan.sun_apparent_elevation_deg > 0.2) & (plan.sun_apparent_elevation_deg < 0.35)).all()
+    store = FrameStore(tmp_path)
+    results = FrameRenderer(req, plan, store).render(range(len(plan)))
+    assert [r.status for r in results] == [FrameStatus.done] * 2, [r.error for r in results]
+    for i in range(len(plan)):
+        mask = read_mask_png(store.frame_path(FileKind.mask, i))
+        sun = (float(plan.sun_azimuth_scene_deg[i]), float(plan.sun_apparent_elevation_deg[i]))
+        ref = assert_matches_reference(mask, cam, [CYLINDER], sun)
+        assert ref.sum() > 300 and results[i].shadow_pixels == ref.sum()
