@@ -93,9 +93,30 @@ def test_planning_60000_frames_is_fast():
     assert elapsed < 1.0, f"planning took {elapsed:.2f} s"
 
 
-def test_magnetic_north_turns_the_scene_azimuth():
-    loc = {**make_request()["location"], "north_reference": "magnetic"}
-    p = plan_for(location=loc, start="2012-06-23T15:00:00", end="2012-06-23T15:10:00", step_s=600)
-    d = p.magnetic_declination_deg
-    assert 3.0 < d[0] < 8.0  # Queretaro, 2012: about 5-6 deg east
-    np.testing.assert_allclose((p.sun_azimuth_deg - d) % 360, p.sun_azimuth_scene_deg)
+# WMM2010 report (NOAA/BGS 2010), test values at 2012.5, height 0: declination, degrees east.
+WMM2010_TEST_VALUES_2012_5 = [(80.0, 0.0, -5.21), (-80.0, -120.0, 70.04)]
+
+
+@pytest.mark.parametrize("lat_deg, lon_deg, published_decl_deg", WMM2010_TEST_VALUES_2012_5)
+def test_magnetic_north_turns_the_scene_azimuth(lat_deg, lon_deg, published_decl_deg):
+    """The planned declination is the published WMM value, and the scene's sun vector is the
+    true one seen in axes turned so that +y points to magnetic north (dot products with the
+    turned axes, not the planner's own ``azimuth - declination``)."""
+    from tests.analytic import sun_vector
+
+    loc = {"latitude_deg": lat_deg, "longitude_deg": lon_deg, "elevation_m": 0, "timezone": "Etc/UTC"}
+    # 2012.5 is 2 July 2012, 00:00 UTC (2012 has 366 days); three frames an hour apart.
+    times = dict(start="2012-07-02T00:00:00Z", end="2012-07-02T02:00:00Z", step_s=3600)
+    magnetic = plan_for(location={**loc, "north_reference": "magnetic"}, **times)
+    true = plan_for(location={**loc, "north_reference": "true"}, **times)
+    np.testing.assert_allclose(magnetic.magnetic_declination_deg, published_decl_deg, atol=0.01)
+    np.testing.assert_array_equal(true.magnetic_declination_deg, 0.0)
+    np.testing.assert_allclose(magnetic.sun_azimuth_deg, true.sun_azimuth_deg)  # the sun itself is where it was
+    d = np.radians(published_decl_deg)
+    east_s = np.array([np.cos(d), -np.sin(d), 0.0])  # the scene's axes in true ENU
+    north_s = np.array([np.sin(d), np.cos(d), 0.0])  # magnetic north, d east of true north
+    for i in range(len(true)):
+        v = sun_vector(true.sun_azimuth_deg[i], true.sun_apparent_elevation_deg[i])
+        expected = [v @ east_s, v @ north_s, v[2]]
+        np.testing.assert_allclose(magnetic.sun_direction_enu[i], expected, atol=3e-4)  # 0.01 deg
+        np.testing.assert_allclose(true.sun_direction_enu[i], v, atol=1e-12)
