@@ -3,13 +3,36 @@
 from __future__ import annotations
 
 import io
-import signal
+import json
+import os
 import time
 import zipfile
+from datetime import datetime, timezone
+from pathlib import Path
 
+import numpy as np
+import psutil
+from PIL import Image
+from rq import Queue, Worker
+from rq.job import Job
+
+from shadowgt.pipeline import FRAME_ATTEMPTS
+from shadowgt.queue import CHUNK_FRAMES, CHUNK_RETRIES, RENDER_QUEUE
+from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request
 from tests.stack import stop_process, wait_for
-from worker.worker import ABANDONED_CHUNK_BOUND_S
+from worker.worker import ABANDONED_CHUNK_BOUND_S, ShadowgtWorker
+
+def write_fault_report(report: dict) -> None:
+    """Keep a fault run's figures as JSON where SHADOWGT_FAULT_REPORT_DIR says (docs/reliability/)."""
+    out = os.environ.get("SHADOWGT_FAULT_REPORT_DIR")
+    if out:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / f"{report['test']}.json").write_text(json.dumps(report, indent=2) + "\n")
+
+
+WORKER_START_S = 5
+"""Time for a fresh worker process to import and register before it can clean up."""
 
 MASK_JOB = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T16:59:00", "step_s": 60},
                         output={"mask_method": "exact", "images": True})  # 120 frames, 5 chunks
@@ -26,27 +49,102 @@ def assert_every_frame_exactly_once(client, job):
     assert sorted(n for n in names if n.startswith("masks/")) == [f"masks/{i:06d}.png" for i in range(st["frames_total"])]
 
 
-def test_worker_killed_mid_chunk_the_job_still_finishes(stack):
+def kill_worker_tree(proc) -> list[tuple[int, str]]:
+    """SIGKILL a worker, its RQ work horse and the horse's POV-Rays; (pid, name) of each.
+
+    RQ 3's horse calls ``os.setpgrp()``: killing the worker's process group leaves it
+    running as an orphan that finishes the chunk. The tree is found by parent links
+    instead, frozen first so nothing forks while it is collected.
+    """
+    root = psutil.Process(proc.pid)
+    tree = [root] + root.children(recursive=True)
+    for p in tree:
+        p.suspend()
+    tree = [root] + root.children(recursive=True)  # frozen now: complete
+    names = [(p.pid, p.name()) for p in tree]
+    for p in tree:
+        p.kill()
+    proc.wait(timeout=10)
+
+    def dead(p):
+        try:
+            return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return True
+
+    wait_for(lambda: all(dead(p) for p in tree), 10, what="the killed processes to go")
+    return names
+
+
+def mask_of(client, frame) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(client.get(frame["mask_url"]).content))) > 127
+
+
+def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
     client, worker, data, tmp = stack
+    conn = redis_server.client()
     job = client.post("/v1/jobs", json=MASK_JOB).json()
     victim = worker()
     wait_for(lambda: client.get(job["status_url"]).json()["frames_done"] >= 3, 120, interval_s=0.05,
              what="the first frames")
-    # SIGKILL the worker and its work horse and POV-Rays mid-chunk.
-    stop_process(victim, sig=signal.SIGKILL)
+    (rq_worker,) = Worker.all(connection=conn)
+    chunk_id = rq_worker.get_current_job_id()
+    assert chunk_id and chunk_id.startswith(job["id"] + "-"), chunk_id
+    first = int(chunk_id.rsplit("-", 1)[1])
+    killed = kill_worker_tree(victim)
     killed_at = time.monotonic()
-    done_at_kill = client.get(job["status_url"]).json()["frames_done"]
-    assert done_at_kill < 120
+    killed_utc = datetime.now(timezone.utc)
+    # The horse is a fork of the worker: a python process below it.
+    assert any("python" in name.lower() for pid, name in killed[1:]), f"no work horse among the killed: {killed}"
+    st = client.get(job["status_url"]).json()
+    done_at_kill = st["frames_done"]
+    frames = client.get(f"{job['status_url']}/frames").json()
+    chunk_done = sum(1 for f in frames if first <= f["index"] < first + CHUNK_FRAMES and f["status"] == "done")
+    assert chunk_done < CHUNK_FRAMES, "the chunk ended before the kill: nothing was interrupted"
+    # Nothing of the killed work goes on: no orphan horse finishes the chunk behind our back.
+    time.sleep(3)
+    assert client.get(job["status_url"]).json()["frames_done"] == done_at_kill
+    assert Job.fetch(chunk_id, connection=conn).retries_left == CHUNK_RETRIES
     worker()
-    # Bound: the abandoned chunk is noticed within ABANDONED_CHUNK_BOUND_S, retried after
-    # its retry interval, and the job's remaining frames take the rest.
-    st = wait_for(lambda: (lambda s: s if s["status"] == "finished" else None)(client.get(job["status_url"]).json()),
-                  ABANDONED_CHUNK_BOUND_S + 180, what="the job to finish after the kill")
-    assert st["status"] == "finished"
+    # The abandoned chunk is retried (RQ counts a retry) within ABANDONED_CHUNK_BOUND_S of the
+    # kill, plus the chunk the live worker is busy with (RQ's maintenance runs between chunks).
+    wait_for(lambda: Job.fetch(chunk_id, connection=conn).retries_left < CHUNK_RETRIES,
+             ABANDONED_CHUNK_BOUND_S + 120, interval_s=0.1, what="the killed chunk to be retried")
+    retried_s = time.monotonic() - killed_at
+    st = wait_for(lambda: (lambda s: s if s["status"] in ("finished", "failed") else None)(
+        client.get(job["status_url"]).json()), 240, what="the job to finish after the kill")
+    finished_s = time.monotonic() - killed_at
+    assert st["status"] == "finished", st
+    chunks = [Job.fetch(f"{job['id']}-{a:06d}", connection=conn) for a in range(0, 120, CHUNK_FRAMES)]
+    busy_s = max((c.ended_at - c.started_at).total_seconds() for c in chunks if c.id != chunk_id)
+    # RQ looks for abandoned chunks only between chunks and when an idle worker's blocking
+    # dequeue times out: a worker that went idle just before a cleaning was due waits one
+    # dequeue timeout more than ABANDONED_CHUNK_BOUND_S allows for.
+    idle_poll_s = ShadowgtWorker([Queue(RENDER_QUEUE, connection=conn)], connection=conn).dequeue_timeout
+    bound_s = ABANDONED_CHUNK_BOUND_S + idle_poll_s + busy_s + WORKER_START_S
+    report = {
+        "test": "test_worker_killed_mid_chunk_the_job_still_finishes",
+        "frames_total": 120, "frames_done_at_kill": done_at_kill, "killed_chunk_first_frame": first,
+        "killed_processes": [name for _, name in killed],
+        "kill_to_retry_s": round(retried_s, 2), "retry_bound_s": round(bound_s, 2),
+        "abandoned_chunk_bound_s": ABANDONED_CHUNK_BOUND_S, "idle_dequeue_timeout_s": idle_poll_s,
+        "longest_other_chunk_s": round(busy_s, 2), "worker_start_s": WORKER_START_S,
+        "kill_to_finished_s": round(finished_s, 2),
+        "chunks": [{"id": c.id, "retries_left": c.retries_left,
+                    "started_after_kill_s": round((c.started_at.replace(tzinfo=timezone.utc) - killed_utc).total_seconds(), 2),
+                    "ended_after_kill_s": round((c.ended_at.replace(tzinfo=timezone.utc) - killed_utc).total_seconds(), 2)}
+                   for c in chunks],
+    }
+    write_fault_report(report)
+    print("\n" + json.dumps(report))
+    assert retried_s <= bound_s
+    # Only the killed chunk was retried, once.
+    assert [c.retries_left for c in chunks] == [CHUNK_RETRIES - (c.id == chunk_id) for c in chunks]
     assert_every_frame_exactly_once(client, job)
-    recovered_s = time.monotonic() - killed_at
-    print(f"\nkill to finished: {recovered_s:.1f} s ({done_at_kill} of 120 frames done at the kill)")
-    assert recovered_s < ABANDONED_CHUNK_BOUND_S + 180
+    cam, objects = MASK_JOB["camera"], MASK_JOB["scene"]["objects"]
+    for f in client.get(f"{job['status_url']}/frames").json():
+        ref, sil = reference_masks(cam, objects, f["sun_azimuth_deg"], f["sun_apparent_elevation_deg"])
+        assert_exact_mask(mask_of(client, f), ref, sil, f"frame {f['index']}")
 
 
 def _wrapper(tmp, name, body):
@@ -63,7 +161,6 @@ def test_povray_that_writes_garbage_or_crashes_is_retried_then_the_frame_fails(s
     # azimuth of frame 2, and otherwise runs the real POV-Ray.
     counter = tmp / "calls"
     job_req = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:05:00", "step_s": 60})
-    import json
 
     from shadowgt.models import JobRequest
     from shadowgt.plan import plan_frames
@@ -79,17 +176,21 @@ if grep -q -- '{marker}' scene.pov; then printf 'P6\\n8 8\\n65535\\ngarbage' > f
 exec /usr/bin/povray "$@"
 """)
     job = client.post("/v1/jobs", json=job_req).json()
-    worker(SHADOWGT_POVRAY=str(fake))
+    # One POV-Ray process at a time, so the calls can be counted: one batch of six frames.
+    worker(SHADOWGT_POVRAY=str(fake), SHADOWGT_RENDER_PROCESSES="1")
     st = wait_for(lambda: (lambda s: s if s["status"] in ("finished", "failed") else None)(
         client.get(job["status_url"]).json()), 240, what="the job to end")
     frames = client.get(f"{job['status_url']}/frames").json()
     assert st["status"] == "finished", st
     assert [f["status"] for f in frames] == ["done", "done", "failed", "done", "done", "done"]
-    assert "PPM" in frames[2]["error"] or "frames" in frames[2]["error"]
+    # The garbage frame says 8 x 8 at 16 bits (384 bytes) and holds 7.
+    assert frames[2]["error"] == f"frame0.ppm: PPM holds 7 bytes of pixels, needs {8 * 8 * 3 * 2}", frames[2]["error"]
     assert st["frames_done"] == 5 and st["frames_failed"] == 1
     assert frames[2]["mask_url"] is None
     assert client.get(f"{job['status_url']}/frames/2/mask.png").status_code == 404
-    assert len(list(tmp.glob("calls.[0-9]*"))) > 3  # crashed once, retried
+    # The batch crashed (1 call) and was retried frame by frame: five good frames (5 calls)
+    # and the garbage one, tried FRAME_ATTEMPTS times; nothing more.
+    assert len(list(tmp.glob("calls.[0-9]*"))) == 1 + 5 + FRAME_ATTEMPTS
 
 
 def test_unwritable_data_directory_fails_the_job_with_the_reason(stack):
@@ -122,13 +223,18 @@ def test_api_restart_loses_nothing(redis_server, tmp_path):
     w = start_worker(env, log=tmp_path / "worker.log")
     try:
         job = httpx.post(f"{base}/v1/jobs", json=MASK_JOB, timeout=30).json()
-        wait_for(lambda: httpx.get(base + job["status_url"]).json()["frames_done"] > 0, 120, what="progress")
+        wait_for(lambda: httpx.get(base + job["status_url"]).json()["frames_done"] > 0, 120, interval_s=0.05,
+                 what="progress")
         stop_process(api)
+        # The job is mid-run while no API runs (Redis says so; the API is down).
+        mid = redis_server.client().hmget(f"shadowgt:job:{job['id']}", "status", "frames_done")
+        assert mid[0] == b"running" and 0 < int(mid[1]) < 120, mid
         api = start_api(env, port, log=tmp_path / "api.log")
-        before = httpx.get(base + job["status_url"]).json()["frames_done"]
-        st = wait_for(lambda: (lambda s: s if s["status"] == "finished" else None)(
-            httpx.get(base + job["status_url"]).json()), 240, what="the job to finish")
-        assert st["frames_done"] == 120 >= before
+        with httpx.Client(base_url=base, timeout=30) as client:
+            st = wait_for(lambda: (lambda s: s if s["status"] in ("finished", "failed") else None)(
+                client.get(job["status_url"]).json()), 240, what="the job to finish")
+            assert st["status"] == "finished" and st["frames_failed"] == 0, st
+            assert_every_frame_exactly_once(client, job)
     finally:
         stop_process(api)
         stop_process(w)
