@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import zipfile
 
 import numpy as np
@@ -12,6 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
+from shadowgt.queue import CHUNK_FRAMES
 from shadowgt.settings import Settings
 from tests.analytic import boundary_band, iou, reference_masks
 from tests.conftest import make_request
@@ -84,28 +86,40 @@ def test_cylinder_sequence_end_to_end(stack):
     assert client.get("/v1/jobs").json()[0]["id"] == job["id"]
 
 
-def test_cancel_a_running_job_keeps_what_is_done(stack):
+def chunks_of(conn, job_id: str, frames_total: int) -> list:
+    from rq.job import Job
+
+    return [Job.fetch(f"{job_id}-{a:06d}", connection=conn) for a in range(0, frames_total, CHUNK_FRAMES)]
+
+
+def test_cancel_a_running_job_keeps_what_is_done(stack, redis_server):
+    from rq.job import JobStatus as RqStatus
+
     client, worker, data, tmp = stack
     long_job = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T19:00:00", "step_s": 30},
                             output={"mask_method": "exact", "images": False})
     job = client.post("/v1/jobs", json=long_job).json()
     worker()
-    wait_for(lambda: client.get(job["status_url"]).json()["frames_done"] > 0, 120, what="first frames")
+    wait_for(lambda: client.get(job["status_url"]).json()["frames_done"] > 0, 120, interval_s=0.05,
+             what="first frames")
     r = client.delete(job["status_url"])
     assert r.status_code == 200 and r.json()["status"] == "canceled"
     st = wait_job(client, job["id"])
     assert st["status"] == "canceled" and st["finished_at"]
-    # Chunks already running stop between batches; nothing new starts afterwards.
-    import time
-
-    time.sleep(3)
-    done_then = client.get(job["status_url"]).json()["frames_done"]
-    time.sleep(3)
+    # Synchronise on RQ, not on time: once every chunk has ended (the running one stopped
+    # between batches, the queued ones canceled or skipped), nothing can render any more.
+    conn = redis_server.client()
+    ended = {RqStatus.FINISHED, RqStatus.CANCELED, RqStatus.FAILED, RqStatus.STOPPED}
+    wait_for(lambda: all(c.get_status() in ended for c in chunks_of(conn, job["id"], 481)), 120, interval_s=0.1,
+             what="every chunk of the canceled job to end")
     after = client.get(job["status_url"]).json()
-    assert after["frames_done"] == done_then < after["frames_total"] == 481
+    done_then = after["frames_done"]
+    # Only the chunk running at the cancel (one worker: one chunk) may end its batches.
+    assert 0 < done_then <= CHUNK_FRAMES and after["frames_total"] == 481, after
     frames = client.get(f"{job['status_url']}/frames").json()
     done = [f for f in frames if f["status"] == "done"]
     assert len(done) == done_then
+    assert len(list((data / "jobs" / job["id"] / "masks").glob("*.png"))) == done_then
     assert client.get(done[0]["mask_url"]).status_code == 200
     names = zipfile.ZipFile(io.BytesIO(client.get(f"{job['status_url']}/archive.zip").content)).namelist()
     assert len([n for n in names if n.startswith("masks/")]) == done_then
@@ -128,15 +142,32 @@ def test_a_failing_povray_is_reported(stack):
 
 
 def test_a_hanging_povray_is_killed_by_its_timeout(stack):
+    import psutil
+
     client, worker, data, tmp = stack
     fake = tmp / "povray-hangs"
-    fake.write_text("#!/bin/sh\nsleep 600\n")
+    # A shell whose child hangs: killing the shell alone would leave the child running.
+    fake.write_text(f"#!/bin/sh\necho $$ >> {tmp}/hang.pids\nsleep 600\n")
     fake.chmod(0o755)
     job = client.post("/v1/jobs", json=make_request(time={"start": "2012-06-23T15:00:00",
                                                           "end": "2012-06-23T15:00:00", "step_s": 60})).json()
     worker(SHADOWGT_POVRAY=str(fake), SHADOWGT_POVRAY_TIMEOUT_S="1")
     st = wait_job(client, job["id"], timeout_s=120)
     assert st["status"] == "failed" and "was killed" in st["error"]
+    groups = {int(x) for x in (tmp / "hang.pids").read_text().split()}
+    assert groups  # each POV-Ray started its own session: its pid is its process group
+
+    def group_alive():
+        alive = []
+        for p in psutil.process_iter(["pid", "status"]):
+            try:
+                if os.getpgid(p.pid) in groups and p.info["status"] != psutil.STATUS_ZOMBIE:
+                    alive.append(p.pid)
+            except (ProcessLookupError, psutil.NoSuchProcess):
+                pass
+        return alive
+
+    wait_for(lambda: not group_alive(), 10, what="POV-Ray's whole process group to die")
 
 
 def test_night_only_job_finishes_without_rendering(stack):
@@ -246,15 +277,38 @@ def test_redis_down_is_503_not_500(tmp_path):
     assert client.get("/healthz").status_code == 503
 
 
-def test_archive_is_streamed_with_flat_memory():
+def test_archive_is_streamed_with_flat_memory(tmp_path):
+    """A 60 MB archive of files streams with a few hundred kB in memory, and is a valid zip."""
+    import tracemalloc
+
     from shadowgt.store import iter_zip
 
-    blob = bytes(200_000)
-    chunks = iter_zip((f"masks/{i:06d}.png", blob) for i in range(300))
-    sizes = []
-    for c in chunks:
-        sizes.append(len(c))
-    assert len(sizes) >= 300 and max(sizes) < 2 * len(blob), "members must be yielded as they are written"
+    rng = np.random.default_rng(0)
+    member_bytes, members = 200_000, 300
+    files = []
+    for i in range(members):
+        f = tmp_path / f"{i:06d}.png"
+        f.write_bytes(rng.bytes(member_bytes))
+        files.append(f)
+    out = tmp_path / "archive.zip"
+    tracemalloc.start()
+    try:
+        with open(out, "wb") as sink:
+            largest = 0
+            for chunk in iter_zip((f"masks/{f.name}", f) for f in files):
+                largest = max(largest, len(chunk))
+                sink.write(chunk)
+                del chunk
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    total = members * member_bytes
+    # Flat: a few members' worth at most, not the archive (60 MB).
+    assert largest < 2 * member_bytes and peak < 5 * member_bytes, (largest, peak, total)
+    with zipfile.ZipFile(out) as zf:
+        assert zf.testzip() is None  # every member's CRC checks
+        assert zf.namelist() == [f"masks/{f.name}" for f in files]
+        assert zf.read("masks/000123.png") == files[123].read_bytes()
 
 
 def test_openapi_lists_status_codes(stack):
