@@ -1,0 +1,228 @@
+"""Mutation check: put known bugs back, one at a time, and watch the tests catch each.
+
+Each mutant is a textual patch (one exact, unique snippet replaced) applied in a
+scratch copy of the repository's tracked files under /tmp, never in the
+worktree. The tests that must catch it run there (``PYTHONPATH`` = the copy, so
+worker and API subprocesses import the mutant too); the mutant is caught when
+every one of those tests fails. Before the mutants, the same tests run once on
+the unmutated copy and must pass, or a "caught" would mean nothing.
+
+    python3 scripts/mutants.py                 # all mutants (about 15 min on 2 busy cores)
+    python3 scripts/mutants.py --list
+    python3 scripts/mutants.py -k chunk -k refraction
+    python3 scripts/mutants.py --json docs/reliability/mutants.json
+
+Exits 1 when a mutant is missed (or the baseline fails). Not part of the test command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    path: str
+    old: str
+    new: str
+    tests: tuple[str, ...]
+    """Test node ids that must each fail with the mutant in place."""
+    why: str
+
+
+MUTANTS = [
+    Mutant("frame-recorded-twice-counts-twice", "shadowgt/queue.py",
+           "if prev then was = string.match(prev, '^([^|]*)') end\n", "",
+           ("tests/test_queue_scripts.py::test_a_frame_reported_twice_counts_once",
+            "tests/test_queue_scripts.py::test_a_retried_frame_moves_between_counters"),
+           "_RECORD_FRAME forgets the frame's previous status: every report counts"),
+    Mutant("chunk-ended-twice-counts-twice", "shadowgt/queue.py",
+           "if redis.call('SADD', KEYS[2], ARGV[1]) == 0 then return 0 end",
+           "redis.call('SADD', KEYS[2], ARGV[1])",
+           ("tests/test_queue_scripts.py::test_a_chunk_ended_twice_does_not_end_the_job_early",),
+           "chunk_ended without its exactly-once guard: a repeat can end the job early"),
+    Mutant("lit-by-geometric-elevation", "shadowgt/plan.py",
+           "return sun_direction_enu(self.sun_azimuth_scene_deg, self.sun_apparent_elevation_deg)",
+           "return sun_direction_enu(self.sun_azimuth_scene_deg, self.sun_elevation_deg)",
+           ("tests/test_accuracy.py::test_a_sun_lifted_above_the_horizon_by_refraction_lights_the_scene",),
+           "lighting uses the geometric elevation instead of the apparent one"),
+    Mutant("sun-up-by-geometric-elevation", "shadowgt/plan.py",
+           "return self.sun_apparent_elevation_deg > 0.0", "return self.sun_elevation_deg > 0.0",
+           ("tests/test_accuracy.py::test_a_sun_lifted_above_the_horizon_by_refraction_lights_the_scene",
+            "tests/test_plan.py::test_skip_night_uses_apparent_elevation"),
+           "day and night decided by the geometric elevation"),
+    Mutant("magnetic-declination-sign", "shadowgt/plan.py",
+           "sun_azimuth_scene_deg=np.mod(sun.azimuth_deg - decl, 360.0)",
+           "sun_azimuth_scene_deg=np.mod(sun.azimuth_deg + decl, 360.0)",
+           ("tests/test_plan.py::test_magnetic_north_turns_the_scene_azimuth",),
+           "the scene azimuth turned the wrong way for magnetic north"),
+    Mutant("mask-grown-one-pixel", "shadowgt/mask.py",
+           "    return (g > 0.5) & (r < 0.5) & (b > 0.5)\n",
+           "    m = (g > 0.5) & (r < 0.5) & (b > 0.5)\n    return m | np.roll(m, 1, axis=-1)\n",
+           ("tests/test_accuracy.py::test_tall_tower_far_away",
+            "tests/test_accuracy.py::test_mask_matches_analytic_shadow[box-oblique-exact]",
+            "tests/test_scene.py::test_cone_with_equal_radii_is_the_cylinder"),
+           "the exact mask grown by one pixel to the right (IoU alone let some of these pass)"),
+    Mutant("sphere-2-percent-larger", "shadowgt/scene.py",
+           '_fill("sphere", x=p[0], y=p[1], z=p[2], radius=tf.length(obj.radius_m)',
+           '_fill("sphere", x=p[0], y=p[1], z=p[2], radius=1.02 * tf.length(obj.radius_m)',
+           ("tests/test_scene.py::test_every_object_type_casts_its_analytic_shadow[sphere_floating]",
+            "tests/test_scene.py::test_every_object_type_casts_its_analytic_shadow[sphere_on_ground]"),
+           "a sphere's radius off by 2 %"),
+    Mutant("cone-top-radius-ignored", "shadowgt/scene.py",
+           "radius1=tf.length(r1)", "radius1=tf.length(0.0)",
+           ("tests/test_scene.py::test_every_object_type_casts_its_analytic_shadow[cone_truncated]",
+            "tests/test_scene.py::test_cone_with_equal_radii_is_the_cylinder"),
+           "a truncated cone rendered as a full cone"),
+    Mutant("ellipsoid-crown-squashed", "shadowgt/scene.py",
+           "tf.length(obj.crown_height_m / 2.0)", "tf.length(obj.crown_height_m / 2.4)",
+           ("tests/test_scene.py::test_every_object_type_casts_its_analytic_shadow[tree_ellipsoid]",),
+           "the ellipsoid crown 17 % too short"),
+    Mutant("cone-crown-sunk", "shadowgt/scene.py",
+           'crown = Cone(type="cone", base_m=[b[0], b[1], trunk_top]',
+           'crown = Cone(type="cone", base_m=[b[0], b[1], trunk_top - 0.1 * obj.trunk_height_m]',
+           ("tests/test_scene.py::test_every_object_type_casts_its_analytic_shadow[tree_cone]",),
+           "the cone crown starts 10 % of the trunk too low"),
+    Mutant("prism-drops-a-vertex", "shadowgt/scene.py",
+           "closed = np.vstack([fp, fp[:1]])", "closed = np.vstack([fp[:-1], fp[:1]])",
+           ("tests/test_scene.py::test_every_object_type_casts_its_analytic_shadow[prism_concave]",
+            "tests/test_scene.py::test_every_object_type_casts_its_analytic_shadow[prism_notched]",
+            "tests/test_scene.py::test_prism_matches_the_box_with_its_footprint"),
+           "a prism's footprint loses its last vertex"),
+    Mutant("no-frame-by-frame-retry", "shadowgt/pipeline.py",
+           "            if len(indices) > 1:\n", "            if False:\n",
+           ("tests/test_faults.py::test_povray_that_writes_garbage_or_crashes_is_retried_then_the_frame_fails",),
+           "a failed batch is not retried frame by frame: one crash fails all its frames"),
+    Mutant("povray-timeout-kills-the-shell-only", "shadowgt/povray.py",
+           "os.killpg(proc.pid, signal.SIGKILL)", "proc.kill()",
+           ("tests/test_service.py::test_a_hanging_povray_is_killed_by_its_timeout",),
+           "a timed-out POV-Ray's process group survives it"),
+    Mutant("archive-held-in-memory", "shadowgt/store.py",
+           '            if sink.chunks:\n                yield b"".join(sink.chunks)\n                sink.chunks.clear()\n', "",
+           ("tests/test_service.py::test_archive_is_streamed_with_flat_memory",),
+           "the zip is yielded only once it is complete"),
+    Mutant("cancel-ignored-by-chunks", "worker/jobs.py",
+           "    if state.status in (JobStatus.canceled, JobStatus.failed):\n        _end_chunk(q, job_id, first)",
+           "    if False:\n        _end_chunk(q, job_id, first)",
+           ("tests/test_service.py::test_cancel_a_running_job_keeps_what_is_done",),
+           "a queued chunk of a canceled job still renders"),
+    Mutant("rq-default-heartbeat-slack", "worker/worker.py",
+           "return self.job_monitoring_interval + HEARTBEAT_SLACK_S", "return self.job_monitoring_interval + 60",
+           ("tests/test_faults.py::test_worker_killed_mid_chunk_the_job_still_finishes",),
+           "RQ's 60 s heartbeat slack: a dead worker's chunk waits past the bound"),
+    Mutant("test-kills-the-worker-group-only", "tests/test_faults.py",
+           "    killed = kill_worker_tree(victim)\n",
+           "    os.killpg(victim.pid, 9); victim.wait(); killed = [(victim.pid, 'python3'), (0, 'python3 (spared)')]\n",
+           ("tests/test_faults.py::test_worker_killed_mid_chunk_the_job_still_finishes",),
+           "the old SIGKILL test (issue 16): the work horse survives; the test must notice"),
+]
+
+
+def scratch_copy() -> Path:
+    """The tracked files of the worktree (as they are now) in a fresh folder under /tmp."""
+    dest = Path(tempfile.mkdtemp(prefix="shadowgt-mutants-"))
+    files = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, check=True, capture_output=True).stdout
+    for rel in files.decode().split("\0"):
+        if rel and (ROOT / rel).is_file():
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / rel, dest / rel)
+    return dest
+
+
+def run_tests(copy: Path, tests: tuple[str, ...], timeout_s: float) -> tuple[dict[str, str], float, str]:
+    """{test id: passed | failed | error | skipped | missing}, seconds, output tail."""
+    report = copy / ".mutant-junit.xml"
+    report.unlink(missing_ok=True)
+    env = dict(os.environ, PYTHONPATH=str(copy), PYTHONDONTWRITEBYTECODE="1")
+    t0 = time.monotonic()
+    try:
+        proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--junitxml", str(report),
+                               *tests], cwd=copy, env=env, capture_output=True, text=True, timeout=timeout_s)
+        tail = (proc.stdout + proc.stderr)[-1500:]
+    except subprocess.TimeoutExpired as e:
+        tail = f"timed out after {timeout_s} s: {e}"
+    elapsed = time.monotonic() - t0
+    outcome = {t: "missing" for t in tests}
+    if report.is_file():
+        for case in ET.parse(report).getroot().iter("testcase"):
+            file = case.get("classname", "").replace(".", "/") + ".py"
+            node = f"{file}::{case.get('name')}"
+            kids = {child.tag for child in case}
+            outcome[node] = ("failed" if "failure" in kids else "error" if "error" in kids
+                             else "skipped" if "skipped" in kids else "passed")
+    return {t: outcome.get(t, "missing") for t in tests}, elapsed, tail
+
+
+def apply(copy: Path, m: Mutant) -> str:
+    path = copy / m.path
+    text = path.read_text(encoding="utf-8")
+    count = text.count(m.old)
+    if count != 1:
+        raise SystemExit(f"mutant {m.name}: the snippet occurs {count} times in {m.path}, not once")
+    path.write_text(text.replace(m.old, m.new), encoding="utf-8")
+    return text
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-k", action="append", default=[], help="only mutants whose name contains this (repeatable)")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--json", help="write the table here as JSON too")
+    ap.add_argument("--timeout-s", type=float, default=600, help="per pytest run")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the unmutated run")
+    a = ap.parse_args()
+    chosen = [m for m in MUTANTS if not a.k or any(k in m.name for k in a.k)]
+    if a.list:
+        for m in chosen:
+            print(f"{m.name:40s} {m.path:22s} {m.why}")
+        return 0
+    copy = scratch_copy()
+    rows, ok = [], True
+    try:
+        if not a.no_baseline:
+            tests = tuple(dict.fromkeys(t for m in chosen for t in m.tests))
+            outcome, secs, tail = run_tests(copy, tests, a.timeout_s * 2)
+            bad = {t: o for t, o in outcome.items() if o != "passed"}
+            print(f"baseline: {len(tests) - len(bad)} of {len(tests)} tests pass unmutated ({secs:.0f} s)")
+            if bad:
+                print(json.dumps(bad, indent=2), tail, sep="\n")
+                return 1
+        print(f"{'mutant':40s} {'result':8s} {'time':>6s}  tests")
+        for m in chosen:
+            original = apply(copy, m)
+            try:
+                outcome, secs, tail = run_tests(copy, m.tests, a.timeout_s)
+            finally:
+                (copy / m.path).write_text(original, encoding="utf-8")
+            caught = all(o == "failed" for o in outcome.values())
+            ok &= caught
+            rows.append({"mutant": m.name, "file": m.path, "why": m.why, "caught": caught,
+                         "seconds": round(secs, 1), "tests": outcome})
+            print(f"{m.name:40s} {'caught' if caught else 'MISSED':8s} {secs:5.0f}s  "
+                  + ", ".join(f"{t.split('::')[-1]}={o}" for t, o in outcome.items()), flush=True)
+            if not caught:
+                print(tail)
+    finally:
+        shutil.rmtree(copy, ignore_errors=True)
+    print(f"{sum(r['caught'] for r in rows)} of {len(rows)} mutants caught")
+    if a.json:
+        Path(a.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json).write_text(json.dumps(rows, indent=2) + "\n")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
