@@ -163,7 +163,14 @@ def run_tests(copy: Path, tests: tuple[str, ...], timeout_s: float) -> tuple[dic
             kids = {child.tag for child in case}
             outcome[node] = ("failed" if "failure" in kids else "error" if "error" in kids
                              else "skipped" if "skipped" in kids else "passed")
-    return {t: outcome.get(t, "missing") for t in tests}, elapsed, tail
+    def of(test: str) -> str:
+        if test in outcome and outcome[test] != "missing":
+            return outcome[test]
+        # A parametrized test named without its parameters: all of its cases.
+        cases = {o for node, o in outcome.items() if node.startswith(test + "[")}
+        return cases.pop() if len(cases) == 1 else ("partly failed" if "failed" in cases else "missing")
+
+    return {t: of(t) for t in tests}, elapsed, tail
 
 
 def apply(copy: Path, m: Mutant) -> str:

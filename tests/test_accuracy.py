@@ -71,14 +71,15 @@ def test_scale_invariance_and_no_speckle(tmp_path, scale):
 
 
 def test_tall_tower_far_away(tmp_path):
-    """A 100 m tower a kilometre from the camera."""
-    cam = {"position_m": [300.0, -950.0, 40.0], "look_at_m": [0.0, 0.0, 50.0], "hfov_deg": 20,
+    """A 100 m tower a kilometre from the camera, seen from 250 m up with a 12 deg lens."""
+    cam = {"position_m": [300.0, -950.0, 250.0], "look_at_m": [-30.0, 60.0, 20.0], "hfov_deg": 12,
            "width_px": 128, "height_px": 96}
     tower = {"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 6.0, "height_m": 100.0}
     req = make_request(camera=cam, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": [tower]})
-    suns = [(250.0, 25.0), (110.0, 60.0)]
+    suns = [(250.0, 25.0), (20.0, 30.0)]
     for sun, mask in zip(suns, render_known_suns(req, suns, tmp_path)):
-        assert_matches_reference(mask, cam, [tower], sun)
+        ref = assert_matches_reference(mask, cam, [tower], sun)
+        assert ref.sum() > 80, f"sun {sun}: only {int(ref.sum())} shadow pixels in view: a weak test"
 
 
 def test_a_sun_lifted_above_the_horizon_by_refraction_lights_the_scene(tmp_path):

@@ -79,8 +79,11 @@ def test_polar_day_keeps_every_frame():
 def test_skip_night_uses_apparent_elevation():
     p = plan_for(start="2012-06-23T05:00:00", end="2012-06-23T21:00:00", step_s=60, skip_night=True)
     assert (p.sun_apparent_elevation_deg > 0).all()
-    # Refraction lifts the sun: the first kept frame's geometric elevation may still be negative.
-    assert p.sun_elevation_deg.min() < p.sun_apparent_elevation_deg.min()
+    # Refraction lifts the sun (~0.4 deg here, ~2 min of its motion): the first frames kept
+    # at dawn and the last at dusk have it geometrically below the horizon.
+    assert (p.sun_elevation_deg < 0).sum() >= 2
+    morning = p.times_local.hour < 12
+    assert p.sun_elevation_deg[morning][0] < 0 and p.sun_elevation_deg[~morning][-1] < 0
 
 
 def test_planning_60000_frames_is_fast():
