@@ -135,16 +135,20 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
                     "ended_after_kill_s": round((c.ended_at.replace(tzinfo=timezone.utc) - killed_utc).total_seconds(), 2)}
                    for c in chunks],
     }
+    cam, objects = MASK_JOB["camera"], MASK_JOB["scene"]["objects"]
+    wrong_px = []
+    for f in client.get(f"{job['status_url']}/frames").json():
+        ref, sil = reference_masks(cam, objects, f["sun_azimuth_deg"], f["sun_apparent_elevation_deg"])
+        mask = mask_of(client, f)
+        assert_exact_mask(mask, ref, sil, f"frame {f['index']}")
+        wrong_px.append(int((mask != ref).sum()))
+    report["wrong_pixels_against_analytic_all_frames"] = sum(wrong_px)
     write_fault_report(report)
     print("\n" + json.dumps(report))
     assert retried_s <= bound_s
     # Only the killed chunk was retried, once.
     assert [c.retries_left for c in chunks] == [CHUNK_RETRIES - (c.id == chunk_id) for c in chunks]
     assert_every_frame_exactly_once(client, job)
-    cam, objects = MASK_JOB["camera"], MASK_JOB["scene"]["objects"]
-    for f in client.get(f"{job['status_url']}/frames").json():
-        ref, sil = reference_masks(cam, objects, f["sun_azimuth_deg"], f["sun_apparent_elevation_deg"])
-        assert_exact_mask(mask_of(client, f), ref, sil, f"frame {f['index']}")
 
 
 def _wrapper(tmp, name, body):

@@ -15,7 +15,7 @@ from PIL import Image
 
 from shadowgt.queue import CHUNK_FRAMES
 from shadowgt.settings import Settings
-from tests.analytic import boundary_band, iou, reference_masks
+from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request
 from tests.stack import wait_for
 
@@ -66,8 +66,7 @@ def test_cylinder_sequence_end_to_end(stack):
         mask = np.asarray(Image.open(io.BytesIO(png.content))) > 127
         assert mask.sum() == f["shadow_pixels"]
         ref, sil = reference_masks(cam, objects, f["sun_azimuth_deg"], f["sun_apparent_elevation_deg"])
-        assert not ((mask != ref) & ~boundary_band(ref, sil)).any(), f"frame {f['index']}"
-        assert iou(mask, ref) >= 0.98
+        assert_exact_mask(mask, ref, sil, f"frame {f['index']}")
         assert client.get(f["image_url"]).status_code == 200
         assert client.get(f["shadowless_url"]).status_code == 200
 
