@@ -56,14 +56,22 @@ def kill_worker_tree(proc) -> list[tuple[int, str]]:
     running as an orphan that finishes the chunk. The tree is found by parent links
     instead, frozen first so nothing forks while it is collected.
     """
+    def each(procs, action):
+        done = []
+        for p in procs:
+            try:
+                action(p)
+                done.append(p)
+            except psutil.NoSuchProcess:  # a POV-Ray that ended on its own meanwhile
+                pass
+        return done
+
     root = psutil.Process(proc.pid)
-    tree = [root] + root.children(recursive=True)
-    for p in tree:
-        p.suspend()
-    tree = [root] + root.children(recursive=True)  # frozen now: complete
-    names = [(p.pid, p.name()) for p in tree]
-    for p in tree:
-        p.kill()
+    each([root] + root.children(recursive=True), psutil.Process.suspend)
+    tree = [root] + root.children(recursive=True)  # the forking parents are frozen: complete
+    names = {p.pid: p.name() for p in each(tree, psutil.Process.name)}
+    tree = each(tree, psutil.Process.kill)
+    names = [(p.pid, names.get(p.pid, "?")) for p in tree]
     proc.wait(timeout=10)
 
     def dead(p):
