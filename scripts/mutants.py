@@ -41,6 +41,11 @@ class Mutant:
     tests: tuple[str, ...]
     """Test node ids that must each fail with the mutant in place."""
     why: str
+    also: tuple[tuple[str, str, str], ...] = ()
+    """More (path, old, new) patches of the same mutant: a bug with two guards against it."""
+
+    def patches(self) -> list[tuple[str, str, str]]:
+        return [(self.path, self.old, self.new), *self.also]
 
 
 MUTANTS = [
@@ -114,11 +119,15 @@ MUTANTS = [
            '            if sink.chunks:\n                yield b"".join(sink.chunks)\n                sink.chunks.clear()\n', "",
            ("tests/test_service.py::test_archive_is_streamed_with_flat_memory",),
            "the zip is yielded only once it is complete"),
-    Mutant("cancel-ignored-by-chunks", "worker/jobs.py",
+    Mutant("cancel-leaves-queued-chunks", "worker/jobs.py",
            "    if state.status in (JobStatus.canceled, JobStatus.failed):\n        _end_chunk(q, job_id, first)",
            "    if False:\n        _end_chunk(q, job_id, first)",
            ("tests/test_service.py::test_cancel_a_running_job_keeps_what_is_done",),
-           "a queued chunk of a canceled job still renders"),
+           "cancel leaves the queued chunks on RQ, a chunk neither skips a canceled job nor stops between "
+           "batches: it renders on (each guard alone is enough, so all three go)",
+           also=(("shadowgt/queue.py", "                    job.cancel()\n", "                    pass\n"),
+                 ("worker/jobs.py", "        return q.get(job_id).status in (JobStatus.canceled, JobStatus.failed)",
+                  "        return False"))),
     Mutant("rq-default-heartbeat-slack", "worker/worker.py",
            "return self.job_monitoring_interval + HEARTBEAT_SLACK_S", "return self.job_monitoring_interval + 60",
            ("tests/test_faults.py::test_worker_killed_mid_chunk_the_job_still_finishes",),
@@ -173,14 +182,18 @@ def run_tests(copy: Path, tests: tuple[str, ...], timeout_s: float) -> tuple[dic
     return {t: of(t) for t in tests}, elapsed, tail
 
 
-def apply(copy: Path, m: Mutant) -> str:
-    path = copy / m.path
-    text = path.read_text(encoding="utf-8")
-    count = text.count(m.old)
-    if count != 1:
-        raise SystemExit(f"mutant {m.name}: the snippet occurs {count} times in {m.path}, not once")
-    path.write_text(text.replace(m.old, m.new), encoding="utf-8")
-    return text
+def apply(copy: Path, m: Mutant) -> dict[str, str]:
+    """Patch the copy; the original text of each file touched."""
+    originals: dict[str, str] = {}
+    for rel, old, new in m.patches():
+        path = copy / rel
+        text = path.read_text(encoding="utf-8")
+        originals.setdefault(rel, text)
+        count = text.count(old)
+        if count != 1:
+            raise SystemExit(f"mutant {m.name}: the snippet occurs {count} times in {rel}, not once")
+        path.write_text(text.replace(old, new), encoding="utf-8")
+    return originals
 
 
 def main() -> int:
@@ -194,7 +207,7 @@ def main() -> int:
     chosen = [m for m in MUTANTS if not a.k or any(k in m.name for k in a.k)]
     if a.list:
         for m in chosen:
-            print(f"{m.name:40s} {m.path:22s} {m.why}")
+            print(f"{m.name:40s} {', '.join(dict.fromkeys(p for p, _, _ in m.patches())):34s} {m.why}")
         return 0
     copy = scratch_copy()
     rows, ok = [], True
@@ -209,14 +222,15 @@ def main() -> int:
                 return 1
         print(f"{'mutant':40s} {'result':8s} {'time':>6s}  tests")
         for m in chosen:
-            original = apply(copy, m)
+            originals = apply(copy, m)
             try:
                 outcome, secs, tail = run_tests(copy, m.tests, a.timeout_s)
             finally:
-                (copy / m.path).write_text(original, encoding="utf-8")
+                for rel, text in originals.items():
+                    (copy / rel).write_text(text, encoding="utf-8")
             caught = all(o == "failed" for o in outcome.values())
             ok &= caught
-            rows.append({"mutant": m.name, "file": m.path, "why": m.why, "caught": caught,
+            rows.append({"mutant": m.name, "files": sorted({p for p, _, _ in m.patches()}), "why": m.why, "caught": caught,
                          "seconds": round(secs, 1), "tests": outcome})
             print(f"{m.name:40s} {'caught' if caught else 'MISSED':8s} {secs:5.0f}s  "
                   + ", ".join(f"{t.split('::')[-1]}={o}" for t, o in outcome.items()), flush=True)
