@@ -123,7 +123,10 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
         client.get(job["status_url"]).json()), 240, what="the job to finish after the kill")
     finished_s = time.monotonic() - killed_at
     assert st["status"] == "finished", st
-    chunks = [Job.fetch(f"{job['id']}-{a:06d}", connection=conn) for a in range(0, 120, CHUNK_FRAMES)]
+    # The last chunk finishes the job from inside its RQ execution: wait for RQ to close it too.
+    chunks = wait_for(lambda: (lambda cs: cs if all(c.ended_at for c in cs) else None)(
+        [Job.fetch(f"{job['id']}-{a:06d}", connection=conn) for a in range(0, 120, CHUNK_FRAMES)]),
+        30, what="RQ to record every chunk's end")
     busy_s = max((c.ended_at - c.started_at).total_seconds() for c in chunks if c.id != chunk_id)
     # RQ looks for abandoned chunks only between chunks and when an idle worker's blocking
     # dequeue times out: a worker that went idle just before a cleaning was due waits one
