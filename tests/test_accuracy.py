@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.analytic import boundary_band, iou, reference_masks
+from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request, render_known_suns
 
 # Low suns (1-3 deg), a near-zenith sun (> 88 deg), azimuths through north, and the rest.
@@ -22,14 +22,11 @@ BOX = {"type": "box", "center_m": [0.2, 0.1, 0.25], "size_m": [0.5, 0.3, 0.5], "
        "color": [0.3, 0.4, 0.8]}
 
 
-def assert_matches_reference(mask, camera, objects, sun, *, min_iou=0.98):
+def assert_matches_reference(mask, camera, objects, sun):
+    """The rendered mask is the analytic one but for a few edge ties (tests/analytic.EDGE_TIES)."""
     ref, silhouette = reference_masks(camera, objects, *sun)
-    band = boundary_band(ref, silhouette)
-    wrong = (mask != ref) & ~band
-    assert not wrong.any(), f"sun {sun}: {int(wrong.sum())} wrong pixels away from the boundary, e.g. {np.argwhere(wrong)[:5].tolist()}"
-    score = iou(mask, ref)
-    assert score >= min_iou, f"sun {sun}: IoU {score:.4f} < {min_iou} ({int(ref.sum())} reference pixels)"
-    return score
+    assert_exact_mask(mask, ref, silhouette, f"sun {sun}")
+    return ref
 
 
 @pytest.mark.parametrize("method", ["exact", "difference"])
@@ -74,11 +71,41 @@ def test_scale_invariance_and_no_speckle(tmp_path, scale):
 
 
 def test_tall_tower_far_away(tmp_path):
-    """A 100 m tower a kilometre from the camera."""
-    cam = {"position_m": [300.0, -950.0, 40.0], "look_at_m": [0.0, 0.0, 50.0], "hfov_deg": 20,
+    """A 100 m tower a kilometre from the camera, seen from 250 m up with a 12 deg lens."""
+    cam = {"position_m": [300.0, -950.0, 250.0], "look_at_m": [-30.0, 60.0, 20.0], "hfov_deg": 12,
            "width_px": 128, "height_px": 96}
     tower = {"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 6.0, "height_m": 100.0}
     req = make_request(camera=cam, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": [tower]})
-    suns = [(250.0, 25.0), (110.0, 60.0)]
+    suns = [(250.0, 25.0), (20.0, 30.0)]
     for sun, mask in zip(suns, render_known_suns(req, suns, tmp_path)):
-        assert_matches_reference(mask, cam, [tower], sun)
+        ref = assert_matches_reference(mask, cam, [tower], sun)
+        assert ref.sum() > 80, f"sun {sun}: only {int(ref.sum())} shadow pixels in view: a weak test"
+
+
+def test_a_sun_lifted_above_the_horizon_by_refraction_lights_the_scene(tmp_path):
+    """Querétaro, 23 June 2012 at sunset: the sun's centre is geometrically below the
+    horizon but refraction lifts it ~0.3 deg above; lighting uses the apparent elevation
+    (CONTRACT), so the 1 m pole casts its ~200 m shadow. Planned by SPA, not given."""
+    from shadowgt.mask import read_mask_png
+    from shadowgt.models import JobRequest
+    from shadowgt.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.plan import plan_frames
+    from shadowgt.store import FileKind, FrameStore
+
+    cam = {"position_m": [-1.0, -3.0, 1.6], "look_at_m": [3.0, -1.4, 0.0], "hfov_deg": 60,
+           "width_px": 128, "height_px": 96}  # looking down the shadow, which runs ESE
+    request = make_request(camera=cam, scene={"ground": {"color": [0.6, 0.6, 0.6]}, "objects": [CYLINDER]},
+                           time={"start": "2012-06-23T20:21:40", "end": "2012-06-23T20:22:00", "step_s": 20})
+    req = JobRequest.model_validate(request)
+    plan = plan_frames(req)
+    assert len(plan) == 2
+    assert (plan.sun_elevation_deg < -0.05).all(), plan.sun_elevation_deg
+    assert ((plan.sun_apparent_elevation_deg > 0.2) & (plan.sun_apparent_elevation_deg < 0.35)).all()
+    store = FrameStore(tmp_path)
+    results = FrameRenderer(req, plan, store).render(range(len(plan)))
+    assert [r.status for r in results] == [FrameStatus.done] * 2, [r.error for r in results]
+    for i in range(len(plan)):
+        mask = read_mask_png(store.frame_path(FileKind.mask, i))
+        sun = (float(plan.sun_azimuth_scene_deg[i]), float(plan.sun_apparent_elevation_deg[i]))
+        ref = assert_matches_reference(mask, cam, [CYLINDER], sun)
+        assert ref.sum() > 300 and results[i].shadow_pixels == ref.sum()
