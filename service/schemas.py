@@ -167,6 +167,8 @@ class FrameWithAttached(FramePublic):
         **FramePublic.model_config["json_schema_extra"]["examples"][0],
         "attached_url": f"/v1/jobs/{EXAMPLE_ID}/frames/0/attached.png"}]})
     attached_url: str | None = Field(default=None, description="the self (attached) shadow mask, when the job asked for it")
+    penumbra_url: str | None = Field(default=None, description="the penumbra (255 × the share of the solar disc hidden), "
+                                                               "when the job asked for output.penumbra")
 
 
 class IntrinsicsOut(BaseModel):

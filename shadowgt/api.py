@@ -230,7 +230,7 @@ def _plain(v):
     return v.item() if hasattr(v, "item") else v
 
 
-def evaluate(truth_dir: str | Path, predicted_dir: str | Path) -> Evaluation:
+def evaluate(truth_dir: str | Path, predicted_dir: str | Path, *, ignore_penumbra: bool = False) -> Evaluation:
     """Score the predicted masks in one folder against the ground truth in another.
 
     Same-named PNG masks are paired (a folder's ``masks/`` subfolder is used
@@ -243,6 +243,11 @@ def evaluate(truth_dir: str | Path, predicted_dir: str | Path) -> Evaluation:
     ----------
     truth_dir, predicted_dir : str or pathlib.Path
         Ground-truth and predicted mask folders.
+    ignore_penumbra : bool, default False
+        Leave out of every count the pixels the sun half-lights (a penumbra
+        value strictly between 0 and 255 in the truth's ``penumbra/``, from a
+        render with ``output.penumbra``); ``overall["ignored_pixels"]`` and
+        each frame's say how many were.
 
     Returns
     -------
@@ -269,7 +274,7 @@ def evaluate(truth_dir: str | Path, predicted_dir: str | Path) -> Evaluation:
     from shadowgt.evaluation import evaluate as score
     from shadowgt.evaluation import pair_folders
 
-    report = score(pair_folders(truth_dir, predicted_dir))
+    report = score(pair_folders(truth_dir, predicted_dir, ignore_penumbra=ignore_penumbra))
     frames = pd.DataFrame(report["frames"])
     if "name" in frames.columns:
         frames = frames.set_index("name")

@@ -92,7 +92,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from shadowgt.evaluation import EvaluationError, evaluate, format_summary, pair_folders, precision_recall_plot_png
 
     try:
-        report = evaluate(pair_folders(args.truth_dir, args.predicted_dir))
+        report = evaluate(pair_folders(args.truth_dir, args.predicted_dir, ignore_penumbra=args.ignore_penumbra))
     except EvaluationError as e:
         print(f"shadowgt: evaluate: {e}", file=sys.stderr)
         return EXIT_BAD_REQUEST
@@ -138,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("predicted_dir", metavar="PREDICTED_DIR", help="predicted masks with the same file names")
     e.add_argument("--json", metavar="OUT", help="write the full report (per-frame and overall) as JSON; - for stdout")
     e.add_argument("--plot", metavar="OUT.png", help="write the per-frame precision and recall plot")
+    e.add_argument("--ignore-penumbra", action="store_true",
+                   help="leave out pixels the sun half-lights (TRUTH_DIR/penumbra/, from output.penumbra)")
     e.set_defaults(func=cmd_evaluate)
 
     from shadowgt.stack import add_commands

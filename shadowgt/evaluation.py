@@ -115,16 +115,40 @@ def binarize(mask: np.ndarray) -> np.ndarray:
     return m > THRESHOLD
 
 
-def confusion(truth: np.ndarray, predicted: np.ndarray, name: str = "") -> Counts:
-    """TP, FP, FN, TN of one frame; both masks on the 8-bit scale (or bool), the same shape."""
+def confusion(truth: np.ndarray, predicted: np.ndarray, name: str = "", *, ignore: np.ndarray | None = None) -> Counts:
+    """TP, FP, FN, TN of one frame; both masks on the 8-bit scale (or bool), the same shape.
+
+    ``ignore`` (bool, the same shape) leaves those pixels out of every count.
+
+    Examples
+    --------
+    >>> t = np.array([[255, 0], [255, 0]]); p = np.array([[255, 255], [0, 0]])
+    >>> confusion(t, p)
+    Counts(tp=1, fp=1, fn=1, tn=1)
+    >>> confusion(t, p, ignore=np.array([[False, True], [True, False]]))
+    Counts(tp=1, fp=0, fn=0, tn=1)
+    """
     t = binarize(truth)
     p = binarize(predicted)
     if t.shape != p.shape:
         raise EvaluationError(name, f"predicted mask is {p.shape[1]}×{p.shape[0]} px, the truth is {t.shape[1]}×{t.shape[0]} px")
-    tp = int(np.count_nonzero(t & p))
-    fp = int(np.count_nonzero(~t & p))
-    fn = int(np.count_nonzero(t & ~p))
-    return Counts(tp, fp, fn, int(t.size) - tp - fp - fn)
+    keep = np.ones(t.shape, bool) if ignore is None else ~np.asarray(ignore, bool)
+    tp = int(np.count_nonzero(t & p & keep))
+    fp = int(np.count_nonzero(~t & p & keep))
+    fn = int(np.count_nonzero(t & ~p & keep))
+    return Counts(tp, fp, fn, int(np.count_nonzero(keep)) - tp - fp - fn)
+
+
+def penumbra_ignore_mask(penumbra: np.ndarray) -> np.ndarray:
+    """Pixels the sun half-lights: a penumbra PNG's values strictly between 0 (lit) and 255 (umbra).
+
+    Examples
+    --------
+    >>> penumbra_ignore_mask(np.array([[0, 1, 254, 255]])).tolist()
+    [[False, True, True, False]]
+    """
+    v = np.asarray(penumbra)
+    return (v > 0) & (v < 255)
 
 
 def decode_mask(data: bytes | Path | str, name: str = "", expect_size: tuple[int, int] | None = None) -> np.ndarray:
@@ -170,6 +194,8 @@ class FramePair:
     truth: Callable[[], np.ndarray]
     predicted: Callable[[tuple[int, int]], np.ndarray]
     """Called with the truth's (width, height), so a wrong size fails before decoding."""
+    ignore: Callable[[tuple[int, int]], np.ndarray] | None = None
+    """Pixels left out of the counts (``ignore_penumbra``), read with the truth's (width, height)."""
 
 
 def evaluate(pairs: Iterable[FramePair]) -> dict:
@@ -181,19 +207,28 @@ def evaluate(pairs: Iterable[FramePair]) -> dict:
     """
     total = Counts()
     frames = []
+    ignored_total = None
     for pair in pairs:
         t = pair.truth()
         p = pair.predicted((t.shape[1], t.shape[0]))
-        c = confusion(t, p, pair.name)
+        ignore = None if pair.ignore is None else pair.ignore((t.shape[1], t.shape[0]))
+        c = confusion(t, p, pair.name, ignore=ignore)
         total = total + c
         row = {"name": pair.name}
         if pair.index is not None:
             row["index"] = pair.index
         row.update(_counts_dict(c))
         row.update(scores(c))
+        if ignore is not None:
+            row["ignored_pixels"] = int(np.count_nonzero(ignore))
+            ignored_total = (ignored_total or 0) + row["ignored_pixels"]
         frames.append(row)
     overall = {"frames": len(frames), **_counts_dict(total), **scores(total)}
-    return {"conventions": dict(CONVENTIONS), "overall": overall, "frames": frames}
+    conventions = dict(CONVENTIONS)
+    if ignored_total is not None:
+        overall["ignored_pixels"] = ignored_total
+        conventions["ignore_penumbra"] = "pixels with a penumbra value strictly between 0 and 255 are left out of every count"
+    return {"conventions": conventions, "overall": overall, "frames": frames}
 
 
 def _counts_dict(c: Counts) -> dict:
@@ -211,8 +246,17 @@ def mask_folder(path: Path | str) -> Path:
     return p / "masks" if (p / "masks").is_dir() else p
 
 
-def pair_folders(truth_dir: Path | str, predicted_dir: Path | str) -> list[FramePair]:
+def penumbra_folder(truth_dir: Path | str) -> Path:
+    """A render output's ``penumbra/`` folder, from the output folder or its ``masks/``."""
+    p = Path(truth_dir)
+    return p / "penumbra" if (p / "penumbra").is_dir() or p.name != "masks" else p.parent / "penumbra"
+
+
+def pair_folders(truth_dir: Path | str, predicted_dir: Path | str, *, ignore_penumbra: bool = False) -> list[FramePair]:
     """Pairs of same-named PNGs in two folders (``masks/`` inside each is used when present).
+
+    With ``ignore_penumbra`` each frame's ``penumbra/NAME`` (a render with
+    ``output.penumbra``) marks the pixels the sun half-lights, left out of the counts.
 
     Raises
     ------
@@ -234,6 +278,12 @@ def pair_folders(truth_dir: Path | str, predicted_dir: Path | str) -> list[Frame
         raise EvaluationError(missing[0], f"no predicted mask for {len(missing)} truth frame(s): {_few(missing)} (in {pdir})")
     if extra:
         raise EvaluationError(extra[0], f"{len(extra)} predicted mask(s) with no truth frame: {_few(extra)} (in {tdir})")
+    pen_dir = penumbra_folder(truth_dir) if ignore_penumbra else None
+    if pen_dir is not None:
+        lacking = sorted(n for n in truth if not (pen_dir / n).is_file())
+        if lacking:
+            raise EvaluationError(lacking[0], f"ignore_penumbra needs penumbra/{lacking[0]} beside the truth "
+                                              f"(render with output.penumbra); {len(lacking)} frame(s) lack it")
     out = []
     for name in sorted(truth):
         m = re.fullmatch(r"(\d+)\.png", name, re.IGNORECASE)
@@ -242,8 +292,23 @@ def pair_folders(truth_dir: Path | str, predicted_dir: Path | str) -> list[Frame
             index=int(m.group(1)) if m else None,
             truth=lambda p=truth[name], n=name: decode_mask(p, n),
             predicted=lambda size, p=pred[name], n=name: decode_mask(p, n, size),
+            ignore=None if pen_dir is None else (
+                lambda size, p=pen_dir / name, n=name: penumbra_ignore_mask(_decode_levels(p, f"penumbra/{n}", size))),
         ))
     return out
+
+
+def _decode_levels(path: Path, name: str, size: tuple[int, int]) -> np.ndarray:
+    """An 8-bit grey PNG's values as they are (no thresholding)."""
+    try:
+        with Image.open(path) as im:
+            if im.size != size:
+                raise EvaluationError(name, f"is {im.size[0]}×{im.size[1]} px, the truth is {size[0]}×{size[1]} px")
+            return np.asarray(im.convert("L"))
+    except EvaluationError:
+        raise
+    except (OSError, ValueError) as e:
+        raise EvaluationError(name, f"cannot decode the image ({e})") from None
 
 
 def _few(names: list[str], n: int = 5) -> str:
@@ -366,4 +431,6 @@ def format_summary(report: dict) -> str:
         f"BER               {fmt(o['ber'], True)}  (shadow {fmt(o['shadow_error'], True)}, "
         f"non-shadow {fmt(o['non_shadow_error'], True)})",
     ]
+    if "ignored_pixels" in o:
+        lines.append(f"ignored (penumbra) {o['ignored_pixels']} pixels")
     return "\n".join(lines)

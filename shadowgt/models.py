@@ -565,6 +565,18 @@ class Output(_Strict):
         le=10.0,
         description="opt-in: reuse the last rendered frame while no shadow tip has moved by this many pixels since it",
     )
+    penumbra: bool = Field(
+        default=False,
+        description="also store penumbra/000000.png: 255 × the fraction of the solar disc a cast shadow hides "
+                    "at the pixel (0 lit, 255 umbra; exact method only)",
+    )
+    penumbra_samples: int = Field(
+        default=96,
+        ge=8,
+        le=1024,
+        strict=True,
+        description="directions sampled on the solar disc for output.penumbra: two thirds evenly over its area (they give the fraction), one third on its rim (they bound the umbra and the lit set)",
+    )
 
     @model_validator(mode="after")
     def _threshold_only_for_difference(self) -> "Output":
@@ -572,6 +584,11 @@ class Output(_Strict):
             raise ValueError('threshold applies only to mask_method "difference"')
         if self.attached_shadow_mask and self.mask_method is not MaskMethod.exact:
             raise _field_error(("attached_shadow_mask",), 'needs mask_method "exact" (the attached shadow comes from its mask pass)')
+        if self.penumbra and self.mask_method is not MaskMethod.exact:
+            raise _field_error(("penumbra",), 'needs mask_method "exact" (each disc sample is an exact mask pass)')
+        if self.penumbra and self.reuse_tolerance_px is not None:
+            raise _field_error(("penumbra",), "cannot be combined with reuse_tolerance_px (a reused frame would "
+                                              "copy another sun's penumbra)")
         return self
 
 

@@ -32,6 +32,7 @@ from shadowgt.mask import (
     exact_cast_shadow_mask,
     linear_to_srgb8,
 )
+from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png_values, solar_disc_radius_deg
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
@@ -46,6 +47,10 @@ side: the masks' nearest-neighbour resampling then moves an edge by at most ¼ p
 the images' bilinear resampling keeps chessboard corners as sharp as in an undistorted render."""
 ATTACHED_DIR = "attached"
 """Folder of the self (attached) shadow masks, beside ``masks/`` (``output.attached_shadow_mask``)."""
+PENUMBRA_DIR = "penumbra"
+"""Folder of the penumbra fractions, beside ``masks/`` (``output.penumbra``)."""
+PENUMBRA = "penumbra"
+"""Key of a frame's disc-sample counts among its renders."""
 
 
 def attached_path(store: FrameStore, index: int):
@@ -53,6 +58,13 @@ def attached_path(store: FrameStore, index: int):
     if not isinstance(index, int) or index < 0:
         raise ValueError("frame index must be a non-negative int")
     return store.root / ATTACHED_DIR / FRAME_FILE_FORMAT.format(index)
+
+
+def penumbra_path(store: FrameStore, index: int):
+    """Where frame ``index``'s penumbra fractions live: ``penumbra/000000.png``."""
+    if not isinstance(index, int) or index < 0:
+        raise ValueError("frame index must be a non-negative int")
+    return store.root / PENUMBRA_DIR / FRAME_FILE_FORMAT.format(index)
 
 
 class FrameStatus(str, Enum):
@@ -212,15 +224,71 @@ class FrameRenderer:
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 
-        if len(groups) == 1:
-            render_group(*next(iter(groups.items())))
+        jobs = [lambda way=way, group=group: render_group(way, group) for way, group in groups.items()]
+        if out_opts.penumbra:
+            def penumbra_job():
+                for i, counts in self._render_penumbra(indices).items():
+                    out[i][PENUMBRA] = counts
+
+            jobs.append(penumbra_job)
+        if len(jobs) == 1:
+            jobs[0]()
         else:
             # Different ways need different POV-Ray processes: run them side by side, not one
             # after the other (a process mostly waits).
-            with ThreadPoolExecutor(max_workers=len(groups)) as pool:
-                for f in [pool.submit(render_group, way, group) for way, group in groups.items()]:
+            with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
+                for f in [pool.submit(job) for job in jobs]:
                     f.result()
         return out
+
+    @property
+    def disc_radius_deg(self) -> np.ndarray:
+        """The solar disc's angular radius at each planned frame, degrees (from the Earth–Sun distance)."""
+        if getattr(self, "_disc_radius", None) is None:
+            self._disc_radius = solar_disc_radius_deg(self.plan.times_utc)
+        return self._disc_radius
+
+    def _render_penumbra(self, indices: list[int]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Per frame, the share of the solar disc (weighted samples) that finds each canvas pixel in a cast
+        shadow, and how many samples (rim ones too) do.
+
+        Each sample is an exact-mask pass under a parallel sun along that
+        direction; one POV-Ray process renders all samples of the batch,
+        traced only in the union of the samples' shadow regions.
+        """
+        cam = self.render_camera
+        scale = self.canvas_scale
+        n = self.request.output.penumbra_samples
+        w, h = cam.width_px * scale, cam.height_px * scale
+        ground_z = self.request.scene.ground.z_m
+        sun = self.plan.sun_direction_enu
+        _, weights = disc_samples(n)
+        counts = {i: (np.zeros((h, w), dtype=np.float64), np.zeros((h, w), dtype=np.uint16)) for i in indices}
+        dirs = {i: disc_sample_directions(sun[i], float(self.disc_radius_deg[i]), n) for i in indices}
+        region = None
+        todo = list(indices)
+        if self.trace_only_shadow_region:
+            todo = []
+            for i in indices:
+                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z) for d in dirs[i]]
+                rs = [r for r in rs if r is not None]
+                if rs:
+                    todo.append(i)
+                    for r in rs:
+                        region = r.union(region)
+            if region is not None and scale > 1:
+                region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
+                                     region.col0 * scale, (region.col1 + 1) * scale - 1)
+        if not todo:
+            return counts
+        frames = [(i, k) for i in todo for k in range(n)]
+        text = batch_scene_text(self.scene, np.array([dirs[i][k] for i, k in frames]), [Pass.mask] * len(frames))
+        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+        for (i, k), img in zip(frames, images):
+            hit = exact_cast_shadow_mask(img)
+            counts[i][0][hit] += weights[k]
+            counts[i][1][hit] += 1
+        return counts
 
     def _finish_frame(self, index: int, renders: dict[Pass, np.ndarray]) -> FrameResult:
         out = self.request.output
@@ -247,6 +315,12 @@ class FrameRenderer:
                 self.store.write_frame_file(kind, index, encode_png(linear_to_srgb8(img)))
         if attached is not None:
             atomic_write(attached_path(self.store, index), encode_png(attached))
+        if PENUMBRA in renders:
+            fraction, samples = renders[PENUMBRA]
+            if warp is not None:
+                fraction, samples = warp.mask(fraction), warp.mask(samples)
+            png = penumbra_png_values(fraction, samples, self.request.output.penumbra_samples)
+            atomic_write(penumbra_path(self.store, index), encode_png(png))
         self.store.write_frame_file(FileKind.mask, index, encode_png(mask))
         return FrameResult(index, FrameStatus.done, int(mask.sum()))
 
@@ -260,6 +334,8 @@ class FrameRenderer:
             self.store.write_frame_file(FileKind.shadowless, index, black)
         if self.request.output.attached_shadow_mask:
             atomic_write(attached_path(self.store, index), encode_png(empty))
+        if self.request.output.penumbra:
+            atomic_write(penumbra_path(self.store, index), encode_png(empty))
         self.store.write_frame_file(FileKind.mask, index, encode_png(empty))
         return FrameResult(index, FrameStatus.done, 0)
 

@@ -19,7 +19,7 @@ from shadowgt.queue import JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
-from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path
+from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, penumbra_path
 from shadowgt.plan import FramePlan, plan_frames
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -34,6 +34,7 @@ INVALID = {**BAD_BODY,
 
 FILE_KINDS = {"mask.png": FileKind.mask, "image.png": FileKind.image, "shadowless.png": FileKind.shadowless}
 ATTACHED_FILE = "attached.png"
+PENUMBRA_FILE = "penumbra.png"
 ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowless}
 """ISTD (Wang et al. 2018): ``<split>_A`` shadow images, ``<split>_B`` shadow masks, ``<split>_C`` shadow-free images."""
 
@@ -103,6 +104,7 @@ def frame_rows(state: JobState, queue) -> list[dict]:
     results = queue.frame_results(state.id)
     images = bool(state.request.get("output", {}).get("images", True))
     attached = bool(state.request.get("output", {}).get("attached_shadow_mask", False))
+    penumbra = bool(state.request.get("output", {}).get("penumbra", False))
     base = f"/v1/jobs/{state.id}/frames"
     rows = []
     for i in range(len(plan)):
@@ -118,6 +120,7 @@ def frame_rows(state: JobState, queue) -> list[dict]:
             image_url=f"{base}/{i}/image.png" if done and images else None,
             shadowless_url=f"{base}/{i}/shadowless.png" if done and images else None,
             attached_url=f"{base}/{i}/attached.png" if done and attached else None,
+            penumbra_url=f"{base}/{i}/{PENUMBRA_FILE}" if done and penumbra else None,
         )
         rows.append(row)
     return rows
@@ -136,13 +139,17 @@ def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
 )
 def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``; ``attached.png`` (the self-shadow
-    mask) when the job asked for ``output.attached_shadow_mask``."""
+    mask) when the job asked for ``output.attached_shadow_mask``; ``penumbra.png`` (255 × the share of
+    the solar disc hidden) with ``output.penumbra``."""
     owned_job(queue, job_id, owner)
     kind = FILE_KINDS.get(name)
-    if (kind is None and name != ATTACHED_FILE) or index < 0:
+    if (kind is None and name not in (ATTACHED_FILE, PENUMBRA_FILE)) or index < 0:
         raise JobNotFound(f"no file {name!r}")
     store = data.job_store(job_id)
-    path = attached_path(store, index) if kind is None else store.frame_path(kind, index)
+    if kind is not None:
+        path = store.frame_path(kind, index)
+    else:
+        path = attached_path(store, index) if name == ATTACHED_FILE else penumbra_path(store, index)
     if not path.is_file():
         raise JobNotFound("frame file not rendered")
     return FileResponse(path, media_type="image/png")
@@ -153,8 +160,8 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
     response_class=StreamingResponse,
     responses={**NOT_FOUND, **UNAVAILABLE,
                200: {"content": {"application/zip": {}},
-                     "description": "the sequence. layout=default: masks/, images/, shadowless/ (and attached/ when "
-                                    "asked for), frames.csv, request.json. layout=istd: train_A/ (images with shadows), "
+                     "description": "the sequence. layout=default: masks/, images/, shadowless/ (and attached/, "
+                                    "penumbra/ when asked for), frames.csv, request.json. layout=istd: train_A/ (images with shadows), "
                                     "train_B/ (masks), train_C/ (shadow-free images), frames.csv, request.json; "
                                     "split=test names them test_A/, test_B/, test_C/"},
                422: {"description": "layout=istd for a job without images (output.images false), or an unknown "
@@ -182,6 +189,7 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
     else:
         folders = [(kind.value, kind) for kind in (FileKind.mask, FileKind.image, FileKind.shadowless)]
     with_attached = layout == "default" and bool(output.get("attached_shadow_mask", False))
+    with_penumbra = layout == "default" and bool(output.get("penumbra", False))
 
     def members():
         buf = io.StringIO()
@@ -200,6 +208,8 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                 yield f"{folder}/{name}", store.frame_path(kind, i)
             if with_attached:
                 yield f"attached/{name}", attached_path(store, i)
+            if with_penumbra:
+                yield f"penumbra/{name}", penumbra_path(store, i)
 
     return StreamingResponse(
         iter_zip(members()),
