@@ -5,10 +5,15 @@
 #declare FrameCount = ${frame_count};
 #declare SunDirs = array[FrameCount] { ${sun_dirs} };
 #declare Passes = array[FrameCount] { ${passes} };
+#declare Casters = array[FrameCount] { ${casters} };
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
+// Pass 10: object ids (red = id / 65535). Pass 11: the exact-mask pass with only object CasterId casting shadows.
 #declare K = frame_number;
 #declare Pass = Passes[K];
 #declare SunDir = SunDirs[K];
+#declare CasterId = Casters[K];
+// Each object is preceded by its ObjId (1-based index in scene.objects); the ground is 0.
+#declare ObjId = 0;
 
 global_settings {
   assumed_gamma 1.0
@@ -24,7 +29,7 @@ camera {
   up <${up_x}, ${up_y}, ${up_z}>
 }
 
-#if (Pass = 0)
+#if (Pass = 0 | Pass = 11)
   // Flat finish with brilliance 0: a channel is exactly 1 where its light
   // reaches a surface facing it and 0 elsewhere, whatever the sun's angle.
   // Red: the sun with shadows. Green: the same sun, shadowless. Blue: any surface.
@@ -34,6 +39,16 @@ camera {
   #macro Material(Albedo)
     pigment { rgb 1 }
     finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
+    #if (Pass = 11)
+      #if (ObjId != CasterId) no_shadow #end
+    #end
+  #end
+#elseif (Pass = 10)
+  // Unlit flat colour: a pixel's red is exactly the id of the object it sees (0: ground or sky).
+  background { rgb 0 }
+  #macro Material(Albedo)
+    pigment { rgb <ObjId / 65535, 0, 0> }
+    finish { ambient 1 emission 0 diffuse 0 specular 0 phong 0 }
   #end
 #else
   background { rgb <${sky_r}, ${sky_g}, ${sky_b}> }

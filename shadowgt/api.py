@@ -187,6 +187,10 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     results = renderer.render(range(len(plan)), on_result=on_result)
     rows = frame_table_rows(plan, {r.index: r for r in results})
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
+    if request.output.instances:
+        from shadowgt.pipeline import FrameStatus, write_instance_files
+
+        write_instance_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
     return RenderResult(out_dir=Path(out_dir), frames=_frame(rows, FRAME_TABLE_COLUMNS))
 
 

@@ -565,6 +565,11 @@ class Output(_Strict):
         le=10.0,
         description="opt-in: reuse the last rendered frame while no shadow tip has moved by this many pixels since it",
     )
+    instances: bool = Field(
+        default=False,
+        description="also store objects/ and shadows/ (16-bit ids: the object seen, and the nearest object "
+                    "blocking the sun), instances.csv and COCO/SOBA-style annotations.json (exact method only)",
+    )
     penumbra: bool = Field(
         default=False,
         description="also store penumbra/000000.png: 255 × the fraction of the solar disc a cast shadow hides "
@@ -584,6 +589,8 @@ class Output(_Strict):
             raise ValueError('threshold applies only to mask_method "difference"')
         if self.attached_shadow_mask and self.mask_method is not MaskMethod.exact:
             raise _field_error(("attached_shadow_mask",), 'needs mask_method "exact" (the attached shadow comes from its mask pass)')
+        if self.instances and self.mask_method is not MaskMethod.exact:
+            raise _field_error(("instances",), 'needs mask_method "exact" (the shadow ids come from mask passes)')
         if self.penumbra and self.mask_method is not MaskMethod.exact:
             raise _field_error(("penumbra",), 'needs mask_method "exact" (each disc sample is an exact mask pass)')
         if self.penumbra and self.reuse_tolerance_px is not None:

@@ -32,6 +32,7 @@ from shadowgt.mask import (
     exact_cast_shadow_mask,
     linear_to_srgb8,
 )
+from shadowgt import instances as inst
 from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png_values, solar_disc_radius_deg
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
@@ -51,6 +52,8 @@ PENUMBRA_DIR = "penumbra"
 """Folder of the penumbra fractions, beside ``masks/`` (``output.penumbra``)."""
 PENUMBRA = "penumbra"
 """Key of a frame's disc-sample counts among its renders."""
+CASTERS = "casters"
+"""Key of a frame's one-caster masks ({object id: blocked}) among its renders."""
 
 
 def attached_path(store: FrameStore, index: int):
@@ -58,6 +61,23 @@ def attached_path(store: FrameStore, index: int):
     if not isinstance(index, int) or index < 0:
         raise ValueError("frame index must be a non-negative int")
     return store.root / ATTACHED_DIR / FRAME_FILE_FORMAT.format(index)
+
+
+def instance_path(store: FrameStore, folder: str, index: int):
+    """Where frame ``index``'s id PNG lives: ``objects/000000.png`` or ``shadows/000000.png``."""
+    if folder not in (inst.OBJECTS_DIR, inst.SHADOWS_DIR) or not isinstance(index, int) or index < 0:
+        raise ValueError("not an instance file")
+    return store.root / folder / FRAME_FILE_FORMAT.format(index)
+
+
+def write_instance_files(store: FrameStore, request: JobRequest, plan: FramePlan, done: list[int]) -> None:
+    """``instances.csv`` and ``annotations.json`` of a job whose frames ``done`` are rendered (``output.instances``)."""
+    atomic_write(store.root / inst.INSTANCES_CSV, inst.instances_csv(request))
+    frames = [(i, FRAME_FILE_FORMAT.format(i), plan.row(i)["time_utc"]) for i in sorted(done)]
+    doc = inst.annotations_json(request, frames,
+                                lambda i: inst.read_id_png(instance_path(store, inst.OBJECTS_DIR, i)),
+                                lambda i: inst.read_id_png(instance_path(store, inst.SHADOWS_DIR, i)))
+    atomic_write(store.root / inst.ANNOTATIONS_JSON, doc)
 
 
 def penumbra_path(store: FrameStore, index: int):
@@ -225,6 +245,12 @@ class FrameRenderer:
                 out[i][p] = img
 
         jobs = [lambda way=way, group=group: render_group(way, group) for way, group in groups.items()]
+        if out_opts.instances:
+            def casters_job():
+                for i, blocked in self._render_casters(indices).items():
+                    out[i][CASTERS] = blocked
+
+            jobs.append(casters_job)
         if out_opts.penumbra:
             def penumbra_job():
                 for i, counts in self._render_penumbra(indices).items():
@@ -239,6 +265,61 @@ class FrameRenderer:
             with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
                 for f in [pool.submit(job) for job in jobs]:
                     f.result()
+        return out
+
+    def object_ids(self) -> np.ndarray:
+        """The object seen at each pixel (1-based ids, 0 ground or sky), rendered once: the camera and scene are static."""
+        with self._scene_lock:
+            ids = getattr(self, "_object_ids", None)
+        if ids is not None:
+            return ids
+        cam = self.render_camera
+        scale = self.canvas_scale
+        text = batch_scene_text(self.scene, np.array([[0.0, 0.0, 1.0]]), [Pass.objects])
+        [img] = self.runner.render_batch(text, 1, cam.width_px * scale, cam.height_px * scale, antialias=False)
+        ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
+        warp = self.warp
+        if warp is not None:
+            ids = warp.mask(ids)
+        with self._scene_lock:
+            self._object_ids = ids
+        return ids
+
+    def _render_casters(self, indices: list[int]) -> dict[int, dict[int, np.ndarray]]:
+        """Per frame and object, where that object alone casts a shadow (canvas pixels).
+
+        One POV-Ray process an object, for all the batch's frames, traced only
+        in the union of that object's shadow regions over them.
+        """
+        cam = self.render_camera
+        scale = self.canvas_scale
+        w, h = cam.width_px * scale, cam.height_px * scale
+        sun = self.plan.sun_direction_enu
+        ground_z = self.request.scene.ground.z_m
+        out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
+
+        def one(k: int) -> None:
+            frames, region = [], None
+            for i in indices:
+                r = cast_shadow_region(self.scene.camera, [self._bounds[k - 1]], sun[i], ground_z)
+                if r is not None or not self.trace_only_shadow_region:
+                    frames.append(i)
+                    region = None if not self.trace_only_shadow_region else r.union(region)
+            if not frames:
+                return
+            if region is not None and scale > 1:
+                region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
+                                     region.col0 * scale, (region.col1 + 1) * scale - 1)
+            text = batch_scene_text(self.scene, np.array([sun[i] for i in frames]), [Pass.caster] * len(frames),
+                                    casters=[k] * len(frames))
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+            for i, img in zip(frames, images):
+                out[i][k] = exact_cast_shadow_mask(img)
+
+        ids = list(range(1, len(self.request.scene.objects) + 1))
+        with ThreadPoolExecutor(max_workers=max(1, min(8, len(ids)))) as pool:
+            for f in [pool.submit(one, k) for k in ids]:
+                f.result()
         return out
 
     @property
@@ -315,6 +396,16 @@ class FrameRenderer:
                 self.store.write_frame_file(kind, index, encode_png(linear_to_srgb8(img)))
         if attached is not None:
             atomic_write(attached_path(self.store, index), encode_png(attached))
+        if CASTERS in renders:
+            if not hasattr(self, "_hulls"):
+                self._hulls = {k: inst.hull_points(o) for k, o in enumerate(self.request.scene.objects, start=1)}
+            canvas_mask = exact_cast_shadow_mask(renders[Pass.mask])
+            shadows = inst.nearest_occluder(renders[CASTERS], self._hulls, self.plan.sun_direction_enu[index],
+                                            canvas_mask)
+            if warp is not None:
+                shadows = warp.mask(shadows)
+            atomic_write(instance_path(self.store, inst.OBJECTS_DIR, index), inst.encode_id_png(self.object_ids()))
+            atomic_write(instance_path(self.store, inst.SHADOWS_DIR, index), inst.encode_id_png(shadows))
         if PENUMBRA in renders:
             fraction, samples = renders[PENUMBRA]
             if warp is not None:
@@ -336,6 +427,9 @@ class FrameRenderer:
             atomic_write(attached_path(self.store, index), encode_png(empty))
         if self.request.output.penumbra:
             atomic_write(penumbra_path(self.store, index), encode_png(empty))
+        if self.request.output.instances:
+            atomic_write(instance_path(self.store, inst.OBJECTS_DIR, index), inst.encode_id_png(self.object_ids()))
+            atomic_write(instance_path(self.store, inst.SHADOWS_DIR, index), inst.encode_id_png(empty))
         self.store.write_frame_file(FileKind.mask, index, encode_png(empty))
         return FrameResult(index, FrameStatus.done, 0)
 
@@ -427,6 +521,11 @@ class FrameRenderer:
                     src_attached = attached_path(self.store, source)
                     if src_attached.is_file():
                         atomic_write(attached_path(self.store, target), src_attached.read_bytes())
+                if self.request.output.instances:
+                    for folder in (inst.OBJECTS_DIR, inst.SHADOWS_DIR):
+                        src_ids = instance_path(self.store, folder, source)
+                        if src_ids.is_file():
+                            atomic_write(instance_path(self.store, folder, target), src_ids.read_bytes())
                 for kind in FileKind:
                     self.store.copy_frame_file(kind, source, target)
                 report([FrameResult(target, FrameStatus.done, src.shadow_pixels, reused_from=source)])

@@ -48,6 +48,10 @@ class Pass(IntEnum):
     """The image with shadows."""
     shadowless = 2
     """The same image with a shadowless sun."""
+    objects = 10
+    """Object ids: red = the 1-based index in ``scene.objects`` of the object seen, / 65535 (0: ground, sky)."""
+    caster = 11
+    """The exact-mask pass with one object alone casting shadows (``casters`` gives its id a frame)."""
 
 
 class _Num(str):
@@ -243,7 +247,9 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     span = NORMALISED_RADIUS / tf.scale
     ground_z = request.scene.ground.z_m
     parts: list[_Num] = []
-    for obj in request.scene.objects:
+    for k, obj in enumerate(request.scene.objects, start=1):
+        # The object-id and one-caster passes read ObjId while the object is parsed.
+        parts.append(_Num(f"#declare ObjId = {k};"))
         parts += _object_pov(obj, tf, ground_z, span)
     loc = tf.point(cam.position)
     # Explicit direction/right/up (no look_at): fx ≠ fy and an off-centre principal point
@@ -264,11 +270,16 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     )
 
 
-def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass]) -> str:
+def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass],
+                     casters: list[int] | None = None) -> str:
     """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
-    ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector)."""
+    ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector);
+    ``casters[k]`` is the one object (1-based) casting shadows in a ``Pass.caster`` frame."""
     if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
         raise ValueError("one sun direction per pass")
+    casters = [0] * len(passes) if casters is None else [int(c) for c in casters]
+    if len(casters) != len(passes):
+        raise ValueError("one caster per pass")
     sun = scene.transform.direction(np.asarray(sun_dirs_enu, dtype=float))
     # Only images trace more than one bounce; masks need camera rays and shadow rays.
     return _fill(
@@ -276,6 +287,7 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
         frame_count=len(passes),
         sun_dirs=_Num(", ".join(_vec(s) for s in sun)),
         passes=_Num(", ".join(str(int(Pass(p))) for p in passes)),
+        casters=_Num(", ".join(str(c) for c in casters)),
         max_trace_level=1,
         light_distance=LIGHT_DISTANCE,
         sun_intensity=cfg.SUN_INTENSITY,

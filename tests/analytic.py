@@ -186,3 +186,37 @@ def boundary_band(*masks: np.ndarray, width: int = 1) -> np.ndarray:
 def iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.logical_or(a, b).sum()
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+
+
+def reference_instances(camera: dict, objects: list[dict], sun_az_deg: float, sun_el_deg: float,
+                        ground_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(object seen, nearest occluder) ids, shape (H, W), 1-based (0: none), for cylinders and boxes.
+
+    The nearest occluder of a cast-shadowed pixel is the object with the
+    smallest ray parameter along the ray from its surface point towards the sun.
+    """
+    o, d = camera_rays(camera["position_m"], camera["look_at_m"], camera["hfov_deg"], camera["width_px"],
+                       camera["height_px"], camera.get("up_m") or (0.0, 0.0, 1.0))
+    sun = sun_vector(sun_az_deg, sun_el_deg)
+    hits = np.stack([_hit(ob, o, d) for ob in objects])
+    which = np.argmin(hits, axis=0)
+    t_obj = np.min(hits, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ground = np.where(d[..., 2] < 0, (ground_z - o[2]) / d[..., 2], INF)
+    sees_ground = np.isfinite(t_ground) & (t_ground < t_obj)
+    silhouette = np.isfinite(t_obj) & ~sees_ground
+    seen = np.where(silhouette, which + 1, 0).astype(np.uint16)
+    t = np.where(sees_ground, t_ground, np.where(silhouette, t_obj, 0.0))
+    p = o + t[..., None] * d
+    p[sees_ground] = p[sees_ground] * [1, 1, 0] + [0, 0, ground_z]
+    s = np.broadcast_to(sun, p.shape)
+    facing = sees_ground.copy()
+    for k, ob in enumerate(objects):
+        on = silhouette & (which == k)
+        if on.any():
+            facing[on] = (_normal(ob, p[on]) @ sun) > 0
+    along = np.stack([np.where(silhouette & (which == k), INF, _hit(ob, p, s)) for k, ob in enumerate(objects)])
+    nearest = np.argmin(along, axis=0)
+    blocked = np.isfinite(np.min(along, axis=0))
+    shadow = np.where((sees_ground | silhouette) & facing & blocked, nearest + 1, 0).astype(np.uint16)
+    return seen, shadow

@@ -21,7 +21,8 @@ from shadowgt.models import JobRequest
 from shadowgt.queue import JobQueue, JobStatus
 from shadowgt.settings import get_settings
 from shadowgt.store import DataDir, FileKind
-from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, frame_table_rows
+from shadowgt.pipeline import (FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, frame_table_rows,
+                               write_instance_files)
 from shadowgt.plan import plan_frames
 from shadowgt.povray import PovrayRunner
 
@@ -96,6 +97,8 @@ def finish_job(q: JobQueue, job_id: str) -> None:
         }
         store = DataDir(get_settings().data_dir).job_store(job_id)
         store.write_frames_csv(FRAME_TABLE_COLUMNS, frame_table_rows(plan, results))
+        if request.output.instances:
+            write_instance_files(store, request, plan, [i for i, r in results.items() if r.status is FrameStatus.done])
     except (OSError, StorageError) as e:
         q.set_status(job_id, JobStatus.failed, f"storage: cannot write frames.csv: {e}")
         return

@@ -19,7 +19,8 @@ from shadowgt.queue import JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
-from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, penumbra_path
+from shadowgt import instances as inst
+from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, instance_path, penumbra_path
 from shadowgt.plan import FramePlan, plan_frames
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -35,6 +36,7 @@ INVALID = {**BAD_BODY,
 FILE_KINDS = {"mask.png": FileKind.mask, "image.png": FileKind.image, "shadowless.png": FileKind.shadowless}
 ATTACHED_FILE = "attached.png"
 PENUMBRA_FILE = "penumbra.png"
+INSTANCE_FILES = {"objects.png": inst.OBJECTS_DIR, "shadows.png": inst.SHADOWS_DIR}
 ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowless}
 """ISTD (Wang et al. 2018): ``<split>_A`` shadow images, ``<split>_B`` shadow masks, ``<split>_C`` shadow-free images."""
 
@@ -140,14 +142,17 @@ def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
 def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``; ``attached.png`` (the self-shadow
     mask) when the job asked for ``output.attached_shadow_mask``; ``penumbra.png`` (255 × the share of
-    the solar disc hidden) with ``output.penumbra``."""
+    the solar disc hidden) with ``output.penumbra``; ``objects.png`` and ``shadows.png`` (16-bit instance
+    ids) with ``output.instances``."""
     owned_job(queue, job_id, owner)
     kind = FILE_KINDS.get(name)
-    if (kind is None and name not in (ATTACHED_FILE, PENUMBRA_FILE)) or index < 0:
+    if (kind is None and name not in (ATTACHED_FILE, PENUMBRA_FILE, *INSTANCE_FILES)) or index < 0:
         raise JobNotFound(f"no file {name!r}")
     store = data.job_store(job_id)
     if kind is not None:
         path = store.frame_path(kind, index)
+    elif name in INSTANCE_FILES:
+        path = instance_path(store, INSTANCE_FILES[name], index)
     else:
         path = attached_path(store, index) if name == ATTACHED_FILE else penumbra_path(store, index)
     if not path.is_file():
@@ -161,35 +166,47 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
     responses={**NOT_FOUND, **UNAVAILABLE,
                200: {"content": {"application/zip": {}},
                      "description": "the sequence. layout=default: masks/, images/, shadowless/ (and attached/, "
-                                    "penumbra/ when asked for), frames.csv, request.json. layout=istd: train_A/ (images with shadows), "
+                                    "penumbra/, objects/, shadows/, instances.csv, annotations.json when asked for). layout=soba: SOBA/ (images "
+                                    "with shadows), annotations/SOBA_train.json (or SOBA_test.json with split=test: "
+                                    "COCO-style Object and Shadow pairs), frames.csv, request.json. layout=istd: train_A/ (images with shadows), "
                                     "train_B/ (masks), train_C/ (shadow-free images), frames.csv, request.json; "
                                     "split=test names them test_A/, test_B/, test_C/"},
-               422: {"description": "layout=istd for a job without images (output.images false), or an unknown "
-                                    "layout or split"}},
+               422: {"description": "layout=istd or soba for a job without images (output.images false), "
+                                    "layout=soba without output.instances, or an unknown layout or split"}},
 )
 def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
-            layout: Literal["default", "istd"] = Query(
-                "default", description="default: the contract's folders; istd: the ISTD data set's folders"),
+            layout: Literal["default", "istd", "soba"] = Query(
+                "default", description="default: the contract's folders; istd: the ISTD data set's folders; "
+                                       "soba: the SOBA data set's (images and COCO-style instance annotations)"),
             split: Literal["train", "test"] = Query(
                 "train", description="layout=istd: the folders' prefix (train_A… or test_A…)")):
     """The whole sequence as a zip, streamed while it is written."""
     state = owned_job(queue, job_id, owner)
     output = state.request.get("output", {})
-    if layout == "istd" and not output.get("images", True):
+    if layout in ("istd", "soba") and not output.get("images", True):
         from fastapi import HTTPException
 
         raise HTTPException(status_code=422, detail=[{
             "type": "value_error", "loc": ["query", "layout"],
-            "msg": "the ISTD layout needs the shadow and shadow-free images; this job was submitted with "
+            "msg": f"the {layout.upper()} layout needs the rendered images; this job was submitted with "
                    "output.images false"}])
+    if layout == "soba" and not output.get("instances", False):
+        from fastapi import HTTPException
+
+        raise HTTPException(status_code=422, detail=[{
+            "type": "value_error", "loc": ["query", "layout"],
+            "msg": "the SOBA layout needs the instance annotations; this job was submitted without output.instances"}])
     rows = frame_rows(state, queue)
     store = data.job_store(job_id)
     if layout == "istd":
         folders = [(f"{split}_{letter}", kind) for letter, kind in ISTD_FOLDERS.items()]
+    elif layout == "soba":
+        folders = [("SOBA", FileKind.image)]
     else:
         folders = [(kind.value, kind) for kind in (FileKind.mask, FileKind.image, FileKind.shadowless)]
     with_attached = layout == "default" and bool(output.get("attached_shadow_mask", False))
     with_penumbra = layout == "default" and bool(output.get("penumbra", False))
+    with_instances = layout == "default" and bool(output.get("instances", False))
 
     def members():
         buf = io.StringIO()
@@ -210,9 +227,18 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                 yield f"attached/{name}", attached_path(store, i)
             if with_penumbra:
                 yield f"penumbra/{name}", penumbra_path(store, i)
+            if with_instances:
+                for folder in (inst.OBJECTS_DIR, inst.SHADOWS_DIR):
+                    yield f"{folder}/{name}", instance_path(store, folder, i)
+        if with_instances or layout == "soba":
+            ann = store.root / inst.ANNOTATIONS_JSON
+            if ann.is_file():
+                yield (f"annotations/SOBA_{split}.json" if layout == "soba" else inst.ANNOTATIONS_JSON), ann
+        if with_instances and (store.root / inst.INSTANCES_CSV).is_file():
+            yield inst.INSTANCES_CSV, store.root / inst.INSTANCES_CSV
 
     return StreamingResponse(
         iter_zip(members()),
         media_type="application/zip",
-        headers={"Content-Disposition": f'attachment; filename="shadowgt-{job_id}{"-istd" if layout == "istd" else ""}.zip"'},
+        headers={"Content-Disposition": f'attachment; filename="shadowgt-{job_id}{"" if layout == "default" else "-" + layout}.zip"'},
     )

@@ -1,0 +1,305 @@
+"""Which object casts each shadow: instance ids for objects and their cast shadows.
+
+``output.instances`` adds two 16-bit grey PNGs a frame:
+
+* ``objects/000000.png``: the 1-based index in ``scene.objects`` of the object
+  seen at the pixel (0: ground or sky). The camera and the scene do not move,
+  so one flat pass (each object's colour is its id) serves every frame.
+* ``shadows/000000.png``: the id of the *nearest occluder*, the object that
+  first blocks the sun along the ray from the pixel towards it; 0 where there
+  is no cast shadow. Its non-zero pixels are exactly the cast-shadow mask.
+
+Method. Per frame and object ``k``, one exact-mask pass in which only ``k``
+casts shadows, traced only in ``k``'s shadow region, gives the pixels ``k``
+blocks. Where several objects block a pixel, the nearest is found from their
+order along the sun: two disjoint convex solids met by one line parallel to the
+sun are met in the same order by every such line (a plane separates them), so
+one line through the overlap of their shadows, cut with their convex hulls,
+orders them for the whole frame. Objects that are not convex (trees, concave
+prisms) are ordered by their convex hulls; only a solid standing inside another
+one's hollow can then be misordered.
+
+``annotations.json`` (SOBA's COCO style): ``images`` are frames, ``categories``
+1 = Object and 2 = Shadow, one object and one shadow annotation per (frame,
+instance) with a pycocotools RLE ``segmentation``, ``bbox`` and ``area``, each
+with ``association`` (the pair's id), and ``associations`` listing the pairs.
+
+References
+----------
+.. [1] Wang, T., Hu, X., Wang, Q., Heng, P.-A. and Fu, C.-W. (2020).
+   Instance Shadow Detection. CVPR.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shadowgt.models import Box, Cone, CrownShape, Cylinder, JobRequest, Prism, Sphere, Tree
+
+OBJECTS_DIR = "objects"
+SHADOWS_DIR = "shadows"
+INSTANCES_CSV = "instances.csv"
+ANNOTATIONS_JSON = "annotations.json"
+CIRCLE_SEGMENTS = 64
+"""Points a circle's hull is sampled with (only the order of solids depends on it)."""
+CATEGORIES = [{"id": 1, "name": "Object", "supercategory": "Object"},
+              {"id": 2, "name": "Shadow", "supercategory": "Shadow"}]
+
+
+def _circle(centre, radius, z, n=CIRCLE_SEGMENTS) -> np.ndarray:
+    a = 2 * math.pi * np.arange(n) / n
+    return np.column_stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a), np.full(n, z)])
+
+
+def hull_points(obj) -> np.ndarray:
+    """Points (N, 3), ENU metres, whose convex hull is the object's (or bounds a non-convex one)."""
+    if isinstance(obj, Box):
+        c = np.asarray(obj.center_m, float)
+        h = np.asarray(obj.size_m, float) / 2
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * h
+        yaw = math.radians(obj.yaw_deg)
+        rot = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+        return corners @ rot.T + c
+    if isinstance(obj, Cylinder):
+        b = obj.base_m
+        return np.vstack([_circle(b, obj.radius_m, b[2]), _circle(b, obj.radius_m, b[2] + obj.height_m)])
+    if isinstance(obj, Cone):
+        b = obj.base_m
+        top = _circle(b, obj.top_radius_m, b[2] + obj.height_m) if obj.top_radius_m > 0 else \
+            np.array([[b[0], b[1], b[2] + obj.height_m]])
+        return np.vstack([_circle(b, obj.radius_m, b[2]), top])
+    if isinstance(obj, Sphere):
+        n = 400
+        k = np.arange(n) + 0.5
+        phi = np.arccos(1 - 2 * k / n)
+        theta = math.pi * (1 + 5 ** 0.5) * k
+        unit = np.column_stack([np.cos(theta) * np.sin(phi), np.sin(theta) * np.sin(phi), np.cos(phi)])
+        return np.asarray(obj.center_m) + obj.radius_m * unit
+    if isinstance(obj, Prism):
+        fp = np.asarray(obj.footprint_m, float)
+        return np.vstack([np.column_stack([fp, np.full(len(fp), z)]) for z in (obj.base_z_m, obj.base_z_m + obj.height_m)])
+    if isinstance(obj, Tree):
+        b = obj.base_m
+        trunk_top = b[2] + obj.trunk_height_m
+        pts = [_circle(b, obj.trunk_radius_m, b[2]), _circle(b, obj.trunk_radius_m, trunk_top)]
+        if obj.crown_shape is CrownShape.cone:
+            pts += [_circle(b, obj.crown_radius_m, trunk_top), np.array([[b[0], b[1], trunk_top + obj.crown_height_m]])]
+        else:
+            mid = trunk_top + obj.crown_height_m / 2
+            for t in np.linspace(-1, 1, 9):
+                r = obj.crown_radius_m * math.sqrt(max(0.0, 1 - t * t))
+                pts.append(_circle(b, r, mid + t * obj.crown_height_m / 2, 32) if r > 0 else
+                           np.array([[b[0], b[1], mid + t * obj.crown_height_m / 2]]))
+        return np.vstack(pts)
+    raise TypeError(f"no instance hull for {type(obj).__name__}")
+
+
+def _sun_basis(sun: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    s = sun / np.linalg.norm(sun)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(s[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(helper, s)
+    u /= np.linalg.norm(u)
+    return s, u, np.cross(s, u)
+
+
+def _interval_along(hull, origin: np.ndarray, s: np.ndarray) -> tuple[float, float] | None:
+    """The parameter interval [t0, t1] of origin + t·s inside a convex hull (scipy's facet equations)."""
+    a, b = hull.equations[:, :3], hull.equations[:, 3]
+    num = -(a @ origin + b)  # a·(o + t s) + b ≤ 0  ⇔  t (a·s) ≤ -(a·o + b)
+    den = a @ s
+    lo, hi = -np.inf, np.inf
+    par = np.abs(den) < 1e-15
+    if np.any(par & (num < 0)):
+        return None
+    pos, neg = den > 1e-15, den < -1e-15
+    if pos.any():
+        hi = float(np.min(num[pos] / den[pos]))
+    if neg.any():
+        lo = float(np.max(num[neg] / den[neg]))
+    return (lo, hi) if lo <= hi else None
+
+
+def nearer_to_receiver(points_a: np.ndarray, points_b: np.ndarray, sun_enu: np.ndarray) -> int | None:
+    """Which of two solids a line parallel to the sun meets first on its way towards the sun.
+
+    Returns
+    -------
+    int or None
+        0 when solid ``a`` is nearer the receiver (further from the sun), 1
+        for ``b``, None when no such line meets both.
+
+    Examples
+    --------
+    >>> low = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    >>> nearer_to_receiver(low, low + [0, 0, 5], np.array([0.0, 0.0, 1.0]))
+    0
+    >>> nearer_to_receiver(low + [0, 0, 5], low, np.array([0.0, 0.0, 1.0]))
+    1
+    >>> nearer_to_receiver(low, low + [9, 0, 0], np.array([0.0, 0.0, 1.0])) is None
+    True
+    """
+    from scipy.spatial import ConvexHull, QhullError
+    from shapely.geometry import MultiPoint
+
+    s, u, v = _sun_basis(np.asarray(sun_enu, float))
+    pa = MultiPoint((points_a @ np.column_stack([u, v])).tolist()).convex_hull
+    pb = MultiPoint((points_b @ np.column_stack([u, v])).tolist()).convex_hull
+    overlap = pa.intersection(pb)
+    if overlap.is_empty or overlap.area <= 0:
+        return None
+    x = overlap.representative_point()
+    origin = x.x * u + x.y * v
+    try:
+        ha, hb = ConvexHull(points_a), ConvexHull(points_b)
+    except QhullError:
+        return None
+    ia, ib = _interval_along(ha, origin, s), _interval_along(hb, origin, s)
+    if ia is None or ib is None:
+        return None
+    return 0 if (ia[0] + ia[1]) < (ib[0] + ib[1]) else 1
+
+
+def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray], sun_enu: np.ndarray,
+                     mask: np.ndarray) -> np.ndarray:
+    """Per pixel, the id of the nearest object among those that block the sun there (uint16; 0 none).
+
+    Parameters
+    ----------
+    blocked : dict of id → bool array (H, W)
+        Where each object alone casts a shadow.
+    hulls : dict of id → (N, 3) points
+        Each object's hull points (:func:`hull_points`).
+    sun_enu : numpy.ndarray, shape (3,)
+        Unit vector to the sun.
+    mask : bool array (H, W)
+        The frame's cast-shadow mask (all objects together): the result is
+        non-zero exactly there.
+    """
+    ids = [k for k, b in blocked.items() if b.any()]
+    out = np.zeros(mask.shape, np.uint16)
+    beaten = {k: np.zeros(mask.shape, bool) for k in ids}
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            both = blocked[a] & blocked[b]
+            if not both.any():
+                continue
+            which = nearer_to_receiver(hulls[a], hulls[b], sun_enu)
+            if which is None:
+                # Both block some pixel, so some line meets both: hulls too thin to tell; keep a stable choice.
+                which = 0 if a < b else 1
+            far = b if which == 0 else a
+            beaten[far] |= both
+    for k in ids:
+        out[blocked[k] & ~beaten[k] & (out == 0)] = k
+    out[~mask] = 0
+    # A pixel of the joint mask no single-caster pass found (an edge tie between passes): its neighbours' id.
+    lost = mask & (out == 0)
+    if lost.any():
+        from scipy.ndimage import distance_transform_edt
+
+        if (out > 0).any():
+            _, (ri, ci) = distance_transform_edt(out == 0, return_indices=True)
+            out[lost] = out[ri[lost], ci[lost]]
+    return out
+
+
+@dataclass(frozen=True)
+class Instance:
+    id: int
+    object_index: int
+    type: str
+    feature: int | None = None
+
+
+def instance_table(request: JobRequest) -> list[Instance]:
+    """One instance per scene object (id = 1-based index)."""
+    return [Instance(id=k, object_index=k - 1, type=obj.type) for k, obj in enumerate(request.scene.objects, start=1)]
+
+
+def instances_csv(request: JobRequest) -> bytes:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["id", "object_index", "type", "feature"])
+    for inst in instance_table(request):
+        w.writerow([inst.id, inst.object_index, inst.type, "" if inst.feature is None else inst.feature])
+    return buf.getvalue().encode()
+
+
+def encode_id_png(ids: np.ndarray) -> bytes:
+    """A (H, W) id array as a 16-bit grey PNG."""
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(ids.astype(np.uint16))).save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+def read_id_png(path) -> np.ndarray:
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return np.asarray(im).astype(np.uint16)
+
+
+def rle(mask: np.ndarray) -> dict:
+    """COCO's compressed RLE of a bool mask (pycocotools), with a text ``counts``."""
+    from pycocotools import mask as coco_mask
+
+    r = coco_mask.encode(np.asfortranarray(mask.astype(np.uint8)))
+    r["counts"] = r["counts"].decode("ascii")
+    return r
+
+
+def frame_annotations(image_id: int, objects: np.ndarray, shadows: np.ndarray, next_id: int) -> tuple[list, list, int]:
+    """COCO annotations of one frame: (annotations, associations, next annotation id)."""
+    from pycocotools import mask as coco_mask
+
+    anns, assoc = [], []
+    for inst in sorted((set(np.unique(objects).tolist()) | set(np.unique(shadows).tolist())) - {0}):
+        pair = []
+        for cat, ids in ((1, objects), (2, shadows)):
+            m = ids == inst
+            if not m.any():
+                continue
+            r = rle(m)
+            enc = dict(r, counts=r["counts"].encode("ascii"))
+            anns.append({"id": next_id, "image_id": image_id, "category_id": cat, "instance_id": int(inst),
+                         "association": int(inst), "segmentation": r, "area": int(coco_mask.area(enc)),
+                         "bbox": [float(x) for x in coco_mask.toBbox(enc)], "iscrowd": 0})
+            pair.append(next_id)
+            next_id += 1
+        if len(pair) == 2:
+            x0 = min(anns[-1]["bbox"][0], anns[-2]["bbox"][0])
+            y0 = min(anns[-1]["bbox"][1], anns[-2]["bbox"][1])
+            x1 = max(a["bbox"][0] + a["bbox"][2] for a in anns[-2:])
+            y1 = max(a["bbox"][1] + a["bbox"][3] for a in anns[-2:])
+            assoc.append({"id": len(assoc) + 1, "image_id": image_id, "instance_id": int(inst),
+                          "object_annotation_id": pair[0], "shadow_annotation_id": pair[1],
+                          "bbox": [x0, y0, x1 - x0, y1 - y0]})
+    return anns, assoc, next_id
+
+
+def annotations_json(request: JobRequest, frames: list[tuple[int, str, str]], read_objects, read_shadows) -> bytes:
+    """The job's ``annotations.json``; ``frames`` are (index, file name, time_utc) of the done frames."""
+    cam = request.camera
+    images, annotations, associations = [], [], []
+    next_id = 1
+    for index, name, time_utc in frames:
+        images.append({"id": index + 1, "file_name": name, "width": cam.width_px, "height": cam.height_px,
+                       "frame_index": index, "time_utc": time_utc})
+        anns, assoc, next_id = frame_annotations(index + 1, read_objects(index), read_shadows(index), next_id)
+        for a in assoc:
+            a["id"] = len(associations) + 1
+            associations.append(a)
+        annotations += anns
+    doc = {"info": {"description": "shadowgt instance ground truth (SOBA style: Object and Shadow pairs)",
+                    "version": "1.0"},
+           "images": images, "annotations": annotations, "categories": CATEGORIES, "associations": associations,
+           "instances": [inst.__dict__ for inst in instance_table(request)]}
+    return json.dumps(doc).encode()
