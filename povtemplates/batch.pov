@@ -6,12 +6,16 @@
 #declare SunDirs = array[FrameCount] { ${sun_dirs} };
 #declare Passes = array[FrameCount] { ${passes} };
 #declare Casters = array[FrameCount] { ${casters} };
+#declare SunIntensities = array[FrameCount] { ${sun_intensities} };
+#declare SkyAmbients = array[FrameCount] { ${sky_ambients} };
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
 // Pass 10: object ids (red = id / 65535). Pass 11: the exact-mask pass with only object CasterId casting shadows.
 #declare K = frame_number;
 #declare Pass = Passes[K];
 #declare SunDir = SunDirs[K];
 #declare CasterId = Casters[K];
+#declare SunIntensity = SunIntensities[K];
+#declare SkyAmbient = SkyAmbients[K];
 // Each object is preceded by its ObjId (1-based index in scene.objects); the ground is 0.
 #declare ObjId = 0;
 
@@ -53,13 +57,13 @@ camera {
 #else
   background { rgb <${sky_r}, ${sky_g}, ${sky_b}> }
   light_source {
-    SunDir * ${light_distance} color rgb ${sun_intensity}
+    SunDir * ${light_distance} color rgb SunIntensity
     parallel point_at <0, 0, 0>
     #if (Pass = 2) shadowless #end
   }
   #macro Material(Albedo)
     pigment { rgb Albedo }
-    finish { ambient ${sky_ambient} emission 0 diffuse 1 specular 0 phong 0 }
+    finish { ambient SkyAmbient emission 0 diffuse 1 specular 0 phong 0 }
   #end
 #end
 

@@ -62,6 +62,9 @@ class FramePublic(BaseModel):
     magnetic_declination_deg: float = 0.0
     sun_azimuth_scene_deg: float
     reused_from: int | None = Field(default=None, description="the rendered frame whose files this one reuses")
+    dni_w_m2: float | None = Field(default=None, description="clear-sky direct normal irradiance (Ineichen), W/m²")
+    dhi_w_m2: float | None = Field(default=None, description="clear-sky diffuse horizontal irradiance, W/m²")
+    ghi_w_m2: float | None = Field(default=None, description="clear-sky global horizontal irradiance, W/m²")
 
 
 class SunRequest(BaseModel):
@@ -95,6 +98,9 @@ class SunFrame(BaseModel):
     sun_apparent_elevation_deg: float
     magnetic_declination_deg: float
     sun_azimuth_scene_deg: float
+    dni_w_m2: float | None = Field(default=None, description="clear-sky direct normal irradiance (Ineichen), W/m²")
+    dhi_w_m2: float | None = Field(default=None, description="clear-sky diffuse horizontal irradiance, W/m²")
+    ghi_w_m2: float | None = Field(default=None, description="clear-sky global horizontal irradiance, W/m²")
 
 
 class Health(BaseModel):

@@ -516,9 +516,27 @@ class Ground(_Strict):
     z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
 
 
+class LightingModel(str, Enum):
+    default = "default"
+    clear_sky = "clear_sky"
+
+
+class Lighting(_Strict):
+    """How the images are lit (masks never depend on it)."""
+
+    model: LightingModel = Field(
+        default=LightingModel.default,
+        description='"default": sun 0.8 and sky 0.2 at every frame; "clear_sky": the sun ∝ DNI and the sky ∝ DHI of '
+                    "pvlib's Ineichen clear sky at each frame's time and place, one exposure for the sequence")
+    linke_turbidity: float | None = Field(
+        default=None, gt=0.0, le=10.0,
+        description="clear_sky: Linke turbidity; null takes pvlib's monthly climatology at the place")
+
+
 class Scene(_Strict):
     ground: Ground = Field(default_factory=Ground)
     objects: list[SceneObject] = Field(default_factory=list, max_length=limits.MAX_OBJECTS_PER_SCENE)
+    lighting: Lighting = Field(default_factory=Lighting)
 
 
 # ---------------------------------------------------------------------------

@@ -20,7 +20,8 @@ import numpy as np
 
 from shadowgt import settings as cfg
 from shadowgt.errors import RenderError, StorageError
-from shadowgt.models import DistortionOutput, JobRequest, MaskMethod, Tree
+from shadowgt.daylight import sequence_exposure
+from shadowgt.models import DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
 from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.distortion import DistortionWarp, build_warp
@@ -238,7 +239,10 @@ class FrameRenderer:
             if not todo:
                 return
             frames = [(i, p) for i in todo for p in group]
-            text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
+            sun_i, sky_a = self.lighting
+            text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
+                                    sun_intensities=[sun_i[i] for i, _ in frames],
+                                    sky_ambients=[sky_a[i] for i, _ in frames])
             # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
             images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
             for (i, p), img in zip(frames, images):
@@ -323,6 +327,20 @@ class FrameRenderer:
         return out
 
     @property
+    def lighting(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each frame's sun intensity and sky ambient in the images (``scene.lighting``; :mod:`shadowgt.daylight`)."""
+        if getattr(self, "_lighting", None) is None:
+            n = len(self.plan)
+            if self.request.scene.lighting.model is LightingModel.clear_sky and self.plan.irradiance is not None:
+                irr = self.plan.irradiance
+                dni, dhi = irr["dni_w_m2"].to_numpy(), irr["dhi_w_m2"].to_numpy()
+                k = sequence_exposure(dni, dhi, self.plan.sun_apparent_elevation_deg)
+                self._lighting = (k * dni, k * dhi)
+            else:
+                self._lighting = (np.full(n, cfg.SUN_INTENSITY), np.full(n, cfg.SKY_AMBIENT))
+        return self._lighting
+
+    @property
     def disc_radius_deg(self) -> np.ndarray:
         """The solar disc's angular radius at each planned frame, degrees (from the Earth–Sun distance)."""
         if getattr(self, "_disc_radius", None) is None:
@@ -383,7 +401,7 @@ class FrameRenderer:
             threshold = out.threshold
             if threshold is None:
                 threshold = default_difference_threshold(
-                    float(self.plan.sun_apparent_elevation_deg[index]), self._darkest, cfg.SUN_INTENSITY
+                    float(self.plan.sun_apparent_elevation_deg[index]), self._darkest, float(self.lighting[0][index])
                 )
             mask = difference_cast_shadow_mask(renders[Pass.image], renders[Pass.shadowless], threshold=threshold)
         if warp is not None:
@@ -566,6 +584,9 @@ FRAME_TABLE_COLUMNS = [
     "magnetic_declination_deg",
     "sun_azimuth_scene_deg",
     "reused_from",
+    "dni_w_m2",
+    "dhi_w_m2",
+    "ghi_w_m2",
 ]
 
 

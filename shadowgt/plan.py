@@ -33,9 +33,43 @@ class FramePlan:
     """East-positive; zeros when the scene's north is true north."""
     sun_azimuth_scene_deg: np.ndarray
     """Clockwise from the scene's +y axis: the azimuth the renderer uses."""
+    location: Location | None = None
+    """The place (for the clear-sky irradiance); None for plans of chosen suns."""
+    linke_turbidity: float | None = None
+    """Linke turbidity of the clear sky; None: pvlib's monthly climatology at the place."""
 
     def __len__(self) -> int:
         return len(self.times_utc)
+
+    @cached_property
+    def irradiance(self) -> "pd.DataFrame | None":
+        """Ineichen clear-sky DNI, DHI, GHI (W/m²) at each frame (:mod:`shadowgt.daylight`); None without a place."""
+        if self.location is None:
+            return None
+        return self._irradiance_of(slice(0, len(self)))
+
+    def _irradiance_of(self, sl: slice) -> "pd.DataFrame":
+        from shadowgt.daylight import clear_sky_ineichen
+
+        loc = self.location
+        return clear_sky_ineichen(self.times_utc[sl], loc.latitude_deg, loc.longitude_deg, loc.elevation_m,
+                                  90.0 - self.sun_apparent_elevation_deg[sl], self.linke_turbidity)
+
+    def _irradiance_row(self, i: int) -> dict:
+        """Frame ``i``'s irradiance, computed a block of frames at a time (a page of a big job costs a block)."""
+        if self.location is None:
+            return {c: None for c in IRRADIANCE_COLUMNS}
+        if "irradiance" in self.__dict__:
+            irr, j = self.__dict__["irradiance"], i
+        else:
+            blocks = self.__dict__.setdefault("_irradiance_blocks", {})
+            b = i // IRRADIANCE_BLOCK
+            if b not in blocks:
+                if len(blocks) > 64:
+                    blocks.clear()
+                blocks[b] = self._irradiance_of(slice(b * IRRADIANCE_BLOCK, (b + 1) * IRRADIANCE_BLOCK))
+            irr, j = blocks[b], i - b * IRRADIANCE_BLOCK
+        return {c: round(float(irr[c].iat[j]), 3) for c in IRRADIANCE_COLUMNS}
 
     @cached_property
     def sun_up(self) -> np.ndarray:
@@ -48,7 +82,9 @@ class FramePlan:
 
     def select(self, keep: np.ndarray) -> "FramePlan":
         """The frames where ``keep`` (a boolean or index array) says so."""
-        return FramePlan(**{f: getattr(self, f)[keep] for f in self.__dataclass_fields__})
+        scalars = ("location", "linke_turbidity")
+        return FramePlan(**{f: getattr(self, f) if f in scalars else getattr(self, f)[keep]
+                            for f in self.__dataclass_fields__})
 
     @classmethod
     def for_known_suns(cls, suns: list[tuple[float, float]], start_utc: str = "2012-06-23T20:00:00Z",
@@ -64,6 +100,7 @@ class FramePlan:
 
     def row(self, i: int) -> dict:
         """The contract's frame-table columns for frame ``i``."""
+        sky = self._irradiance_row(i)
         return {
             "index": i,
             "time_utc": _iso_utc(self.times_utc[i]),
@@ -73,8 +110,14 @@ class FramePlan:
             "sun_apparent_elevation_deg": round(float(self.sun_apparent_elevation_deg[i]), 6),
             "magnetic_declination_deg": round(float(self.magnetic_declination_deg[i]), 6),
             "sun_azimuth_scene_deg": round(float(self.sun_azimuth_scene_deg[i]), 6),
+            **sky,
         }
 
+
+IRRADIANCE_COLUMNS = ["dni_w_m2", "dhi_w_m2", "ghi_w_m2"]
+"""Clear-sky irradiance at each frame (Ineichen), W/m²."""
+IRRADIANCE_BLOCK = 4096
+"""Frames whose irradiance is computed together when rows are read one by one."""
 
 SUN_COLUMNS = [
     "index",
@@ -85,6 +128,7 @@ SUN_COLUMNS = [
     "sun_apparent_elevation_deg",
     "magnetic_declination_deg",
     "sun_azimuth_scene_deg",
+    *IRRADIANCE_COLUMNS,
 ]
 
 
@@ -121,7 +165,13 @@ def plan_times(location: Location, time_range: TimeRange) -> tuple[pd.DatetimeIn
 
 def plan_frames(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> FramePlan:
     """The job's frames and the sun at each (see :func:`plan_sun`)."""
-    return plan_sun(request.location, request.time, max_frames=max_frames)
+    plan = plan_sun(request.location, request.time, max_frames=max_frames)
+    tl = request.scene.lighting.linke_turbidity
+    if tl is not None:
+        from dataclasses import replace
+
+        plan = replace(plan, linke_turbidity=tl)
+    return plan
 
 
 def plan_sun(location: Location, time_range: TimeRange, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> FramePlan:
@@ -158,6 +208,7 @@ def plan_sun(location: Location, time_range: TimeRange, *, max_frames: int = lim
         sun_apparent_elevation_deg=sun.apparent_elevation_deg,
         magnetic_declination_deg=decl,
         sun_azimuth_scene_deg=np.mod(sun.azimuth_deg - decl, 360.0),
+        location=location,
     )
     if time_range.skip_night:
         plan = plan.select(plan.sun_up)

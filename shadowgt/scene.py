@@ -271,15 +271,21 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
 
 
 def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass],
-                     casters: list[int] | None = None) -> str:
+                     casters: list[int] | None = None, *, sun_intensities=None, sky_ambients=None) -> str:
     """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
     ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector);
-    ``casters[k]`` is the one object (1-based) casting shadows in a ``Pass.caster`` frame."""
+    ``casters[k]`` is the one object (1-based) casting shadows in a ``Pass.caster`` frame;
+    ``sun_intensities[k]`` and ``sky_ambients[k]`` light the images (default: ``SUN_INTENSITY``, ``SKY_AMBIENT``)."""
     if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
         raise ValueError("one sun direction per pass")
     casters = [0] * len(passes) if casters is None else [int(c) for c in casters]
     if len(casters) != len(passes):
         raise ValueError("one caster per pass")
+    n = len(passes)
+    sun_i = np.full(n, cfg.SUN_INTENSITY) if sun_intensities is None else np.asarray(sun_intensities, float)
+    sky_a = np.full(n, cfg.SKY_AMBIENT) if sky_ambients is None else np.asarray(sky_ambients, float)
+    if sun_i.shape != (n,) or sky_a.shape != (n,):
+        raise ValueError("one sun intensity and one sky ambient per pass")
     sun = scene.transform.direction(np.asarray(sun_dirs_enu, dtype=float))
     # Only images trace more than one bounce; masks need camera rays and shadow rays.
     return _fill(
@@ -290,8 +296,8 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
         casters=_Num(", ".join(str(c) for c in casters)),
         max_trace_level=1,
         light_distance=LIGHT_DISTANCE,
-        sun_intensity=cfg.SUN_INTENSITY,
-        sky_ambient=cfg.SKY_AMBIENT,
+        sun_intensities=_Num(", ".join(_n(x) for x in sun_i)),
+        sky_ambients=_Num(", ".join(_n(x) for x in sky_a)),
         sky_r=SKY_COLOR[0], sky_g=SKY_COLOR[1], sky_b=SKY_COLOR[2],
         ground_r=scene.ground_color[0], ground_g=scene.ground_color[1], ground_b=scene.ground_color[2],
         objects=_Num(scene.objects_text),
