@@ -516,9 +516,27 @@ class Ground(_Strict):
     z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
 
 
+class LightingModel(str, Enum):
+    default = "default"
+    clear_sky = "clear_sky"
+
+
+class Lighting(_Strict):
+    """How the images are lit (masks never depend on it)."""
+
+    model: LightingModel = Field(
+        default=LightingModel.default,
+        description='"default": sun 0.8 and sky 0.2 at every frame; "clear_sky": the sun ∝ DNI and the sky ∝ DHI of '
+                    "pvlib's Ineichen clear sky at each frame's time and place, one exposure for the sequence")
+    linke_turbidity: float | None = Field(
+        default=None, gt=0.0, le=10.0,
+        description="clear_sky: Linke turbidity; null takes pvlib's monthly climatology at the place")
+
+
 class Scene(_Strict):
     ground: Ground = Field(default_factory=Ground)
     objects: list[SceneObject] = Field(default_factory=list, max_length=limits.MAX_OBJECTS_PER_SCENE)
+    lighting: Lighting = Field(default_factory=Lighting)
 
 
 # ---------------------------------------------------------------------------
@@ -565,6 +583,23 @@ class Output(_Strict):
         le=10.0,
         description="opt-in: reuse the last rendered frame while no shadow tip has moved by this many pixels since it",
     )
+    instances: bool = Field(
+        default=False,
+        description="also store objects/ and shadows/ (16-bit ids: the object seen, and the nearest object "
+                    "blocking the sun), instances.csv and COCO/SOBA-style annotations.json (exact method only)",
+    )
+    penumbra: bool = Field(
+        default=False,
+        description="also store penumbra/000000.png: 255 × the fraction of the solar disc a cast shadow hides "
+                    "at the pixel (0 lit, 255 umbra; exact method only)",
+    )
+    penumbra_samples: int = Field(
+        default=96,
+        ge=8,
+        le=1024,
+        strict=True,
+        description="directions sampled on the solar disc for output.penumbra: two thirds evenly over its area (they give the fraction), one third on its rim (they bound the umbra and the lit set)",
+    )
 
     @model_validator(mode="after")
     def _threshold_only_for_difference(self) -> "Output":
@@ -572,6 +607,13 @@ class Output(_Strict):
             raise ValueError('threshold applies only to mask_method "difference"')
         if self.attached_shadow_mask and self.mask_method is not MaskMethod.exact:
             raise _field_error(("attached_shadow_mask",), 'needs mask_method "exact" (the attached shadow comes from its mask pass)')
+        if self.instances and self.mask_method is not MaskMethod.exact:
+            raise _field_error(("instances",), 'needs mask_method "exact" (the shadow ids come from mask passes)')
+        if self.penumbra and self.mask_method is not MaskMethod.exact:
+            raise _field_error(("penumbra",), 'needs mask_method "exact" (each disc sample is an exact mask pass)')
+        if self.penumbra and self.reuse_tolerance_px is not None:
+            raise _field_error(("penumbra",), "cannot be combined with reuse_tolerance_px (a reused frame would "
+                                              "copy another sun's penumbra)")
         return self
 
 

@@ -20,7 +20,8 @@ import numpy as np
 
 from shadowgt import settings as cfg
 from shadowgt.errors import RenderError, StorageError
-from shadowgt.models import DistortionOutput, JobRequest, MaskMethod, Tree
+from shadowgt.daylight import sequence_exposure
+from shadowgt.models import DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
 from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.distortion import DistortionWarp, build_warp
@@ -32,6 +33,8 @@ from shadowgt.mask import (
     exact_cast_shadow_mask,
     linear_to_srgb8,
 )
+from shadowgt import instances as inst
+from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png_values, solar_disc_radius_deg
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
@@ -46,6 +49,12 @@ side: the masks' nearest-neighbour resampling then moves an edge by at most ¼ p
 the images' bilinear resampling keeps chessboard corners as sharp as in an undistorted render."""
 ATTACHED_DIR = "attached"
 """Folder of the self (attached) shadow masks, beside ``masks/`` (``output.attached_shadow_mask``)."""
+PENUMBRA_DIR = "penumbra"
+"""Folder of the penumbra fractions, beside ``masks/`` (``output.penumbra``)."""
+PENUMBRA = "penumbra"
+"""Key of a frame's disc-sample counts among its renders."""
+CASTERS = "casters"
+"""Key of a frame's one-caster masks ({object id: blocked}) among its renders."""
 
 
 def attached_path(store: FrameStore, index: int):
@@ -53,6 +62,30 @@ def attached_path(store: FrameStore, index: int):
     if not isinstance(index, int) or index < 0:
         raise ValueError("frame index must be a non-negative int")
     return store.root / ATTACHED_DIR / FRAME_FILE_FORMAT.format(index)
+
+
+def instance_path(store: FrameStore, folder: str, index: int):
+    """Where frame ``index``'s id PNG lives: ``objects/000000.png`` or ``shadows/000000.png``."""
+    if folder not in (inst.OBJECTS_DIR, inst.SHADOWS_DIR) or not isinstance(index, int) or index < 0:
+        raise ValueError("not an instance file")
+    return store.root / folder / FRAME_FILE_FORMAT.format(index)
+
+
+def write_instance_files(store: FrameStore, request: JobRequest, plan: FramePlan, done: list[int]) -> None:
+    """``instances.csv`` and ``annotations.json`` of a job whose frames ``done`` are rendered (``output.instances``)."""
+    atomic_write(store.root / inst.INSTANCES_CSV, inst.instances_csv(request))
+    frames = [(i, FRAME_FILE_FORMAT.format(i), plan.row(i)["time_utc"]) for i in sorted(done)]
+    doc = inst.annotations_json(request, frames,
+                                lambda i: inst.read_id_png(instance_path(store, inst.OBJECTS_DIR, i)),
+                                lambda i: inst.read_id_png(instance_path(store, inst.SHADOWS_DIR, i)))
+    atomic_write(store.root / inst.ANNOTATIONS_JSON, doc)
+
+
+def penumbra_path(store: FrameStore, index: int):
+    """Where frame ``index``'s penumbra fractions live: ``penumbra/000000.png``."""
+    if not isinstance(index, int) or index < 0:
+        raise ValueError("frame index must be a non-negative int")
+    return store.root / PENUMBRA_DIR / FRAME_FILE_FORMAT.format(index)
 
 
 class FrameStatus(str, Enum):
@@ -206,21 +239,155 @@ class FrameRenderer:
             if not todo:
                 return
             frames = [(i, p) for i in todo for p in group]
-            text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
+            sun_i, sky_a = self.lighting
+            text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
+                                    sun_intensities=[sun_i[i] for i, _ in frames],
+                                    sky_ambients=[sky_a[i] for i, _ in frames])
             # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
             images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 
-        if len(groups) == 1:
-            render_group(*next(iter(groups.items())))
+        jobs = [lambda way=way, group=group: render_group(way, group) for way, group in groups.items()]
+        if out_opts.instances:
+            def casters_job():
+                for i, blocked in self._render_casters(indices).items():
+                    out[i][CASTERS] = blocked
+
+            jobs.append(casters_job)
+        if out_opts.penumbra:
+            def penumbra_job():
+                for i, counts in self._render_penumbra(indices).items():
+                    out[i][PENUMBRA] = counts
+
+            jobs.append(penumbra_job)
+        if len(jobs) == 1:
+            jobs[0]()
         else:
             # Different ways need different POV-Ray processes: run them side by side, not one
             # after the other (a process mostly waits).
-            with ThreadPoolExecutor(max_workers=len(groups)) as pool:
-                for f in [pool.submit(render_group, way, group) for way, group in groups.items()]:
+            with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
+                for f in [pool.submit(job) for job in jobs]:
                     f.result()
         return out
+
+    def object_ids(self) -> np.ndarray:
+        """The object seen at each pixel (1-based ids, 0 ground or sky), rendered once: the camera and scene are static."""
+        with self._scene_lock:
+            ids = getattr(self, "_object_ids", None)
+        if ids is not None:
+            return ids
+        cam = self.render_camera
+        scale = self.canvas_scale
+        text = batch_scene_text(self.scene, np.array([[0.0, 0.0, 1.0]]), [Pass.objects])
+        [img] = self.runner.render_batch(text, 1, cam.width_px * scale, cam.height_px * scale, antialias=False)
+        ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
+        warp = self.warp
+        if warp is not None:
+            ids = warp.mask(ids)
+        with self._scene_lock:
+            self._object_ids = ids
+        return ids
+
+    def _render_casters(self, indices: list[int]) -> dict[int, dict[int, np.ndarray]]:
+        """Per frame and object, where that object alone casts a shadow (canvas pixels).
+
+        One POV-Ray process an object, for all the batch's frames, traced only
+        in the union of that object's shadow regions over them.
+        """
+        cam = self.render_camera
+        scale = self.canvas_scale
+        w, h = cam.width_px * scale, cam.height_px * scale
+        sun = self.plan.sun_direction_enu
+        ground_z = self.request.scene.ground.z_m
+        out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
+
+        def one(k: int) -> None:
+            frames, region = [], None
+            for i in indices:
+                r = cast_shadow_region(self.scene.camera, [self._bounds[k - 1]], sun[i], ground_z)
+                if r is not None or not self.trace_only_shadow_region:
+                    frames.append(i)
+                    region = None if not self.trace_only_shadow_region else r.union(region)
+            if not frames:
+                return
+            if region is not None and scale > 1:
+                region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
+                                     region.col0 * scale, (region.col1 + 1) * scale - 1)
+            text = batch_scene_text(self.scene, np.array([sun[i] for i in frames]), [Pass.caster] * len(frames),
+                                    casters=[k] * len(frames))
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+            for i, img in zip(frames, images):
+                out[i][k] = exact_cast_shadow_mask(img)
+
+        ids = list(range(1, len(self.request.scene.objects) + 1))
+        with ThreadPoolExecutor(max_workers=max(1, min(8, len(ids)))) as pool:
+            for f in [pool.submit(one, k) for k in ids]:
+                f.result()
+        return out
+
+    @property
+    def lighting(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each frame's sun intensity and sky ambient in the images (``scene.lighting``; :mod:`shadowgt.daylight`)."""
+        if getattr(self, "_lighting", None) is None:
+            n = len(self.plan)
+            if self.request.scene.lighting.model is LightingModel.clear_sky and self.plan.irradiance is not None:
+                irr = self.plan.irradiance
+                dni, dhi = irr["dni_w_m2"].to_numpy(), irr["dhi_w_m2"].to_numpy()
+                k = sequence_exposure(dni, dhi, self.plan.sun_apparent_elevation_deg)
+                self._lighting = (k * dni, k * dhi)
+            else:
+                self._lighting = (np.full(n, cfg.SUN_INTENSITY), np.full(n, cfg.SKY_AMBIENT))
+        return self._lighting
+
+    @property
+    def disc_radius_deg(self) -> np.ndarray:
+        """The solar disc's angular radius at each planned frame, degrees (from the Earth–Sun distance)."""
+        if getattr(self, "_disc_radius", None) is None:
+            self._disc_radius = solar_disc_radius_deg(self.plan.times_utc)
+        return self._disc_radius
+
+    def _render_penumbra(self, indices: list[int]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Per frame, the share of the solar disc (weighted samples) that finds each canvas pixel in a cast
+        shadow, and how many samples (rim ones too) do.
+
+        Each sample is an exact-mask pass under a parallel sun along that
+        direction; one POV-Ray process renders all samples of the batch,
+        traced only in the union of the samples' shadow regions.
+        """
+        cam = self.render_camera
+        scale = self.canvas_scale
+        n = self.request.output.penumbra_samples
+        w, h = cam.width_px * scale, cam.height_px * scale
+        ground_z = self.request.scene.ground.z_m
+        sun = self.plan.sun_direction_enu
+        _, weights = disc_samples(n)
+        counts = {i: (np.zeros((h, w), dtype=np.float64), np.zeros((h, w), dtype=np.uint16)) for i in indices}
+        dirs = {i: disc_sample_directions(sun[i], float(self.disc_radius_deg[i]), n) for i in indices}
+        region = None
+        todo = list(indices)
+        if self.trace_only_shadow_region:
+            todo = []
+            for i in indices:
+                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z) for d in dirs[i]]
+                rs = [r for r in rs if r is not None]
+                if rs:
+                    todo.append(i)
+                    for r in rs:
+                        region = r.union(region)
+            if region is not None and scale > 1:
+                region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
+                                     region.col0 * scale, (region.col1 + 1) * scale - 1)
+        if not todo:
+            return counts
+        frames = [(i, k) for i in todo for k in range(n)]
+        text = batch_scene_text(self.scene, np.array([dirs[i][k] for i, k in frames]), [Pass.mask] * len(frames))
+        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+        for (i, k), img in zip(frames, images):
+            hit = exact_cast_shadow_mask(img)
+            counts[i][0][hit] += weights[k]
+            counts[i][1][hit] += 1
+        return counts
 
     def _finish_frame(self, index: int, renders: dict[Pass, np.ndarray]) -> FrameResult:
         out = self.request.output
@@ -234,7 +401,7 @@ class FrameRenderer:
             threshold = out.threshold
             if threshold is None:
                 threshold = default_difference_threshold(
-                    float(self.plan.sun_apparent_elevation_deg[index]), self._darkest, cfg.SUN_INTENSITY
+                    float(self.plan.sun_apparent_elevation_deg[index]), self._darkest, float(self.lighting[0][index])
                 )
             mask = difference_cast_shadow_mask(renders[Pass.image], renders[Pass.shadowless], threshold=threshold)
         if warp is not None:
@@ -247,6 +414,22 @@ class FrameRenderer:
                 self.store.write_frame_file(kind, index, encode_png(linear_to_srgb8(img)))
         if attached is not None:
             atomic_write(attached_path(self.store, index), encode_png(attached))
+        if CASTERS in renders:
+            if not hasattr(self, "_hulls"):
+                self._hulls = {k: inst.hull_points(o) for k, o in enumerate(self.request.scene.objects, start=1)}
+            canvas_mask = exact_cast_shadow_mask(renders[Pass.mask])
+            shadows = inst.nearest_occluder(renders[CASTERS], self._hulls, self.plan.sun_direction_enu[index],
+                                            canvas_mask)
+            if warp is not None:
+                shadows = warp.mask(shadows)
+            atomic_write(instance_path(self.store, inst.OBJECTS_DIR, index), inst.encode_id_png(self.object_ids()))
+            atomic_write(instance_path(self.store, inst.SHADOWS_DIR, index), inst.encode_id_png(shadows))
+        if PENUMBRA in renders:
+            fraction, samples = renders[PENUMBRA]
+            if warp is not None:
+                fraction, samples = warp.mask(fraction), warp.mask(samples)
+            png = penumbra_png_values(fraction, samples, self.request.output.penumbra_samples)
+            atomic_write(penumbra_path(self.store, index), encode_png(png))
         self.store.write_frame_file(FileKind.mask, index, encode_png(mask))
         return FrameResult(index, FrameStatus.done, int(mask.sum()))
 
@@ -260,6 +443,11 @@ class FrameRenderer:
             self.store.write_frame_file(FileKind.shadowless, index, black)
         if self.request.output.attached_shadow_mask:
             atomic_write(attached_path(self.store, index), encode_png(empty))
+        if self.request.output.penumbra:
+            atomic_write(penumbra_path(self.store, index), encode_png(empty))
+        if self.request.output.instances:
+            atomic_write(instance_path(self.store, inst.OBJECTS_DIR, index), inst.encode_id_png(self.object_ids()))
+            atomic_write(instance_path(self.store, inst.SHADOWS_DIR, index), inst.encode_id_png(empty))
         self.store.write_frame_file(FileKind.mask, index, encode_png(empty))
         return FrameResult(index, FrameStatus.done, 0)
 
@@ -351,6 +539,11 @@ class FrameRenderer:
                     src_attached = attached_path(self.store, source)
                     if src_attached.is_file():
                         atomic_write(attached_path(self.store, target), src_attached.read_bytes())
+                if self.request.output.instances:
+                    for folder in (inst.OBJECTS_DIR, inst.SHADOWS_DIR):
+                        src_ids = instance_path(self.store, folder, source)
+                        if src_ids.is_file():
+                            atomic_write(instance_path(self.store, folder, target), src_ids.read_bytes())
                 for kind in FileKind:
                     self.store.copy_frame_file(kind, source, target)
                 report([FrameResult(target, FrameStatus.done, src.shadow_pixels, reused_from=source)])
@@ -391,6 +584,9 @@ FRAME_TABLE_COLUMNS = [
     "magnetic_declination_deg",
     "sun_azimuth_scene_deg",
     "reused_from",
+    "dni_w_m2",
+    "dhi_w_m2",
+    "ghi_w_m2",
 ]
 
 
