@@ -276,3 +276,25 @@ def load_mesh_file(path: Path | str) -> ParsedAsset:
     if parsed.info.kind != "mesh":
         raise AssetError(f"{p} is an image, not a mesh", loc=("asset",))
     return parsed
+
+
+def check_request_assets(request, store: AssetStore, owner: str = "") -> None:
+    """Every mesh object's asset exists for ``owner`` and is a mesh (the API checks before queueing).
+
+    Raises
+    ------
+    shadowgt.models.RequestFieldError
+        Naming ``scene.objects.N.asset``.
+    """
+    from shadowgt.models import Mesh, RequestFieldError
+
+    for n, obj in enumerate(request.scene.objects):
+        if not isinstance(obj, Mesh):
+            continue
+        loc = ("scene", "objects", n, "asset")
+        try:
+            info = store.get(obj.asset, owner)
+        except AssetNotFound:
+            raise RequestFieldError(loc, "no such asset (upload the mesh with POST /v1/assets and use its id)") from None
+        if info.kind != "mesh":
+            raise RequestFieldError(loc, f"asset {obj.asset} is an image, not a mesh")

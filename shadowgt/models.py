@@ -15,7 +15,7 @@ import re
 from datetime import datetime, time as dtime, timedelta, timezone
 from enum import Enum
 from functools import lru_cache
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 from zoneinfo import ZoneInfo, available_timezones
 
 from pydantic import (
@@ -24,6 +24,8 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    PrivateAttr,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -487,6 +489,281 @@ class Prism(_Object):
                     raise ValueError(f"polygon edges {i} and {j} cross or touch (the footprint must be a simple polygon)")
         return [list(p) for p in pts]
 
+    holes_m: Annotated[
+        list[Annotated[list[Vec2], Field(min_length=3, max_length=limits.MAX_PRISM_VERTICES)]],
+        Field(default_factory=list, max_length=limits.MAX_POLYGON_HOLES,
+              description="interior rings (courtyards) inside footprint_m: simple, not overlapping each other"),
+    ]
+
+    @model_validator(mode="after")
+    def _holes_inside(self) -> "Prism":
+        if self.holes_m:
+            rings = [_open_ring(h) for h in self.holes_m]
+            check_polygon_rings(self.footprint_m, rings, loc=("holes_m",))
+            self.holes_m = [[list(p) for p in r] for r in rings]
+        return self
+
+
+def _open_ring(ring) -> list[tuple[float, float]]:
+    """A ring's vertices without the repeated closing one (GeoJSON rings repeat it)."""
+    pts = [(float(p[0]), float(p[1])) for p in ring]
+    if len(pts) > 1 and pts[0] == pts[-1]:
+        pts = pts[:-1]
+    return pts
+
+
+def check_polygon_rings(shell, holes, *, loc: tuple) -> None:
+    """Check a polygon with holes with shapely; a RequestFieldError naming ``loc`` (+ the ring) when bad.
+
+    ``shell`` must be a simple polygon with area; each hole a simple ring with
+    area, inside the shell, sharing no area or edge with another hole (a
+    single touching point, which OGC allows, is accepted).
+    """
+    from shapely import Polygon
+    from shapely.validation import explain_validity
+
+    shell = _open_ring(shell)
+    outer = Polygon(shell)
+    if len(set(shell)) < 3 or not outer.is_valid or outer.area <= 0.0:
+        raise RequestFieldError(loc[:-1] + ("footprint_m",) if loc[-1] == "holes_m" else loc + (0,),
+                                f"the outer ring is not a simple polygon with area ({explain_validity(outer)})")
+    for k, hole in enumerate(holes):
+        where = loc + (k,) if loc[-1] == "holes_m" else loc + (k + 1,)
+        ring = _open_ring(hole)
+        if len(ring) < 3 or len(set(ring)) != len(ring):
+            raise RequestFieldError(where, "a hole needs at least 3 distinct vertices, none repeated")
+        inner = Polygon(ring)
+        if not inner.is_valid or inner.area <= 0.0:
+            raise RequestFieldError(where, f"the hole is not a simple polygon with area ({explain_validity(inner)})")
+        if not outer.contains(inner):
+            raise RequestFieldError(where, "the hole must lie inside the outer ring")
+        whole = Polygon(shell, [_open_ring(h) for h in holes[: k + 1]])
+        if not whole.is_valid:
+            raise RequestFieldError(where, f"the hole overlaps or touches another ring ({explain_validity(whole)})")
+
+
+class Mesh(_Object):
+    """A triangle mesh from an uploaded asset, placed, turned and scaled.
+
+    File coordinates are metres in the scene's axes (x east, y north, z up);
+    ``up_axis: "y"`` (glTF's convention) reads file (x, y, z) as scene
+    (x, −z, y). A file point ``p`` lands at ``position_m + Rz(yaw_deg) · (scale · p)``,
+    yaw counter-clockwise seen from above (as ``box``).
+    """
+
+    type: Literal["mesh"]
+    asset: str = Field(min_length=1, max_length=4096,
+                       description="asset id (SHA-256 hex from POST /v1/assets); shadowgt render and shadowgt.render "
+                                   "also take a file path relative to the request file")
+    position_m: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="where the file's origin goes")
+    yaw_deg: float = Field(default=0.0, ge=-360.0, le=360.0, description="counter-clockwise seen from above")
+    scale: float = Field(default=1.0, gt=0.0, le=limits.MAX_MESH_SCALE, description="file units → metres")
+    up_axis: Literal["z", "y"] = Field(default="z", description='"z": file z is up; "y": file y is up (glTF)')
+
+    _geometry: tuple | None = PrivateAttr(default=None)
+
+    @field_validator("asset")
+    @classmethod
+    def _id_or_path(cls, v: str, info: ValidationInfo) -> str:
+        from shadowgt.assets import is_asset_id
+
+        ctx = info.context or {}
+        if not is_asset_id(v) and ctx.get("asset_base_dir") is None:
+            raise ValueError("must be an asset id: the 64 hex digits POST /v1/assets answers "
+                             "(file paths are taken only by shadowgt render and shadowgt.render)")
+        return v
+
+    @model_validator(mode="after")
+    def _load_path(self, info: ValidationInfo) -> "Mesh":
+        from shadowgt.assets import AssetError, is_asset_id, load_mesh_file
+
+        base = (info.context or {}).get("asset_base_dir")
+        if base is not None and not is_asset_id(self.asset):
+            from pathlib import Path
+
+            try:
+                parsed = load_mesh_file(Path(base) / self.asset)
+            except AssetError as e:
+                raise RequestFieldError(("asset",), e.msg) from None
+            self._geometry = (parsed.vertices, parsed.triangles)
+        return self
+
+    def attach_geometry(self, vertices, triangles) -> None:
+        """Use these (N, 3) vertices and (M, 3) triangles instead of loading the asset."""
+        self._geometry = (vertices, triangles)
+
+    def geometry(self):
+        """The file's (vertices (N, 3) float64, triangles (M, 3) int32), loaded once.
+
+        From the path the request file named, else the asset store of
+        ``SHADOWGT_DATA_DIR`` (workers: no owner check; the API checked the owner).
+        """
+        if self._geometry is None:
+            from shadowgt.assets import AssetStore
+            from shadowgt.settings import get_settings
+
+            self._geometry = AssetStore.in_data_dir(get_settings().data_dir).mesh(self.asset, owner=None)
+        return self._geometry
+
+    def scene_vertices(self):
+        """(vertices in scene ENU metres (N, 3), triangles (M, 3)): the placed mesh."""
+        import numpy as np
+
+        v, f = self.geometry()
+        p = np.asarray(v, dtype=float) * self.scale
+        if self.up_axis == "y":
+            p = np.column_stack([p[:, 0], -p[:, 2], p[:, 1]])
+        yaw = math.radians(self.yaw_deg)
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        return p @ rot.T + np.asarray(self.position_m, dtype=float), f
+
+
+class Buildings(_Object):
+    """Building footprints from a map (GeoJSON, WGS84 lon/lat), each extruded to its height.
+
+    Polygon and MultiPolygon features; interior rings are courtyards. A
+    feature's height is ``properties[height_property]`` (a number, or a string
+    such as ``"12.5"``), else ``default_height_m``. Footprints are converted to
+    the scene's east/north metres around the request's ``location`` (see
+    :mod:`shadowgt.geo`), every polygon a prism with holes from ``base_z_m``.
+    """
+
+    type: Literal["buildings"]
+    geojson: dict[str, Any] = Field(description="a GeoJSON FeatureCollection or Feature (RFC 7946: WGS84 lon/lat)")
+    height_property: str = Field(default="height", min_length=1, max_length=128,
+                                 description="the feature property that holds the height in metres")
+    default_height_m: Annotated[float, Field(gt=limits.MIN_OBJECT_SIZE_M, le=limits.MAX_BUILDING_HEIGHT_M)] | None = Field(
+        default=None, description="height of features without a usable height property; none: such a feature is an error")
+    base_z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)
+
+    _polygons: list = PrivateAttr(default_factory=list)
+    """(the polygon's GeoJSON loc, shell lon/lat (n, 2), holes [(k, 2)], height_m) of every polygon."""
+    _footprints: list | None = PrivateAttr(default=None)
+    """The polygons in scene ENU: (loc, shell (n, 2), holes, height_m); set by the JobRequest."""
+
+    @model_validator(mode="after")
+    def _read_geojson(self) -> "Buildings":
+        self._polygons = _geojson_polygons(self.geojson, self.height_property, self.default_height_m)
+        return self
+
+    def place(self, location: "Location") -> None:
+        """Convert the footprints to ENU metres around ``location`` (the JobRequest does it)."""
+        import numpy as np
+        from shadowgt.geo import lonlat_to_enu
+
+        rings = [r for _, shell, holes, _ in self._polygons for r in [shell, *holes]]
+        if not rings:
+            self._footprints = []
+            return
+        flat = np.vstack(rings)
+        enu = lonlat_to_enu(flat[:, 0], flat[:, 1], origin_latitude_deg=location.latitude_deg,
+                            origin_longitude_deg=location.longitude_deg, origin_height_m=location.elevation_m)[:, :2]
+        if not np.isfinite(enu).all() or np.abs(enu).max() > limits.MAX_SCENE_EXTENT_M:
+            raise RequestFieldError(("geojson",), f"footprints must lie within {limits.MAX_SCENE_EXTENT_M:g} m of location")
+        out, i = [], 0
+        for loc, shell, holes, height in self._polygons:
+            conv = []
+            for r in [shell, *holes]:
+                conv.append(enu[i:i + len(r)])
+                i += len(r)
+            # The map is smooth: a valid lon/lat polygon stays valid, but check what POV-Ray gets.
+            check_polygon_rings([tuple(p) for p in conv[0]], [[tuple(p) for p in h] for h in conv[1:]], loc=loc)
+            out.append((loc, conv[0], conv[1:], height))
+        self._footprints = out
+
+    def footprints(self) -> list:
+        """Every polygon in scene ENU metres: (GeoJSON loc, shell (n, 2), holes [(k, 2)], height_m)."""
+        if self._footprints is None:
+            raise ValueError("buildings are placed by their JobRequest's location (Buildings.place)")
+        return self._footprints
+
+
+def _height_of(props, name: str) -> float | None:
+    """A usable height in metres from a feature's properties, else None."""
+    if not isinstance(props, dict):
+        return None
+    v = props.get(name)
+    if isinstance(v, str):
+        m = re.fullmatch(r"\s*([0-9]+(?:\.[0-9]*)?|\.[0-9]+)\s*(?:m)?\s*", v)
+        v = float(m.group(1)) if m else None
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    v = float(v)
+    if not math.isfinite(v) or not limits.MIN_OBJECT_SIZE_M < v <= limits.MAX_BUILDING_HEIGHT_M:
+        return None
+    return v
+
+
+def _ring_lonlat(ring, loc: tuple):
+    import numpy as np
+
+    if not isinstance(ring, list) or len(ring) < 4:
+        raise RequestFieldError(loc, "a linear ring needs at least 4 positions (the first repeated last)")
+    pts = []
+    for j, pos in enumerate(ring):
+        if (not isinstance(pos, list) or not 2 <= len(pos) <= 3
+                or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in pos)):
+            raise RequestFieldError(loc + (j,), "a position is [longitude, latitude] or [longitude, latitude, height]")
+        lon, lat = float(pos[0]), float(pos[1])
+        if not (math.isfinite(lon) and math.isfinite(lat) and -180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+            raise RequestFieldError(loc + (j,), "longitude must be in [-180, 180] and latitude in [-90, 90] degrees")
+        pts.append((lon, lat))
+    pts = _open_ring(pts)
+    if len(set(pts)) != len(pts):
+        raise RequestFieldError(loc, "a ring's positions must not repeat (but for the closing one)")
+    return np.array(pts, dtype=float)
+
+
+def _geojson_polygons(gj, height_property: str, default_height_m: float | None) -> list:
+    """Every polygon of a GeoJSON FeatureCollection or Feature, checked; see :class:`Buildings`."""
+    if not isinstance(gj, dict) or gj.get("type") not in ("FeatureCollection", "Feature"):
+        raise RequestFieldError(("geojson", "type"), 'must be "FeatureCollection" or "Feature"')
+    if gj["type"] == "Feature":
+        features = [(("geojson",), gj)]
+    else:
+        feats = gj.get("features")
+        if not isinstance(feats, list):
+            raise RequestFieldError(("geojson", "features"), "must be a list of features")
+        if len(feats) > limits.MAX_BUILDING_FEATURES:
+            raise RequestFieldError(("geojson", "features"), f"at most {limits.MAX_BUILDING_FEATURES} features")
+        features = [(("geojson", "features", k), f) for k, f in enumerate(feats)]
+    out, vertices = [], 0
+    for loc, feat in features:
+        if not isinstance(feat, dict) or feat.get("type") != "Feature":
+            raise RequestFieldError(loc + ("type",), 'must be "Feature"')
+        geom = feat.get("geometry")
+        if not isinstance(geom, dict) or geom.get("type") not in ("Polygon", "MultiPolygon"):
+            raise RequestFieldError(loc + ("geometry", "type"), 'building footprints must be "Polygon" or "MultiPolygon"')
+        height = _height_of(feat.get("properties"), height_property)
+        if height is None:
+            height = default_height_m
+        if height is None:
+            raise RequestFieldError(
+                loc + ("properties", height_property),
+                f"needs a height in metres (a number in ({limits.MIN_OBJECT_SIZE_M:g}, {limits.MAX_BUILDING_HEIGHT_M:g}]), "
+                "or give default_height_m")
+        coords = geom.get("coordinates")
+        cloc = loc + ("geometry", "coordinates")
+        polys = [(cloc, coords)] if geom["type"] == "Polygon" else (
+            [(cloc + (i,), p) for i, p in enumerate(coords)] if isinstance(coords, list) else None)
+        if not polys:
+            raise RequestFieldError(cloc, "must be a list of polygons" if polys is None else "has no polygon")
+        for ploc, rings in polys:
+            if not isinstance(rings, list) or not rings:
+                raise RequestFieldError(ploc, "a polygon is a list of linear rings: the outline, then its holes")
+            if len(rings) - 1 > limits.MAX_POLYGON_HOLES:
+                raise RequestFieldError(ploc, f"at most {limits.MAX_POLYGON_HOLES} holes a polygon")
+            arrays = [_ring_lonlat(r, ploc + (i,)) for i, r in enumerate(rings)]
+            vertices += sum(len(a) for a in arrays)
+            if vertices > limits.MAX_BUILDING_VERTICES:
+                raise RequestFieldError(ploc, f"the buildings have more than {limits.MAX_BUILDING_VERTICES} positions")
+            check_polygon_rings([tuple(p) for p in arrays[0]], [[tuple(p) for p in a] for a in arrays[1:]], loc=ploc)
+            out.append((ploc, arrays[0], arrays[1:], height))
+            if len(out) > limits.MAX_BUILDING_POLYGONS:
+                raise RequestFieldError(ploc, f"at most {limits.MAX_BUILDING_POLYGONS} polygons")
+    return out
+
 
 class CrownShape(str, Enum):
     ellipsoid = "ellipsoid"
@@ -508,12 +785,76 @@ class Tree(_Strict):
 
 
 
-SceneObject = Annotated[Union[Box, Cylinder, Sphere, Cone, Prism, Tree], Field(discriminator="type")]
+SceneObject = Annotated[Union[Box, Cylinder, Sphere, Cone, Prism, Tree, Mesh, Buildings], Field(discriminator="type")]
+
+Elevation = Annotated[float, Field(ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)]
+
+
+class Heightfield(_Strict):
+    """Terrain: ground heights on a regular grid, two triangles a cell.
+
+    Row ``r``, column ``k`` of ``elevations_m`` is the height at
+    ``(x0 + k·cell_m, y0 + r·cell_m)``: rows go north, columns east. Cell
+    ``(r, k)`` is split along its south-west to north-east diagonal. Outside
+    the grid the ground is the plane at ``ground.z_m``, which must not lie
+    above any elevation (it would hide the terrain); the grid's edges are
+    closed by vertical walls down to that plane.
+    """
+
+    origin_m: Vec2 = Field(description="[x0, y0]: the grid's south-west sample, ENU metres")
+    cell_m: PositiveLength = Field(description="distance between neighbouring samples, metres")
+    elevations_m: Annotated[
+        list[Annotated[list[Elevation], Field(min_length=2, max_length=limits.MAX_HEIGHTFIELD_SIDE)]],
+        Field(min_length=2, max_length=limits.MAX_HEIGHTFIELD_SIDE,
+              description="ground heights (m): rows going north, columns going east"),
+    ]
+
+    @model_validator(mode="after")
+    def _grid(self) -> "Heightfield":
+        cols = len(self.elevations_m[0])
+        for r, row in enumerate(self.elevations_m):
+            if len(row) != cols:
+                raise RequestFieldError(("elevations_m", r), f"every row must have {cols} columns like row 0, got {len(row)}")
+        if cols * len(self.elevations_m) > limits.MAX_HEIGHTFIELD_SAMPLES:
+            raise RequestFieldError(("elevations_m",), f"at most {limits.MAX_HEIGHTFIELD_SAMPLES} samples (rows × columns)")
+        for i, n in enumerate((cols, len(self.elevations_m))):
+            far = self.origin_m[i] + (n - 1) * self.cell_m
+            if abs(far) > limits.MAX_SCENE_EXTENT_M:
+                raise RequestFieldError(("cell_m",), f"the grid must lie within {limits.MAX_SCENE_EXTENT_M:g} m of the origin")
+        return self
+
+    def height_at(self, x: float, y: float) -> float | None:
+        """The terrain height at (x, y) on its triangles, or None outside the grid."""
+        fx = (x - self.origin_m[0]) / self.cell_m
+        fy = (y - self.origin_m[1]) / self.cell_m
+        rows, cols = len(self.elevations_m), len(self.elevations_m[0])
+        if not (0.0 <= fx <= cols - 1 and 0.0 <= fy <= rows - 1):
+            return None
+        k, r = min(int(fx), cols - 2), min(int(fy), rows - 2)
+        u, v = fx - k, fy - r
+        z = self.elevations_m
+        z00, z10, z01, z11 = z[r][k], z[r][k + 1], z[r + 1][k], z[r + 1][k + 1]
+        if u >= v:  # the south-east triangle (p00, p10, p11)
+            return z00 + u * (z10 - z00) + v * (z11 - z10)
+        return z00 + v * (z01 - z00) + u * (z11 - z01)  # the north-west one (p00, p11, p01)
 
 
 class Ground(_Strict):
     color: Color = Field(default_factory=lambda: [0.6, 0.6, 0.6])
     z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
+    heightfield: Heightfield | None = Field(default=None, description="terrain over part of the ground; the plane at z_m elsewhere")
+
+    @model_validator(mode="after")
+    def _terrain_above_plane(self) -> "Ground":
+        if self.heightfield is not None:
+            for r, row in enumerate(self.heightfield.elevations_m):
+                for k, z in enumerate(row):
+                    if z < self.z_m:
+                        raise RequestFieldError(
+                            ("heightfield", "elevations_m", r, k),
+                            f"{z:g} m is below ground.z_m ({self.z_m:g} m), whose plane would hide it: "
+                            "lower z_m to the lowest elevation")
+        return self
 
 
 class Scene(_Strict):
@@ -613,6 +954,28 @@ class JobRequest(_Strict):
                                f'must then be at most {DISTORTED_MAX_IMAGE_PIXELS} pixels (2048 × 1536)')
         if self.camera.position_m[2] <= self.scene.ground.z_m:
             raise _field_error(("camera", "position_m"), "the camera must be above the ground plane")
+        hf = self.scene.ground.heightfield
+        if hf is not None:
+            under = hf.height_at(*self.camera.position_m[:2])
+            if under is not None and self.camera.position_m[2] <= under:
+                raise _field_error(("camera", "position_m"), f"the camera must be above the terrain ({under:g} m there)")
+        return self
+
+    @model_validator(mode="after")
+    def _real_scene(self, info: ValidationInfo) -> "JobRequest":
+        # Buildings are placed around the location; mesh assets are checked for the caller
+        # when the validation context holds the asset store (the API).
+        for n, obj in enumerate(self.scene.objects):
+            if isinstance(obj, Buildings):
+                try:
+                    obj.place(self.location)
+                except RequestFieldError as e:
+                    raise _field_error(("scene", "objects", n, *e.loc), e.msg) from None
+        ctx = info.context or {}
+        if ctx.get("assets") is not None:
+            from shadowgt.assets import check_request_assets
+
+            check_request_assets(self, ctx["assets"], ctx.get("owner", ""))
         return self
 
     @property
@@ -660,7 +1023,7 @@ class RequestFieldError(ValueError):
     """A cross-field check that names the field it is about."""
 
     def __init__(self, loc: tuple[str, ...], msg: str):
-        super().__init__(f"{'.'.join(loc)}: {msg}")
+        super().__init__(f"{'.'.join(map(str, loc))}: {msg}")
         self.loc = loc
         self.msg = msg
 
@@ -680,7 +1043,7 @@ def format_validation_errors(exc) -> list[str]:
         ctx = err.get("ctx") or {}
         inner = ctx.get("error")
         if isinstance(inner, RequestFieldError):
-            loc = loc + list(inner.loc)
+            loc = loc + [str(x) for x in inner.loc]
             msg = inner.msg
         elif msg.startswith("Value error, "):
             msg = msg[len("Value error, ") :]

@@ -35,7 +35,7 @@ from shadowgt.mask import (
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
-from shadowgt.scene import Pass, PreparedScene, batch_scene_text, object_bounds, prepare_scene
+from shadowgt.scene import Pass, PreparedScene, batch_scene_text, prepare_scene, shadow_casters
 
 
 FRAME_ATTEMPTS = 2
@@ -116,7 +116,8 @@ class FrameRenderer:
         self._scene: PreparedScene | None = None
         self._scene_lock = threading.Lock()
         self._darkest = darkest_albedo(request)
-        self._bounds = [object_bounds(o) for o in request.scene.objects]
+        # Each caster's (transformed) bounds: meshes as placed, each building, the terrain.
+        self._bounds = shadow_casters(request)
         self._warp: DistortionWarp | None = None
         self._warp_built = False
 

@@ -25,7 +25,7 @@ import numpy as np
 
 import povtemplates
 from shadowgt import settings as cfg
-from shadowgt.models import Box, Cone, CrownShape, Cylinder, JobRequest, Prism, Sphere, Tree
+from shadowgt.models import Box, Buildings, Cone, CrownShape, Cylinder, Heightfield, JobRequest, Mesh, Prism, Sphere, Tree
 from shadowgt.camera import CameraFrame, camera_frame
 
 NORMALISED_RADIUS = 100.0
@@ -63,6 +63,15 @@ def _n(x: float) -> _Num:
 
 def _vec(v) -> _Num:
     return _Num("<" + ", ".join(_n(c) for c in v) + ">")
+
+
+def _numbers(a: np.ndarray, fmt: str) -> list[str]:
+    """Rows of a finite numeric array as POV-Ray vectors ``<a, b, c>`` (bulk: meshes, terrain)."""
+    a = np.asarray(a)
+    if a.dtype.kind == "f" and not np.isfinite(a).all():
+        raise ValueError("a template slot got a non-finite number")
+    row = "<" + ", ".join([fmt] * a.shape[1]) + ">"
+    return [row % tuple(r) for r in a.tolist()]
 
 
 def _fill(name: str, **slots) -> _Num:
@@ -119,6 +128,16 @@ def object_bounds(obj) -> tuple[np.ndarray, np.ndarray]:
         lo = np.append(fp.min(axis=0), obj.base_z_m)
         hi = np.append(fp.max(axis=0), obj.base_z_m + obj.height_m)
         return lo, hi
+    if isinstance(obj, Mesh):
+        v, f = obj.scene_vertices()
+        used = v[np.unique(f)]
+        return used.min(axis=0), used.max(axis=0)
+    if isinstance(obj, Buildings):
+        parts = building_bounds(obj)
+        if not parts:
+            z = np.array([0.0, 0.0, obj.base_z_m])
+            return z, z
+        return np.min([lo for lo, _ in parts], axis=0), np.max([hi for _, hi in parts], axis=0)
     if isinstance(obj, Tree):
         b = np.asarray(obj.base_m)
         r = max(obj.trunk_radius_m, obj.crown_radius_m)
@@ -126,11 +145,44 @@ def object_bounds(obj) -> tuple[np.ndarray, np.ndarray]:
     raise TypeError(type(obj).__name__)
 
 
+def building_bounds(obj: Buildings) -> list[tuple[np.ndarray, np.ndarray]]:
+    """ENU bounds (low, high) of every polygon of a ``buildings`` object."""
+    out = []
+    for _, shell, _, height in obj.footprints():
+        out.append((np.append(shell.min(axis=0), obj.base_z_m), np.append(shell.max(axis=0), obj.base_z_m + height)))
+    return out
+
+
+def terrain_bounds(hf: Heightfield) -> tuple[np.ndarray, np.ndarray]:
+    """ENU bounds (low, high) of a heightfield's surface."""
+    z = np.asarray(hf.elevations_m, dtype=float)
+    rows, cols = z.shape
+    x0, y0 = hf.origin_m
+    return (np.array([x0, y0, z.min()]),
+            np.array([x0 + (cols - 1) * hf.cell_m, y0 + (rows - 1) * hf.cell_m, z.max()]))
+
+
+def shadow_casters(request: JobRequest) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Bounds of everything that can cast a shadow: each object (each building of a
+    ``buildings`` object: their union would be far larger) and the terrain.
+
+    The shadow region (:mod:`shadowgt.region`) and frame reuse use these boxes
+    with ``request.scene.ground.z_m`` as the floor: terrain never lies below it
+    (the request model checks), so every shadow on it lies between a caster and
+    the floor.
+    """
+    out = []
+    for obj in request.scene.objects:
+        out += building_bounds(obj) if isinstance(obj, Buildings) else [object_bounds(obj)]
+    if request.scene.ground.heightfield is not None:
+        out.append(terrain_bounds(request.scene.ground.heightfield))
+    return out
+
+
 def scene_transform(request: JobRequest) -> SceneTransform:
     """Centre the scene over the ground and scale it to ``NORMALISED_RADIUS``."""
     pts = [np.asarray(request.camera.position_m, dtype=float)]
-    for obj in request.scene.objects:
-        lo, hi = object_bounds(obj)
+    for lo, hi in shadow_casters(request):
         pts += [lo, hi]
     if len(pts) == 1:
         # No objects: the camera and a point one unit along its axis (its target, with look_at_m).
@@ -193,14 +245,19 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_
         p = tf.point(obj.center_m)
         return [_fill("sphere", x=p[0], y=p[1], z=p[2], radius=tf.length(obj.radius_m), **color(obj.color))]
     if isinstance(obj, Prism):
-        fp = np.asarray(obj.footprint_m, dtype=float)
-        bottom = _grounded_bottom(obj.base_z_m, ground_z, span)
-        y0 = tf.point([0, 0, bottom])[1]
-        y1 = tf.point([0, 0, obj.base_z_m + obj.height_m])[1]
-        closed = np.vstack([fp, fp[:1]])
-        q = tf.point(np.column_stack([closed, np.full(len(closed), ground_z)]))
-        points = _Num(", ".join(_vec((x, z)) for x, z in q[:, [0, 2]]))
-        return [_fill("prism", y0=y0, y1=y1, point_count=len(closed), points=points, **color(obj.color))]
+        return [_prism_pov(obj.footprint_m, obj.holes_m, obj.base_z_m, obj.height_m, obj.color, tf, ground_z, span)]
+    if isinstance(obj, Buildings):
+        return [_prism_pov(shell, holes, obj.base_z_m, height, obj.color, tf, ground_z, span)
+                for _, shell, holes, height in obj.footprints()]
+    if isinstance(obj, Mesh):
+        v, f = obj.scene_vertices()
+        lo = v[np.unique(f)].min(axis=0)
+        if abs(lo[2] - ground_z) <= GROUND_TOUCH_TOLERANCE * span:
+            # Standing on the ground: its lowest vertices go below it, as primitives' bottoms do.
+            v = v.copy()
+            low = np.abs(v[:, 2] - ground_z) <= GROUND_TOUCH_TOLERANCE * span
+            v[low, 2] = ground_z - GROUND_SINK * span
+        return [_mesh_pov(tf.point(v), f, obj.color)]
     if isinstance(obj, Tree):
         b = np.asarray(obj.base_m, dtype=float)
         trunk_top = b[2] + obj.trunk_height_m
@@ -219,6 +276,58 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_
             out.append(_fill("ellipsoid", sx=rr, sy=rh, sz=rr, x=p[0], y=p[1], z=p[2], **color(obj.crown_color)))
         return out
     raise TypeError(type(obj).__name__)
+
+
+def _prism_pov(shell, holes, base_z: float, height: float, rgb, tf: SceneTransform, ground_z: float,
+               span: float) -> _Num:
+    """A prism with holes: POV-Ray's prism takes several closed sub-polygons and fills
+    by the even-odd rule, so each hole (inside the shell, apart from the others) is cut out."""
+    bottom = _grounded_bottom(base_z, ground_z, span)
+    y0 = tf.point([0, 0, bottom])[1]
+    y1 = tf.point([0, 0, base_z + height])[1]
+    rings = []
+    for ring in [shell, *holes]:
+        r = np.asarray(ring, dtype=float)
+        closed = np.vstack([r, r[:1]])
+        rings.append(tf.point(np.column_stack([closed, np.full(len(closed), ground_z)]))[:, [0, 2]])
+    q = np.vstack(rings)
+    points = _Num(", ".join(_numbers(q, "%r")))
+    return _fill("prism", y0=y0, y1=y1, point_count=len(q), points=points, r=rgb[0], g=rgb[1], b=rgb[2])
+
+
+def _mesh_pov(vertices_pov: np.ndarray, triangles: np.ndarray, rgb) -> _Num:
+    """A ``mesh2`` from POV-Ray-unit vertices and integer triangles (numbers only)."""
+    # 10 significant digits: 1e-8 of the ~100-unit normalised scene, far below a pixel.
+    verts = _Num(", ".join(_numbers(vertices_pov, "%.10g")))
+    faces = _Num(", ".join(_numbers(np.asarray(triangles, dtype=np.int64), "%d")))
+    return _fill("mesh2", vertex_count=len(vertices_pov), vertices=verts, face_count=len(triangles), faces=faces,
+                 r=rgb[0], g=rgb[1], b=rgb[2])
+
+
+def terrain_mesh(hf: Heightfield, ground_z: float, sink_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """A heightfield as (vertices (N, 3) ENU, triangles (M, 3)): two triangles a cell,
+    split south-west to north-east, and vertical walls from the grid's edge down to
+    ``ground_z − sink_m`` (below the ground plane) so no light passes under a raised edge."""
+    z = np.asarray(hf.elevations_m, dtype=float)
+    rows, cols = z.shape
+    x0, y0 = hf.origin_m
+    xs = x0 + hf.cell_m * np.arange(cols)
+    ys = y0 + hf.cell_m * np.arange(rows)
+    gx, gy = np.meshgrid(xs, ys)
+    top = np.column_stack([gx.ravel(), gy.ravel(), z.ravel()])
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    p00, p10, p01, p11 = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    tris = [np.column_stack([p00, p10, p11]), np.column_stack([p00, p11, p01])]
+    # The edge loop, counter-clockwise from the south-west corner.
+    loop = np.concatenate([idx[0, :], idx[1:, -1], idx[-1, -2::-1], idx[-2:0:-1, 0]])
+    low = top[loop].copy()
+    low[:, 2] = ground_z - sink_m
+    base = len(top)
+    a, b = loop, np.roll(loop, -1)
+    la = base + np.arange(len(loop))
+    lb = base + np.roll(np.arange(len(loop)), -1)
+    tris += [np.column_stack([a, b, lb]), np.column_stack([a, lb, la])]
+    return np.vstack([top, low]), np.vstack(tris)
 
 
 @dataclass(frozen=True)
@@ -245,6 +354,10 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     parts: list[_Num] = []
     for obj in request.scene.objects:
         parts += _object_pov(obj, tf, ground_z, span)
+    hf = request.scene.ground.heightfield
+    if hf is not None:
+        v, f = terrain_mesh(hf, ground_z, GROUND_SINK * span)
+        parts.append(_mesh_pov(tf.point(v), f, request.scene.ground.color))
     loc = tf.point(cam.position)
     # Explicit direction/right/up (no look_at): fx ≠ fy and an off-centre principal point
     # are exact (CameraFrame.povray_vectors derives them).

@@ -37,6 +37,24 @@ MAX_ASSET_BYTES = 64 * 1024 * 1024
 MAX_MESH_TRIANGLES = 2_000_000
 """Largest mesh accepted, in triangles after triangulation."""
 
+# --- real scenes (meshes, buildings from maps, terrain) --------------------
+MAX_MESH_SCALE = 1.0e6
+"""Largest ``scale`` of a mesh object (file units → metres)."""
+MAX_POLYGON_HOLES = 64
+"""Interior rings (courtyards) of one prism footprint or building polygon."""
+MAX_BUILDING_FEATURES = 5_000
+"""GeoJSON features of one ``buildings`` object."""
+MAX_BUILDING_POLYGONS = 10_000
+"""Polygons (a MultiPolygon counts each) of one ``buildings`` object."""
+MAX_BUILDING_VERTICES = 200_000
+"""Ring positions of one ``buildings`` object, over all its polygons."""
+MAX_BUILDING_HEIGHT_M = 1_000.0
+"""Tallest building a GeoJSON height may give (the tallest built is 828 m)."""
+MAX_HEIGHTFIELD_SIDE = 1_025
+"""Rows or columns of ``scene.ground.heightfield.elevations_m``."""
+MAX_HEIGHTFIELD_SAMPLES = 262_144
+"""Samples (rows × columns) of a heightfield: about 520,000 triangles."""
+
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
 """Air temperature for the refraction correction when the request gives none."""
