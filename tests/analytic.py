@@ -186,3 +186,59 @@ def boundary_band(*masks: np.ndarray, width: int = 1) -> np.ndarray:
 def iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.logical_or(a, b).sum()
     return 1.0 if union == 0 else float(np.logical_and(a, b).sum() / union)
+
+
+def reference_masks_inclined(camera: dict, objects: list[dict], sun_az_deg: float, sun_el_deg: float,
+                             slope: tuple[float, float] = (0.0, 0.0), z0: float = 0.0):
+    """(cast-shadow mask, object silhouette) over inclined ground ``z = z0 + sx·x + sy·y``.
+
+    The same rule as :func:`reference_masks` with the plane for the ground: a
+    seen surface (the plane, or an object) facing the sun is in a cast shadow
+    when the ray from it towards the sun meets an object (or, for an object's
+    surface, the plane). Objects may reach below the plane; those parts are hidden.
+    """
+    o, d = camera_rays(camera["position_m"], camera["look_at_m"], camera["hfov_deg"], camera["width_px"],
+                       camera["height_px"], camera.get("up_m") or (0.0, 0.0, 1.0))
+    sun = sun_vector(sun_az_deg, sun_el_deg)
+    sx, sy = slope
+    n_plane = np.array([-sx, -sy, 1.0]) / math.sqrt(sx * sx + sy * sy + 1.0)
+
+    def hit_plane(orig, dirs):
+        orig = np.broadcast_to(np.asarray(orig, float), dirs.shape)
+        num = z0 + sx * orig[..., 0] + sy * orig[..., 1] - orig[..., 2]
+        den = dirs[..., 2] - sx * dirs[..., 0] - sy * dirs[..., 1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / den
+        return np.where(np.isfinite(t) & (t > 1e-9), t, INF)
+
+    hits = np.stack([_hit(ob, o, d) for ob in objects]) if objects else np.full((1,) + d.shape[:-1], INF)
+    t_ground = hit_plane(o, d)
+    # An object's hit counts only above the plane (below it is buried).
+    above = []
+    for k in range(len(hits)):
+        q = o + np.where(np.isfinite(hits[k]), hits[k], 0.0)[..., None] * d
+        buried = q[..., 2] < z0 + sx * q[..., 0] + sy * q[..., 1]
+        above.append(np.where(buried, INF, hits[k]))
+    hits = np.stack(above)
+    which = np.argmin(hits, axis=0)
+    t_obj = np.min(hits, axis=0)
+    sees_ground = np.isfinite(t_ground) & (t_ground < t_obj)
+    silhouette = np.isfinite(t_obj) & ~sees_ground
+    s = np.broadcast_to(sun, d.shape)
+    p = o + np.where(sees_ground, t_ground, 0.0)[..., None] * d
+    blocked = np.zeros(d.shape[:-1], bool)
+    for ob in objects:
+        blocked |= np.isfinite(_hit(ob, p, s))
+    shadow = sees_ground & blocked & (float(n_plane @ sun) > 0)
+    for k, ob in enumerate(objects):
+        on = silhouette & (which == k)
+        if not on.any():
+            continue
+        q = o + np.where(on, t_obj, 0.0)[..., None] * d
+        faces = (_normal(ob, q) @ sun) > 0
+        blocked = np.isfinite(hit_plane(q, s))
+        for m, other in enumerate(objects):
+            if m != k:
+                blocked |= np.isfinite(_hit(other, q, s))
+        shadow |= on & faces & blocked
+    return shadow, silhouette
