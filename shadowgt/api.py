@@ -35,7 +35,10 @@ def as_request(request: JobRequest | Mapping[str, Any] | str | Path) -> JobReque
     ----------
     request : JobRequest, dict, str or pathlib.Path
         A request already validated, the request as a dict (the JSON of
-        ``POST /v1/jobs``), or the path of a request JSON file.
+        ``POST /v1/jobs``), or the path of a request JSON file. A ``mesh``
+        object's ``asset`` may be an asset id (from ``SHADOWGT_DATA_DIR``'s
+        store) or a mesh file's path, relative to the request file (to the
+        working directory for a dict).
 
     Returns
     -------
@@ -48,9 +51,13 @@ def as_request(request: JobRequest | Mapping[str, Any] | str | Path) -> JobReque
     """
     if isinstance(request, JobRequest):
         return request
+    base = Path.cwd()
     if isinstance(request, (str, Path)):
+        base = Path(request).resolve().parent
         request = json.loads(Path(request).read_text(encoding="utf-8"))
-    return JobRequest.model_validate(request)
+    # A mesh object's asset may be a file path, relative to the request file (a dict: to the
+    # working directory); the HTTP API takes asset ids only.
+    return JobRequest.model_validate(request, context={"asset_base_dir": base})
 
 
 def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFrame:

@@ -39,7 +39,9 @@ def load_request(path: str) -> JobRequest:
         print(f"shadowgt: {path} is not JSON: {e}", file=sys.stderr)
         sys.exit(EXIT_BAD_REQUEST)
     try:
-        return JobRequest.model_validate(data)
+        # A mesh object's asset may be a file path here, relative to the request file (never on the API).
+        base = Path.cwd() if path == "-" else Path(path).resolve().parent
+        return JobRequest.model_validate(data, context={"asset_base_dir": base})
     except ValidationError as e:
         print(f"shadowgt: {path}: the request is not valid:", file=sys.stderr)
         for line in format_validation_errors(e):

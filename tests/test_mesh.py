@@ -1,0 +1,198 @@
+"""Mesh objects: a 12-triangle box against the ``box`` primitive, a 512-segment cylinder
+against the analytic cylinder, placement (up axis, yaw, scale), and bad references."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import trimesh
+from pydantic import ValidationError
+
+from shadowgt.assets import AssetStore, parse_asset
+from shadowgt.camera import camera_frame
+from shadowgt.mask import read_mask_png
+from shadowgt.models import JobRequest, format_validation_errors
+from shadowgt.pipeline import FrameRenderer, FrameStatus
+from shadowgt.region import cast_shadow_region
+from shadowgt.scene import object_bounds, prepare_scene, shadow_casters
+from shadowgt.settings import get_settings
+from shadowgt.store import FileKind, FrameStore
+from tests.analytic import boundary_band, iou, reference_masks, sun_vector
+from tests.conftest import known_sun_plan, make_request, render_known_suns
+
+SWEEP = [(90.0, 10.0), (135.0, 25.0), (180.0, 40.0), (225.0, 55.0), (270.0, 70.0), (315.0, 62.0), (20.0, 30.0)]
+CAMERA = {"position_m": [3.0, -4.0, 2.5], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 55, "width_px": 160,
+          "height_px": 120}
+
+
+@pytest.fixture()
+def store(tmp_path, monkeypatch) -> AssetStore:
+    """An asset store in a fresh data dir, which workers (Mesh.geometry) read too."""
+    monkeypatch.setenv("SHADOWGT_DATA_DIR", str(tmp_path / "data"))
+    get_settings.cache_clear()
+    yield AssetStore.in_data_dir(tmp_path / "data")
+    get_settings.cache_clear()
+
+
+def put(store: AssetStore, mesh: trimesh.Trimesh, name: str = "m.ply") -> str:
+    data = mesh.export(file_type=name.rsplit(".", 1)[1])
+    data = data.encode() if isinstance(data, str) else data
+    info, _ = store.put(parse_asset(data, name), data)
+    return info.id
+
+
+def render(request: dict, suns, out_dir, context=None) -> list[np.ndarray]:
+    req = JobRequest.model_validate(request, context=context)
+    plan = known_sun_plan(suns)
+    results = FrameRenderer(req, plan, FrameStore(out_dir)).render(range(len(plan)))
+    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+    return [read_mask_png(FrameStore(out_dir).frame_path(FileKind.mask, i)) for i in range(len(plan))]
+
+
+def file_box(lo, hi, up_axis: str) -> trimesh.Trimesh:
+    """A 12-triangle box whose scene-axis extents (before placement) are lo..hi, written in ``up_axis`` file axes."""
+    m = trimesh.creation.box(bounds=[lo, hi])
+    assert len(m.faces) == 12
+    if up_axis == "y":
+        # scene (x, y, z) = file (x, -z, y)  ⇒  file (x, y, z) = scene (x, z, -y)
+        v = m.vertices.copy()
+        m = trimesh.Trimesh(np.column_stack([v[:, 0], v[:, 2], -v[:, 1]]), m.faces, process=False)
+    return m
+
+
+@pytest.mark.parametrize("up_axis", ["z", "y"])
+@pytest.mark.parametrize("yaw_deg, scale", [(0.0, 1.0), (35.0, 0.5), (-120.0, 2.0)])
+def test_box_mesh_equals_box_primitive(tmp_path, store, up_axis, yaw_deg, scale):
+    """The same solid as ``box`` and as a 12-triangle mesh: identical masks but for edge ties."""
+    # Off-centre in the file, so placement errors (axis, sign, order of yaw and scale) show.
+    lo, hi = np.array([0.1, -0.3, 0.0]), np.array([0.7, 0.1, 0.8])
+    asset = put(store, file_box(lo / scale, hi / scale, up_axis))
+    position = np.array([-0.2, 0.3, 0.0])
+    yaw = math.radians(yaw_deg)
+    rot = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
+    centre = position + rot @ ((lo + hi) / 2)
+    mesh = {"type": "mesh", "asset": asset, "position_m": position.tolist(), "yaw_deg": yaw_deg, "scale": scale,
+            "up_axis": up_axis}
+    box = {"type": "box", "center_m": centre.tolist(), "size_m": (hi - lo).tolist(), "yaw_deg": yaw_deg}
+    got = render(make_request(camera=CAMERA, scene={"objects": [mesh]}), SWEEP, tmp_path / "mesh")
+    want = render(make_request(camera=CAMERA, scene={"objects": [box]}), SWEEP, tmp_path / "box")
+    assert sum(int(b.sum()) for b in want) > 300  # shadows to compare (some suns hide them behind the box)
+    for sun, a, b in zip(SWEEP, got, want):
+        differ = a != b
+        assert not (differ & ~boundary_band(b)).any(), f"sun {sun}: pixels differ away from an edge"
+        assert differ.sum() <= max(2, 0.01 * b.sum()), f"sun {sun}: {int(differ.sum())} edge pixels differ"
+
+
+def test_cylinder_mesh_against_analytic_cylinder(tmp_path, store):
+    """A closed 512-segment cylinder mesh against the analytic cylinder: IoU ≥ 0.99 every frame."""
+    radius, height = 0.3, 1.2
+    m = trimesh.creation.cylinder(radius=radius, height=height, sections=512)  # centred on the origin
+    asset = put(store, m, "cyl.stl")
+    mesh = {"type": "mesh", "asset": asset, "position_m": [0.0, 0.0, height / 2]}
+    cyl = {"type": "cylinder", "base_m": [0.0, 0.0, 0.0], "radius_m": radius, "height_m": height}
+    masks = render(make_request(camera=CAMERA, scene={"objects": [mesh]}), SWEEP, tmp_path)
+    for sun, mask in zip(SWEEP, masks):
+        ref, _ = reference_masks(CAMERA, [cyl], *sun)
+        assert ref.sum() > 50
+        assert iou(mask, ref) >= 0.99, f"sun {sun}: IoU {iou(mask, ref):.4f}"
+
+
+def test_bounds_are_the_transformed_mesh(store):
+    asset = put(store, file_box([0, 0, 0], [2, 1, 3], "y"))
+    req = JobRequest.model_validate(make_request(scene={"objects": [
+        {"type": "mesh", "asset": asset, "position_m": [10, 20, 0], "yaw_deg": 90, "scale": 0.5, "up_axis": "y"}]}))
+    lo, hi = object_bounds(req.scene.objects[0])
+    # box [0,2]x[0,1]x[0,3] in scene axes, ×0.5, turned 90° ccw: x → y, y → −x
+    np.testing.assert_allclose(lo, [9.5, 20.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(hi, [10.0, 21.0, 1.5], atol=1e-12)
+    assert [tuple(b[0]) for b in shadow_casters(req)] == [tuple(lo)]
+
+
+def test_shadow_region_follows_the_placed_mesh(tmp_path, store):
+    """A mesh moved out of view casts no visible shadow: the region is empty, as for the box."""
+    asset = put(store, file_box([0, 0, 0], [0.5, 0.5, 0.5], "z"))
+    cam = {**CAMERA, "width_px": 64, "height_px": 48}
+    near = JobRequest.model_validate(make_request(camera=cam, scene={"objects": [
+        {"type": "mesh", "asset": asset, "position_m": [0, 0, 0]}]}))
+    far = JobRequest.model_validate(make_request(camera=cam, scene={"objects": [
+        {"type": "mesh", "asset": asset, "position_m": [0, 300, 0]}]}))
+    sun = sun_vector(180, 40)
+    assert cast_shadow_region(camera_frame(near.camera), shadow_casters(near), sun, 0.0) is not None
+    assert cast_shadow_region(camera_frame(far.camera), shadow_casters(far), sun, 0.0) is None
+
+
+def test_mesh_text_is_numbers_only(store):
+    asset = put(store, file_box([0, 0, 0], [1, 1, 1], "z"))
+    req = JobRequest.model_validate(make_request(scene={"objects": [{"type": "mesh", "asset": asset}]}))
+    import povtemplates
+
+    text = prepare_scene(req).objects_text
+    assert "mesh2" in text and "face_indices { 12," in text
+    assert povtemplates.foreign_words(text) == []
+
+
+def test_cli_and_python_api_take_a_path_relative_to_the_request(tmp_path, monkeypatch):
+    import shadowgt
+    from shadowgt.cli import main
+
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "box.obj").write_text(
+        file_box([-0.2, -0.2, 0], [0.2, 0.2, 0.6], "z").export(file_type="obj"))
+    req = make_request(scene={"objects": [{"type": "mesh", "asset": "models/box.obj"}]})
+    req["time"]["end"] = req["time"]["start"]
+    path = tmp_path / "req.json"
+    path.write_text(json.dumps(req))
+    monkeypatch.chdir("/")
+    assert main(["render", str(path), "--out", str(tmp_path / "out")]) == 0
+    assert read_mask_png(tmp_path / "out" / "masks" / "000000.png").sum() > 20
+    result = shadowgt.render(path, tmp_path / "out2")
+    assert result.frames["status"].tolist() == ["done"]
+    assert np.array_equal(read_mask_png(tmp_path / "out" / "masks" / "000000.png"),
+                          read_mask_png(tmp_path / "out2" / "masks" / "000000.png"))
+    # A missing file names the field.
+    req["scene"]["objects"][0]["asset"] = "models/nope.obj"
+    path.write_text(json.dumps(req))
+    with pytest.raises(SystemExit):
+        main(["render", str(path), "--out", str(tmp_path / "out3")])
+    with pytest.raises(ValidationError) as e:
+        shadowgt.render(path, tmp_path / "out3")
+    assert format_validation_errors(e.value)[0].startswith("scene.objects.0.mesh.asset: cannot read")
+
+
+def _errors(req, **kw) -> list[str]:
+    with pytest.raises(ValidationError) as e:
+        JobRequest.model_validate(req, **kw)
+    return format_validation_errors(e.value)
+
+
+def test_without_a_request_file_paths_are_refused():
+    """What the API and workers validate with: an asset id or nothing."""
+    lines = _errors(make_request(scene={"objects": [{"type": "mesh", "asset": "/etc/passwd"}]}))
+    assert lines[0].startswith("scene.objects.0.mesh.asset: must be an asset id")
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("scale", 0.0, "greater than 0"), ("scale", float("nan"), "finite"), ("scale", 1e309, "finite"),
+    ("scale", 1e7, "less than or equal"), ("yaw_deg", 400.0, "less than or equal"), ("up_axis", "x", "'z' or 'y'"),
+    ("position_m", [0, 0], "at least 3"), ("position_m", [0, 0, float("inf")], "finite"),
+    ("scale", True, "not true or false"),
+])
+def test_bad_mesh_fields_name_the_field(store, field, value, reason):
+    asset = put(store, file_box([0, 0, 0], [1, 1, 1], "z"))
+    lines = _errors(make_request(scene={"objects": [{"type": "mesh", "asset": asset, field: value}]}))
+    assert any(line.startswith(f"scene.objects.0.mesh.{field}") and reason in line for line in lines), lines
+
+
+def test_unknown_or_foreign_asset_is_named_with_the_store_in_context(store, tmp_path):
+    mesh_id = put(store, file_box([0, 0, 0], [1, 1, 1], "z"))
+    req = make_request(scene={"objects": [{"type": "box", "center_m": [0, 0, 0.5], "size_m": [1, 1, 1]},
+                                          {"type": "mesh", "asset": "0" * 64}]})
+    lines = _errors(req, context={"assets": store, "owner": ""})
+    assert lines == ["scene.objects.1.asset: no such asset (upload the mesh with POST /v1/assets and use its id)"]
+    req["scene"]["objects"][1]["asset"] = mesh_id
+    JobRequest.model_validate(req, context={"assets": store, "owner": ""})
+    lines = _errors(req, context={"assets": store, "owner": "someone-else"})
+    assert lines[0].startswith("scene.objects.1.asset: no such asset")
