@@ -250,13 +250,9 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_
         return [_prism_pov(shell, holes, obj.base_z_m, height, obj.color, tf, ground_z, span)
                 for _, shell, holes, height in obj.footprints()]
     if isinstance(obj, Mesh):
+        # Not grounded like the primitives: a mesh's faces meeting the ground gave the analytic
+        # box's masks exactly at suns of 0.5° to 5° (tests/test_mesh.py), so vertices stay as given.
         v, f = obj.scene_vertices()
-        lo = v[np.unique(f)].min(axis=0)
-        if abs(lo[2] - ground_z) <= GROUND_TOUCH_TOLERANCE * span:
-            # Standing on the ground: its lowest vertices go below it, as primitives' bottoms do.
-            v = v.copy()
-            low = np.abs(v[:, 2] - ground_z) <= GROUND_TOUCH_TOLERANCE * span
-            v[low, 2] = ground_z - GROUND_SINK * span
         return [_mesh_pov(tf.point(v), f, obj.color)]
     if isinstance(obj, Tree):
         b = np.asarray(obj.base_m, dtype=float)

@@ -196,3 +196,20 @@ def test_unknown_or_foreign_asset_is_named_with_the_store_in_context(store, tmp_
     JobRequest.model_validate(req, context={"assets": store, "owner": ""})
     lines = _errors(req, context={"assets": store, "owner": "someone-else"})
     assert lines[0].startswith("scene.objects.1.asset: no such asset")
+
+
+LOW_SUNS = [(280.0, 1.0), (100.0, 2.0), (200.0, 3.0), (45.0, 0.5)]
+
+
+def test_box_mesh_on_the_ground_against_analytic_low_suns(tmp_path, store):
+    """A mesh standing on the ground under suns 0.5°–3° up: no speckle where it meets the ground."""
+    cam = {"position_m": [2.0, -3.0, 0.4], "look_at_m": [0.0, 0.0, 0.1], "hfov_deg": 50, "width_px": 160,
+           "height_px": 120}
+    asset = put(store, file_box([-0.3, -0.2, 0.0], [0.3, 0.2, 0.5], "z"))
+    masks = render(make_request(camera=cam, scene={"objects": [{"type": "mesh", "asset": asset}]}), LOW_SUNS, tmp_path)
+    box = {"type": "box", "center_m": [0, 0, 0.25], "size_m": [0.6, 0.4, 0.5]}
+    for sun, mask in zip(LOW_SUNS, masks):
+        ref, sil = reference_masks(cam, [box], *sun)
+        assert ref.sum() > 100
+        assert not ((mask != ref) & ~boundary_band(ref, sil)).any(), sun
+        assert iou(mask, ref) >= 0.99
