@@ -65,15 +65,34 @@ def test_a_hill_shadows_the_plane_beyond_it(tmp_path):
     """A raised plateau is a caster too: its shadow on the plane lies where height / tan(elevation) says."""
     n = 5
     plateau = {"origin_m": [-2.0, -2.0], "cell_m": 1.0, "elevations_m": [[1.0] * n for _ in range(n)]}
-    cam = {"position_m": [0.0, -2.0, 14.0], "look_at_m": [0.0, 0.01, 0.0], "hfov_deg": 70, "width_px": 128,
-           "height_px": 128}
+    # Low and from the south, so the plateau's south wall is in view (without walls one would
+    # see the shadowed ground under the edge).
+    cam = {"position_m": [1.0, -9.0, 2.5], "look_at_m": [0.0, 0.0, 0.5], "hfov_deg": 60, "width_px": 128,
+           "height_px": 96}
+    suns = [(45.0, 35.0), (315.0, 30.0)]
     req = make_request(camera=cam, scene={"ground": {"heightfield": plateau}, "objects": []})
-    (mask,) = render_known_suns(req, [(90.0, 45.0)], tmp_path)
+    masks = render_known_suns(req, suns, tmp_path)
     # The same solid as a box: 4 × 4 m, 1 m high (the walls go down to the plane).
     box = make_request(camera=cam, scene={"objects": [{"type": "box", "center_m": [0, 0, 0.5], "size_m": [4, 4, 1]}]})
-    (ref,) = render_known_suns(box, [(90.0, 45.0)], tmp_path / "box")
-    assert ref.sum() > 100
-    assert (mask != ref).sum() <= 0.01 * ref.sum()
+    refs = render_known_suns(box, suns, tmp_path / "box")
+    for mask, ref in zip(masks, refs):
+        assert ref.sum() > 100
+        assert (mask != ref).sum() <= 0.01 * ref.sum()
+
+
+def test_cells_split_south_west_to_north_east():
+    """One cell with its north-east corner raised: the diagonal decides the surface."""
+    from shadowgt.models import Heightfield
+
+    hf = Heightfield.model_validate({"origin_m": [0.0, 0.0], "cell_m": 1.0, "elevations_m": [[0.0, 0.0], [0.0, 1.0]]})
+    _, f = terrain_mesh(hf, 0.0, 0.1)
+    surface = {frozenset(e) for t in f[:2] for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+    assert frozenset((0, 3)) in surface and frozenset((1, 2)) not in surface  # p00–p11, not p10–p01
+    # On (p00, p10, p11) z = y; on (p00, p11, p01) z = x; along the diagonal z = x = y.
+    assert hf.height_at(0.75, 0.25) == pytest.approx(0.25)
+    assert hf.height_at(0.25, 0.75) == pytest.approx(0.25)
+    assert hf.height_at(0.5, 0.5) == pytest.approx(0.5)
+    assert hf.height_at(1.5, 0.5) is None
 
 
 def test_shadow_region_covers_terrain_casters():
