@@ -156,6 +156,11 @@ function fieldValue(f) {
     if (!$(".win-on", f).checked) return undefined;
     return [$(".win-a", f).value, $(".win-b", f).value];
   }
+  if (kind === "jsonobject") {
+    const text = $("textarea", f).value.trim();
+    if (text === "") return undefined;
+    try { return JSON.parse(text); } catch (e) { throw new ClientError(f.dataset.field.split("."), `not valid JSON: ${e.message}`); }
+  }
   if (kind === "json") {
     const parsed = parseObjects($("textarea", f).value);
     if (parsed.error) throw new ClientError(["scene", "objects"], parsed.error);
@@ -179,6 +184,8 @@ function setFieldValue(f, v) {
     if (Array.isArray(v)) { $(".win-a", f).value = v[0]; $(".win-b", f).value = v[1]; }
   } else if (kind === "json") {
     $("textarea", f).value = formatObjects(v || []);
+  } else if (kind === "jsonobject") {
+    $("textarea", f).value = v == null ? "" : JSON.stringify(v);
   }
 }
 
@@ -249,7 +256,7 @@ function updateDerived() {
 
 // ------------------------------------------------------------------ the objects editor
 
-const OBJECT_TYPES = ["box", "cylinder", "sphere", "cone", "prism", "tree"];
+const OBJECT_TYPES = ["box", "cylinder", "sphere", "cone", "prism", "tree", "mesh", "buildings"];
 
 function formatObjects(objects) {
   // One object a line: readable for a cylinder and for a city block alike.
@@ -364,6 +371,9 @@ function validateObjects(objects) {
     if (!state.objectSchemas) return;
     const e = [];
     checkSchema(state.objectSchemas.types[o.type], o, "", e);
+    if (o.type === "mesh" && typeof o.asset === "string" && o.asset && !ASSET_ID.test(o.asset)) {
+      e.push(`asset ${JSON.stringify(o.asset)} is a file name: upload the file with "Upload a mesh" to put its asset id here`);
+    }
     e.forEach((m) => errs.push(`${head} (${o.type}): ${m}`));
   });
   return errs;
@@ -385,6 +395,48 @@ function onObjectsInput() {
   } else {
     status.textContent = "";
   }
+}
+
+// ------------------------------------------------------------------ assets (meshes) for the editor
+
+const ASSET_ID = /^[0-9a-f]{64}$/;
+
+/** Upload the chosen file to POST /v1/assets; put its id where a mesh names the file, else add a mesh. */
+async function uploadAsset() {
+  const input = $("#asset-file"), file = input.files[0];
+  const status = $("#asset-status");
+  setSlot($("[data-error-for='file']"), []);
+  if (!file) return;
+  status.textContent = `uploading ${file.name}…`;
+  const form = new FormData();
+  form.append("file", file, file.name);
+  const r = await fetch("/v1/assets", {method: "POST", headers: authHeaders(), body: form});
+  let data = null;
+  try { data = await r.json(); } catch (e) { data = {detail: `HTTP ${r.status}`}; }
+  input.value = "";
+  if (!r.ok) {
+    status.textContent = "";
+    const msgs = Array.isArray(data.detail) ? data.detail.map((d) => d.msg) : [String(data.detail)];
+    setSlot($("[data-error-for='file']"), msgs.map((m) => `${file.name}: ${m}`));
+    return;
+  }
+  const parsed = parseObjects($("#objects-editor").value);
+  const objects = parsed.value || [];
+  let placed = 0;
+  if (data.kind === "mesh") {
+    for (const o of objects) {
+      // A preset (or the CLI's request file) names the mesh by its file: swap in the id.
+      if (o && o.type === "mesh" && typeof o.asset === "string" && !ASSET_ID.test(o.asset)
+          && o.asset.split("/").pop() === file.name) { o.asset = data.id; placed++; }
+    }
+    if (!placed) { objects.push({type: "mesh", asset: data.id, position_m: [0, 0, 0]}); placed = -1; }
+    $("#objects-editor").value = formatObjects(objects);
+    onObjectsInput();
+  }
+  const what = data.kind === "mesh" ? `mesh, ${data.triangles} triangles` : `image, ${data.width_px}×${data.height_px} px`;
+  const where = placed > 0 ? `; put in ${placed} mesh object${placed > 1 ? "s" : ""}` : placed < 0 ? "; added a mesh object" : "";
+  status.textContent = `✓ ${file.name}: asset ${data.id.slice(0, 12)}… (${what})${where}`;
+  status.dataset.assetId = data.id;
 }
 
 // ------------------------------------------------------------------ errors next to their fields
@@ -1072,6 +1124,7 @@ function wire() {
     onObjectsInput();
   });
   $("#load-preset").addEventListener("click", () => loadPreset($("#preset").value));
+  $("#asset-file").addEventListener("change", uploadAsset);
   $("#preview-index").addEventListener("input", () => {
     $("#preview-slider").value = $("#preview-index").value;
     setSlot($("[data-error-for='frame_index']"), []);
