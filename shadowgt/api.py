@@ -57,7 +57,9 @@ def as_request(request: JobRequest | Mapping[str, Any] | str | Path) -> JobReque
         request = json.loads(Path(request).read_text(encoding="utf-8"))
     # A mesh object's asset may be a file path, relative to the request file (a dict: to the
     # working directory); the HTTP API takes asset ids only.
-    return JobRequest.model_validate(request, context={"asset_base_dir": base})
+    from shadowgt.assets import path_mesh_loader
+
+    return JobRequest.model_validate(request, context={"mesh_loader": path_mesh_loader(base)})
 
 
 def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFrame:

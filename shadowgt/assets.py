@@ -34,7 +34,7 @@ from shadowgt.store import atomic_write
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
 IMAGE_FORMATS = ("png", "jpeg")
-_ID = re.compile(r"[0-9a-f]{64}")
+_ID = re.compile(r"[0-9a-f]{64}")  # as shadowgt.models.ASSET_ID
 OPEN_OWNER = "_open"
 """Owner folder name of assets uploaded to a service without API keys."""
 
@@ -278,23 +278,18 @@ def load_mesh_file(path: Path | str) -> ParsedAsset:
     return parsed
 
 
-def check_request_assets(request, store: AssetStore, owner: str = "") -> None:
-    """Every mesh object's asset exists for ``owner`` and is a mesh (the API checks before queueing).
 
-    Raises
-    ------
-    shadowgt.models.RequestFieldError
-        Naming ``scene.objects.N.asset``.
+def path_mesh_loader(base_dir: Path | str):
+    """The hook ``shadowgt render`` and ``shadowgt.render`` validate with: a mesh object's ``asset``
+    that is not an id is a file path, relative to ``base_dir`` (the request file's folder).
+
+    Use as ``JobRequest.model_validate(data, context={"mesh_loader": path_mesh_loader(folder)})``;
+    the HTTP API never passes it, so it takes ids only.
     """
-    from shadowgt.models import Mesh, RequestFieldError
+    base = Path(base_dir)
 
-    for n, obj in enumerate(request.scene.objects):
-        if not isinstance(obj, Mesh):
-            continue
-        loc = ("scene", "objects", n, "asset")
-        try:
-            info = store.get(obj.asset, owner)
-        except AssetNotFound:
-            raise RequestFieldError(loc, "no such asset (upload the mesh with POST /v1/assets and use its id)") from None
-        if info.kind != "mesh":
-            raise RequestFieldError(loc, f"asset {obj.asset} is an image, not a mesh")
+    def load(path: str) -> tuple[np.ndarray, np.ndarray]:
+        parsed = load_mesh_file(base / path)
+        return parsed.vertices, parsed.triangles
+
+    return load

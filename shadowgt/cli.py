@@ -40,8 +40,10 @@ def load_request(path: str) -> JobRequest:
         sys.exit(EXIT_BAD_REQUEST)
     try:
         # A mesh object's asset may be a file path here, relative to the request file (never on the API).
+        from shadowgt.assets import path_mesh_loader
+
         base = Path.cwd() if path == "-" else Path(path).resolve().parent
-        return JobRequest.model_validate(data, context={"asset_base_dir": base})
+        return JobRequest.model_validate(data, context={"mesh_loader": path_mesh_loader(base)})
     except ValidationError as e:
         print(f"shadowgt: {path}: the request is not valid:", file=sys.stderr)
         for line in format_validation_errors(e):

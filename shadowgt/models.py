@@ -378,6 +378,8 @@ class Camera(_Strict):
 # ---------------------------------------------------------------------------
 # scene
 
+ASSET_ID = re.compile(r"[0-9a-f]{64}")
+"""An asset id: the SHA-256 of the file's bytes, lower-case hex (``shadowgt.assets``)."""
 DEFAULT_OBJECT_COLOR = [0.7, 0.7, 0.7]
 
 
@@ -565,58 +567,30 @@ class Mesh(_Object):
     @field_validator("asset")
     @classmethod
     def _id_or_path(cls, v: str, info: ValidationInfo) -> str:
-        from shadowgt.assets import is_asset_id
-
-        ctx = info.context or {}
-        if not is_asset_id(v) and ctx.get("asset_base_dir") is None:
+        if not ASSET_ID.fullmatch(v) and (info.context or {}).get("mesh_loader") is None:
             raise ValueError("must be an asset id: the 64 hex digits POST /v1/assets answers "
                              "(file paths are taken only by shadowgt render and shadowgt.render)")
         return v
 
     @model_validator(mode="after")
     def _load_path(self, info: ValidationInfo) -> "Mesh":
-        from shadowgt.assets import AssetError, is_asset_id, load_mesh_file
-
-        base = (info.context or {}).get("asset_base_dir")
-        if base is not None and not is_asset_id(self.asset):
-            from pathlib import Path
-
+        # shadowgt render / shadowgt.render pass a loader for paths (shadowgt.assets.path_mesh_loader).
+        loader = (info.context or {}).get("mesh_loader")
+        if loader is not None and not ASSET_ID.fullmatch(self.asset):
             try:
-                parsed = load_mesh_file(Path(base) / self.asset)
-            except AssetError as e:
-                raise RequestFieldError(("asset",), e.msg) from None
-            self._geometry = (parsed.vertices, parsed.triangles)
+                self._geometry = loader(self.asset)
+            except ValueError as e:
+                raise RequestFieldError(("asset",), getattr(e, "msg", str(e))) from None
         return self
 
     def attach_geometry(self, vertices, triangles) -> None:
-        """Use these (N, 3) vertices and (M, 3) triangles instead of loading the asset."""
+        """Use these (N, 3) vertices and (M, 3) triangles (the file's axes) instead of loading the asset."""
         self._geometry = (vertices, triangles)
 
-    def geometry(self):
-        """The file's (vertices (N, 3) float64, triangles (M, 3) int32), loaded once.
-
-        From the path the request file named, else the asset store of
-        ``SHADOWGT_DATA_DIR`` (workers: no owner check; the API checked the owner).
-        """
-        if self._geometry is None:
-            from shadowgt.assets import AssetStore
-            from shadowgt.settings import get_settings
-
-            self._geometry = AssetStore.in_data_dir(get_settings().data_dir).mesh(self.asset, owner=None)
+    @property
+    def attached_geometry(self):
+        """(vertices, triangles) when loaded or attached, else None (``shadowgt.scene`` loads the asset)."""
         return self._geometry
-
-    def scene_vertices(self):
-        """(vertices in scene ENU metres (N, 3), triangles (M, 3)): the placed mesh."""
-        import numpy as np
-
-        v, f = self.geometry()
-        p = np.asarray(v, dtype=float) * self.scale
-        if self.up_axis == "y":
-            p = np.column_stack([p[:, 0], -p[:, 2], p[:, 1]])
-        yaw = math.radians(self.yaw_deg)
-        c, s_ = math.cos(yaw), math.sin(yaw)
-        rot = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
-        return p @ rot.T + np.asarray(self.position_m, dtype=float), f
 
 
 class Buildings(_Object):
@@ -973,10 +947,31 @@ class JobRequest(_Strict):
                     raise _field_error(("scene", "objects", n, *e.loc), e.msg) from None
         ctx = info.context or {}
         if ctx.get("assets") is not None:
-            from shadowgt.assets import check_request_assets
-
-            check_request_assets(self, ctx["assets"], ctx.get("owner", ""))
+            check_mesh_assets(self, ctx["assets"], ctx.get("owner", ""))
         return self
+
+
+def check_mesh_assets(request: "JobRequest", store, owner: str = "") -> None:
+    """Every mesh object's asset exists for ``owner`` in ``store`` (a :class:`shadowgt.assets.AssetStore`)
+    and is a mesh: the API checks before it queues a job or preview.
+
+    Raises
+    ------
+    RequestFieldError
+        Naming ``scene.objects.N.asset``.
+    """
+    from shadowgt.errors import JobNotFound
+
+    for n, obj in enumerate(request.scene.objects):
+        if not isinstance(obj, Mesh):
+            continue
+        loc = ("scene", "objects", n, "asset")
+        try:
+            info = store.get(obj.asset, owner)
+        except JobNotFound:  # AssetNotFound
+            raise RequestFieldError(loc, "no such asset (upload the mesh with POST /v1/assets and use its id)") from None
+        if info.kind != "mesh":
+            raise RequestFieldError(loc, f"asset {obj.asset} is an image, not a mesh")
 
     @property
     def start_utc(self) -> datetime:

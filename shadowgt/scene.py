@@ -106,6 +106,36 @@ class SceneTransform:
         return float(x) * self.scale
 
 
+def mesh_geometry(obj: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh object's file geometry (vertices (N, 3) float64, triangles (M, 3) int32), loaded once.
+
+    Attached at validation (a path given to ``shadowgt render``), else read from the asset
+    store of ``SHADOWGT_DATA_DIR`` without an owner check (the API checked the owner).
+    """
+    if obj.attached_geometry is None:
+        from shadowgt.assets import AssetStore
+        from shadowgt.settings import get_settings
+
+        obj.attach_geometry(*AssetStore.in_data_dir(get_settings().data_dir).mesh(obj.asset, owner=None))
+    return obj.attached_geometry
+
+
+def mesh_vertices(obj: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """(vertices in scene ENU metres (N, 3), triangles (M, 3)): the placed mesh.
+
+    File point ``p`` (read as scene (x, −z, y) with ``up_axis: "y"``) lands at
+    ``position_m + Rz(yaw_deg) · (scale · p)``, yaw counter-clockwise seen from above.
+    """
+    v, f = mesh_geometry(obj)
+    p = np.asarray(v, dtype=float) * obj.scale
+    if obj.up_axis == "y":
+        p = np.column_stack([p[:, 0], -p[:, 2], p[:, 1]])
+    yaw = math.radians(obj.yaw_deg)
+    c, s = math.cos(yaw), math.sin(yaw)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return p @ rot.T + np.asarray(obj.position_m, dtype=float), f
+
+
 def object_bounds(obj) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned ENU bounds (low, high) of a scene object, shape ``(3,)`` each."""
     if isinstance(obj, Box):
@@ -129,7 +159,7 @@ def object_bounds(obj) -> tuple[np.ndarray, np.ndarray]:
         hi = np.append(fp.max(axis=0), obj.base_z_m + obj.height_m)
         return lo, hi
     if isinstance(obj, Mesh):
-        v, f = obj.scene_vertices()
+        v, f = mesh_vertices(obj)
         used = v[np.unique(f)]
         return used.min(axis=0), used.max(axis=0)
     if isinstance(obj, Buildings):
@@ -252,7 +282,7 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_
     if isinstance(obj, Mesh):
         # Not grounded like the primitives: a mesh's faces meeting the ground gave the analytic
         # box's masks exactly at suns of 0.5° to 5° (tests/test_mesh.py), so vertices stay as given.
-        v, f = obj.scene_vertices()
+        v, f = mesh_vertices(obj)
         return [_mesh_pov(tf.point(v), f, obj.color)]
     if isinstance(obj, Tree):
         b = np.asarray(obj.base_m, dtype=float)

@@ -229,7 +229,7 @@ def wait_preview(api, status_url: str, timeout_s: float = 60) -> dict:
 
 def test_presets_are_copies_of_the_examples():
     names = sorted(p.name for p in EXAMPLES.glob("*.json"))
-    assert names == ["paper_cylinder.json", "paper_tree.json", "urban_block.json"]
+    assert names == ["campus.json", "paper_cylinder.json", "paper_tree.json", "urban_block.json"]
     assert sorted(p.name for p in PRESETS.glob("*.json")) == names
     for n in names:
         assert (PRESETS / n).read_bytes() == (EXAMPLES / n).read_bytes(), f"service/static/presets/{n} drifted from examples/{n}"

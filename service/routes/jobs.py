@@ -13,9 +13,9 @@ from fastapi.responses import FileResponse, StreamingResponse
 
 from service.auth import CallerDep, owned_job
 from service.deps import DataDirDep, QueueDep, SettingsDep
-from shadowgt.assets import AssetStore, check_request_assets
+from shadowgt.assets import AssetStore
 from shadowgt.errors import JobNotFound
-from shadowgt.models import JobRequest, RequestFieldError
+from shadowgt.models import JobRequest, RequestFieldError, check_mesh_assets
 from shadowgt.queue import JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
@@ -61,7 +61,7 @@ def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataD
     """Validate a job request, plan its frames and enqueue them."""
 
     try:
-        check_request_assets(job, AssetStore.in_data_dir(data.root), owner)  # mesh assets exist for this key
+        check_mesh_assets(job, AssetStore.in_data_dir(data.root), owner)  # mesh assets exist for this key
         plan = plan_frames(job)
     except RequestFieldError as e:
         raise field_error_response(e)

@@ -17,8 +17,8 @@ from rq.job import Callback
 from service.auth import CallerDep
 from service.deps import DataDirDep, QueueDep
 from shadowgt.errors import JobNotFound
-from shadowgt.assets import AssetStore, check_request_assets
-from shadowgt.models import JobRequest, RequestFieldError
+from shadowgt.assets import AssetStore
+from shadowgt.models import JobRequest, RequestFieldError, check_mesh_assets
 from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic
@@ -56,7 +56,7 @@ def _urls(preview_id: str) -> dict:
 def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
     """Validate a job request, pick one planned frame and enqueue a small render of it."""
     try:
-        check_request_assets(body.request, AssetStore.in_data_dir(data.root), owner)  # mesh assets exist for this key
+        check_mesh_assets(body.request, AssetStore.in_data_dir(data.root), owner)  # mesh assets exist for this key
         plan = plan_frames(body.request)
     except RequestFieldError as e:
         raise _invalid(("request", *e.loc), e.msg)
