@@ -213,3 +213,57 @@ def test_box_mesh_on_the_ground_against_analytic_low_suns(tmp_path, store):
         assert ref.sum() > 100
         assert not ((mask != ref) & ~boundary_band(ref, sil)).any(), sun
         assert iou(mask, ref) >= 0.99
+
+
+# --- through the HTTP API (a real Redis; the request is only validated and queued) -----------------
+
+def test_api_checks_mesh_assets_for_the_caller(redis_server, tmp_path):
+    from tests.test_assets import BOX_OBJ, client, upload
+
+    c = client(redis_server, tmp_path, SHADOWGT_API_KEYS="key-a,key-b")
+    a, b = {"X-API-Key": "key-a"}, {"X-API-Key": "key-b"}
+    asset = upload(c, BOX_OBJ, "box.obj", **a).json()["id"]
+    req = make_request(scene={"objects": [{"type": "box", "center_m": [0, 0, 0.5], "size_m": [1, 1, 1]},
+                                          {"type": "mesh", "asset": asset, "scale": 0.1}]})
+    assert c.post("/v1/jobs", json=req, headers=a).status_code == 202
+    for headers, body in ((b, req), (a, {**req, "scene": {"objects": [{"type": "mesh", "asset": "f" * 64}]}})):
+        r = c.post("/v1/jobs", json=body, headers=headers)
+        assert r.status_code == 422, r.text
+        assert r.json()["detail"][0]["loc"][:4] == ["body", "scene", "objects", len(body["scene"]["objects"]) - 1] \
+            and r.json()["detail"][0]["loc"][-1] == "asset", r.json()
+    r = c.post("/v1/previews", json={"request": req, "frame_index": 0}, headers=b)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "request", "scene", "objects", 1, "asset"]
+    # A path is never taken by the API.
+    r = c.post("/v1/jobs", json={**req, "scene": {"objects": [{"type": "mesh", "asset": "../../etc/passwd"}]}}, headers=a)
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "scene", "objects", 0, "mesh", "asset"]
+    # An image is not a mesh.
+    from tests.test_assets import png_bytes
+
+    image = upload(c, png_bytes(), "p.png", **a).json()["id"]
+    r = c.post("/v1/jobs", json={**req, "scene": {"objects": [{"type": "mesh", "asset": image}]}}, headers=a)
+    assert r.status_code == 422 and "image, not a mesh" in r.json()["detail"][0]["msg"]
+
+
+# NaN and 1e309 cells are refused by the model (tests/test_terrain.py); over HTTP their 422 needs the
+# API's error handler not to echo the NaN back (the api branch's input_excerpt).
+@pytest.mark.parametrize("body, loc", [
+    ('"elevations_m": [[0, 1], ["high", 1]]', ["scene", "ground", "heightfield", "elevations_m", 1, 0]),
+    ('"elevations_m": [[0, 1], [-0.5, 1]]', ["scene", "ground", "heightfield", "elevations_m", 1, 0]),
+    ('"elevations_m": [[0, 1], [0]]', ["scene", "ground", "heightfield", "elevations_m", 1]),
+])
+def test_api_bad_terrain_and_buildings_are_422_naming_the_field(redis_server, tmp_path, body, loc):
+    from tests.test_assets import client
+
+    c = client(redis_server, tmp_path)
+    req = make_request()
+    text = json.dumps(req).replace('"ground": {"color": [0.6, 0.6, 0.6]}',
+                                   '"ground": {"heightfield": {"origin_m": [0, 0], "cell_m": 1, ' + body + '}}')
+    r = c.post("/v1/jobs", content=text, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"] == ["body", *loc], r.json()
+    gj = {"type": "Feature", "properties": {"height": None},
+          "geometry": {"type": "Polygon", "coordinates": [[[-100.37, 20.57], [-100.3699, 20.57], [-100.3699, 20.5701],
+                                                           [-100.37, 20.57]]]}}
+    r = c.post("/v1/jobs", json=make_request(scene={"objects": [{"type": "buildings", "geojson": gj}]}))
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "scene", "objects", 0, "buildings", "geojson", "properties", "height"]
