@@ -663,7 +663,10 @@ def _height_of(props, name: str) -> float | None:
         v = float(m.group(1)) if m else None
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         return None
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:
+        return None
     if not math.isfinite(v) or not limits.MIN_OBJECT_SIZE_M < v <= limits.MAX_BUILDING_HEIGHT_M:
         return None
     return v
@@ -674,12 +677,17 @@ def _ring_lonlat(ring, loc: tuple):
 
     if not isinstance(ring, list) or len(ring) < 4:
         raise RequestFieldError(loc, "a linear ring needs at least 4 positions (the first repeated last)")
+    if len(ring) > limits.MAX_BUILDING_VERTICES:
+        raise RequestFieldError(loc, f"the buildings have more than {limits.MAX_BUILDING_VERTICES} positions")
     pts = []
     for j, pos in enumerate(ring):
         if (not isinstance(pos, list) or not 2 <= len(pos) <= 3
                 or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in pos)):
             raise RequestFieldError(loc + (j,), "a position is [longitude, latitude] or [longitude, latitude, height]")
-        lon, lat = float(pos[0]), float(pos[1])
+        try:
+            lon, lat = float(pos[0]), float(pos[1])
+        except OverflowError:  # a JSON integer of 400 digits
+            lon = lat = math.inf
         if not (math.isfinite(lon) and math.isfinite(lat) and -180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
             raise RequestFieldError(loc + (j,), "longitude must be in [-180, 180] and latitude in [-90, 90] degrees")
         pts.append((lon, lat))
@@ -972,6 +980,11 @@ def check_mesh_assets(request: "JobRequest", store, owner: str = "") -> None:
             raise RequestFieldError(loc, "no such asset (upload the mesh with POST /v1/assets and use its id)") from None
         if info.kind != "mesh":
             raise RequestFieldError(loc, f"asset {obj.asset} is an image, not a mesh")
+        reach = obj.scale * max(abs(c) for corner in info.bounds_m for c in corner) + max(abs(c) for c in obj.position_m)
+        if reach > limits.MAX_SCENE_EXTENT_M:
+            raise RequestFieldError(("scene", "objects", n, "scale"),
+                                    f"the placed mesh would reach {reach:.3g} m from the origin; at most "
+                                    f"{limits.MAX_SCENE_EXTENT_M:g} m")
 
     @property
     def start_utc(self) -> datetime:

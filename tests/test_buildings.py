@@ -220,6 +220,8 @@ def _set_coord(ring_index, point_index, value):
     (lambda f: f.__setitem__("type", "Point"), f"{FEAT}.type", "Feature"),
     (_set_coord(0, 1, [float("nan"), 20.0]), f"{FEAT}.geometry.coordinates.0.1", "longitude"),
     (_set_coord(0, 1, [LON0, 91.0]), f"{FEAT}.geometry.coordinates.0.1", "latitude"),
+    (_set_coord(0, 1, [10 ** 400, 20.0]), f"{FEAT}.geometry.coordinates.0.1", "longitude"),
+    (lambda f: f["properties"].__setitem__("height", 10 ** 400), f"{FEAT}.properties.height", "needs a height"),
     (_set_coord(0, 1, [LON0]), f"{FEAT}.geometry.coordinates.0.1", "position"),
     (_set_coord(0, 1, ["a", "b"]), f"{FEAT}.geometry.coordinates.0.1", "position"),
     (_set_coord(0, 1, [True, 20.0]), f"{FEAT}.geometry.coordinates.0.1", "position"),

@@ -196,6 +196,10 @@ def test_unknown_or_foreign_asset_is_named_with_the_store_in_context(store, tmp_
     JobRequest.model_validate(req, context={"assets": store, "owner": ""})
     lines = _errors(req, context={"assets": store, "owner": "someone-else"})
     assert lines[0].startswith("scene.objects.1.asset: no such asset")
+    # Placed, the 1 m box must stay within the scene's extent.
+    req["scene"]["objects"][1].update(scale=5e5, position_m=[6e5, 0, 0])
+    lines = _errors(req, context={"assets": store, "owner": ""})
+    assert lines[0].startswith("scene.objects.1.scale: the placed mesh would reach 1.1e+06 m"), lines
 
 
 LOW_SUNS = [(280.0, 1.0), (100.0, 2.0), (200.0, 3.0), (45.0, 0.5)]
