@@ -958,6 +958,14 @@ class JobRequest(_Strict):
             check_mesh_assets(self, ctx["assets"], ctx.get("owner", ""))
         return self
 
+    @property
+    def start_utc(self) -> datetime:
+        return localize(self.time.start, self.location.zone).astimezone(timezone.utc)
+
+    @property
+    def end_utc(self) -> datetime:
+        return localize(self.time.end, self.location.zone).astimezone(timezone.utc)
+
 
 def check_mesh_assets(request: "JobRequest", store, owner: str = "") -> None:
     """Every mesh object's asset exists for ``owner`` in ``store`` (a :class:`shadowgt.assets.AssetStore`)
@@ -985,14 +993,6 @@ def check_mesh_assets(request: "JobRequest", store, owner: str = "") -> None:
             raise RequestFieldError(("scene", "objects", n, "scale"),
                                     f"the placed mesh would reach {reach:.3g} m from the origin; at most "
                                     f"{limits.MAX_SCENE_EXTENT_M:g} m")
-
-    @property
-    def start_utc(self) -> datetime:
-        return localize(self.time.start, self.location.zone).astimezone(timezone.utc)
-
-    @property
-    def end_utc(self) -> datetime:
-        return localize(self.time.end, self.location.zone).astimezone(timezone.utc)
 
 
 def check_time_range(location: Location, time_range: TimeRange) -> tuple[datetime, datetime]:
