@@ -31,6 +31,7 @@ _lock = threading.Lock()
 NOT_FOUND = {404: {"description": "no asset with that id (or it is another key's)"},
              401: {"description": "an API key is required (when the service has keys)"}}
 UPLOAD = {**BAD_BODY, **NOT_FOUND,
+          200: {"model": AssetPublic, "description": "this caller stored the same bytes before: the stored asset"},
           413: {"description": "the file is over max_asset_bytes (SHADOWGT_MAX_ASSET_BYTES), or a mesh over "
                                "max_mesh_triangles, or an image over the pixel limit"},
           422: {"description": "the file is not a mesh (OBJ, PLY, STL, OFF, GLB) nor an image (PNG, JPEG), is "
