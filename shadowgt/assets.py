@@ -34,7 +34,7 @@ from shadowgt.store import atomic_write
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
 IMAGE_FORMATS = ("png", "jpeg")
-_ID = re.compile(r"[0-9a-f]{64}")
+_ID = re.compile(r"[0-9a-f]{64}")  # as shadowgt.models.ASSET_ID
 OPEN_OWNER = "_open"
 """Owner folder name of assets uploaded to a service without API keys."""
 
@@ -276,3 +276,20 @@ def load_mesh_file(path: Path | str) -> ParsedAsset:
     if parsed.info.kind != "mesh":
         raise AssetError(f"{p} is an image, not a mesh", loc=("asset",))
     return parsed
+
+
+
+def path_mesh_loader(base_dir: Path | str):
+    """The hook ``shadowgt render`` and ``shadowgt.render`` validate with: a mesh object's ``asset``
+    that is not an id is a file path, relative to ``base_dir`` (the request file's folder).
+
+    Use as ``JobRequest.model_validate(data, context={"mesh_loader": path_mesh_loader(folder)})``;
+    the HTTP API never passes it, so it takes ids only.
+    """
+    base = Path(base_dir)
+
+    def load(path: str) -> tuple[np.ndarray, np.ndarray]:
+        parsed = load_mesh_file(base / path)
+        return parsed.vertices, parsed.triangles
+
+    return load
