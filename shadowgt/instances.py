@@ -16,8 +16,10 @@ order along the sun: two disjoint convex solids met by one line parallel to the
 sun are met in the same order by every such line (a plane separates them), so
 one line through the overlap of their shadows, cut with their convex hulls,
 orders them for the whole frame. Objects that are not convex (trees, concave
-prisms) are ordered by their convex hulls; only a solid standing inside another
-one's hollow can then be misordered.
+prisms, meshes, buildings) are ordered by their convex hulls; only a solid
+standing inside another one's hollow can then be misordered. A ``buildings``
+object is one instance (its features share its id), and terrain is ground (0):
+a shadow the terrain casts on itself takes the id of the nearest shadow beside it.
 
 ``annotations.json`` (SOBA's COCO style): ``images`` are frames, ``categories``
 1 = Object and 2 = Shadow, one object and one shadow annotation per (frame,
@@ -40,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shadowgt.models import Box, Cone, CrownShape, Cylinder, JobRequest, Prism, Sphere, Tree
+from shadowgt.models import Box, Buildings, Cone, CrownShape, Cylinder, JobRequest, Mesh, Prism, Sphere, Tree
 
 OBJECTS_DIR = "objects"
 SHADOWS_DIR = "shadows"
@@ -97,7 +99,21 @@ def hull_points(obj) -> np.ndarray:
                 pts.append(_circle(b, r, mid + t * obj.crown_height_m / 2, 32) if r > 0 else
                            np.array([[b[0], b[1], mid + t * obj.crown_height_m / 2]]))
         return np.vstack(pts)
-    raise TypeError(f"no instance hull for {type(obj).__name__}")
+    if isinstance(obj, Mesh):
+        from shadowgt.scene import mesh_vertices
+
+        v, f = mesh_vertices(obj)
+        return v[np.unique(f)]
+    if isinstance(obj, Buildings):
+        pts = [np.column_stack([shell, np.full(len(shell), z)])
+               for _, shell, _, height in obj.footprints() for z in (obj.base_z_m, obj.base_z_m + height)]
+        if pts:
+            return np.vstack(pts)
+    # Anything else: the corners of its bounds (only the order of solids depends on the hull).
+    from shadowgt.scene import object_bounds
+
+    lo, hi = object_bounds(obj)
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
 def _sun_basis(sun: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ import numpy as np
 from shadowgt import settings as cfg
 from shadowgt.errors import RenderError, StorageError
 from shadowgt.daylight import sequence_exposure
-from shadowgt.models import DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
+from shadowgt.models import Buildings, DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
 from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.distortion import DistortionWarp, build_warp
@@ -38,7 +38,8 @@ from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
-from shadowgt.scene import Pass, PreparedScene, batch_scene_text, prepare_scene, shadow_casters
+from shadowgt.scene import (Pass, PreparedScene, batch_scene_text, building_bounds, object_bounds, prepare_scene,
+                            shadow_casters)
 
 
 FRAME_ATTEMPTS = 2
@@ -302,11 +303,14 @@ class FrameRenderer:
         sun = self.plan.sun_direction_enu
         ground_z = self.request.scene.ground.z_m
         out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
+        # Each object's casters: a buildings object's polygons one by one (their union box is far larger).
+        object_casters = [building_bounds(o) if isinstance(o, Buildings) else [object_bounds(o)]
+                          for o in self.request.scene.objects]
 
         def one(k: int) -> None:
             frames, region = [], None
             for i in indices:
-                r = cast_shadow_region(self.scene.camera, [self._bounds[k - 1]], sun[i], ground_z)
+                r = cast_shadow_region(self.scene.camera, object_casters[k - 1], sun[i], ground_z)
                 if r is not None or not self.trace_only_shadow_region:
                     frames.append(i)
                     region = None if not self.trace_only_shadow_region else r.union(region)

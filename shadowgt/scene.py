@@ -386,6 +386,8 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
         # The object-id and one-caster passes read ObjId while the object is parsed.
         parts.append(_Num(f"#declare ObjId = {k};"))
         parts += _object_pov(obj, tf, ground_z, span)
+    # Terrain is ground: id 0 in the object-id pass.
+    parts.append(_Num("#declare ObjId = 0;"))
     hf = request.scene.ground.heightfield
     if hf is not None:
         v, f = terrain_mesh(hf, ground_z, GROUND_SINK * span)

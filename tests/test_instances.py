@@ -166,3 +166,29 @@ def test_the_python_api_writes_the_instance_files(tmp_path):
     doc = json.loads((tmp_path / "annotations.json").read_text())
     assert len(doc["images"]) == 1 and doc["annotations"]
     assert (tmp_path / "instances.csv").is_file() and (tmp_path / "objects" / "000000.png").is_file()
+
+
+def test_instances_of_a_real_scene_mesh_buildings_and_terrain(tmp_path):
+    """The campus example (GeoJSON buildings, a mesh, terrain) with instances: every id an object of it."""
+    from pathlib import Path
+
+    import shadowgt
+
+    src = Path(__file__).resolve().parents[1] / "examples" / "campus.json"
+    req = json.loads(src.read_text())
+    req["time"] = {"start": req["time"]["start"], "end": req["time"]["start"], "step_s": 60}
+    req["camera"].update(width_px=96, height_px=72)
+    req["output"] = {"mask_method": "exact", "images": False, "instances": True}
+    path = tmp_path / "campus.json"
+    path.write_text(json.dumps(req))
+    for extra in src.parent.glob("campus*.obj"):
+        (tmp_path / extra.name).write_bytes(extra.read_bytes())
+    result = shadowgt.render(path, tmp_path / "out")
+    assert result.failed.empty, result.failed
+    shadows = read_id_png(tmp_path / "out" / "shadows" / "000000.png")
+    objects = read_id_png(tmp_path / "out" / "objects" / "000000.png")
+    mask = np.asarray(Image.open(result.mask_path(0))) > 127
+    n = len(req["scene"]["objects"])
+    assert ((shadows > 0) == mask).all() and mask.any()
+    assert set(np.unique(shadows).tolist()) - {0} <= set(range(1, n + 1))
+    assert set(np.unique(objects).tolist()) - {0} <= set(range(1, n + 1)) and objects.max() > 0
