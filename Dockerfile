@@ -1,19 +1,43 @@
 # shadowgt: the API (default command) and the render worker (`shadowgt worker`) share this image.
-FROM python:3.11-slim-bookworm
+#
+# Online:  docker build -t shadowgt .
+# Offline (no registry, no package index; see README "Containers on a closed network"):
+#   podman build --build-arg BASE_IMAGE=localhost/shadowgt-base:bookworm --build-arg WHEELS=wheels -t shadowgt .
+# where BASE_IMAGE is any Debian 12 image with python3 and python3-venv (mmdebstrap + podman
+# import makes one) and wheels/ in the build context holds every wheel `pip install .` needs,
+# setuptools and wheel included, built for the base's Python (Debian's is 3.11.2).
+ARG BASE_IMAGE=python:3.11-slim-bookworm
+
+# --- build: the package and its dependencies into a virtual environment -------------------
+# Debian's own python3 refuses pip installs (PEP 668), the official image's does not; a venv
+# works on both. The build context (with any wheelhouse) stays in this stage only.
+FROM ${BASE_IMAGE} AS build
+ARG WHEELS=
+ENV PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PYTHONDONTWRITEBYTECODE=1
+RUN python3 -m venv /opt/shadowgt
+COPY . /src
+RUN if [ -n "$WHEELS" ]; then \
+        /opt/shadowgt/bin/pip install --no-index --find-links "/src/$WHEELS" /src; \
+    else \
+        /opt/shadowgt/bin/pip install /src; \
+    fi
+
+# --- runtime --------------------------------------------------------------------------------
+FROM ${BASE_IMAGE}
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
-    PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1
+    PATH=/opt/shadowgt/bin:$PATH
 
-# POV-Ray 3.7 from Debian's packages (the scenes use no include files, so no recommends).
+# POV-Ray 3.7 from Debian's packages (the scenes use no include files, so no recommends);
+# bubblewrap for the worker's POV-Ray sandbox (SHADOWGT_SANDBOX; see docker-compose.yml).
 RUN apt-get update \
-    && apt-get install -y --no-install-recommends povray \
+    && apt-get install -y --no-install-recommends povray bubblewrap \
     && rm -rf /var/lib/apt/lists/*
 
-WORKDIR /src
-COPY . /src
-RUN pip install . && rm -rf /src
+COPY --from=build /opt/shadowgt /opt/shadowgt
 
 # A non-root user; /data belongs to it so a fresh named volume mounted there inherits the owner.
 RUN groupadd --system --gid 10001 shadowgt \

@@ -1,10 +1,14 @@
-"""The container files agree with the code: docker-compose.yml and the Dockerfile are only parsed
-here (no Docker engine needed), and every command and variable in them is checked against the real
-CLI parser and :class:`shadowgt.settings.Settings`."""
+"""The container files agree with the code: docker-compose.yml and the Dockerfile are parsed here
+(no container engine needed), every command and variable in them is checked against the real CLI
+parser and :class:`shadowgt.settings.Settings`, and scripts/compose_podman.py (which runs the
+compose file with podman in scripts/containers-test.sh, where the image is built and run for real)
+is checked to translate it faithfully."""
 
 from __future__ import annotations
 
 import contextlib
+import fnmatch
+import importlib.util
 import io
 import json
 import shlex
@@ -14,12 +18,20 @@ from urllib.parse import urlparse
 import pytest
 import yaml
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover - Python 3.11 has it
+    import tomli as tomllib
+
 from shadowgt.cli import build_parser
 from shadowgt.settings import Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 COMPOSE = ROOT / "docker-compose.yml"
 DOCKERFILE = ROOT / "Dockerfile"
+DOCKERIGNORE = ROOT / ".dockerignore"
+PYPROJECT = ROOT / "pyproject.toml"
+OFFICIAL_BASE = "python:3.11-slim-bookworm"
 APP_SERVICES = ("api", "worker")
 
 
@@ -261,12 +273,50 @@ def test_worker_is_scalable(services):
 # --- (f) the Dockerfile ---------------------------------------------------------------
 
 
-def test_dockerfile_base_and_povray(dockerfile):
-    assert dockerfile[0] == ("FROM", "python:3.11-slim-bookworm")
-    runs = [args for word, args in dockerfile if word == "RUN"]
-    assert any("apt-get install" in r and "povray" in shlex.split(r.replace("&&", " ")) for r in runs)
-    assert any(r.startswith("pip install .") or "pip install . " in r or r.endswith("pip install .") for r in runs)
-    assert not any("[test]" in r for r in runs), "the image installs no test extras"
+def stages(instructions: list[tuple[str, str]]) -> list[list[tuple[str, str]]]:
+    """The instructions of each build stage (each starts with its FROM)."""
+    out: list[list[tuple[str, str]]] = []
+    for word, args in instructions:
+        if word == "FROM":
+            out.append([])
+        if out:
+            out[-1].append((word, args))
+    return out
+
+
+def runs(stage) -> list[str]:
+    return [args for word, args in stage if word == "RUN"]
+
+
+def test_dockerfile_base_is_an_argument(dockerfile):
+    # ARG before the first FROM, defaulting to the official image; every stage builds on it.
+    assert dockerfile[0] == ("ARG", f"BASE_IMAGE={OFFICIAL_BASE}")
+    froms = [args.split()[0] for word, args in dockerfile if word == "FROM"]
+    assert froms and all(f == "${BASE_IMAGE}" for f in froms), froms
+
+
+def test_dockerfile_installs_offline_from_a_wheelhouse(dockerfile):
+    build, final = stages(dockerfile)[0], stages(dockerfile)[-1]
+    assert ("ARG", "WHEELS=") in build, "WHEELS is a build argument, empty (online) by default"
+    text = " ".join(runs(build))
+    assert "--no-index" in text and '--find-links "/src/$WHEELS"' in text
+    assert "pip install /src" in text, "the online branch installs the context from the index"
+    assert "python3 -m venv /opt/shadowgt" in text, "Debian's python3 refuses pip installs (PEP 668)"
+    assert not any("[test]" in r for r in runs(build) + runs(final)), "the image installs no test extras"
+    # The context (and its wheelhouse) stays in the build stage: only the venv is copied on.
+    copies = [args for word, args in final if word == "COPY"]
+    assert copies == ["--from=build /opt/shadowgt /opt/shadowgt"], copies
+    env = {}
+    for word, args in final:
+        if word == "ENV":
+            env.update(dockerfile_env(args))
+    assert env["PATH"].startswith("/opt/shadowgt/bin:")
+
+
+def test_dockerfile_runtime_has_povray_and_bubblewrap(dockerfile):
+    final = stages(dockerfile)[-1]
+    apt = [shlex.split(r.replace("&&", " ")) for r in runs(final) if "apt-get install" in r]
+    assert apt and {"povray", "bubblewrap"} <= set(apt[0])
 
 
 def test_dockerfile_cmd_parses(dockerfile):
@@ -291,5 +341,167 @@ def test_dockerfile_data_dir_is_the_volume(dockerfile):
 
 
 def test_dockerfile_runs_as_non_root(dockerfile):
-    users = [args for word, args in dockerfile if word == "USER"]
+    users = [args for word, args in stages(dockerfile)[-1] if word == "USER"]
     assert users and users[-1].split(":")[0] not in ("root", "0")
+
+
+def ignored(path: str, patterns: list[str]) -> bool:
+    """Whether .dockerignore's patterns (last match wins, ! re-includes) leave ``path`` out."""
+    out = False
+    for pat in patterns:
+        neg = pat.startswith("!")
+        pat = pat[1:] if neg else pat
+        pat = pat.strip("/")
+        parts = path.split("/")
+        prefixes = ["/".join(parts[:i]) for i in range(1, len(parts) + 1)]
+        if any(fnmatch.fnmatchcase(p, pat) or (pat.startswith("**/") and fnmatch.fnmatchcase(p.split("/")[-1], pat[3:]))
+               for p in prefixes):
+            out = not neg
+    return out
+
+
+def test_the_ignore_helper():
+    pats = ["data", "**/__pycache__", "*.egg-info", "bench/results"]
+    assert ignored("data/x.png", pats) and ignored("shadowgt/__pycache__/a.pyc", pats)
+    assert ignored("shadowgt.egg-info/PKG-INFO", pats) and ignored("bench/results/r.json", pats)
+    assert not ignored("shadowgt/api.py", pats) and not ignored("bench/run.py", pats)
+
+
+def test_build_context_holds_what_pyproject_installs():
+    """`pip install /src` needs pyproject.toml, the readme it names, every package it lists and
+    their package data; none of it may be left out of the build context."""
+    patterns = [l.strip() for l in DOCKERIGNORE.read_text(encoding="utf-8").splitlines()
+                if l.strip() and not l.startswith("#")]
+    meta = tomllib.loads(PYPROJECT.read_text(encoding="utf-8"))
+    needed = ["pyproject.toml", meta["project"]["readme"]]
+    for pkg in meta["tool"]["setuptools"]["packages"]:
+        d = ROOT / pkg.replace(".", "/")
+        assert (d / "__init__.py").is_file() or d.is_dir(), pkg
+        needed += [str(p.relative_to(ROOT)) for p in d.glob("*.py")]
+    for pkg, globs in meta["tool"]["setuptools"]["package-data"].items():
+        for g in globs:
+            found = [str(p.relative_to(ROOT)) for p in (ROOT / pkg.replace(".", "/")).glob(g) if p.is_file()]
+            assert found, f"package data {pkg}/{g} matches nothing"
+            needed += found
+    left_out = [n for n in needed if ignored(n, patterns)]
+    assert not left_out, f".dockerignore leaves out what the install needs: {left_out[:5]}"
+    for big in (".venv", "data", ".git"):
+        assert ignored(f"{big}/x", patterns), f"{big}/ should stay out of the build context"
+
+
+# --- (g) confinement of the containers --------------------------------------------------
+
+
+def test_workers_reach_redis_and_nothing_else(compose, services):
+    nets = compose.get("networks") or {}
+    worker_nets = services["worker"].get("networks") or ["default"]
+    assert all((nets.get(n) or {}).get("internal") for n in worker_nets), "a worker's networks must be internal"
+    assert set(worker_nets) <= set(services["redis"].get("networks") or ["default"])
+    api_nets = services["api"].get("networks") or ["default"]
+    assert set(worker_nets) & set(api_nets) or set(services["redis"].get("networks") or ["default"]) & set(api_nets)
+    assert any(not (nets.get(n) or {}).get("internal") for n in api_nets), "the API's published port needs a routed network"
+
+
+@pytest.mark.parametrize("name", APP_SERVICES)
+def test_app_containers_are_confined(services, name):
+    svc = services[name]
+    assert svc.get("read_only") is True
+    assert "ALL" in (svc.get("cap_drop") or [])
+    assert not svc.get("cap_add") and not svc.get("privileged")
+    assert "no-new-privileges:true" in (svc.get("security_opt") or [])
+    assert "user" not in svc, "the image's non-root user"
+
+
+def test_worker_grants_the_sandbox_only_its_proc_mount(services):
+    # bwrap mounts a fresh /proc for its PID namespace; the engine's masked /proc paths forbid it
+    # (checked for real in scripts/containers-test.sh). Nothing broader than that is granted.
+    opts = services["worker"].get("security_opt") or []
+    assert "systempaths=unconfined" in opts
+    assert not any(o.startswith(("seccomp", "apparmor", "label")) for o in opts)
+    assert "systempaths=unconfined" not in (services["api"].get("security_opt") or [])
+
+
+# --- (h) the podman translation ------------------------------------------------------------
+
+
+def load_translator():
+    spec = importlib.util.spec_from_file_location("compose_podman", ROOT / "scripts" / "compose_podman.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def cp():
+    return load_translator()
+
+
+def opt_values(args: list[str], opt: str) -> list[str]:
+    return [args[i + 1] for i, a in enumerate(args) if a == opt]
+
+
+def test_translation_of_the_compose_file(cp):
+    data = cp.load(COMPOSE, {"SHADOWGT_API_PORT": "18080"})
+    cmds = cp.up_commands(data, "p", "img:tag", {"worker": 2})
+    runs_ = [c for c in cmds if c[1] == "run"]
+    names = [opt_values(c, "--name")[0] for c in runs_]
+    assert names == ["p_redis_1", "p_api_1", "p_worker_1", "p_worker_2"]
+    creates = [c for c in cmds if c[1] in ("volume", "network")]
+    assert ["podman", "network", "create", "--label", f"{cp.LABEL}=p", "--internal", "p_backend"] in creates
+    assert ["podman", "volume", "create", "--label", f"{cp.LABEL}=p", "p_shadowgt-data"] in creates
+    api, worker = runs_[1], runs_[2]
+    assert opt_values(api, "--publish") == ["18080:8000"]
+    assert opt_values(worker, "--network") == ["p_backend:alias=worker"]
+    assert sorted(opt_values(api, "--network")) == ["p_backend:alias=api", "p_frontend:alias=api"]
+    assert "--read-only" in worker and opt_values(worker, "--cap-drop") == ["ALL"]
+    assert opt_values(worker, "--security-opt") == ["systempaths=unconfined", "no-new-privileges:true"]
+    assert opt_values(worker, "--shm-size") == ["1gb"] and "--no-healthcheck" in worker
+    assert opt_values(worker, "--volume") == ["p_shadowgt-data:/data"]
+    assert worker[worker.index("img:tag") + 1:] == ["shadowgt", "worker"]
+    redis = runs_[0]
+    assert json.loads(opt_values(redis, "--health-cmd")[0]) == ["redis-cli", "ping"]
+    assert opt_values(redis, "--health-retries") == ["10"]
+    assert redis[redis.index("redis:7") + 1:] == ["redis-server", "--appendonly", "yes"]
+    # Every key of every service in the file reaches podman or is handled by `up`.
+    assert cp.load(COMPOSE, {})["services"]["api"]["ports"] == ["8000:8000"]
+
+
+def test_translation_refuses_what_it_does_not_know(cp, tmp_path):
+    data = yaml.safe_load(COMPOSE.read_text(encoding="utf-8"))
+    data["services"]["worker"]["privileged"] = True
+    f = tmp_path / "c.yml"
+    f.write_text(yaml.safe_dump(data))
+    with pytest.raises(cp.ComposeError, match="privileged"):
+        cp.load(f, {})
+    data["services"]["worker"].pop("privileged")
+    data["services"]["worker"]["networks"] = ["elsewhere"]
+    f.write_text(yaml.safe_dump(data))
+    with pytest.raises(cp.ComposeError, match="elsewhere"):
+        cp.load(f, {})
+
+
+def test_interpolation_and_health_options(cp):
+    assert cp.interpolate("${A:-8000}:8000", {}) == "8000:8000"
+    assert cp.interpolate("${A:-8000}:8000", {"A": ""}) == "8000:8000"
+    assert cp.interpolate("${A:-8000}:8000", {"A": "9"}) == "9:8000"
+    assert cp.interpolate("x${A}y", {"A": "1"}) == "x1y"
+    with pytest.raises(cp.ComposeError):
+        cp.interpolate("${A}", {})
+    assert cp.health_args({"disable": True}) == ["--no-healthcheck"]
+    assert cp.health_args({"test": ["CMD-SHELL", "redis-cli ping | grep PONG"]}) == ["--health-cmd", "redis-cli ping | grep PONG"]
+    assert cp.health_args({"test": ["NONE"]}) == ["--no-healthcheck"]
+    with pytest.raises(cp.ComposeError):
+        cp.health_args({"test": ["SHELL", "x"]})
+
+
+def test_start_order_follows_depends_on(cp):
+    services = {"c": {"depends_on": ["b"]}, "b": {"depends_on": {"a": {"condition": "service_healthy"}}}, "a": {}}
+    assert cp.start_order(services) == ["a", "b", "c"]
+    with pytest.raises(cp.ComposeError, match="cycle"):
+        cp.start_order({"a": {"depends_on": ["b"]}, "b": {"depends_on": ["a"]}})
+
+
+def test_ci_runs_the_container_check():
+    lines = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
+    assert "bash scripts/containers-test.sh" in lines
+    assert lines.index("bash scripts/containers-test.sh") > lines.index("bash scripts/test.sh")
