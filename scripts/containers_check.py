@@ -147,6 +147,11 @@ def run_job(api: str, request: dict, host_out: Path, work: Path, kill_prefix: st
         problems.append("frames.csv's shadow_pixels differ from the host's")
     cmp = compare_masks(host_out, archive)
     problems += cmp.pop("problems")
+    if killed:
+        # Whether the engine brought the killed container back (restart: unless-stopped).
+        killed["restarts"] = int(subprocess.run(
+            ["podman", "inspect", "--format", "{{.RestartCount}}", killed["container"]],
+            capture_output=True, text=True).stdout.strip() or -1)
     figures.update(job=job["id"], frames=total, frames_done=st["frames_done"], frames_failed=st["frames_failed"],
                    killed=killed, **cmp, problems=problems)
     return figures

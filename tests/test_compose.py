@@ -505,3 +505,53 @@ def test_ci_runs_the_container_check():
     lines = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     assert "bash scripts/containers-test.sh" in lines
     assert lines.index("bash scripts/containers-test.sh") > lines.index("bash scripts/test.sh")
+
+
+# --- (i) the container check's own comparison --------------------------------------------------
+
+
+def load_check():
+    spec = importlib.util.spec_from_file_location("containers_check", ROOT / "scripts" / "containers_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def png(a) -> bytes:
+    import numpy as np
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.asarray(a, dtype=np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def test_mask_comparison_finds_every_kind_of_difference(tmp_path):
+    import zipfile
+
+    import numpy as np
+
+    check = load_check()
+    masks = {f"{i:06d}.png": np.where(np.arange(12).reshape(3, 4) > i, 255, 0) for i in range(3)}
+    (tmp_path / "masks").mkdir()
+    for name, a in masks.items():
+        (tmp_path / "masks" / name).write_bytes(png(a))
+
+    def archive(members: list[tuple[str, bytes]]) -> zipfile.ZipFile:
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w") as z:
+            for name, data in members:
+                z.writestr(name, data)
+        return zipfile.ZipFile(io.BytesIO(buf.getvalue()))
+
+    same = [(f"masks/{n}", png(a)) for n, a in masks.items()]
+    ok = check.compare_masks(tmp_path, archive(same))
+    assert ok["problems"] == [] and ok["masks_pixel_identical"] == 3 and ok["masks_byte_identical"] == 3
+    flipped = masks["000001.png"].copy()
+    flipped[2, 3] = 255 - flipped[2, 3]
+    one_pixel = same[:1] + [("masks/000001.png", png(flipped))] + same[2:]
+    assert "1 masks differ" in " ".join(check.compare_masks(tmp_path, archive(one_pixel))["problems"])
+    assert "names differ" in " ".join(check.compare_masks(tmp_path, archive(same[:2]))["problems"])
+    with pytest.warns(UserWarning, match="Duplicate name"):
+        twice = archive(same + same[:1])
+    assert "twice" in " ".join(check.compare_masks(tmp_path, twice)["problems"])
