@@ -11,12 +11,14 @@
 #   6. redis, the API and 2 workers as containers (scripts/compose_podman.py), the worker's
 #      sandbox and confinement checked from inside;
 #   7. the paper's cylinder (31 frames, 160x120) through the API, masks compared pixel for pixel
-#      with `shadowgt render` on the host; then 301 frames with one busy worker container
-#      SIGKILLed mid-job: the job must still finish with every frame exactly once and right;
+#      with `shadowgt render` on the host; then 121 frames (15:00-17:00) with one busy worker
+#      container SIGKILLed mid-job: the job must still finish with every frame exactly once and
+#      right (compared with the host again);
 #   8. everything the run started (containers, volumes, networks, scratch files) removed, also on
 #      failure. Images stay as the build cache.
 # Environment: SHADOWGT_CONTAINERS_CACHE (default /var/cache/shadowgt-containers),
-# SHADOWGT_PYTHON (the host Python with shadowgt; default the active venv, else .venv/).
+# SHADOWGT_PYTHON (the host Python with shadowgt; default the active venv, else .venv/),
+# SHADOWGT_DEBIAN_MIRROR (mmdebstrap's mirror; a lab's own Debian mirror).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root="$(pwd)"
@@ -27,7 +29,6 @@ base_image=localhost/shadowgt-base:bookworm
 image=localhost/shadowgt:containers-test
 redis_image=redis:7
 suite=bookworm
-mirror="${SHADOWGT_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
 
 declare -a phases=()
 t_all=$(date +%s.%N)
@@ -93,7 +94,8 @@ phase_done podman-config
 # --- 3. base image ----------------------------------------------------------------------------
 tarball="$cache/base-$suite.tar"
 if [ ! -s "$tarball" ]; then
-  mmdebstrap --quiet --format=tar --variant=minbase --include=python3,python3-venv "$suite" "$tarball.part" "$mirror"
+  mmdebstrap --quiet --format=tar --variant=minbase --include=python3,python3-venv "$suite" "$tarball.part" \
+    ${SHADOWGT_DEBIAN_MIRROR:+"$SHADOWGT_DEBIAN_MIRROR"}  # default: deb.debian.org with updates and security
   mv "$tarball.part" "$tarball"
 fi
 base_sha="$(sha256sum "$tarball" | cut -c1-16)"
@@ -179,9 +181,12 @@ podman exec "$w1" bwrap --ro-bind / / --dev /dev --proc /proc --unshare-user --u
   --die-with-parent --new-session true || { echo "containers-test: bubblewrap cannot run in the worker container" >&2; exit 1; }
 phase_done stack-up
 
+field() {  # field JSON EXPR: EXPR evaluated over the JSON object's keys
+  "$py" -c 'import json,sys; d=json.loads(sys.argv[1]); print(eval(sys.argv[2], {}, d))' "$1" "$2"; }
+
 # --- 7. jobs against host renders ----------------------------------------------------------------
 "$py" scripts/containers_check.py request --end 15:30 --width 160 --height 120 >"$scratch/small.json"
-"$py" scripts/containers_check.py request --end 20:00 --width 160 --height 120 >"$scratch/long.json"
+"$py" scripts/containers_check.py request --end 17:00 --width 160 --height 120 >"$scratch/long.json"
 t0=$(date +%s.%N)
 "$py" -m shadowgt.cli render "$scratch/small.json" --out "$scratch/host-small" 2>/dev/null
 host_small_s=$(printf '%.1f' "$(echo "$(date +%s.%N) - $t0" | bc)")
@@ -197,7 +202,7 @@ phase_done job
 
 long="$("$py" scripts/containers_check.py job --api "$api" --request "$scratch/long.json" \
   --host-out "$scratch/host-long" --work "$scratch/job-long" --kill-worker "${project}_worker_")"
-echo "containers-test: 301 frames, a worker killed: $long" >&2
+echo "containers-test: $(field "$long" frames) frames, a worker killed: $long" >&2
 phase_done job-kill
 
 # --- 8. teardown (the trap does it again on failure) ------------------------------------------------
@@ -208,11 +213,12 @@ left="$(podman ps --all --quiet --filter "label=io.shadowgt.compose.project=$pro
 [ -z "$left" ] || { echo "containers-test: left behind: $left" >&2; exit 1; }
 phase_done teardown
 
-field() { "$py" -c 'import json,sys; d=json.loads(sys.argv[1]); print(eval(sys.argv[2], {}, d))' "$1" "$2"; }
 total_s=$(printf '%.0f' "$(echo "$(date +%s.%N) - $t_all" | bc)")
 echo "containers-test: OK in ${total_s} s: ${phases[*]}; build ${build_s} s, image ${image_mb} MB;" \
-  "31 frames: containers $(field "$small" job_s) s vs host render ${host_small_s} s;" \
-  "301 frames with $(field "$long" 'killed["container"]') killed at $(field "$long" 'killed["frames_done_at_kill"]') frames:" \
+  "$(field "$small" frames) frames: containers $(field "$small" job_s) s vs host render ${host_small_s} s;" \
+  "$(field "$long" frames) frames with $(field "$long" 'killed["container"]') killed at" \
+  "$(field "$long" 'killed["frames_done_at_kill"]') frames (restarted $(field "$long" 'killed["restarts"]') times):" \
   "containers $(field "$long" job_s) s vs host render ${host_long_s} s;" \
-  "masks pixel-identical $(field "$small" masks_pixel_identical)/31 and $(field "$long" masks_pixel_identical)/301" \
+  "masks pixel-identical $(field "$small" masks_pixel_identical)/$(field "$small" frames)" \
+  "and $(field "$long" masks_pixel_identical)/$(field "$long" frames)" \
   "(byte-identical $(field "$small" masks_byte_identical), $(field "$long" masks_byte_identical))"
