@@ -299,8 +299,16 @@ def test_dockerfile_installs_offline_from_a_wheelhouse(dockerfile):
     build, final = stages(dockerfile)[0], stages(dockerfile)[-1]
     assert ("ARG", "WHEELS=") in build, "WHEELS is a build argument, empty (online) by default"
     text = " ".join(runs(build))
-    assert "--no-index" in text and '--find-links "/src/$WHEELS"' in text
-    assert "pip install /src" in text, "the online branch installs the context from the index"
+    assert ("COPY", "${WHEELS:-pyproject.toml} /wheels/") in build
+    assert "--no-index --find-links /wheels -r /tmp/dependencies.txt" in text
+    assert "pip install --no-deps --no-index --find-links /wheels /src" in text
+    assert "pip install --no-deps /src" in text, "the online branch installs the context from the index"
+    # The dependencies are installed from pyproject.toml before the source arrives, so a source
+    # change reuses that layer.
+    steps = [f"{w} {a}" for w, a in build]
+    deps = next(i for i, st in enumerate(steps) if "-r /tmp/dependencies.txt" in st)
+    source = steps.index("COPY . /src")
+    assert steps.index("COPY pyproject.toml /src/pyproject.toml") < deps < source
     assert "python3 -m venv /opt/shadowgt" in text, "Debian's python3 refuses pip installs (PEP 668)"
     assert not any("[test]" in r for r in runs(build) + runs(final)), "the image installs no test extras"
     # The context (and its wheelhouse) stays in the build stage: only the venv is copied on.
