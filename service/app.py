@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 import re
 
 import redis
@@ -12,15 +14,37 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service.auth import BodySizeLimit, parse_keys
+from service.auth import BodyGuard, parse_keys
+from service.body import BODY_MODELS, add_body_schemas
 from service.deps import make_redis
 from shadowgt.errors import JobNotFound, StorageError
 from shadowgt.models import RequestFieldError
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import calibrations, evaluate, health, jobs, lab, previews, sun
-from shadowgt.settings import Settings, get_settings
+from shadowgt.settings import MAX_ERROR_INPUT_CHARS, Settings, get_settings
 from shadowgt.store import DataDir
+
+
+def input_excerpt(value, limit: int = MAX_ERROR_INPUT_CHARS):
+    """What a 422 echoes of an offending input: a number, true, false or null as it is (NaN and
+    the infinities as text, which JSON cannot carry), anything else as at most ``limit``
+    characters of its JSON text."""
+    if value is None or isinstance(value, (bool, int)):
+        return value if not isinstance(value, int) or abs(value) < 10 ** 30 else _clip(str(value), limit)
+    if isinstance(value, float):
+        return value if math.isfinite(value) else json.dumps(value)
+    if isinstance(value, str):
+        return _clip(value, limit)
+    try:
+        text = json.dumps(value, default=str, ensure_ascii=False)
+    except (TypeError, ValueError, RecursionError):
+        text = repr(value)
+    return _clip(text, limit)
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _validation_errors(exc: RequestValidationError) -> list[dict]:
@@ -35,6 +59,8 @@ def _validation_errors(exc: RequestValidationError) -> list[dict]:
             err["msg"] = err["msg"][len("Value error, "):]
         err.pop("ctx", None)
         err.pop("url", None)
+        if "input" in err:
+            err["input"] = input_excerpt(err["input"])
         out.append(err)
     return out
 
@@ -68,7 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.queue = JobQueue(make_redis(settings.redis_url))
     app.state.data_dir = DataDir(settings.data_dir)
     app.state.api_keys = parse_keys(settings.api_keys)
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyGuard, settings=settings, api_keys=app.state.api_keys)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
@@ -106,4 +132,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(previews.router)
     app.include_router(lab.router)
     app.mount("/static", StaticFiles(directory=lab.STATIC_DIR), name="static")
+
+    default_openapi = app.openapi
+
+    def openapi() -> dict:
+        # The JSON bodies are validated in the threadpool (service/body.py), so FastAPI does not
+        # see them as body parameters: their schemas are added here, once.
+        if app.openapi_schema is None:
+            app.openapi_schema = add_body_schemas(default_openapi(), BODY_MODELS)
+        return app.openapi_schema
+
+    app.openapi = openapi
     return app

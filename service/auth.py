@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import json
 from typing import Annotated
 
+import anyio
 from fastapi import Depends, HTTPException, Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from shadowgt.errors import JobNotFound
 from shadowgt.queue import JobQueue, JobState
+from shadowgt.settings import MAX_DRAIN_BYTES, Settings
 
 
 def owner_of_key(key: str) -> str:
@@ -28,19 +31,26 @@ def parse_keys(text: str | None) -> list[str]:
     return [k.strip() for k in (text or "").split(",") if k.strip()]
 
 
+def key_owner(x_api_key: str, authorization: str, keys: list[str]) -> str | None:
+    """The owner id of the key in the headers (``X-API-Key`` or ``Authorization: Bearer``), or None."""
+    given = x_api_key
+    if not given and authorization.lower().startswith("bearer "):
+        given = authorization[7:].strip()
+    if given:
+        for k in keys:
+            if hmac.compare_digest(given.encode(), k.encode()):
+                return owner_of_key(k)
+    return None
+
+
 def caller(request: Request) -> str:
     """The caller's owner id ("" when the service runs without keys)."""
     keys: list[str] = request.app.state.api_keys
     if not keys:
         return ""
-    given = request.headers.get("x-api-key")
-    auth = request.headers.get("authorization", "")
-    if not given and auth.lower().startswith("bearer "):
-        given = auth[7:].strip()
-    if given:
-        for k in keys:
-            if hmac.compare_digest(given.encode(), k.encode()):
-                return owner_of_key(k)
+    owner = key_owner(request.headers.get("x-api-key", ""), request.headers.get("authorization", ""), keys)
+    if owner is not None:
+        return owner
     raise HTTPException(status_code=401, detail="an API key is required (X-API-Key header or Authorization: Bearer)",
                         headers={"WWW-Authenticate": "Bearer"})
 
@@ -48,40 +58,106 @@ def caller(request: Request) -> str:
 CallerDep = Annotated[str, Depends(caller)]
 
 
-def owned_job(queue: JobQueue, job_id: str, owner: str) -> JobState:
-    """The job, if it exists and belongs to ``owner``; else JobNotFound (404)."""
-    state = queue.get(job_id)
+def owned_job(queue: JobQueue, job_id: str, owner: str, *, with_request: bool = True) -> JobState:
+    """The job, if it exists and belongs to ``owner``; else JobNotFound (404). ``with_request=False``
+    leaves the request (megabytes for a big scene) unread: for routes that need only the state."""
+    state = queue.get(job_id, with_request=with_request)
     if state.owner != owner:
         raise JobNotFound(job_id)
     return state
 
 
-class BodySizeLimit:
-    """Answer 413 to request bodies over ``max_bytes``, declared or streamed."""
+class BodyGuard:
+    """Guard request bodies before any of them is buffered.
 
-    def __init__(self, app: ASGIApp, max_bytes: int):
+    In order: with API keys, a request with a body to ``/v1`` must carry a valid key
+    (401 before the body is read); a key (or, without keys, a client address) may have
+    ``max_uploads_per_key`` requests with a body in flight (429) and the API
+    ``max_concurrent_uploads`` in all (503); a body over ``max_body_bytes``, declared or
+    streamed, is a 413; a body not complete within ``body_timeout_s`` of its first byte
+    being awaited is a 408 (a byte trickled every 2 s never finishes). Refusals other
+    than 408 first read and discard up to ``MAX_DRAIN_BYTES`` of the body, so a client
+    that sends the whole body before it reads (Python's urllib) sees the answer, and
+    then close the connection. The slot is held until the app has answered, which
+    bounds validation per key too.
+    """
+
+    def __init__(self, app: ASGIApp, settings: Settings, api_keys: list[str]):
         self.app = app
-        self.max_bytes = max_bytes
+        self.max_bytes = settings.max_body_bytes
+        self.timeout_s = settings.body_timeout_s
+        self.max_total = settings.max_concurrent_uploads
+        self.max_per_key = settings.max_uploads_per_key
+        self.keys = api_keys
+        self.in_flight: dict[str, int] = {}
+        self.total = 0
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        declared = dict(scope.get("headers") or []).get(b"content-length")
-        if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
-            await self._reject(send)
+        headers = dict(scope.get("headers") or [])
+        declared = headers.get(b"content-length")
+        chunked = b"chunked" in headers.get(b"transfer-encoding", b"").lower()
+        if not chunked and (declared is None or declared.strip() in (b"", b"0")):
+            await self.app(scope, receive, send)  # no body: nothing to guard
             return
+        deadline = anyio.current_time() + self.timeout_s
+        if self.keys and scope.get("path", "").startswith("/v1"):
+            who = key_owner(headers.get(b"x-api-key", b"").decode("latin-1"),
+                            headers.get(b"authorization", b"").decode("latin-1"), self.keys)
+            if who is None:
+                await self._refuse(receive, send, deadline, 401, "an API key is required (X-API-Key header or "
+                                   "Authorization: Bearer)", [(b"www-authenticate", b"Bearer")])
+                return
+        else:
+            who = "client:" + str((scope.get("client") or ("",))[0])
+        if declared is not None and not (declared.isdigit() and int(declared) <= self.max_bytes):
+            if declared.isdigit():
+                await self._refuse(receive, send, deadline, 413,
+                                   f"request body over the limit of {self.max_bytes} bytes (max_body_bytes)")
+            else:
+                await self._refuse(receive, send, deadline, 400, "the Content-Length header is not a number")
+            return
+        if self.in_flight.get(who, 0) >= self.max_per_key:
+            await self._refuse(receive, send, deadline, 429,
+                               f"{self.max_per_key} requests with a body are already in flight for this key "
+                               "(max_uploads_per_key): send them one after another", [(b"retry-after", b"1")])
+            return
+        if self.total >= self.max_total:
+            await self._refuse(receive, send, deadline, 503,
+                               f"the API is reading {self.max_total} request bodies (max_concurrent_uploads)",
+                               [(b"retry-after", b"1")])
+            return
+        self.in_flight[who] = self.in_flight.get(who, 0) + 1
+        self.total += 1
+        try:
+            await self._read_and_forward(scope, receive, send, deadline)
+        finally:
+            self.total -= 1
+            self.in_flight[who] -= 1
+            if not self.in_flight[who]:
+                del self.in_flight[who]
+
+    async def _read_and_forward(self, scope: Scope, receive: Receive, send: Send, deadline: float) -> None:
         # Read the body up to the limit before the app sees any of it, then replay it.
         chunks: list[bytes] = []
         seen = 0
         while True:
-            msg = await receive()
+            try:
+                with anyio.fail_after(max(0.0, deadline - anyio.current_time())):
+                    msg = await receive()
+            except TimeoutError:
+                await _answer(send, 408, f"the request body did not arrive within {self.timeout_s:g} s (body_timeout_s)")
+                return
             if msg["type"] != "http.request":
-                break
+                return  # the client went away
             chunks.append(msg.get("body", b""))
             seen += len(chunks[-1])
             if seen > self.max_bytes:
-                await self._reject(send)
+                await self._refuse(receive, send, deadline, 413,
+                                   f"request body over the limit of {self.max_bytes} bytes (max_body_bytes)",
+                                   drained=seen)
                 return
             if not msg.get("more_body", False):
                 break
@@ -97,10 +173,26 @@ class BodySizeLimit:
 
         await self.app(scope, replay, send)
 
-    async def _reject(self, send: Send) -> None:
-        import json
+    async def _refuse(self, receive: Receive, send: Send, deadline: float, status: int, detail: str,
+                      headers: list[tuple[bytes, bytes]] = (), drained: int = 0) -> None:
+        """Read and discard (a bounded amount of) the body, then answer and close."""
+        while drained <= MAX_DRAIN_BYTES:
+            try:
+                with anyio.fail_after(max(0.0, deadline - anyio.current_time())):
+                    msg = await receive()
+            except TimeoutError:
+                break
+            if msg["type"] != "http.request":
+                return
+            drained += len(msg.get("body", b""))
+            if not msg.get("more_body", False):
+                break
+        await _answer(send, status, detail, headers)
 
-        body = json.dumps({"detail": f"request body over the limit of {self.max_bytes} bytes (max_body_bytes)"}).encode()
-        await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
-        await send({"type": "http.response.body", "body": body})
+
+async def _answer(send: Send, status: int, detail: str, headers=()) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                            (b"connection", b"close"), *headers]})
+    await send({"type": "http.response.body", "body": body})

@@ -6,7 +6,7 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from shadowgt.models import EXAMPLE_REQUEST, IsoDatetime, JobRequest, Location, TimeRange, check_time_range
+from shadowgt.models import EXAMPLE_REQUEST, Count, IsoDatetime, JobRequest, Location, TimeRange, check_time_range
 from shadowgt.queue import JobStatus
 from shadowgt.pipeline import FrameStatus
 
@@ -124,7 +124,7 @@ class PreviewCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"request": EXAMPLE_REQUEST, "frame_index": 0}]})
     request: JobRequest
-    frame_index: int = Field(default=0, description="index into the request's planned frames (0 = the first)")
+    frame_index: Count = Field(default=0, description="index into the request's planned frames (0 = the first)")
 
 
 class PreviewPublic(BaseModel):

@@ -24,6 +24,8 @@ from shadowgt.models import JobRequest, RequestFieldError, format_validation_err
 
 EXIT_BAD_REQUEST = 2
 EXIT_FRAMES_FAILED = 3
+EXIT_BAD_SETTINGS = 4
+"""An unknown SHADOWGT_* environment variable: the process refuses to start."""
 
 
 def load_request(path: str) -> JobRequest:
@@ -148,7 +150,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args) or 0
+    from shadowgt.errors import SettingsError
+
+    try:
+        return args.func(args) or 0
+    except SettingsError as e:
+        # A misspelled SHADOWGT_* variable stops the API, a worker or the stack before it starts.
+        print(f"shadowgt: {e}", file=sys.stderr)
+        return EXIT_BAD_SETTINGS
 
 
 if __name__ == "__main__":

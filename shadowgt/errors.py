@@ -10,6 +10,7 @@
     │   ├── PovrayOutputInvalid     POV-Ray's output image is missing or malformed
     │   └── SceneRejected           scene text outside the templates' vocabulary (never run)
     ├── StorageError                a job's files could not be written or read
+    ├── SettingsError               an unknown SHADOWGT_* environment variable (a typo)
     └── JobNotFound                 no job has that id (for this caller)
 
 Request validation errors are pydantic's ``ValidationError``; checks that span
@@ -60,6 +61,10 @@ class StorageError(ShadowgtError):
     """A job's files could not be written or read (the data directory is full, gone or read-only)."""
 
 
+class SettingsError(ShadowgtError):
+    """The environment names a ``SHADOWGT_*`` variable no setting reads; the message names the closest one."""
+
+
 class JobNotFound(ShadowgtError):
     """No job (or preview) has that id, or it belongs to another API key."""
 
@@ -73,5 +78,6 @@ __all__ = [
     "PovrayOutputInvalid",
     "SceneRejected",
     "StorageError",
+    "SettingsError",
     "JobNotFound",
 ]

@@ -18,8 +18,10 @@ from functools import lru_cache
 from typing import Annotated, Literal, Union
 from zoneinfo import ZoneInfo, available_timezones
 
+import shapely
 from pydantic import (
     BeforeValidator,
+    Strict,
     AfterValidator,
     BaseModel,
     ConfigDict,
@@ -29,6 +31,13 @@ from pydantic import (
 )
 
 from shadowgt import settings as limits
+
+Number = Annotated[float, Strict()]
+"""A JSON number (an integer is fine): never a string such as ``"2_0"`` or ``" 2 "``, never true or false."""
+Flag = Annotated[bool, Strict()]
+"""true or false: never 0, 1, "yes" or "off" (lax pydantic reads them as booleans)."""
+Count = Annotated[int, Strict()]
+"""A JSON integer: never a string, a float or true (pydantic's lax mode reads ``true`` as 1)."""
 
 # ---------------------------------------------------------------------------
 # shared field types
@@ -67,20 +76,20 @@ class _Strict(BaseModel):
 
 
 Vec3 = Annotated[
-    list[float],
+    list[Number],
     Field(min_length=3, max_length=3, description="ENU metres [east, north, up]"),
     AfterValidator(lambda v: _check_vec(v)),
 ]
 Vec2 = Annotated[
-    list[float],
+    list[Number],
     Field(min_length=2, max_length=2, description="ENU metres [east, north]"),
     AfterValidator(lambda v: _check_vec(v)),
 ]
 Color = Annotated[
-    list[Annotated[float, Field(ge=0.0, le=1.0)]],
+    list[Annotated[Number, Field(ge=0.0, le=1.0)]],
     Field(min_length=3, max_length=3, description="linear RGB, each channel in [0, 1]"),
 ]
-PositiveLength = Annotated[float, Field(gt=limits.MIN_OBJECT_SIZE_M, le=limits.MAX_SCENE_EXTENT_M)]
+PositiveLength = Annotated[Number, Field(gt=limits.MIN_OBJECT_SIZE_M, le=limits.MAX_SCENE_EXTENT_M)]
 
 
 def _check_vec(v: list[float]) -> list[float]:
@@ -104,15 +113,15 @@ def _iana_zones() -> frozenset[str]:
 class Location(_Strict):
     """Where the scene stands on Earth."""
 
-    latitude_deg: float = Field(ge=-90.0, le=90.0, description="degrees, north-positive")
-    longitude_deg: float = Field(ge=-180.0, le=180.0, description="degrees, east-positive")
-    elevation_m: float = Field(default=0.0, ge=-1000.0, le=10000.0, description="metres above sea level")
+    latitude_deg: Number = Field(ge=-90.0, le=90.0, description="degrees, north-positive")
+    longitude_deg: Number = Field(ge=-180.0, le=180.0, description="degrees, east-positive")
+    elevation_m: Number = Field(default=0.0, ge=-1000.0, le=10000.0, description="metres above sea level")
     timezone: str = Field(description="IANA time zone name, e.g. America/Mexico_City")
     north_reference: NorthReference = NorthReference.true
-    pressure_pa: float | None = Field(
+    pressure_pa: Number | None = Field(
         default=None, gt=10000.0, lt=120000.0, description="air pressure (Pa); default from elevation"
     )
-    temperature_c: float | None = Field(
+    temperature_c: Number | None = Field(
         default=None, ge=-90.0, le=60.0, description="air temperature (°C); default 12 °C"
     )
 
@@ -132,12 +141,13 @@ class Location(_Strict):
 # time
 
 
-_CLOCK = re.compile(r"([01]\d|2[0-3]):([0-5]\d)(?::([0-5]\d))?")
+# ASCII digits only: Python's \d also matches Arabic-Indic and other Unicode digits, which int() reads.
+_CLOCK = re.compile(r"([01][0-9]|2[0-3]):([0-5][0-9])(?::([0-5][0-9]))?")
 
 
 def _parse_clock(v: str) -> dtime:
     m = _CLOCK.fullmatch(v) if isinstance(v, str) else None
-    if m is None and isinstance(v, str) and re.fullmatch(r"[\d:.]+(Z|[+-][\d:]+)", v):
+    if m is None and isinstance(v, str) and re.fullmatch(r"[0-9:.]+(Z|[+-][0-9:]+)", v):
         raise ValueError("daily_window times are local times and take no offset")
     if m is None:
         raise ValueError(f"must be a local time of day HH:MM or HH:MM:SS, got {str(v)[:32]!r}")
@@ -169,8 +179,17 @@ def _not_a_number(v):
     return v
 
 
-IsoDatetime = Annotated[datetime, BeforeValidator(_not_a_number)]
-"""An ISO 8601 string only: a bare number is not taken for seconds since 1970."""
+def _plannable_year(v: datetime) -> datetime:
+    # Frames are planned on pandas' nanosecond timestamps (1677-09-21 to 2262-04-11); years
+    # 0001 or 9999 would also overflow datetime itself when moved to UTC.
+    if not limits.MIN_TIME_YEAR <= v.year <= limits.MAX_TIME_YEAR:
+        raise ValueError(f"the year must be from {limits.MIN_TIME_YEAR} to {limits.MAX_TIME_YEAR} "
+                         f"(frames are planned in nanoseconds), got {v.year}")
+    return v
+
+
+IsoDatetime = Annotated[datetime, BeforeValidator(_not_a_number), AfterValidator(_plannable_year)]
+"""An ISO 8601 string only: a bare number is not taken for seconds since 1970; a year that can be planned."""
 
 
 class TimeRange(_Strict):
@@ -178,14 +197,15 @@ class TimeRange(_Strict):
 
     start: IsoDatetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
     end: IsoDatetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
-    step_s: float = Field(gt=0.0, le=366 * 86400.0, description="seconds between frames")
+    step_s: Number = Field(ge=limits.MIN_TIME_STEP_S, le=366 * 86400.0,
+                           description=f"seconds between frames (at least {limits.MIN_TIME_STEP_S:g})")
     daily_window: list[str] | None = Field(
         default=None,
         min_length=2,
         max_length=2,
         description='local times of day ["HH:MM", "HH:MM"]: start inclusive, end exclusive; may wrap past midnight',
     )
-    skip_night: bool = Field(default=False, description="drop frames whose sun is at or below the horizon")
+    skip_night: Flag = Field(default=False, description="drop frames whose sun is at or below the horizon")
 
     @field_validator("daily_window")
     @classmethod
@@ -220,10 +240,10 @@ class Intrinsics(_Strict):
 
     model_config = ConfigDict(json_schema_extra={"examples": [{"fx_px": 600.9, "fy_px": 630.9, "cx_px": 329.7, "cy_px": 249.1}]})
 
-    fx_px: float = Field(gt=0.0, le=1.0e7, description="focal length in pixel widths")
-    fy_px: float = Field(gt=0.0, le=1.0e7, description="focal length in pixel heights")
-    cx_px: float = Field(ge=-1.0e6, le=1.0e6, description="principal point column (pixel centres at i + 0.5)")
-    cy_px: float = Field(ge=-1.0e6, le=1.0e6, description="principal point row from the top (pixel centres at j + 0.5)")
+    fx_px: Number = Field(gt=0.0, le=1.0e7, description="focal length in pixel widths")
+    fy_px: Number = Field(gt=0.0, le=1.0e7, description="focal length in pixel heights")
+    cx_px: Number = Field(ge=-1.0e6, le=1.0e6, description="principal point column (pixel centres at i + 0.5)")
+    cy_px: Number = Field(ge=-1.0e6, le=1.0e6, description="principal point row from the top (pixel centres at j + 0.5)")
 
 
 _DISTORTION_LIMIT = 1.0e4
@@ -239,11 +259,11 @@ class Distortion(_Strict):
 
     model_config = ConfigDict(json_schema_extra={"examples": [{"k1": -0.25, "k2": 0.08, "p1": 0.001, "p2": -0.0015, "k3": 0.0}]})
 
-    k1: float = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
-    k2: float = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
-    p1: float = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
-    p2: float = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
-    k3: float = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
+    k1: Number = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
+    k2: Number = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
+    p1: Number = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
+    p2: Number = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
+    k3: Number = Field(default=0.0, ge=-_DISTORTION_LIMIT, le=_DISTORTION_LIMIT)
 
     @property
     def is_zero(self) -> bool:
@@ -259,14 +279,14 @@ class CameraRotation(_Strict):
 
     model_config = ConfigDict(json_schema_extra={"examples": [{"yaw": 30.0, "pitch": -20.0, "roll": 0.0}]})
 
-    yaw: float = Field(ge=-360.0, le=360.0, description="heading of the optical axis, clockwise from the scene's +y (north) seen from above")
-    pitch: float = Field(ge=-90.0, le=90.0, description="optical axis above the horizontal; −90 looks straight down")
-    roll: float = Field(default=0.0, ge=-360.0, le=360.0,
+    yaw: Number = Field(ge=-360.0, le=360.0, description="heading of the optical axis, clockwise from the scene's +y (north) seen from above")
+    pitch: Number = Field(ge=-90.0, le=90.0, description="optical axis above the horizontal; −90 looks straight down")
+    roll: Number = Field(default=0.0, ge=-360.0, le=360.0,
                         description="turn about the optical axis, clockwise seen from behind the camera (the picture turns counter-clockwise)")
 
 
 RotationMatrix = Annotated[
-    list[Annotated[list[float], Field(min_length=3, max_length=3)]],
+    list[Annotated[list[Number], Field(min_length=3, max_length=3)]],
     Field(min_length=3, max_length=3,
           description="OpenCV's R (world ENU → camera): rows are the camera's x (right), y (down) and z (forward) axes in ENU"),
 ]
@@ -289,13 +309,13 @@ class Camera(_Strict):
     up_m: Vec3 | None = Field(default=None, description="image top points along it; default Up [0, 0, 1] (only with look_at_m)")
     rotation_deg: CameraRotation | None = Field(default=None, description="orientation as yaw, pitch and roll instead of look_at_m")
     rotation_matrix: RotationMatrix | None = Field(default=None, description="orientation as OpenCV's world → camera rotation instead of look_at_m")
-    hfov_deg: float | None = Field(default=None, gt=0.0, lt=180.0, description="horizontal field of view")
-    sensor_width_mm: float | None = Field(default=None, gt=0.0, le=1000.0)
-    focal_length_mm: float | None = Field(default=None, gt=0.0, le=10000.0)
+    hfov_deg: Number | None = Field(default=None, gt=0.0, lt=180.0, description="horizontal field of view")
+    sensor_width_mm: Number | None = Field(default=None, gt=0.0, le=1000.0)
+    focal_length_mm: Number | None = Field(default=None, gt=0.0, le=10000.0)
     intrinsics: Intrinsics | None = Field(default=None, description="calibrated fx, fy, cx, cy in pixels instead of a field of view")
     distortion: Distortion | None = Field(default=None, description="OpenCV lens distortion; default none")
-    width_px: int = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
-    height_px: int = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
+    width_px: Count = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
+    height_px: Count = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
 
 
     @field_validator("up_m")
@@ -349,7 +369,26 @@ class Camera(_Strict):
                 raise ValueError("look_at_m must differ from position_m (the camera cannot look at itself)")
         if self.width_px * self.height_px > limits.MAX_IMAGE_PIXELS:
             raise ValueError(f"width_px × height_px must be at most {limits.MAX_IMAGE_PIXELS} pixels")
+        self._renderable_pinhole()
         return self
+
+    def _renderable_pinhole(self) -> None:
+        # POV-Ray gets right = (W/fx)·r̂ and a direction shifted by (W/2 − cx)/fx: fx = 5e-324 px makes
+        # them infinite. Bounding how far from the optical axis the image's edges lie keeps them finite,
+        # and the bound does not change when a preview scales fx, cx and the width together.
+        fx, fy, cx, cy = self.pinhole_px
+        slope_x = max(abs(cx), abs(self.width_px - cx)) / fx
+        slope_y = max(abs(cy), abs(self.height_px - cy)) / fy
+        if not (slope_x <= limits.MAX_PINHOLE_SLOPE and slope_y <= limits.MAX_PINHOLE_SLOPE):
+            bad = "fx_px" if not slope_x <= limits.MAX_PINHOLE_SLOPE else "fy_px"
+            if self.intrinsics is not None:
+                loc = ("intrinsics", bad)
+            else:
+                loc = ("hfov_deg",) if self.hfov_deg is not None else ("focal_length_mm",)
+            angle = math.degrees(math.atan(limits.MAX_PINHOLE_SLOPE))
+            raise _field_error(loc, f"the image's edges lie too far from the optical axis to render: every pixel's "
+                                    f"ray must be within {angle:.5f}° of it (|u − cx| / fx and |v − cy| / fy at most "
+                                    f"{limits.MAX_PINHOLE_SLOPE:g})")
 
     @property
     def pinhole_px(self) -> tuple[float, float, float, float]:
@@ -389,7 +428,7 @@ class Box(_Object):
     type: Literal["box"]
     center_m: Vec3
     size_m: Annotated[list[PositiveLength], Field(min_length=3, max_length=3, description="[east, north, up] extents")]
-    yaw_deg: float = Field(default=0.0, ge=-360.0, le=360.0, description="counter-clockwise seen from above")
+    yaw_deg: Number = Field(default=0.0, ge=-360.0, le=360.0, description="counter-clockwise seen from above")
 
 
 
@@ -417,31 +456,17 @@ class Cone(_Object):
     base_m: Vec3
     radius_m: PositiveLength
     height_m: PositiveLength
-    top_radius_m: float = Field(default=0.0, ge=0.0, le=limits.MAX_SCENE_EXTENT_M)
+    top_radius_m: Number = Field(default=0.0, ge=0.0, le=limits.MAX_SCENE_EXTENT_M)
 
 
 
-def _orient(a, b, c) -> int:
-    v = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-    return (v > 0) - (v < 0)
-
-
-def _on_segment(a, b, c) -> bool:
-    """c lies on segment ab, given the three are collinear."""
-    return min(a[0], b[0]) <= c[0] <= max(a[0], b[0]) and min(a[1], b[1]) <= c[1] <= max(a[1], b[1])
-
-
-def _segments_meet(p, q, r, s) -> bool:
-    """Closed segments pq and rs share at least one point (touching counts)."""
-    o1, o2, o3, o4 = _orient(p, q, r), _orient(p, q, s), _orient(r, s, p), _orient(r, s, q)
-    if o1 != o2 and o3 != o4:
-        return True
-    return (
-        (o1 == 0 and _on_segment(p, q, r))
-        or (o2 == 0 and _on_segment(p, q, s))
-        or (o3 == 0 and _on_segment(r, s, p))
-        or (o4 == 0 and _on_segment(r, s, q))
-    )
+def _geos_reason(polygon, x0: float, y0: float) -> str:
+    """GEOS's reason, e.g. ``Self-intersection at [2.4, 0]``, in the request's own coordinates."""
+    reason = shapely.is_valid_reason(polygon)
+    m = re.fullmatch(r"([A-Za-z -]+)\[(\S+) (\S+)\]", reason)
+    if m is None:
+        return reason
+    return f"{m.group(1).strip().lower()} at [{float(m.group(2)) + x0:g}, {float(m.group(3)) + y0:g}]"
 
 
 class Prism(_Object):
@@ -449,7 +474,7 @@ class Prism(_Object):
 
     type: Literal["prism"]
     footprint_m: Annotated[list[Vec2], Field(min_length=3, max_length=limits.MAX_PRISM_VERTICES)]
-    base_z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)
+    base_z_m: Number = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)
     height_m: PositiveLength
 
     @field_validator("footprint_m")
@@ -469,22 +494,12 @@ class Prism(_Object):
         size = max(max(abs(c) for c in p) for p in rel)
         if abs(area2) <= 1e-12 * size * size:
             raise ValueError("polygon has zero area")
-        n = len(pts)
-        edges = [(rel[i], rel[(i + 1) % n]) for i in range(n)]
-        for i in range(n):
-            for j in range(i + 1, n):
-                adjacent = j == i + 1 or (i == 0 and j == n - 1)
-                if adjacent:
-                    # Neighbours share one vertex; they must not fold back over each other.
-                    a, b = edges[i]
-                    c, d = edges[j]
-                    shared, other_i, other_j = (b, a, d) if j == i + 1 else (a, b, c)
-                    if _orient(other_i, shared, other_j) == 0 and (
-                        (other_j[0] - shared[0]) * (other_i[0] - shared[0]) + (other_j[1] - shared[1]) * (other_i[1] - shared[1])
-                    ) > 0:
-                        raise ValueError(f"polygon edges {i} and {j} overlap (the footprint must be a simple polygon)")
-                elif _segments_meet(*edges[i], *edges[j]):
-                    raise ValueError(f"polygon edges {i} and {j} cross or touch (the footprint must be a simple polygon)")
+        # GEOS (through shapely) checks the ring in O(n log n): a crossing, a touch at a vertex
+        # and an edge running back over another all make it invalid.
+        ring = shapely.Polygon(rel)
+        if not shapely.is_valid(ring):
+            raise ValueError(f"polygon edges cross or touch (the footprint must be a simple polygon): "
+                             f"{_geos_reason(ring, x0, y0)}")
         return [list(p) for p in pts]
 
 
@@ -513,7 +528,7 @@ SceneObject = Annotated[Union[Box, Cylinder, Sphere, Cone, Prism, Tree], Field(d
 
 class Ground(_Strict):
     color: Color = Field(default_factory=lambda: [0.6, 0.6, 0.6])
-    z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
+    z_m: Number = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
 
 
 class Scene(_Strict):
@@ -542,24 +557,24 @@ DISTORTED_MAX_IMAGE_PIXELS = limits.MAX_IMAGE_PIXELS // 4
 
 class Output(_Strict):
     mask_method: MaskMethod = MaskMethod.exact
-    threshold: float | None = Field(
+    threshold: Number | None = Field(
         default=None,
         gt=0.0,
         le=1.0,
         description="difference method: linear-light drop (largest channel) that marks a cast shadow; default from the sun",
     )
-    images: bool = Field(default=True, description="also store the image with shadows and the shadowless one")
-    antialias: bool = Field(default=False, description="anti-alias the rendered images (the exact mask is always sampled at pixel centres)")
+    images: Flag = Field(default=True, description="also store the image with shadows and the shadowless one")
+    antialias: Flag = Field(default=False, description="anti-alias the rendered images (the exact mask is always sampled at pixel centres)")
     distortion: DistortionOutput = Field(
         default=DistortionOutput.none,
         description='"none": masks and images are undistorted (the pinhole of camera.intrinsics); '
                     '"apply": they carry camera.distortion, to overlay the raw frames',
     )
-    attached_shadow_mask: bool = Field(
+    attached_shadow_mask: Flag = Field(
         default=False,
         description="also store the self (attached) shadow mask of each frame, attached/000000.png (exact method only)",
     )
-    reuse_tolerance_px: float | None = Field(
+    reuse_tolerance_px: Number | None = Field(
         default=None,
         gt=0.0,
         le=10.0,
@@ -637,7 +652,14 @@ def check_time_range(location: Location, time_range: TimeRange) -> tuple[datetim
         raise _field_error(("time", "end"), str(e)) from None
     if end < start:
         raise _field_error(("time", "end"), "must not be before time.start")
-    steps = math.floor((end - start).total_seconds() / time_range.step_s) + 1
+    # A float quotient: a step of 5e-324 s makes it infinite, which math.floor cannot take.
+    ratio = (end - start).total_seconds() / time_range.step_s
+    if not ratio < limits.MAX_TIME_STEPS:
+        steps = "more than " + str(limits.MAX_TIME_STEPS) if not math.isfinite(ratio) else str(math.floor(ratio) + 1)
+        raise _field_error(
+            ("time", "step_s"), f"start to end makes {steps} steps; at most {limits.MAX_TIME_STEPS} are allowed"
+        )
+    steps = math.floor(ratio) + 1
     if steps > limits.MAX_TIME_STEPS:
         raise _field_error(
             ("time", "step_s"), f"start to end makes {steps} steps; at most {limits.MAX_TIME_STEPS} are allowed"

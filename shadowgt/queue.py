@@ -2,7 +2,8 @@
 
 Keys (``{id}`` is a job id, 32 hex digits)::
 
-    shadowgt:job:{id}           hash: status, counters, timestamps, error, request JSON
+    shadowgt:job:{id}           hash: status, counters, timestamps, error, request JSON, and
+                                "head": the request's location, time and output (small)
     shadowgt:job:{id}:frames    hash: frame index → "status|shadow_pixels|error"
     shadowgt:jobs               sorted set: job ids by creation time
 
@@ -17,6 +18,7 @@ import json
 import time
 import uuid
 from dataclasses import dataclass
+from functools import cached_property
 from datetime import datetime, timezone
 from enum import Enum
 
@@ -101,6 +103,10 @@ return 1
 """
 
 
+REQUEST_HEAD = ("location", "time", "output")
+"""The parts of a request kept apart in the job hash, so listing and planning never parse a big scene."""
+
+
 @dataclass
 class JobState:
     id: str
@@ -111,8 +117,24 @@ class JobState:
     created_at: str
     finished_at: str | None
     error: str | None
-    request: dict
+    request_text: str | None
+    """The validated request as stored (JSON); read with ``with_request``, parsed on first use."""
+    head_text: str | None
     owner: str
+
+    @cached_property
+    def request(self) -> dict:
+        """The whole request (a scene may be megabytes: only what needs all of it asks)."""
+        if self.request_text is None:
+            raise RuntimeError("this JobState was read without its request (with_request=False)")
+        return json.loads(self.request_text)
+
+    @cached_property
+    def head(self) -> dict:
+        """The request's ``location``, ``time`` and ``output``: what planning and the frame table need."""
+        if self.head_text is not None:
+            return json.loads(self.head_text)
+        return {k: self.request[k] for k in REQUEST_HEAD if k in self.request}  # a job stored before "head"
 
     def public(self) -> dict:
         return {
@@ -124,7 +146,8 @@ class JobState:
             "created_at": self.created_at,
             "finished_at": self.finished_at,
             "error": self.error,
-            "request": self.request,
+            # Read without its request (a listing): none is parsed, none is shown.
+            "request": self.request if self.request_text is not None else None,
         }
 
 
@@ -139,6 +162,11 @@ def decode_frame_result(text: str | bytes) -> tuple[str, int, str, int | None]:
         text = text.decode()
     status, pixels, reused, error = text.split("|", 3)
     return status, int(pixels), error, (int(reused) if reused else None)
+
+
+_STATE_FIELDS = ["status", "frames_total", "frames_done", "frames_failed", "created_at", "finished_at", "error",
+                 "head", "owner"]
+"""Job hash fields read without the request."""
 
 
 class JobQueue:
@@ -169,6 +197,7 @@ class JobQueue:
                 "chunks_ended": 0,
                 "created_at": now,
                 "request": json.dumps(request_json),
+                "head": json.dumps({k: request_json[k] for k in REQUEST_HEAD if k in request_json}),
                 "owner": owner,
             },
         )
@@ -193,8 +222,17 @@ class JobQueue:
 
     # -- reading ----------------------------------------------------------
 
-    def get(self, job_id: str) -> JobState:
-        h = self.redis.hgetall(job_key(job_id)) if is_job_id(job_id) else {}
+    def get(self, job_id: str, *, with_request: bool = True) -> JobState:
+        """The job's state; ``with_request=False`` leaves the (possibly megabytes of) request in Redis."""
+        if not is_job_id(job_id):
+            raise JobNotFound(job_id)
+        if with_request:
+            h = self.redis.hgetall(job_key(job_id))
+        else:
+            values = self.redis.hmget(job_key(job_id), _STATE_FIELDS)
+            h = {k.encode(): v for k, v in zip(_STATE_FIELDS, values) if v is not None}
+            if h and b"head" not in h:  # a job stored before "head": its head comes from the request
+                h[b"request"] = self.redis.hget(job_key(job_id), "request") or b"{}"
         if not h:
             raise JobNotFound(job_id)
         d = {k.decode(): v.decode() for k, v in h.items()}
@@ -207,7 +245,8 @@ class JobQueue:
             created_at=d["created_at"],
             finished_at=d.get("finished_at"),
             error=d.get("error") or None,
-            request=json.loads(d["request"]),
+            request_text=d.get("request"),
+            head_text=d.get("head"),
             owner=d.get("owner", ""),
         )
 
@@ -220,7 +259,7 @@ class JobQueue:
         out = []
         for i in ids:
             try:
-                st = self.get(i)
+                st = self.get(i, with_request=False)
             except JobNotFound:
                 continue
             if owner is None or st.owner == owner:

@@ -7,12 +7,15 @@ and the ``SHADOWGT_*`` limits) once, through pydantic-settings.
 
 from __future__ import annotations
 
+import difflib
 import os
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from shadowgt.errors import SettingsError
 
 # --- request limits -------------------------------------------------------
 MAX_FRAMES_PER_JOB = 100_000
@@ -30,6 +33,27 @@ MAX_BODY_BYTES = 8 * 1024 * 1024
 """Largest request body the API reads."""
 MAX_ACTIVE_JOBS_PER_KEY = 20
 """Queued or running jobs one API key (or the open service) may have at once."""
+MIN_TIME_STEP_S = 1.0e-3
+"""Shortest step between frames: planning works in nanoseconds, and a step of 1e-12 s rounds to 0 ns."""
+MIN_TIME_YEAR = 1678
+MAX_TIME_YEAR = 2261
+"""Years a start or end may have: pandas' nanosecond timestamps span 1677-09-21 to 2262-04-11."""
+MAX_PINHOLE_SLOPE = 1.0e6
+"""Largest ``|u − cx| / fx`` (and ``|v − cy| / fy``) at the image's edges: every pixel's ray within
+89.99994° of the optical axis (an hfov of 179.9999°), so POV-Ray's camera vectors stay finite."""
+MAX_ERROR_INPUT_CHARS = 200
+"""A 422 echoes at most this much of the offending input (the body itself may be 8 MiB)."""
+
+# --- request bodies -------------------------------------------------------
+BODY_TIMEOUT_S = 20.0
+"""Seconds a client has to send a whole request body; a slower (trickled) body gets 408 and is cut."""
+MAX_CONCURRENT_UPLOADS = 8
+"""Requests with a body the API reads and handles at once (all keys): more wait for none, they get 503."""
+MAX_UPLOADS_PER_KEY = 2
+"""Requests with a body one API key (or, without keys, one client address) may have in flight: more get 429."""
+MAX_DRAIN_BYTES = 64 * 1024 * 1024
+"""Before a 413 (or 401) the API reads and discards up to this much of the refused body, so clients that
+send the whole body before reading (Python's urllib) see the answer instead of a connection reset."""
 
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
@@ -70,6 +94,48 @@ class Settings(BaseSettings):
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
     max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
+    body_timeout_s: float = Field(default=BODY_TIMEOUT_S, alias="SHADOWGT_BODY_TIMEOUT_S", gt=0, le=3600)
+    max_concurrent_uploads: int = Field(default=MAX_CONCURRENT_UPLOADS, alias="SHADOWGT_MAX_CONCURRENT_UPLOADS", ge=1)
+    max_uploads_per_key: int = Field(default=MAX_UPLOADS_PER_KEY, alias="SHADOWGT_MAX_UPLOADS_PER_KEY", ge=1)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_unknown_variables(cls, data):
+        # SettingsError is no ValueError, so pydantic lets it through as it is.
+        check_environment(os.environ)
+        return data
+
+
+ENV_PREFIX = "SHADOWGT_"
+SCRIPT_VARIABLES = frozenset({"SHADOWGT_PORT"})
+"""``SHADOWGT_*`` variables the shell scripts read (``scripts/run-example.sh``), not settings."""
+
+
+def known_variables() -> list[str]:
+    """Every ``SHADOWGT_*`` variable :class:`Settings` reads."""
+    return sorted(f.alias for f in Settings.model_fields.values() if f.alias and f.alias.startswith(ENV_PREFIX))
+
+
+def check_environment(environ) -> None:
+    """Refuse a ``SHADOWGT_*`` variable that no setting reads (a typo would otherwise pass silently).
+
+    Raises
+    ------
+    SettingsError
+        Naming the variable and the closest valid one (difflib), e.g. ``SHADOWGT_DATADIR``
+        → ``SHADOWGT_DATA_DIR``.
+    """
+    known = known_variables()
+    unknown = sorted(k for k in environ
+                     if k.upper().startswith(ENV_PREFIX) and k not in known and k not in SCRIPT_VARIABLES)
+    if not unknown:
+        return
+    lines = []
+    for name in unknown:
+        close = difflib.get_close_matches(name.upper(), known, n=1, cutoff=0.6)
+        lines.append(f"{name}: no such setting" + (f"; did you mean {close[0]}?" if close else
+                                                   f" (known: {', '.join(known)})"))
+    raise SettingsError("unknown shadowgt environment variable(s): " + "; ".join(lines))
 
 
 @lru_cache(maxsize=1)

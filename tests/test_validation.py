@@ -260,7 +260,7 @@ def test_timezone_error_does_not_echo_a_huge_value():
 def test_step_must_be_positive(step):
     d = valid_request()
     d["time"]["step_s"] = step
-    assert_names(d, "time.step_s", "greater than 0")
+    assert_names(d, "time.step_s", "greater than or equal to", f"{limits.MIN_TIME_STEP_S:g}")
 
 
 def test_step_at_most_a_leap_year():

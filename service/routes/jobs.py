@@ -12,15 +12,16 @@ from fastapi import APIRouter, Query, Response, status
 from fastapi.responses import FileResponse, StreamingResponse
 
 from service.auth import CallerDep, owned_job
+from service.body import JobBody, body_schema
 from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt.errors import JobNotFound
-from shadowgt.models import JobRequest, RequestFieldError
+from shadowgt.models import JobRequest, Location, RequestFieldError, TimeRange
 from shadowgt.queue import JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path
-from shadowgt.plan import FramePlan, plan_frames
+from shadowgt.plan import FramePlan, plan_frames, plan_sun
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -39,12 +40,14 @@ ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowles
 
 
 @lru_cache(maxsize=32)
-def _plan_for(job_id: str, request_json: str) -> FramePlan:
-    return plan_frames(JobRequest.model_validate_json(request_json))
+def _plan_for(job_id: str, location_json: str, time_json: str) -> FramePlan:
+    # Only the stored (already validated) location and time: a big scene is never parsed again.
+    return plan_sun(Location.model_validate_json(location_json), TimeRange.model_validate_json(time_json))
 
 
 def plan_of(state: JobState) -> FramePlan:
-    return _plan_for(state.id, json.dumps(state.request, sort_keys=True))
+    head = state.head
+    return _plan_for(state.id, json.dumps(head["location"], sort_keys=True), json.dumps(head["time"], sort_keys=True))
 
 
 @router.post(
@@ -54,8 +57,9 @@ def plan_of(state: JobState) -> FramePlan:
     responses={**INVALID, **UNAVAILABLE, 202: {"description": "accepted; follow status_url",
                                                "headers": {"Location": {"description": "the job's status URL",
                                                                         "schema": {"type": "string"}}}}},
+    openapi_extra=body_schema(JobRequest),
 )
-def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
+def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                settings: SettingsDep) -> JobAccepted:
     """Validate a job request, plan its frames and enqueue them."""
 
@@ -101,8 +105,8 @@ def cancel_job(job_id: str, queue: QueueDep, owner: CallerDep) -> JobPublic:
 def frame_rows(state: JobState, queue) -> list[dict]:
     plan = plan_of(state)
     results = queue.frame_results(state.id)
-    images = bool(state.request.get("output", {}).get("images", True))
-    attached = bool(state.request.get("output", {}).get("attached_shadow_mask", False))
+    images = bool(state.head.get("output", {}).get("images", True))
+    attached = bool(state.head.get("output", {}).get("attached_shadow_mask", False))
     base = f"/v1/jobs/{state.id}/frames"
     rows = []
     for i in range(len(plan)):
@@ -126,7 +130,7 @@ def frame_rows(state: JobState, queue) -> list[dict]:
 @router.get("/{job_id}/frames", response_model=list[FrameWithAttached], responses={**NOT_FOUND, **UNAVAILABLE})
 def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
     """The frame table: one entry a frame, with its sun, status and file URLs."""
-    return frame_rows(owned_job(queue, job_id, owner), queue)
+    return frame_rows(owned_job(queue, job_id, owner, with_request=False), queue)
 
 
 @router.get(
@@ -137,7 +141,7 @@ def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
 def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``; ``attached.png`` (the self-shadow
     mask) when the job asked for ``output.attached_shadow_mask``."""
-    owned_job(queue, job_id, owner)
+    owned_job(queue, job_id, owner, with_request=False)
     kind = FILE_KINDS.get(name)
     if (kind is None and name != ATTACHED_FILE) or index < 0:
         raise JobNotFound(f"no file {name!r}")

@@ -15,6 +15,7 @@ from fastapi.responses import FileResponse
 from rq.job import Callback
 
 from service.auth import CallerDep
+from service.body import PreviewBody, body_schema
 from service.deps import DataDirDep, QueueDep
 from shadowgt.errors import JobNotFound
 from shadowgt.models import JobRequest, RequestFieldError
@@ -51,8 +52,8 @@ def _urls(preview_id: str) -> dict:
 
 
 @router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=PreviewAccepted,
-             responses={**INVALID, **UNAVAILABLE})
-def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
+             responses={**INVALID, **UNAVAILABLE}, openapi_extra=body_schema(PreviewCreate))
+def create_preview(body: PreviewBody, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
     """Validate a job request, pick one planned frame and enqueue a small render of it."""
     try:
         plan = plan_frames(body.request)

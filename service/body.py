@@ -1,0 +1,95 @@
+"""JSON request bodies, parsed and validated off the event loop.
+
+FastAPI validates a pydantic body parameter on the event loop, before a sync
+route's threadpool: an 8 MiB scene with thousands of prisms would stall every
+other request (``/healthz`` included) while it runs. The routes here take
+their model from :func:`json_body` instead, a dependency that reads the raw
+bytes and runs ``json.loads`` and ``model_validate`` in the threadpool;
+:func:`body_schema` keeps the OpenAPI schema documenting the model as the
+request body, and :func:`add_body_schemas` puts the models' schemas among the
+document's components.
+
+Errors keep FastAPI's 422 shape (``loc`` starts with ``"body"``); a body that
+is not UTF-8 is a 400, as FastAPI answers it.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, TypeVar
+
+from fastapi import Depends, HTTPException, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.exceptions import RequestValidationError
+from pydantic import BaseModel, ValidationError
+from pydantic.json_schema import models_json_schema
+
+from service.auth import CallerDep
+from service.schemas import PreviewCreate, SunRequest
+from shadowgt.models import JobRequest
+
+M = TypeVar("M", bound=BaseModel)
+
+REF_TEMPLATE = "#/components/schemas/{model}"
+
+
+def parse_body(model: type[M], body: bytes) -> M:
+    """``body`` (JSON bytes) as ``model``; raises RequestValidationError (422) or HTTPException (400)."""
+    try:
+        text = body.decode("utf-8")
+    except UnicodeDecodeError:
+        raise HTTPException(status_code=400, detail="the body is not UTF-8 JSON") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise RequestValidationError([{"type": "json_invalid", "loc": ("body", e.pos), "msg": f"JSON decode error: {e.msg}",
+                                       "input": text[max(0, e.pos - 40): e.pos + 40]}]) from None
+    except (RecursionError, ValueError) as e:
+        # Nesting deeper than Python's recursion limit, or an integer over int's 4300 digits.
+        what = "nested too deeply" if isinstance(e, RecursionError) else str(e)[:120]
+        raise RequestValidationError([{"type": "json_invalid", "loc": ("body",), "msg": f"JSON decode error: {what}",
+                                       "input": text[:80]}]) from None
+    try:
+        return model.model_validate(data)
+    except ValidationError as e:
+        raise RequestValidationError([{**err, "loc": ("body", *err["loc"])} for err in e.errors()]) from None
+    except RecursionError:
+        raise RequestValidationError([{"type": "value_error", "loc": ("body",), "msg": "nested too deeply",
+                                       "input": text[:80]}]) from None
+
+
+def json_body(model: type[M]):
+    """A dependency giving the request body validated as ``model``, parsed in the threadpool."""
+
+    async def dependency(request: Request, owner: CallerDep) -> M:
+        # The key is checked first (a 401 before any 422); BodyGuard checked it before reading.
+        body = await request.body()
+        return await run_in_threadpool(parse_body, model, body)
+
+    dependency.__name__ = f"{model.__name__}_body"
+    return Depends(dependency)
+
+
+JobBody = Annotated[JobRequest, json_body(JobRequest)]
+PreviewBody = Annotated[PreviewCreate, json_body(PreviewCreate)]
+SunBody = Annotated[SunRequest, json_body(SunRequest)]
+BODY_MODELS = [JobRequest, PreviewCreate, SunRequest]
+"""The JSON bodies the routes take: their schemas go into the OpenAPI components."""
+
+
+def body_schema(model: type[BaseModel], description: str | None = None) -> dict[str, Any]:
+    """``openapi_extra`` for a route whose body is ``model`` (its schema is a component, see add_body_schemas)."""
+    body: dict[str, Any] = {"required": True,
+                            "content": {"application/json": {"schema": {"$ref": REF_TEMPLATE.format(model=model.__name__)}}}}
+    if description:
+        body["description"] = description
+    return {"requestBody": body}
+
+
+def add_body_schemas(openapi: dict, models: list[type[BaseModel]]) -> dict:
+    """Add the JSON schemas of ``models`` (and the models they use) to ``openapi``'s components."""
+    _, top = models_json_schema([(m, "validation") for m in models], ref_template=REF_TEMPLATE)
+    schemas = openapi.setdefault("components", {}).setdefault("schemas", {})
+    for name, schema in top.get("$defs", {}).items():
+        schemas.setdefault(name, schema)
+    return openapi
