@@ -22,7 +22,7 @@ from shadowgt.models import RequestFieldError
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import calibrations, evaluate, health, jobs, lab, previews, sun
-from shadowgt.settings import MAX_ERROR_INPUT_CHARS, Settings, get_settings
+from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED, Settings, get_settings
 from shadowgt.store import DataDir
 
 
@@ -49,7 +49,8 @@ def _clip(text: str, limit: int) -> str:
 
 def _validation_errors(exc: RequestValidationError) -> list[dict]:
     out = []
-    for err in exc.errors():
+    errors = exc.errors()
+    for err in errors[:MAX_ERRORS_REPORTED]:
         err = dict(err)
         inner = (err.get("ctx") or {}).get("error")
         if isinstance(inner, RequestFieldError):
@@ -62,6 +63,9 @@ def _validation_errors(exc: RequestValidationError) -> list[dict]:
         if "input" in err:
             err["input"] = input_excerpt(err["input"])
         out.append(err)
+    if len(errors) > MAX_ERRORS_REPORTED:
+        out.append({"type": "too_many_errors", "loc": ["body"],
+                    "msg": f"{len(errors) - MAX_ERRORS_REPORTED} more errors not listed (the first {MAX_ERRORS_REPORTED} are)"})
     return out
 
 

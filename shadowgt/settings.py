@@ -43,6 +43,8 @@ MAX_PINHOLE_SLOPE = 1.0e6
 89.99994° of the optical axis (an hfov of 179.9999°), so POV-Ray's camera vectors stay finite."""
 MAX_ERROR_INPUT_CHARS = 200
 """A 422 echoes at most this much of the offending input (the body itself may be 8 MiB)."""
+MAX_ERRORS_REPORTED = 20
+"""A 422 lists at most this many errors (5,000 bad objects would be 5,000), then says how many more."""
 
 # --- request bodies -------------------------------------------------------
 BODY_TIMEOUT_S = 20.0

@@ -30,7 +30,8 @@ router = APIRouter(prefix="/v1/jobs", tags=["evaluation"])
 
 MAX_MEMBER_BYTES = 64 * 1024 * 1024
 """Largest uncompressed zip member (a mask PNG is far smaller)."""
-_NAME = re.compile(r"(?:masks/)?(\d{6})\.png")
+_NAME = re.compile(r"(?:masks/)?([0-9]{6})\.png")
+r"""ASCII digits: ``\d`` would take Arabic-Indic (and other Unicode) digits, which int() reads."""
 _IGNORED = re.compile(r"(?:^|/)(?:__MACOSX/|\.[^/]*$)")
 """Directory entries, macOS resource forks and hidden files (``.DS_Store``) are skipped."""
 

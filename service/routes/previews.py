@@ -12,6 +12,7 @@ import json
 
 from fastapi import APIRouter, status
 from fastapi.responses import FileResponse
+from pydantic import ValidationError
 from rq.job import Callback
 
 from service.auth import CallerDep
@@ -74,7 +75,12 @@ def create_preview(body: PreviewBody, queue: QueueDep, data: DataDirDep, owner: 
         request_json["camera"]["intrinsics"] = {"fx_px": intr["fx_px"] * sx, "fy_px": intr["fy_px"] * sy,
                                                 "cx_px": intr["cx_px"] * sx, "cy_px": intr["cy_px"] * sy}
     request_json["output"]["images"] = True
-    JobRequest.model_validate(request_json)  # the small request is still a valid request
+    try:
+        JobRequest.model_validate(request_json)  # the small request is still a valid request
+    except ValidationError as e:
+        # The camera bounds do not change with the scale, so this is rounding at a bound: still a 422.
+        first = e.errors()[0]
+        raise _invalid(("request", *first["loc"]), f"at the preview's size ({w} × {h} px): {first['msg']}") from None
     preview_id = new_job_id()
     store = preview_store(data.root, preview_id)
     store.write_request(request_json)
