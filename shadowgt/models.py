@@ -379,8 +379,10 @@ class Camera(_Strict):
         fx, fy, cx, cy = self.pinhole_px
         slope_x = max(abs(cx), abs(self.width_px - cx)) / fx
         slope_y = max(abs(cy), abs(self.height_px - cy)) / fy
-        if not (slope_x <= limits.MAX_PINHOLE_SLOPE and slope_y <= limits.MAX_PINHOLE_SLOPE):
-            bad = "fx_px" if not slope_x <= limits.MAX_PINHOLE_SLOPE else "fy_px"
+        # A relative 1e-9 of slack: a preview's scaled copy of a camera at the bound rounds a few ulps over.
+        bound = limits.MAX_PINHOLE_SLOPE * (1.0 + 1e-9)
+        if not (slope_x <= bound and slope_y <= bound):
+            bad = "fx_px" if not slope_x <= bound else "fy_px"
             if self.intrinsics is not None:
                 loc = ("intrinsics", bad)
             else:

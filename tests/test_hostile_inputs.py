@@ -88,7 +88,8 @@ def test_422_echoes_only_a_short_excerpt_of_a_big_body(client):
     del req["time"]  # a body-level error ("time" missing) echoes the whole body as its input
     text_missing = json.dumps(req)
     assert len(text) > 300_000
-    for body in (text, text_missing, text.replace('"type": "cylinder"', '"type": 7')):
+    long_zone = text.replace('"timezone": "America/Mexico_City"', '"timezone": "' + "A" * 500_000 + '"')
+    for body in (text, text_missing, text.replace('"type": "cylinder"', '"type": 7'), long_zone):
         r = post_raw(client, "/v1/jobs", body)
         assert r.status_code == 422
         assert len(r.content) < 16 * 1024, len(r.content)
@@ -137,6 +138,18 @@ def test_times_that_cannot_be_planned_are_422(client, time_changes, loc):
         assert r.status_code == 422, (path, r.status_code, r.text[:300])
         want = [loc[0], *prefix, *loc[1:]]
         assert want in locs(r), (want, locs(r))
+
+
+def test_a_step_of_5e_324_s_cannot_overflow_the_step_count():
+    """check_time_range is public (SunRequest uses it): it must refuse, not overflow, whatever step it gets."""
+    from shadowgt.models import Location, RequestFieldError, TimeRange, check_time_range
+
+    req = make_request()
+    loc = Location.model_validate(req["location"])
+    time = TimeRange.model_construct(**{**TimeRange.model_validate(req["time"]).__dict__, "step_s": 5e-324})
+    with pytest.raises(RequestFieldError) as e:
+        check_time_range(loc, time)
+    assert e.value.loc == ("time", "step_s")
 
 
 @pytest.mark.parametrize("instant", ["9999-12-31T23:59:59-05:00", "0001-01-01T00:00:00+14:00", "3000-01-01T00:00:00"])
@@ -193,6 +206,11 @@ def test_the_smallest_focal_length_allowed_renders_and_previews(client, tmp_path
         JobRequest.model_validate(calibrated(fx * 0.999, w, h))
     big = calibrated((4096 / 2) / limits.MAX_PINHOLE_SLOPE, 4096, 3072)
     r = post_raw(client, "/v1/previews", json.dumps({"request": big}))
+    assert r.status_code == 202, r.text[:300]
+    # At the bound, the preview's scaled copy (2542 → 512 px) rounds a few ulps over it: still a preview.
+    odd = calibrated(1833.4714614566997 / limits.MAX_PINHOLE_SLOPE, 2542, 1842)
+    odd["camera"]["intrinsics"]["cx_px"] = 1833.4714614566997
+    r = post_raw(client, "/v1/previews", json.dumps({"request": odd}))
     assert r.status_code == 202, r.text[:300]
 
 
