@@ -75,10 +75,10 @@ class BodyGuard:
     ``max_uploads_per_key`` requests with a body in flight (429) and the API
     ``max_concurrent_uploads`` in all (503); a body over ``max_body_bytes``, declared or
     streamed, is a 413; a body not complete within ``body_timeout_s`` of its first byte
-    being awaited is a 408 (a byte trickled every 2 s never finishes). Refusals other
-    than 408 first read and discard up to ``MAX_DRAIN_BYTES`` of the body, so a client
-    that sends the whole body before it reads (Python's urllib) sees the answer, and
-    then close the connection. The slot is held until the app has answered, which
+    being awaited is a 408 (a byte trickled every 2 s never finishes). The 413, 429 and
+    503 first read and discard up to ``MAX_DRAIN_BYTES`` of the body (within the same
+    timeout), so a client that sends the whole body before it reads (Python's urllib)
+    sees the answer; the 401 reads nothing. Every refusal closes the connection. The slot is held until the app has answered, which
     bounds validation per key too.
     """
 
@@ -107,8 +107,9 @@ class BodyGuard:
             who = key_owner(headers.get(b"x-api-key", b"").decode("latin-1"),
                             headers.get(b"authorization", b"").decode("latin-1"), self.keys)
             if who is None:
-                await self._refuse(receive, send, deadline, 401, "an API key is required (X-API-Key header or "
-                                   "Authorization: Bearer)", [(b"www-authenticate", b"Bearer")])
+                # At once, nothing read: a caller without a key gets no say over the API's time or memory.
+                await _answer(send, 401, "an API key is required (X-API-Key header or Authorization: Bearer)",
+                              [(b"www-authenticate", b"Bearer")])
                 return
         else:
             who = "client:" + str((scope.get("client") or ("",))[0])
