@@ -15,7 +15,6 @@ is not UTF-8 is a 400, as FastAPI answers it.
 
 from __future__ import annotations
 
-import json
 from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, HTTPException, Request
@@ -34,28 +33,22 @@ REF_TEMPLATE = "#/components/schemas/{model}"
 
 
 def parse_body(model: type[M], body: bytes) -> M:
-    """``body`` (JSON bytes) as ``model``; raises RequestValidationError (422) or HTTPException (400)."""
+    """``body`` (JSON bytes) as ``model``; raises RequestValidationError (422) or HTTPException (400).
+
+    pydantic-core parses the JSON itself (``model_validate_json``): no Python objects for the
+    raw document, and the GIL is free again at each Python validator (each object), where
+    ``json.loads`` held it for the whole 8 MiB (3.5 s on a loaded machine). It names the field
+    of a NaN, Infinity or 1e309, and refuses nesting too deep and integers too long as
+    ``json_invalid``.
+    """
     try:
-        text = body.decode("utf-8")
+        body.decode("utf-8")
     except UnicodeDecodeError:
         raise HTTPException(status_code=400, detail="the body is not UTF-8 JSON") from None
     try:
-        data = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise RequestValidationError([{"type": "json_invalid", "loc": ("body", e.pos), "msg": f"JSON decode error: {e.msg}",
-                                       "input": text[max(0, e.pos - 40): e.pos + 40]}]) from None
-    except (RecursionError, ValueError) as e:
-        # Nesting deeper than Python's recursion limit, or an integer over int's 4300 digits.
-        what = "nested too deeply" if isinstance(e, RecursionError) else str(e)[:120]
-        raise RequestValidationError([{"type": "json_invalid", "loc": ("body",), "msg": f"JSON decode error: {what}",
-                                       "input": text[:80]}]) from None
-    try:
-        return model.model_validate(data)
+        return model.model_validate_json(body)
     except ValidationError as e:
         raise RequestValidationError([{**err, "loc": ("body", *err["loc"])} for err in e.errors()]) from None
-    except RecursionError:
-        raise RequestValidationError([{"type": "value_error", "loc": ("body",), "msg": "nested too deeply",
-                                       "input": text[:80]}]) from None
 
 
 def json_body(model: type[M]):

@@ -18,6 +18,7 @@ from functools import lru_cache
 from typing import Annotated, Literal, Union
 from zoneinfo import ZoneInfo, available_timezones
 
+import numpy as np
 import shapely
 from pydantic import (
     BeforeValidator,
@@ -58,7 +59,9 @@ def _finite_vector(n: int):
 
 
 def _holds_bool(v) -> bool:
-    return isinstance(v, bool) or (isinstance(v, list) and any(_holds_bool(x) for x in v))
+    # One level deep (a vector): deeper lists (footprints, rotation matrices) are left to the
+    # strict Number type, which refuses booleans too, so 512,000 vertices cost no Python calls.
+    return isinstance(v, bool) or (isinstance(v, list) and any(isinstance(x, bool) for x in v))
 
 
 class _Strict(BaseModel):
@@ -81,10 +84,10 @@ Vec3 = Annotated[
     AfterValidator(lambda v: _check_vec(v)),
 ]
 Vec2 = Annotated[
-    list[Number],
+    list[Annotated[Number, Field(ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)]],
     Field(min_length=2, max_length=2, description="ENU metres [east, north]"),
-    AfterValidator(lambda v: _check_vec(v)),
 ]
+"""Checked by pydantic-core alone (no Python call per vertex): a scene may hold 512,000 of them."""
 Color = Annotated[
     list[Annotated[Number, Field(ge=0.0, le=1.0)]],
     Field(min_length=3, max_length=3, description="linear RGB, each channel in [0, 1]"),
@@ -482,18 +485,19 @@ class Prism(_Object):
     @field_validator("footprint_m")
     @classmethod
     def _simple_polygon(cls, v: list[list[float]]) -> list[list[float]]:
-        pts = [tuple(p) for p in v]
-        if pts[0] == pts[-1]:
-            pts = pts[:-1]
-        if len(pts) < 3:
+        if v[0] == v[-1]:
+            v = v[:-1]
+        if len(v) < 3:
             raise ValueError("needs at least 3 distinct vertices")
-        if len(set(pts)) != len(pts):
+        if len({(x, y) for x, y in v}) != len(v):
             raise ValueError("vertices must not repeat")
+        pts = np.asarray(v, dtype=float)
         # Relative to the first vertex, so a small footprint far from the origin keeps its precision.
         x0, y0 = pts[0]
-        rel = [(x - x0, y - y0) for x, y in pts]
-        area2 = sum(a[0] * b[1] - b[0] * a[1] for a, b in zip(rel, rel[1:] + rel[:1]))
-        size = max(max(abs(c) for c in p) for p in rel)
+        rel = pts - pts[0]
+        nxt = np.roll(rel, -1, axis=0)
+        area2 = float(np.sum(rel[:, 0] * nxt[:, 1] - nxt[:, 0] * rel[:, 1]))
+        size = float(np.abs(rel).max())
         if abs(area2) <= 1e-12 * size * size:
             raise ValueError("polygon has zero area")
         # GEOS (through shapely) checks the ring in O(n log n): a crossing, a touch at a vertex
@@ -502,7 +506,7 @@ class Prism(_Object):
         if not shapely.is_valid(ring):
             raise ValueError(f"polygon edges cross or touch (the footprint must be a simple polygon): "
                              f"{_geos_reason(ring, x0, y0)}")
-        return [list(p) for p in pts]
+        return v
 
 
 class CrownShape(str, Enum):

@@ -181,8 +181,14 @@ class JobQueue:
 
     # -- creating ---------------------------------------------------------
 
-    def create(self, job_id: str, request_json: dict, frames_total: int, *, owner: str = "", chunk_frames: int = CHUNK_FRAMES) -> None:
-        """Record a job and enqueue its chunks (a job with no frames finishes at once)."""
+    def create(self, job_id: str, request_json: dict | str, frames_total: int, *, owner: str = "",
+               chunk_frames: int = CHUNK_FRAMES, head: dict | None = None) -> None:
+        """Record a job and enqueue its chunks (a job with no frames finishes at once).
+
+        ``request_json`` may be the request's JSON text (serialised once by the caller); then
+        ``head`` gives its location, time and output."""
+        if head is None:
+            head = {k: request_json[k] for k in REQUEST_HEAD if k in request_json}
         chunks = [(a, min(a + chunk_frames, frames_total)) for a in range(0, frames_total, chunk_frames)]
         now = utc_now_iso()
         pipe = self.redis.pipeline()
@@ -196,8 +202,8 @@ class JobQueue:
                 "chunks_total": len(chunks),
                 "chunks_ended": 0,
                 "created_at": now,
-                "request": json.dumps(request_json),
-                "head": json.dumps({k: request_json[k] for k in REQUEST_HEAD if k in request_json}),
+                "request": request_json if isinstance(request_json, str) else json.dumps(request_json),
+                "head": json.dumps(head),
                 "owner": owner,
             },
         )

@@ -92,8 +92,11 @@ class FrameStore:
     def frames_csv_path(self) -> Path:
         return self.root / "frames.csv"
 
-    def write_request(self, request_json: dict) -> None:
-        atomic_write(self.request_path, json.dumps(request_json, indent=2, sort_keys=False).encode())
+    def write_request(self, request_json: dict | str) -> None:
+        """The request as a dict (written indented), or as JSON text written as it is (a big scene:
+        ``json.dumps(indent=2)`` runs in pure Python)."""
+        text = request_json if isinstance(request_json, str) else json.dumps(request_json, indent=2, sort_keys=False)
+        atomic_write(self.request_path, text.encode())
 
     def write_frames_csv(self, columns: list[str], rows: list[dict]) -> None:
         buf = io.StringIO()

@@ -16,7 +16,7 @@ from service.body import JobBody, body_schema
 from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt.errors import JobNotFound
 from shadowgt.models import JobRequest, Location, RequestFieldError, TimeRange
-from shadowgt.queue import JobState, new_job_id
+from shadowgt.queue import REQUEST_HEAD, JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
@@ -73,9 +73,11 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
             (), f"{active} jobs are queued or running for this key; max_active_jobs_per_key is "
                 f"{settings.max_active_jobs_per_key}: wait for one to end or cancel one"))
     job_id = new_job_id()
-    request_json = job.model_dump(mode="json")
-    data.job_store(job_id).write_request(request_json)
-    queue.create(job_id, request_json, len(plan), owner=owner)
+    # Serialised once, in Rust; stored as it is (file and Redis). Nothing re-parses it to list jobs.
+    request_text = job.model_dump_json()
+    data.job_store(job_id).write_request(request_text)
+    queue.create(job_id, request_text, len(plan), owner=owner,
+                 head=job.model_dump(mode="json", include=set(REQUEST_HEAD)))
     url = f"/v1/jobs/{job_id}"
     response.headers["Location"] = url
     return JobAccepted(id=job_id, status_url=url)
