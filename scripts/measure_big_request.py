@@ -14,6 +14,8 @@ import argparse
 import json
 import math
 import os
+import signal
+import subprocess
 import sys
 import tempfile
 import threading
@@ -26,7 +28,14 @@ HERE = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(HERE))
 
 from tests.conftest import make_request  # noqa: E402
-from tests.stack import RedisServer, free_port, start_api, stop_process  # noqa: E402
+from tests.stack import RedisServer, free_port, stop_process, wait_for  # noqa: E402
+
+
+def _up(port: int) -> bool:
+    try:
+        return httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code < 500
+    except httpx.TransportError:
+        return False
 
 
 def payload(prisms: int, vertices: int) -> bytes:
@@ -55,14 +64,18 @@ def main() -> None:
     ap.add_argument("--prisms", type=int, default=2000)
     ap.add_argument("--vertices", type=int, default=256)
     args = ap.parse_args()
+    # SIGTERM (timeout, Ctrl-C from a wrapper) must still stop the API and redis-server it started.
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     body = payload(args.prisms, args.vertices)
     tmp = Path(tempfile.mkdtemp(prefix="shadowgt-big-"))
     redis = RedisServer(tmp / "redis")
     port = free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("SHADOWGT_")}
     env.update(REDIS_URL=redis.url, SHADOWGT_DATA_DIR=str(tmp / "data"), PYTHONPATH=args.root)
-    # start_api runs from this checkout's directory; PYTHONPATH picks the code under test.
-    api = start_api(env, port, log=tmp / "api.log")
+    # python -m puts the working directory first on sys.path: run the API from the checkout measured.
+    api = subprocess.Popen([sys.executable, "-m", "shadowgt.cli", "api", "--port", str(port)], env=env, cwd=args.root,
+                           stdout=open(tmp / "api.log", "ab"), stderr=subprocess.STDOUT, start_new_session=True)
+    wait_for(lambda: _up(port), 60, what="the API")
     base = f"http://127.0.0.1:{port}"
     out = {"root": args.root, "body_bytes": len(body), "prisms": args.prisms, "vertices": args.vertices}
     try:
@@ -105,6 +118,7 @@ def main() -> None:
     finally:
         stop_process(api)
         redis.stop()
+    out["loadavg_1min"] = os.getloadavg()[0]
     print(json.dumps(out))
 
 
