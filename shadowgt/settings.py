@@ -51,7 +51,7 @@ BODY_TIMEOUT_S = 20.0
 """Seconds a client has to send a whole request body; a slower (trickled) body gets 408 and is cut."""
 MAX_CONCURRENT_UPLOADS = 8
 """Requests with a body the API reads and handles at once (all keys): more wait for none, they get 503."""
-MAX_UPLOADS_PER_KEY = 2
+MAX_UPLOADS_PER_KEY = 4
 """Requests with a body one API key (or, without keys, one client address) may have in flight: more get 429."""
 MAX_DRAIN_BYTES = 64 * 1024 * 1024
 """Before a 413 (or 401) the API reads and discards up to this much of the refused body, so clients that
