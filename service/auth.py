@@ -103,6 +103,7 @@ class BodyGuard:
             await self.app(scope, receive, send)  # no body: nothing to guard
             return
         deadline = anyio.current_time() + self.timeout_s
+        waits = headers.get(b"expect", b"").lower() == b"100-continue"
         if self.keys and scope.get("path", "").startswith("/v1"):
             who = key_owner(headers.get(b"x-api-key", b"").decode("latin-1"),
                             headers.get(b"authorization", b"").decode("latin-1"), self.keys)
@@ -116,19 +117,22 @@ class BodyGuard:
         if declared is not None and not (declared.isdigit() and int(declared) <= self.max_bytes):
             if declared.isdigit():
                 await self._refuse(receive, send, deadline, 413,
-                                   f"request body over the limit of {self.max_bytes} bytes (max_body_bytes)")
+                                   f"request body over the limit of {self.max_bytes} bytes (max_body_bytes)",
+                                   expects_continue=waits)
             else:
-                await self._refuse(receive, send, deadline, 400, "the Content-Length header is not a number")
+                await self._refuse(receive, send, deadline, 400, "the Content-Length header is not a number",
+                                   expects_continue=waits)
             return
         if self.in_flight.get(who, 0) >= self.max_per_key:
             await self._refuse(receive, send, deadline, 429,
                                f"{self.max_per_key} requests with a body are already in flight for this key "
-                               "(max_uploads_per_key): send them one after another", [(b"retry-after", b"1")])
+                               "(max_uploads_per_key): send them one after another", [(b"retry-after", b"1")],
+                               expects_continue=waits)
             return
         if self.total >= self.max_total:
             await self._refuse(receive, send, deadline, 503,
                                f"the API is reading {self.max_total} request bodies (max_concurrent_uploads)",
-                               [(b"retry-after", b"1")])
+                               [(b"retry-after", b"1")], expects_continue=waits)
             return
         self.in_flight[who] = self.in_flight.get(who, 0) + 1
         self.total += 1
@@ -175,9 +179,12 @@ class BodyGuard:
         await self.app(scope, replay, send)
 
     async def _refuse(self, receive: Receive, send: Send, deadline: float, status: int, detail: str,
-                      headers: list[tuple[bytes, bytes]] = (), drained: int = 0) -> None:
-        """Read and discard (a bounded amount of) the body, then answer and close."""
-        while drained <= MAX_DRAIN_BYTES:
+                      headers: list[tuple[bytes, bytes]] = (), drained: int = 0, expects_continue: bool = False) -> None:
+        """Read and discard (a bounded amount of) the body, then answer and close.
+
+        A client waiting on ``Expect: 100-continue`` has sent nothing yet (uvicorn would invite the
+        body at the first receive()), so it is answered at once."""
+        while drained <= MAX_DRAIN_BYTES and not expects_continue:
             try:
                 with anyio.fail_after(max(0.0, deadline - anyio.current_time())):
                     msg = await receive()

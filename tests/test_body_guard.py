@@ -162,6 +162,15 @@ def test_urllib_sees_the_413(api, size):
     assert "max_body_bytes" in json.loads(e.value.read())["detail"]
 
 
+def test_a_client_expecting_100_continue_gets_its_413_without_sending_the_body(api):
+    s = connect(api)
+    s.sendall(head("/v1/jobs", 4 * 1024 * 1024)[:-2] + b"Expect: 100-continue\r\n\r\n")
+    status, data, took = read_response(s, timeout_s=BODY_TIMEOUT_S + 5)
+    s.close()
+    assert status == 413 and b"100 Continue" not in data, data[:200]
+    assert took < BODY_TIMEOUT_S - 1, took
+
+
 def test_a_streamed_body_over_the_limit_is_413(api):
     s = connect(api)
     s.sendall(b"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n"
