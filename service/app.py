@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import math
 import re
 
 import redis
@@ -12,7 +14,8 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service.auth import BodySizeLimit, parse_keys
+from service.auth import BodyGuard, parse_keys
+from service.body import BODY_MODELS, add_body_schemas
 from service.deps import make_redis
 from shadowgt.assets import AssetError
 from shadowgt.errors import JobNotFound, StorageError
@@ -20,13 +23,35 @@ from shadowgt.models import RequestFieldError
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
-from shadowgt.settings import Settings, get_settings
+from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED, Settings, get_settings
 from shadowgt.store import DataDir
+
+
+def input_excerpt(value, limit: int = MAX_ERROR_INPUT_CHARS):
+    """What a 422 echoes of an offending input: a number, true, false or null as it is (NaN and
+    the infinities as text, which JSON cannot carry), anything else as at most ``limit``
+    characters of its JSON text."""
+    if value is None or isinstance(value, (bool, int)):
+        return value if not isinstance(value, int) or abs(value) < 10 ** 30 else _clip(str(value), limit)
+    if isinstance(value, float):
+        return value if math.isfinite(value) else json.dumps(value)
+    if isinstance(value, str):
+        return _clip(value, limit)
+    try:
+        text = json.dumps(value, default=str, ensure_ascii=False)
+    except (TypeError, ValueError, RecursionError):
+        text = repr(value)
+    return _clip(text, limit)
+
+
+def _clip(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _validation_errors(exc: RequestValidationError) -> list[dict]:
     out = []
-    for err in exc.errors():
+    errors = exc.errors()
+    for err in errors[:MAX_ERRORS_REPORTED]:
         err = dict(err)
         inner = (err.get("ctx") or {}).get("error")
         if isinstance(inner, RequestFieldError):
@@ -36,7 +61,12 @@ def _validation_errors(exc: RequestValidationError) -> list[dict]:
             err["msg"] = err["msg"][len("Value error, "):]
         err.pop("ctx", None)
         err.pop("url", None)
+        if "input" in err:
+            err["input"] = input_excerpt(err["input"])
         out.append(err)
+    if len(errors) > MAX_ERRORS_REPORTED:
+        out.append({"type": "too_many_errors", "loc": ["body"],
+                    "msg": f"{len(errors) - MAX_ERRORS_REPORTED} more errors not listed (the first {MAX_ERRORS_REPORTED} are)"})
     return out
 
 
@@ -69,9 +99,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.queue = JobQueue(make_redis(settings.redis_url))
     app.state.data_dir = DataDir(settings.data_dir)
     app.state.api_keys = parse_keys(settings.api_keys)
-    # Multipart framing adds a little to the file itself.
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes,
-                       path_limits={"/v1/assets": settings.max_asset_bytes + 64 * 1024})
+    app.add_middleware(BodyGuard, settings=settings, api_keys=app.state.api_keys)
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError):
@@ -115,4 +143,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(previews.router)
     app.include_router(lab.router)
     app.mount("/static", StaticFiles(directory=lab.STATIC_DIR), name="static")
+
+    default_openapi = app.openapi
+
+    def openapi() -> dict:
+        # The JSON bodies are validated in the threadpool (service/body.py), so FastAPI does not
+        # see them as body parameters: their schemas are added here, once.
+        if app.openapi_schema is None:
+            app.openapi_schema = add_body_schemas(default_openapi(), BODY_MODELS)
+        return app.openapi_schema
+
+    app.openapi = openapi
     return app

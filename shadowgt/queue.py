@@ -2,7 +2,8 @@
 
 Keys (``{id}`` is a job id, 32 hex digits)::
 
-    shadowgt:job:{id}           hash: status, counters, timestamps, error, request JSON
+    shadowgt:job:{id}           hash: status, counters, timestamps, error, request JSON, and
+                                "head": the request's location, time and output (small)
     shadowgt:job:{id}:frames    hash: frame index → "status|shadow_pixels|error"
     shadowgt:job:{id}:chunks    set: ids (first frame index) of the chunks that have ended
     shadowgt:jobs               sorted set: job ids by creation time
@@ -18,6 +19,7 @@ import json
 import time
 import uuid
 from dataclasses import dataclass
+from functools import cached_property
 from datetime import datetime, timezone
 from enum import Enum
 
@@ -116,6 +118,8 @@ local total = tonumber(redis.call('HGET', KEYS[1], 'chunks_total') or '0')
 if ended == total then return 1 end
 return 0
 """
+REQUEST_HEAD = ("location", "time", "output")
+"""The parts of a request kept apart in the job hash, so listing and planning never parse a big scene."""
 
 
 @dataclass
@@ -128,8 +132,24 @@ class JobState:
     created_at: str
     finished_at: str | None
     error: str | None
-    request: dict
+    request_text: str | None
+    """The validated request as stored (JSON); read with ``with_request``, parsed on first use."""
+    head_text: str | None
     owner: str
+
+    @cached_property
+    def request(self) -> dict:
+        """The whole request (a scene may be megabytes: only what needs all of it asks)."""
+        if self.request_text is None:
+            raise RuntimeError("this JobState was read without its request (with_request=False)")
+        return json.loads(self.request_text)
+
+    @cached_property
+    def head(self) -> dict:
+        """The request's ``location``, ``time`` and ``output``: what planning and the frame table need."""
+        if self.head_text is not None:
+            return json.loads(self.head_text)
+        return {k: self.request[k] for k in REQUEST_HEAD if k in self.request}  # a job stored before "head"
 
     def public(self) -> dict:
         return {
@@ -141,7 +161,8 @@ class JobState:
             "created_at": self.created_at,
             "finished_at": self.finished_at,
             "error": self.error,
-            "request": self.request,
+            # Read without its request (a listing): none is parsed, none is shown.
+            "request": self.request if self.request_text is not None else None,
         }
 
 
@@ -158,6 +179,11 @@ def decode_frame_result(text: str | bytes) -> tuple[str, int, str, int | None]:
     return status, int(pixels), error, (int(reused) if reused else None)
 
 
+_STATE_FIELDS = ["status", "frames_total", "frames_done", "frames_failed", "created_at", "finished_at", "error",
+                 "head", "owner"]
+"""Job hash fields read without the request."""
+
+
 class JobQueue:
     """Job state in Redis and chunks on RQ: what the API and the workers share."""
 
@@ -171,8 +197,14 @@ class JobQueue:
 
     # -- creating ---------------------------------------------------------
 
-    def create(self, job_id: str, request_json: dict, frames_total: int, *, owner: str = "", chunk_frames: int = CHUNK_FRAMES) -> None:
-        """Record a job and enqueue its chunks (a job with no frames finishes at once)."""
+    def create(self, job_id: str, request_json: dict | str, frames_total: int, *, owner: str = "",
+               chunk_frames: int = CHUNK_FRAMES, head: dict | None = None) -> None:
+        """Record a job and enqueue its chunks (a job with no frames finishes at once).
+
+        ``request_json`` may be the request's JSON text (serialised once by the caller); then
+        ``head`` gives its location, time and output."""
+        if head is None:
+            head = {k: request_json[k] for k in REQUEST_HEAD if k in request_json}
         chunks = [(a, min(a + chunk_frames, frames_total)) for a in range(0, frames_total, chunk_frames)]
         now = utc_now_iso()
         pipe = self.redis.pipeline()
@@ -186,7 +218,8 @@ class JobQueue:
                 "chunks_total": len(chunks),
                 "chunks_ended": 0,
                 "created_at": now,
-                "request": json.dumps(request_json),
+                "request": request_json if isinstance(request_json, str) else json.dumps(request_json),
+                "head": json.dumps(head),
                 "owner": owner,
             },
         )
@@ -211,8 +244,17 @@ class JobQueue:
 
     # -- reading ----------------------------------------------------------
 
-    def get(self, job_id: str) -> JobState:
-        h = self.redis.hgetall(job_key(job_id)) if is_job_id(job_id) else {}
+    def get(self, job_id: str, *, with_request: bool = True) -> JobState:
+        """The job's state; ``with_request=False`` leaves the (possibly megabytes of) request in Redis."""
+        if not is_job_id(job_id):
+            raise JobNotFound(job_id)
+        if with_request:
+            h = self.redis.hgetall(job_key(job_id))
+        else:
+            values = self.redis.hmget(job_key(job_id), _STATE_FIELDS)
+            h = {k.encode(): v for k, v in zip(_STATE_FIELDS, values) if v is not None}
+            if h and b"head" not in h:  # a job stored before "head": its head comes from the request
+                h[b"request"] = self.redis.hget(job_key(job_id), "request") or b"{}"
         if not h:
             raise JobNotFound(job_id)
         d = {k.decode(): v.decode() for k, v in h.items()}
@@ -225,7 +267,8 @@ class JobQueue:
             created_at=d["created_at"],
             finished_at=d.get("finished_at"),
             error=d.get("error") or None,
-            request=json.loads(d["request"]),
+            request_text=d.get("request"),
+            head_text=d.get("head"),
             owner=d.get("owner", ""),
         )
 
@@ -238,7 +281,7 @@ class JobQueue:
         out = []
         for i in ids:
             try:
-                st = self.get(i)
+                st = self.get(i, with_request=False)
             except JobNotFound:
                 continue
             if owner is None or st.owner == owner:

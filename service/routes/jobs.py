@@ -12,17 +12,18 @@ from fastapi import APIRouter, Query, Response, status
 from fastapi.responses import FileResponse, StreamingResponse
 
 from service.auth import CallerDep, owned_job
+from service.body import JobBody, body_schema
 from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt.assets import AssetStore
 from shadowgt.errors import JobNotFound
-from shadowgt.models import JobRequest, RequestFieldError, check_mesh_assets
-from shadowgt.queue import JobState, new_job_id
+from shadowgt.models import JobRequest, Location, RequestFieldError, TimeRange, check_mesh_assets
+from shadowgt.queue import REQUEST_HEAD, JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
 from shadowgt import instances as inst
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, instance_path, penumbra_path
-from shadowgt.plan import FramePlan, plan_frames
+from shadowgt.plan import FramePlan, plan_frames, plan_sun
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -43,12 +44,14 @@ ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowles
 
 
 @lru_cache(maxsize=32)
-def _plan_for(job_id: str, request_json: str) -> FramePlan:
-    return plan_frames(JobRequest.model_validate_json(request_json))
+def _plan_for(job_id: str, location_json: str, time_json: str) -> FramePlan:
+    # Only the stored (already validated) location and time: a big scene is never parsed again.
+    return plan_sun(Location.model_validate_json(location_json), TimeRange.model_validate_json(time_json))
 
 
 def plan_of(state: JobState) -> FramePlan:
-    return _plan_for(state.id, json.dumps(state.request, sort_keys=True))
+    head = state.head
+    return _plan_for(state.id, json.dumps(head["location"], sort_keys=True), json.dumps(head["time"], sort_keys=True))
 
 
 @router.post(
@@ -58,8 +61,9 @@ def plan_of(state: JobState) -> FramePlan:
     responses={**INVALID, **UNAVAILABLE, 202: {"description": "accepted; follow status_url",
                                                "headers": {"Location": {"description": "the job's status URL",
                                                                         "schema": {"type": "string"}}}}},
+    openapi_extra=body_schema(JobRequest),
 )
-def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
+def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                settings: SettingsDep) -> JobAccepted:
     """Validate a job request, plan its frames and enqueue them."""
 
@@ -74,9 +78,11 @@ def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataD
             (), f"{active} jobs are queued or running for this key; max_active_jobs_per_key is "
                 f"{settings.max_active_jobs_per_key}: wait for one to end or cancel one"))
     job_id = new_job_id()
-    request_json = job.model_dump(mode="json")
-    data.job_store(job_id).write_request(request_json)
-    queue.create(job_id, request_json, len(plan), owner=owner)
+    # Serialised once, in Rust; stored as it is (file and Redis). Nothing re-parses it to list jobs.
+    request_text = job.model_dump_json()
+    data.job_store(job_id).write_request(request_text)
+    queue.create(job_id, request_text, len(plan), owner=owner,
+                 head=job.model_dump(mode="json", include=set(REQUEST_HEAD)))
     url = f"/v1/jobs/{job_id}"
     response.headers["Location"] = url
     return JobAccepted(id=job_id, status_url=url)
@@ -106,9 +112,9 @@ def cancel_job(job_id: str, queue: QueueDep, owner: CallerDep) -> JobPublic:
 def frame_rows(state: JobState, queue) -> list[dict]:
     plan = plan_of(state)
     results = queue.frame_results(state.id)
-    images = bool(state.request.get("output", {}).get("images", True))
-    attached = bool(state.request.get("output", {}).get("attached_shadow_mask", False))
-    penumbra = bool(state.request.get("output", {}).get("penumbra", False))
+    images = bool(state.head.get("output", {}).get("images", True))
+    attached = bool(state.head.get("output", {}).get("attached_shadow_mask", False))
+    penumbra = bool(state.head.get("output", {}).get("penumbra", False))
     base = f"/v1/jobs/{state.id}/frames"
     rows = []
     for i in range(len(plan)):
@@ -133,7 +139,7 @@ def frame_rows(state: JobState, queue) -> list[dict]:
 @router.get("/{job_id}/frames", response_model=list[FrameWithAttached], responses={**NOT_FOUND, **UNAVAILABLE})
 def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
     """The frame table: one entry a frame, with its sun, status and file URLs."""
-    return frame_rows(owned_job(queue, job_id, owner), queue)
+    return frame_rows(owned_job(queue, job_id, owner, with_request=False), queue)
 
 
 @router.get(
@@ -146,7 +152,7 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
     mask) when the job asked for ``output.attached_shadow_mask``; ``penumbra.png`` (255 × the share of
     the solar disc hidden) with ``output.penumbra``; ``objects.png`` and ``shadows.png`` (16-bit instance
     ids) with ``output.instances``."""
-    owned_job(queue, job_id, owner)
+    owned_job(queue, job_id, owner, with_request=False)
     kind = FILE_KINDS.get(name)
     if (kind is None and name not in (ATTACHED_FILE, PENUMBRA_FILE, *INSTANCE_FILES)) or index < 0:
         raise JobNotFound(f"no file {name!r}")

@@ -12,9 +12,11 @@ import json
 
 from fastapi import APIRouter, status
 from fastapi.responses import FileResponse
+from pydantic import ValidationError
 from rq.job import Callback
 
 from service.auth import CallerDep
+from service.body import PreviewBody, body_schema
 from service.deps import DataDirDep, QueueDep
 from shadowgt.errors import JobNotFound
 from shadowgt.assets import AssetStore
@@ -52,8 +54,8 @@ def _urls(preview_id: str) -> dict:
 
 
 @router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=PreviewAccepted,
-             responses={**INVALID, **UNAVAILABLE})
-def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
+             responses={**INVALID, **UNAVAILABLE}, openapi_extra=body_schema(PreviewCreate))
+def create_preview(body: PreviewBody, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
     """Validate a job request, pick one planned frame and enqueue a small render of it."""
     try:
         check_mesh_assets(body.request, AssetStore.in_data_dir(data.root), owner)  # mesh assets exist for this key
@@ -75,7 +77,12 @@ def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner
         request_json["camera"]["intrinsics"] = {"fx_px": intr["fx_px"] * sx, "fy_px": intr["fy_px"] * sy,
                                                 "cx_px": intr["cx_px"] * sx, "cy_px": intr["cy_px"] * sy}
     request_json["output"]["images"] = True
-    JobRequest.model_validate(request_json)  # the small request is still a valid request
+    try:
+        JobRequest.model_validate(request_json)  # the small request is still a valid request
+    except ValidationError as e:
+        # The camera bounds do not change with the scale, so this is rounding at a bound: still a 422.
+        first = e.errors()[0]
+        raise _invalid(("request", *first["loc"]), f"at the preview's size ({w} × {h} px): {first['msg']}") from None
     preview_id = new_job_id()
     store = preview_store(data.root, preview_id)
     store.write_request(request_json)
