@@ -85,7 +85,6 @@ def rendered(tmp_path_factory):
     penumbra = np.asarray(Image.open(penumbra_path(store, 0)), dtype=float) / 255.0
     mask = np.asarray(Image.open(store.frame_path(FileKind.mask, 0))) > 127
     radius = float(renderer.disc_radius_deg[0])
-    assert abs(radius - ALMANAC_RADIUS_DEG) * 3600 < 1.0, radius * 3600
     ref, umbra, lit = reference_fraction(CAMERA, [MAST], sun_enu(*SUN), ALMANAC_RADIUS_DEG)
     return penumbra, mask, (ref, umbra, lit), radius
 
@@ -120,6 +119,11 @@ def test_penumbra_matches_the_disc_integrated_reference(rendered):
     for got, want in ((penumbra >= 1.0, umbra), (penumbra <= 0.0, lit)):
         wrong = (got != want) & ~boundary_band(want.astype(bool), width=1)
         assert not wrong.any(), f"{int(wrong.sum())} pixels more than 1 px off, e.g. {np.argwhere(wrong)[:4].tolist()}"
+
+
+def test_the_renderer_samples_the_almanac_s_disc(rendered):
+    *_, radius = rendered
+    assert abs(radius - ALMANAC_RADIUS_DEG) * 3600 < 1.0, f"{radius * 3600:.1f} arcsec"
 
 
 def test_the_binary_mask_is_the_disc_centre_s(rendered):
