@@ -137,7 +137,19 @@ def plan_sun(location: Location, time_range: TimeRange, *, max_frames: int = lim
         raise RequestFieldError(
             ("time",), f"the request makes {len(times_utc)} frames; at most {max_frames} are allowed per job"
         )
+    plan = plan_at_times(location, times_utc, times_local)
+    if time_range.skip_night:
+        plan = plan.select(plan.sun_up)
+    return plan
+
+
+def plan_at_times(location: Location, times_utc: pd.DatetimeIndex,
+                  times_local: pd.DatetimeIndex | None = None) -> FramePlan:
+    """The sun at given instants (UTC, tz-aware): a slice of a job's frames is planned
+    from its stored instants alone (:mod:`shadowgt.timeline`), without the rest."""
     loc = location
+    if times_local is None:
+        times_local = times_utc.tz_convert(loc.timezone)
     sun = spa_sun_position(
         times_utc,
         loc.latitude_deg,
@@ -150,7 +162,7 @@ def plan_sun(location: Location, time_range: TimeRange, *, max_frames: int = lim
         decl = wmm_declination_deg(decimal_year(times_utc), loc.latitude_deg, loc.longitude_deg, loc.elevation_m)
     else:
         decl = np.zeros(len(times_utc))
-    plan = FramePlan(
+    return FramePlan(
         times_utc=times_utc,
         times_local=times_local,
         sun_azimuth_deg=sun.azimuth_deg,
@@ -159,7 +171,4 @@ def plan_sun(location: Location, time_range: TimeRange, *, max_frames: int = lim
         magnetic_declination_deg=decl,
         sun_azimuth_scene_deg=np.mod(sun.azimuth_deg - decl, 360.0),
     )
-    if time_range.skip_night:
-        plan = plan.select(plan.sun_up)
-    return plan
 

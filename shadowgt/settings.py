@@ -15,8 +15,10 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 # --- request limits -------------------------------------------------------
-MAX_FRAMES_PER_JOB = 100_000
-"""Frames a job may plan after the daily window (the paper's urban week is 17,640)."""
+MAX_FRAMES_PER_JOB = 1_000_000
+"""Frames a job may plan after the daily window (the paper's urban week is 17,640; a year
+every 30 s within a daily window fits). Chunks are fed lazily and frame results packed, so a
+job this size costs the API and Redis about what a small one does (``bench/growth.py``)."""
 MAX_TIME_STEPS = 2_000_000
 """Time steps from start to end before the daily window is applied (bounds planning)."""
 MAX_IMAGE_SIDE_PX = 4096
@@ -30,6 +32,26 @@ MAX_BODY_BYTES = 8 * 1024 * 1024
 """Largest request body the API reads."""
 MAX_ACTIVE_JOBS_PER_KEY = 20
 """Queued or running jobs one API key (or the open service) may have at once."""
+
+# --- job state, storage and retention ---------------------------------------
+CHUNKS_AHEAD = 32
+"""Chunks of one job on the render queue at once: the POST feeds this many, each chunk that ends
+feeds the next, so the queue never holds a big job's thousands of chunks."""
+MAX_FRAMES_PAGE = 10_000
+"""Largest ``limit`` of ``GET /v1/jobs/{id}/frames``."""
+FRAMES_BLOCK = 5_000
+"""Frames planned and encoded at a time when the whole frame table is streamed (flat memory)."""
+QUOTA_BYTES_PER_KEY = 200 * 1024**3
+"""Bytes of files a key's jobs may keep in the data directory (200 GiB); purge jobs to free space."""
+MIN_FREE_DISK_BYTES = 2 * 1024**3
+"""New jobs are refused (507) while the data directory's file system has less free than this."""
+RETENTION_DAYS = 30.0
+"""Finished (or failed, canceled) jobs older than this are purged, files and state."""
+SWEEP_INTERVAL_S = 3600.0
+"""How often (at most) workers look for jobs past their retention."""
+ORPHAN_GRACE_S = 600.0
+"""A job folder with no job in Redis is removed by the sweep once it is this old (a purged job's
+last chunk may still have been writing)."""
 
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
@@ -70,6 +92,14 @@ class Settings(BaseSettings):
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
     max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
+    quota_bytes_per_key: int = Field(default=QUOTA_BYTES_PER_KEY, alias="SHADOWGT_QUOTA_BYTES_PER_KEY", ge=0,
+                                     description="bytes; 0 means no quota")
+    min_free_disk_bytes: int = Field(default=MIN_FREE_DISK_BYTES, alias="SHADOWGT_MIN_FREE_DISK_BYTES", ge=0)
+    retention_days: float = Field(default=RETENTION_DAYS, alias="SHADOWGT_RETENTION_DAYS", ge=0, le=36500,
+                                  allow_inf_nan=False, description="days; 0 keeps jobs forever")
+    sweep_interval_s: float = Field(default=SWEEP_INTERVAL_S, alias="SHADOWGT_SWEEP_INTERVAL_S", gt=0,
+                                    allow_inf_nan=False)
+    chunks_ahead: int = Field(default=CHUNKS_AHEAD, alias="SHADOWGT_CHUNKS_AHEAD", ge=1, le=10_000)
 
 
 @lru_cache(maxsize=1)

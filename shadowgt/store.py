@@ -95,13 +95,28 @@ class FrameStore:
     def write_request(self, request_json: dict) -> None:
         atomic_write(self.request_path, json.dumps(request_json, indent=2, sort_keys=False).encode())
 
-    def write_frames_csv(self, columns: list[str], rows: list[dict]) -> None:
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
-        w.writeheader()
-        for row in rows:
-            w.writerow(row)
-        atomic_write(self.frames_csv_path, buf.getvalue().encode())
+    def write_frames_csv(self, columns: list[str], rows) -> None:
+        """Write the frame table from ``rows`` (any iterable of dicts), streamed to a temporary
+        file and renamed into place: a million rows never sit in memory at once."""
+        path = self.frames_csv_path
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
+            try:
+                with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+                    w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+                    w.writeheader()
+                    for row in rows:
+                        w.writerow(row)
+                os.replace(tmp, path)
+            except BaseException:
+                try:
+                    os.unlink(tmp)
+                except FileNotFoundError:
+                    pass
+                raise
+        except OSError as e:
+            raise StorageError(f"cannot write {path.name}: {e.strerror or e}") from e
 
 
 class DataDir:

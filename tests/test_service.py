@@ -171,7 +171,7 @@ def test_polar_night_job_is_empty_and_finished(stack):
         (lambda r: r["location"].update(timezone="Mars/Olympus"), ["body", "location", "timezone"]),
         (lambda r: r["time"].update(start="2011-04-03T02:30:00"), ["body", "time", "start"]),
         (lambda r: r["time"].update(step_s=0.001, end="2012-06-23T20:00:00"), ["body", "time", "step_s"]),
-        (lambda r: r["time"].update(step_s=10, start="2012-01-01T00:00:00", end="2012-01-31T00:00:00"), ["body", "time"]),
+        (lambda r: r["time"].update(step_s=10, start="2012-01-01T00:00:00", end="2012-06-01T00:00:00"), ["body", "time"]),
     ],
 )
 def test_bad_requests_name_the_field(stack, mutate, field):

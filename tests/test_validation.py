@@ -1021,8 +1021,8 @@ def test_cli_json_nan_exits_2_naming_the_field(tmp_path, capsys):
 
 def test_cli_too_many_frames_exits_2_naming_time(tmp_path, capsys):
     d = valid_request()
-    # a week at 1 s: 604,801 time steps (under MAX_TIME_STEPS) but more frames than a job may have
-    d["time"].update(start="2012-06-23T00:00:00", end="2012-06-30T00:00:00", step_s=1, daily_window=None, skip_night=False)
+    # two weeks at 1 s: 1,209,601 time steps (under MAX_TIME_STEPS) but more frames than a job may have
+    d["time"].update(start="2012-06-23T00:00:00", end="2012-07-07T00:00:00", step_s=1, daily_window=None, skip_night=False)
     accepted(d)
     path = tmp_path / "request.json"
     path.write_text(json.dumps(d), encoding="utf-8")

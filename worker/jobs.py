@@ -1,29 +1,37 @@
-"""RQ entry points: render one chunk of a job's frames; render a preview frame.
+"""RQ entry points: render one chunk of a job's frames; keep the data directory bounded.
 
-A chunk reads the job's validated request from the data directory, plans the
-job's frames again (planning is deterministic and fast), renders the frames of
-its slice that are not yet done, and records each result in Redis as it ends.
-A retried chunk therefore skips what an earlier try finished and overwrites
-what it half-wrote. The chunk that ends last writes ``frames.csv`` and
-finishes the job.
+A chunk reads the job's validated request from the data directory, plans only its own
+frames from the job's stored instants (:mod:`shadowgt.timeline`), renders those not yet
+done, and records each result (with the bytes of its files) in Redis as it ends. A retried
+chunk therefore skips what an earlier try finished and overwrites what it half-wrote. Each
+chunk that ends feeds the job's next chunk to the queue; the chunk that ends last writes
+``frames.csv`` and finishes the job.
+
+A chunk stops (between batches) when its job is canceled, failed or purged, when its key's
+byte quota is used up, or when the data directory is nearly full; the last two fail the job
+with the reason. ``sweep`` purges jobs past their retention and folders left without a job.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import shutil
+import time
+from pathlib import Path
 
 import redis
 from rq import get_current_job
 
-from shadowgt.errors import StorageError
+from shadowgt import settings as cfg
+from shadowgt.errors import JobNotFound, StorageError
 from shadowgt.models import JobRequest
-from shadowgt.queue import JobQueue, JobStatus
+from shadowgt.queue import TERMINAL, JobQueue, JobStatus, errors_key, job_key
 from shadowgt.settings import get_settings
-from shadowgt.store import DataDir, FileKind
-from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, frame_table_rows
-from shadowgt.plan import plan_frames
+from shadowgt.store import DataDir, FileKind, FrameStore
+from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, attached_path
 from shadowgt.povray import PovrayRunner
+from shadowgt.timeline import Timeline, table_rows
 
 log = logging.getLogger("shadowgt.worker")
 
@@ -31,7 +39,7 @@ log = logging.getLogger("shadowgt.worker")
 def _queue() -> JobQueue:
     job = get_current_job()
     conn = job.connection if job is not None else redis.Redis.from_url(get_settings().redis_url)
-    return JobQueue(conn)
+    return JobQueue(conn, chunks_ahead=get_settings().chunks_ahead)
 
 
 def _renderer(job_id: str, request: JobRequest, plan) -> FrameRenderer:
@@ -46,31 +54,76 @@ def load_job_request(job_id: str) -> JobRequest:
     return JobRequest.model_validate(json.loads(store.request_path.read_text(encoding="utf-8")))
 
 
+def frame_bytes(store: FrameStore, index: int) -> int:
+    """Bytes of every file frame ``index`` has in ``store`` (mask, images, attached mask)."""
+    total = 0
+    for path in [store.frame_path(kind, index) for kind in FileKind] + [attached_path(store, index)]:
+        try:
+            total += path.stat().st_size
+        except FileNotFoundError:
+            pass
+    return total
+
+
+def storage_stop_reason(q: JobQueue, job_id: str, data_dir: Path) -> str | None:
+    """Why the job must stop writing (its key's quota, a nearly full disk), or None."""
+    owner, quota = q.redis.hmget(job_key(job_id), "owner", "quota_bytes")
+    quota = int(quota or 0)
+    if quota:
+        used = q.bytes_used((owner or b"").decode())
+        if used >= quota:
+            return (f"quota: this key's jobs have written {used} bytes, quota_bytes_per_key is {quota}: "
+                    "purge jobs (DELETE /v1/jobs/{id}?purge=true) to free space")
+    min_free = get_settings().min_free_disk_bytes
+    if min_free:
+        try:
+            free = shutil.disk_usage(data_dir).free
+        except OSError:
+            return None
+        if free < min_free:
+            return f"storage: the data directory has {free} bytes free, less than min_free_disk_bytes {min_free}"
+    return None
+
+
 def render_chunk(job_id: str, first: int, stop: int) -> dict:
     """Render frames ``first`` to ``stop - 1`` of job ``job_id``."""
     q = _queue()
-    state = q.get(job_id)
-    if state.status in (JobStatus.canceled, JobStatus.failed):
+    status = q.status(job_id)
+    if status is None:  # purged: nothing to record, nothing to feed
+        return {"skipped": True}
+    if status in (JobStatus.canceled, JobStatus.failed):
         _end_chunk(q, job_id)
         return {"skipped": True}
     q.set_status(job_id, JobStatus.running)
+    maybe_sweep(q)
+    settings = get_settings()
     request = load_job_request(job_id)
-    plan = plan_frames(request)
+    store = DataDir(settings.data_dir).job_store(job_id)
+    plan = Timeline(store, request.location, request).plan_slice(first, stop)
     renderer = _renderer(job_id, request, plan)
-    done = q.frame_results(job_id)
+    done = q.frame_results(job_id, first, stop)
     todo = [
         i for i in range(first, stop)
         if not (done.get(i, ("",))[0] == FrameStatus.done.value and renderer.store.has_frame_file(FileKind.mask, i))
     ]
 
     def on_result(r: FrameResult) -> None:
-        q.record_frame(job_id, r.index, r.status.value, r.shadow_pixels, r.error, r.reused_from)
+        q.record_frame(job_id, r.index, r.status.value, r.shadow_pixels, r.error, r.reused_from,
+                       nbytes=frame_bytes(store, r.index))
 
     def should_stop() -> bool:
-        return q.get(job_id).status in (JobStatus.canceled, JobStatus.failed)
+        st = q.status(job_id)
+        if st is None or st in (JobStatus.canceled, JobStatus.failed):
+            return True
+        reason = storage_stop_reason(q, job_id, settings.data_dir)
+        if reason:
+            q.set_status(job_id, JobStatus.failed, reason)
+            return True
+        return False
 
     try:
-        renderer.render(todo, on_result=on_result, should_stop=should_stop)
+        if not should_stop():
+            renderer.render(todo, on_result=on_result, should_stop=should_stop)
     except StorageError as e:
         # A full disk or an unwritable data directory will not get better on retry.
         q.set_status(job_id, JobStatus.failed, f"storage: {e}")
@@ -81,29 +134,35 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
 
 
 def _end_chunk(q: JobQueue, job_id: str) -> None:
+    if q.status(job_id) is None:  # purged meanwhile
+        return
+    q.feed(job_id, 1)  # this chunk's place on the queue goes to the job's next chunk
     if q.chunk_ended(job_id):
         finish_job(q, job_id)
 
 
 def finish_job(q: JobQueue, job_id: str) -> None:
     """Write the frame table and set the job's final status."""
-    state = q.get(job_id)
     try:
         request = load_job_request(job_id)
-        plan = plan_frames(request)
-        results = {
-            i: FrameResult(i, FrameStatus(s), px, err, reused) for i, (s, px, err, reused) in q.frame_results(job_id).items()
-        }
         store = DataDir(get_settings().data_dir).job_store(job_id)
-        store.write_frames_csv(FRAME_TABLE_COLUMNS, frame_table_rows(plan, results))
+        timeline = Timeline(store, request.location, request)
+
+        def rows():
+            for a, b in timeline.blocks():
+                fr = q.frame_arrays(job_id, a, b)
+                yield from table_rows(timeline.rows(a, b), fr.status, fr.shadow_pixels, fr.reused_from, fr.errors)
+
+        store.write_frames_csv(FRAME_TABLE_COLUMNS, rows())
     except (OSError, StorageError) as e:
         q.set_status(job_id, JobStatus.failed, f"storage: cannot write frames.csv: {e}")
         return
-    state = q.get(job_id)
+    state = q.summary(job_id)
     if state.status in (JobStatus.canceled, JobStatus.failed):
         return
     if state.frames_total and state.frames_failed == state.frames_total:
-        first = next((r.error for r in results.values() if r.error), "every frame failed")
+        errors = q.redis.hgetall(errors_key(job_id))
+        first = min(((int(k), v.decode()) for k, v in errors.items() if v), default=(0, "every frame failed"))[1]
         q.set_status(job_id, JobStatus.failed, f"every frame failed; first error: {first}")
     elif state.frames_done + state.frames_failed < state.frames_total:
         missing = state.frames_total - state.frames_done - state.frames_failed
@@ -117,6 +176,61 @@ def on_chunk_failure(job, connection, exc_type, exc_value, traceback) -> None:
     if job.retries_left:
         return
     job_id = job.args[0]
-    q = JobQueue(connection)
+    q = JobQueue(connection, chunks_ahead=get_settings().chunks_ahead)
     q.set_status(job_id, JobStatus.failed, f"chunk {job.args[1]}-{job.args[2] - 1} failed: {exc_type.__name__}: {exc_value}")
     _end_chunk(q, job_id)
+
+
+# --- keeping the data directory bounded ----------------------------------------------------
+
+def maybe_sweep(q: JobQueue) -> bool:
+    """Put a retention sweep on the queue unless one was put there within the sweep interval."""
+    s = get_settings()
+    return bool(s.retention_days) and q.schedule_sweep(s.sweep_interval_s)
+
+
+def remove_job_files(job_id: str) -> bool:
+    """Remove a purged job's folder (RQ runs it for ``DELETE …?purge=true``)."""
+    store = DataDir(get_settings().data_dir).job_store(job_id)
+    existed = store.root.exists()
+    shutil.rmtree(store.root, ignore_errors=True)
+    return existed
+
+
+def purge_job(q: JobQueue, job_id: str) -> None:
+    """Cancel, forget the job's state (its bytes go back to its key), remove its files."""
+    q.set_status(job_id, JobStatus.canceled)
+    q.purge_state(job_id)
+    remove_job_files(job_id)
+
+
+def sweep(now_s: float | None = None) -> dict:
+    """Purge ended jobs older than the retention, and job folders that have no job (left by
+    a purge that a running chunk outlived) once they are ``ORPHAN_GRACE_S`` old."""
+    s = get_settings()
+    q = _queue()
+    now_s = time.time() if now_s is None else now_s
+    purged = orphans = 0
+    if s.retention_days:
+        cutoff = now_s - s.retention_days * 86400
+        for job_id in q.ended_before(cutoff, limit=100_000):
+            try:
+                st = q.summary(job_id)
+            except JobNotFound:  # its keys expired: the index entry and any files go
+                q.purge_state(job_id)
+                remove_job_files(job_id)
+                purged += 1
+                continue
+            if st.status in TERMINAL and (st.finished_ts or st.created_ts) < cutoff:
+                purge_job(q, job_id)
+                purged += 1
+    jobs_dir = Path(s.data_dir) / "jobs"
+    if jobs_dir.is_dir():
+        for folder in jobs_dir.iterdir():
+            try:
+                if q.status(folder.name) is None and now_s - folder.stat().st_mtime > cfg.ORPHAN_GRACE_S:
+                    shutil.rmtree(folder, ignore_errors=True)
+                    orphans += 1
+            except (OSError, ValueError):
+                continue
+    return {"purged": purged, "orphans": orphans}

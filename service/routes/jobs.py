@@ -5,22 +5,24 @@ from __future__ import annotations
 import csv
 import io
 import json
-from functools import lru_cache
-from typing import Literal
+import shutil
+from pathlib import Path
+from typing import Iterator, Literal
 
-from fastapi import APIRouter, Query, Response, status
-from fastapi.responses import FileResponse, StreamingResponse
+from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 
 from service.auth import CallerDep, owned_job
 from service.deps import DataDirDep, QueueDep, SettingsDep
+from shadowgt import settings as cfg
 from shadowgt.errors import JobNotFound
-from shadowgt.models import JobRequest, RequestFieldError
-from shadowgt.queue import JobState, new_job_id
+from shadowgt.models import JobRequest, Location, RequestFieldError
+from shadowgt.queue import ActiveJobLimit, JobQueue, JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
-from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
+from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind, iter_zip
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path
-from shadowgt.plan import FramePlan, plan_frames
+from shadowgt.timeline import Timeline, planned_instants, table_rows, write_timeline
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -38,40 +40,80 @@ ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowles
 """ISTD (Wang et al. 2018): ``<split>_A`` shadow images, ``<split>_B`` shadow masks, ``<split>_C`` shadow-free images."""
 
 
-@lru_cache(maxsize=32)
-def _plan_for(job_id: str, request_json: str) -> FramePlan:
-    return plan_frames(JobRequest.model_validate_json(request_json))
+STORAGE = {507: {"description": "storage refused: the key's byte quota is used up (`loc` names "
+                                  "`quota_bytes_per_key`) or the data directory is nearly full (`data_dir`)"}}
 
 
-def plan_of(state: JobState) -> FramePlan:
-    return _plan_for(state.id, json.dumps(state.request, sort_keys=True))
+def insufficient_storage(field: str, msg: str) -> HTTPException:
+    return HTTPException(status_code=507, detail=[{"type": "insufficient_storage", "loc": [field], "msg": msg}])
+
+
+def free_disk_bytes(path: Path) -> int:
+    """Free bytes on the file system of ``path`` (or of its nearest existing parent)."""
+    path = Path(path).absolute()
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return shutil.disk_usage(path).free
+
+
+def owned_summary(queue: JobQueue, job_id: str, owner: str) -> JobState:
+    """The job without its request, if it exists and belongs to ``owner``; else JobNotFound (404)."""
+    state = queue.summary(job_id)
+    if state.owner != owner:
+        raise JobNotFound(job_id)
+    return state
+
+
+def timeline_of(queue: JobQueue, data: DataDir, job_id: str, meta: dict) -> Timeline:
+    store = data.job_store(job_id)
+    location = Location.model_validate(meta["location"])
+    try:
+        return Timeline(store, location)
+    except FileNotFoundError:  # a job stored before timelines: plan it from its whole request
+        return Timeline(store, location, JobRequest.model_validate(queue.get(job_id).request))
 
 
 @router.post(
     "",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=JobAccepted,
-    responses={**INVALID, **UNAVAILABLE, 202: {"description": "accepted; follow status_url",
-                                               "headers": {"Location": {"description": "the job's status URL",
-                                                                        "schema": {"type": "string"}}}}},
+    responses={**INVALID, **UNAVAILABLE, **STORAGE,
+               202: {"description": "accepted; follow status_url",
+                     "headers": {"Location": {"description": "the job's status URL", "schema": {"type": "string"}}}}},
 )
 def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                settings: SettingsDep) -> JobAccepted:
-    """Validate a job request, plan its frames and enqueue them."""
+    """Validate a job request, plan its frames and enqueue its first chunks (the rest are fed as chunks end)."""
 
     try:
-        plan = plan_frames(job)
+        times = planned_instants(job)
     except RequestFieldError as e:
         raise field_error_response(e)
     active = queue.active_jobs(owner)
     if active >= settings.max_active_jobs_per_key:
-        raise field_error_response(RequestFieldError(
-            (), f"{active} jobs are queued or running for this key; max_active_jobs_per_key is "
-                f"{settings.max_active_jobs_per_key}: wait for one to end or cancel one"))
+        raise field_error_response(RequestFieldError((), str(ActiveJobLimit(active, settings.max_active_jobs_per_key))))
+    quota = settings.quota_bytes_per_key
+    if quota and (used := queue.bytes_used(owner)) >= quota:
+        raise insufficient_storage("quota_bytes_per_key", (
+            f"this key's jobs keep {used} bytes; quota_bytes_per_key is {quota}: purge jobs "
+            "(DELETE /v1/jobs/{id}?purge=true) to free space"))
+    if settings.min_free_disk_bytes and (free := free_disk_bytes(data.root)) < settings.min_free_disk_bytes:
+        raise insufficient_storage("data_dir", (
+            f"the data directory has {free} bytes free, less than min_free_disk_bytes "
+            f"{settings.min_free_disk_bytes}: no new jobs until space is freed"))
     job_id = new_job_id()
     request_json = job.model_dump(mode="json")
-    data.job_store(job_id).write_request(request_json)
-    queue.create(job_id, request_json, len(plan), owner=owner)
+    store = data.job_store(job_id)
+    store.write_request(request_json)
+    write_timeline(store, times)
+    try:
+        queue.create(job_id, request_json, len(times), owner=owner, max_active=settings.max_active_jobs_per_key,
+                     quota_bytes=quota, retention_s=settings.retention_days * 86400)
+    except ActiveJobLimit as e:  # another POST of this key took the last place meanwhile
+        shutil.rmtree(store.root, ignore_errors=True)
+        raise field_error_response(RequestFieldError((), str(e)))
+    if settings.retention_days:
+        queue.schedule_sweep(settings.sweep_interval_s)
     url = f"/v1/jobs/{job_id}"
     response.headers["Location"] = url
     return JobAccepted(id=job_id, status_url=url)
@@ -92,41 +134,79 @@ def get_job(job_id: str, queue: QueueDep, owner: CallerDep) -> JobPublic:
 
 
 @router.delete("/{job_id}", response_model=JobPublic, responses={**NOT_FOUND, **UNAVAILABLE})
-def cancel_job(job_id: str, queue: QueueDep, owner: CallerDep) -> JobPublic:
-    """Cancel: no further frames are rendered; what is done stays downloadable."""
+def cancel_job(job_id: str, queue: QueueDep, owner: CallerDep,
+               purge: bool = Query(False, description="also remove the job's files and state: afterwards the job "
+                                                      "answers 404 and its bytes no longer count to the key's quota")
+               ) -> JobPublic:
+    """Cancel: no further frames are rendered; what is done stays downloadable. With ``purge=true``
+    the job is canceled, then its state is removed at once and its files by a worker soon after."""
     owned_job(queue, job_id, owner)
-    return JobPublic(**queue.cancel(job_id).public())
+    state = queue.cancel(job_id)
+    if purge:
+        queue.purge_state(job_id)
+        queue.remove_files_later(job_id)
+    return JobPublic(**state.public())
 
 
-def frame_rows(state: JobState, queue) -> list[dict]:
-    plan = plan_of(state)
-    results = queue.frame_results(state.id)
-    images = bool(state.request.get("output", {}).get("images", True))
-    attached = bool(state.request.get("output", {}).get("attached_shadow_mask", False))
+FRAME_PAGE_HEADERS = {"X-Total-Count": {"description": "frames in the job (the whole table's length)",
+                                        "schema": {"type": "integer"}}}
+
+
+def frame_pages(queue: JobQueue, data: DataDir, state: JobState, first: int, stop: int
+                ) -> Iterator[list[dict]]:
+    """The frame table from ``first`` to ``stop - 1``, a block of rows at a time (flat memory)."""
+    meta = queue.meta(state.id)
+    output = meta.get("output") or {}
+    images = bool(output.get("images", True))
+    attached = bool(output.get("attached_shadow_mask", False))
     base = f"/v1/jobs/{state.id}/frames"
-    rows = []
-    for i in range(len(plan)):
-        row = plan.row(i)
-        st, px, err, reused = results.get(i, (FrameStatus.pending.value, 0, "", None))
-        done = st == FrameStatus.done.value
-        row.update(
-            shadow_pixels=px,
-            status=st,
-            error=err,
-            reused_from=reused,
-            mask_url=f"{base}/{i}/mask.png" if done else None,
-            image_url=f"{base}/{i}/image.png" if done and images else None,
-            shadowless_url=f"{base}/{i}/shadowless.png" if done and images else None,
-            attached_url=f"{base}/{i}/attached.png" if done and attached else None,
-        )
-        rows.append(row)
-    return rows
+    timeline = timeline_of(queue, data, state.id, meta)
+    for a, b in timeline.blocks(first, stop):
+        fr = queue.frame_arrays(state.id, a, b)
+        rows = table_rows(timeline.rows(a, b), fr.status, fr.shadow_pixels, fr.reused_from, fr.errors)
+        for row in rows:
+            i = row["index"]
+            done = row["status"] == FrameStatus.done.value
+            row.update(
+                mask_url=f"{base}/{i}/mask.png" if done else None,
+                image_url=f"{base}/{i}/image.png" if done and images else None,
+                shadowless_url=f"{base}/{i}/shadowless.png" if done and images else None,
+                attached_url=f"{base}/{i}/attached.png" if done and attached else None,
+            )
+        yield rows
 
 
-@router.get("/{job_id}/frames", response_model=list[FrameWithAttached], responses={**NOT_FOUND, **UNAVAILABLE})
-def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
-    """The frame table: one entry a frame, with its sun, status and file URLs."""
-    return frame_rows(owned_job(queue, job_id, owner), queue)
+def frame_rows(state: JobState, queue: JobQueue, data: DataDir) -> Iterator[dict]:
+    for rows in frame_pages(queue, data, state, 0, state.frames_total):
+        yield from rows
+
+
+@router.get("/{job_id}/frames", response_model=list[FrameWithAttached],
+            responses={**NOT_FOUND, **UNAVAILABLE, 200: {"headers": FRAME_PAGE_HEADERS}})
+def list_frames(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
+                offset: int = Query(0, ge=0, description="the first frame's index"),
+                limit: int | None = Query(None, ge=1, le=cfg.MAX_FRAMES_PAGE,
+                                          description=f"frames in the page (at most {cfg.MAX_FRAMES_PAGE}); "
+                                                      "without it the whole table from offset is streamed")):
+    """The frame table: one entry a frame, with its sun, status and file URLs. With ``limit``, that
+    page only (still a list); the job's frame count is in ``X-Total-Count`` either way."""
+    state = owned_summary(queue, job_id, owner)
+    total = state.frames_total
+    headers = {"X-Total-Count": str(total)}
+    if limit is not None:
+        rows = [r for page in frame_pages(queue, data, state, offset, offset + limit) for r in page]
+        return JSONResponse(rows, headers=headers)
+
+    def body() -> Iterator[bytes]:
+        yield b"["
+        sep = b""
+        for rows in frame_pages(queue, data, state, offset, total):
+            if rows:
+                yield sep + json.dumps(rows, separators=(",", ":")).encode()[1:-1]
+                sep = b","
+        yield b"]"
+
+    return StreamingResponse(body(), media_type="application/json", headers=headers)
 
 
 @router.get(
@@ -137,7 +217,7 @@ def list_frames(job_id: str, queue: QueueDep, owner: CallerDep) -> list[dict]:
 def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``; ``attached.png`` (the self-shadow
     mask) when the job asked for ``output.attached_shadow_mask``."""
-    owned_job(queue, job_id, owner)
+    owned_summary(queue, job_id, owner)
     kind = FILE_KINDS.get(name)
     if (kind is None and name != ATTACHED_FILE) or index < 0:
         raise JobNotFound(f"no file {name!r}")
@@ -175,7 +255,6 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
             "type": "value_error", "loc": ["query", "layout"],
             "msg": "the ISTD layout needs the shadow and shadow-free images; this job was submitted with "
                    "output.images false"}])
-    rows = frame_rows(state, queue)
     store = data.job_store(job_id)
     if layout == "istd":
         folders = [(f"{split}_{letter}", kind) for letter, kind in ISTD_FOLDERS.items()]
@@ -183,18 +262,24 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
         folders = [(kind.value, kind) for kind in (FileKind.mask, FileKind.image, FileKind.shadowless)]
     with_attached = layout == "default" and bool(output.get("attached_shadow_mask", False))
 
+    def done_frames() -> Iterator[int]:
+        for a in range(0, state.frames_total, cfg.FRAMES_BLOCK):
+            fr = queue.frame_arrays(job_id, a, min(a + cfg.FRAMES_BLOCK, state.frames_total))
+            for k in (fr.status == 1).nonzero()[0].tolist():
+                yield a + k
+
     def members():
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=FRAME_TABLE_COLUMNS, extrasaction="ignore", lineterminator="\n")
-        w.writeheader()
-        for r in rows:
-            w.writerow(r)
-        yield "frames.csv", buf.getvalue().encode()
+        if state.status.value == "finished" and store.frames_csv_path.is_file():
+            yield "frames.csv", store.frames_csv_path  # written by the job's last chunk: streamed from disk
+        else:
+            buf = io.StringIO()
+            w = csv.DictWriter(buf, fieldnames=FRAME_TABLE_COLUMNS, extrasaction="ignore", lineterminator="\n")
+            w.writeheader()
+            for r in frame_rows(state, queue, data):
+                w.writerow(r)
+            yield "frames.csv", buf.getvalue().encode()
         yield "request.json", json.dumps(state.request, indent=2).encode()
-        for r in rows:
-            if r["status"] != FrameStatus.done.value:
-                continue
-            i = r["index"]
+        for i in done_frames():
             name = FRAME_FILE_FORMAT.format(i)
             for folder, kind in folders:
                 yield f"{folder}/{name}", store.frame_path(kind, i)
