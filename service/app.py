@@ -65,7 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="Ground-truth data sets of shadows cast by static objects outdoors: jobs, frames, downloads.",
     )
     app.state.settings = settings
-    app.state.queue = JobQueue(make_redis(settings.redis_url))
+    app.state.queue = JobQueue(make_redis(settings.redis_url), chunks_ahead=settings.chunks_ahead)
     app.state.data_dir = DataDir(settings.data_dir)
     app.state.api_keys = parse_keys(settings.api_keys)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)

@@ -75,7 +75,7 @@ def test_active_jobs_per_key_limit(redis_server, tmp_path):
 @pytest.mark.parametrize("limit_case, loc", [
     (lambda r: r["camera"].update(width_px=4096, height_px=4096), ["body", "camera"]),
     (lambda r: r["scene"].update(objects=[r["scene"]["objects"][0]] * 5001), ["body", "scene", "objects"]),
-    (lambda r: r["time"].update(start="2012-01-01T00:00:00", end="2012-02-01T00:00:00", step_s=10), ["body", "time"]),
+    (lambda r: r["time"].update(start="2012-01-01T00:00:00", end="2012-06-01T00:00:00", step_s=10), ["body", "time"]),
 ])
 def test_size_limits_are_422_naming_the_field(redis_server, tmp_path, limit_case, loc):
     c = app_client(redis_server, tmp_path)
