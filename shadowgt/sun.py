@@ -84,6 +84,10 @@ def spa_sun_position(
     if len(times_utc) == 0:
         empty = np.zeros(0)
         return SunPositions(empty, empty.copy(), empty.copy())
+    if delta_t_s is None:
+        # pvlib's own estimate, from numpy arrays: given the DatetimeIndex, its hundreds of
+        # element-wise pandas operations cost more than the whole SPA for a few thousand instants.
+        delta_t_s = pvlib.spa.calculate_deltat(times_utc.year.to_numpy(), times_utc.month.to_numpy())
     df = pvlib.solarposition.spa_python(
         times_utc,
         latitude_deg,

@@ -247,3 +247,38 @@ def test_cancel_skips_fed_chunks_and_feeds_no_more(stack):
     st = client.get(job["status_url"]).json()
     assert st["status"] == "canceled" and st["frames_done"] == 0
     assert q.fed_chunks(job["id"]) == 32 and queued_chunks(q, job["id"]) == 0
+
+
+def test_the_whole_table_is_streamed_with_flat_memory(redis_server, tmp_path):
+    import asyncio
+    import tracemalloc
+
+    from service.routes.jobs import list_frames
+
+    c = app_client(redis_server, tmp_path)
+    n = 100_000
+    req = make_request(time={"start": "2013-01-01T00:00:00", "end": "2013-02-04T17:19:30", "step_s": 30}, camera=TINY)
+    job = c.post("/v1/jobs", json=req).json()
+    q, data = c.app.state.queue, c.app.state.data_dir
+    assert q.summary(job["id"]).frames_total == n
+
+    async def consume(resp) -> tuple[int, bytes, bytes]:
+        size, head, tail = 0, b"", b""
+        async for block in resp.body_iterator:
+            size += len(block)
+            head = (head + block)[:200]
+            tail = (tail + block)[-600:]
+        return size, head, tail
+
+    tracemalloc.start()
+    try:
+        resp = list_frames(job["id"], q, data, "", offset=0, limit=None)
+        size, head, tail = asyncio.run(consume(resp))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert resp.headers["x-total-count"] == str(n)
+    assert head.startswith(b'[{"index":0,') and tail.endswith(b"}]")
+    assert f'"index":{n - 1},'.encode() in tail
+    # The body is about 38 MB (and its rows as dicts several times that); the server holds a block of 5,000 frames.
+    assert size > 30 * 1024**2 and peak < 20 * 1024**2, (size, peak)

@@ -148,6 +148,7 @@ def cancel_job(job_id: str, queue: QueueDep, owner: CallerDep,
     return JobPublic(**state.public())
 
 
+DONE = FrameStatus.done.value
 FRAME_PAGE_HEADERS = {"X-Total-Count": {"description": "frames in the job (the whole table's length)",
                                         "schema": {"type": "integer"}}}
 
@@ -166,7 +167,7 @@ def frame_pages(queue: JobQueue, data: DataDir, state: JobState, first: int, sto
         rows = table_rows(timeline.rows(a, b), fr.status, fr.shadow_pixels, fr.reused_from, fr.errors)
         for row in rows:
             i = row["index"]
-            done = row["status"] == FrameStatus.done.value
+            done = row["status"] == DONE
             row.update(
                 mask_url=f"{base}/{i}/mask.png" if done else None,
                 image_url=f"{base}/{i}/image.png" if done and images else None,

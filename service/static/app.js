@@ -898,19 +898,33 @@ async function pollJob() {
   // The frame table grows with the job: fetch it less often for big jobs.
   const framesEvery = Math.min(10000, Math.max(1000, job.frames_total));
   const changed = job.frames_done + job.frames_failed !== j.lastCount;
-  if (terminal || (changed && Date.now() - j.lastFramesAt >= framesEvery) || !j.frames.length) {
-    const f = await api("GET", `/v1/jobs/${id}/frames`);
-    if (state.job !== j) return;
-    if (f.ok) {
-      j.frames = f.data;
+  j.framesDone = job.frames_done;
+  if (terminal || (changed && Date.now() - j.lastFramesAt >= framesEvery) || !j.loaded) {
+    // One page of the table around the frames that have ended, never the whole table (a job may
+    // have a million frames); the slider loads the page of a frame it reaches.
+    const ended = Math.min(job.frames_done + job.frames_failed, job.frames_total);
+    if (await loadFrames(j, job.frames_total, Math.max(0, ended - FRAME_PAGE + 100))) {
       j.lastFramesAt = Date.now();
       j.lastCount = job.frames_done + job.frames_failed;
       updateFrames();
     }
+    if (state.job !== j) return;
   }
   document.body.dataset.jobStatus = job.status;
   if (!terminal) j.timer = setTimeout(pollJob, job.frames_total > 5000 ? 2000 : 1000);
   else refreshRecent();
+}
+
+const FRAME_PAGE = 1000;
+
+/** Load frames offset… (one page, GET …/frames?offset=&limit=) into the job's sparse frame list. */
+async function loadFrames(j, total, offset) {
+  const f = await api("GET", `/v1/jobs/${j.id}/frames?offset=${offset}&limit=${FRAME_PAGE}`);
+  if (state.job !== j || !f.ok) return false;
+  if (j.frames.length !== total) j.frames.length = total;
+  for (const fr of f.data) j.frames[fr.index] = fr;
+  j.loaded = true;
+  return true;
 }
 
 function updateFrames() {
@@ -940,7 +954,8 @@ function updateFrames() {
   const failed = frames.filter((f) => f.status === "failed");
   $("#failed-frames").hidden = !failed.length;
   $("#failed-list").replaceChildren(...failed.slice(0, 50).map((f) => el("li", {text: `frame ${f.index} (${f.time_local}): ${f.error}`})));
-  $("#download-link").textContent = `Download archive (.zip, ${done.length.toLocaleString()} frame${done.length === 1 ? "" : "s"})`;
+  const nDone = j.framesDone ?? done.length;
+  $("#download-link").textContent = `Download archive (.zip, ${nDone.toLocaleString()} frame${nDone === 1 ? "" : "s"})`;
 }
 
 function frameInfo(f) {
@@ -953,7 +968,13 @@ async function showSliderFrame() {
   if (!j || !j.frames.length) return;
   const i = Number($("#frame-slider").value);
   const f = j.frames[i];
-  if (!f) return;
+  if (!f) {
+    if (i < j.frames.length && j.loadingAt !== i) {
+      j.loadingAt = i;
+      if (await loadFrames(j, j.frames.length, Math.max(0, i - FRAME_PAGE / 2)) && j.frames[i]) showSliderFrame();
+    }
+    return;
+  }
   $("#frame-slider-label").textContent = `${i + 1} / ${j.frames.length}`;
   $("#frame-info").textContent = frameInfo(f);
   const canvas = $("#frame-canvas"), ph = $("#frame-placeholder");
