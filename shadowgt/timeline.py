@@ -20,7 +20,8 @@ import pandas as pd
 
 from shadowgt import settings as limits
 from shadowgt.models import JobRequest, Location, RequestFieldError
-from shadowgt.plan import FramePlan, plan_at_times, plan_frames, plan_times
+from shadowgt.plan import FramePlan, plan_at_times, plan_times
+from shadowgt.sun import spa_sun_position
 from shadowgt.store import FrameStore, atomic_write
 
 TIMELINE_FILE = "frames_utc.npy"
@@ -36,13 +37,54 @@ def planned_instants(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES
         When there are more than ``max_frames`` frames (names ``time``).
     """
     if request.time.skip_night:
-        return plan_frames(request, max_frames=max_frames).times_utc
-    times_utc, _ = plan_times(request.location, request.time)
+        times_utc = daylight_instants(request)
+    else:
+        times_utc, _ = plan_times(request.location, request.time)
     if len(times_utc) > max_frames:
         raise RequestFieldError(
             ("time",), f"the request makes {len(times_utc)} frames; at most {max_frames} are allowed per job"
         )
     return times_utc
+
+
+COARSE_STEP_S = 600.0
+"""Step of the coarse SPA grid that sorts frames into day and night (``skip_night``)."""
+BAND_LOW_DEG, BAND_HIGH_DEG = -2.0, 1.0
+"""Frames whose interpolated geometric elevation lies in this band get their own SPA. Above it
+the sun is up (refraction only lifts it); below it, under POV-Ray's refraction cut-off of
+-0.83°, the apparent elevation is the geometric one. Interpolating over 10 minutes errs by
+about 0.1° at most (the sun's elevation changes at most 0.25°/min, its rate slowly)."""
+
+
+def daylight_instants(request: JobRequest) -> pd.DatetimeIndex:
+    """The planned instants whose apparent sun is above the horizon: exactly what
+    :func:`shadowgt.plan.plan_frames` keeps with ``skip_night``, without the sun of every frame.
+
+    The sun is computed (SPA) on a 10-minute grid and interpolated; only frames near the horizon
+    get their exact SPA. A year at 30 s steps then needs about 53,000 + 20,000 sun positions
+    instead of 1,051,200.
+    """
+    loc = request.location
+    times_utc, _ = plan_times(loc, request.time)
+    if len(times_utc) == 0:
+        return times_utc
+
+    def sun(times: pd.DatetimeIndex):
+        return spa_sun_position(times, loc.latitude_deg, loc.longitude_deg, loc.elevation_m,
+                                pressure_pa=loc.pressure_pa, temperature_c=loc.temperature_c)
+
+    ns = times_utc.asi8
+    step = int(COARSE_STEP_S * 1e9)
+    grid = np.arange(ns[0], ns[-1] + step, step, dtype=np.int64)
+    if len(grid) >= len(ns) // 4:  # little to save: every frame's own sun
+        return times_utc[sun(times_utc).apparent_elevation_deg > 0.0]
+    approx = np.interp(ns.astype(np.float64), grid.astype(np.float64),
+                       sun(pd.DatetimeIndex(grid, tz="UTC")).elevation_deg)
+    keep = approx > BAND_HIGH_DEG
+    band = np.flatnonzero((approx >= BAND_LOW_DEG) & (approx <= BAND_HIGH_DEG))
+    if band.size:
+        keep[band] = sun(times_utc[band]).apparent_elevation_deg > 0.0
+    return times_utc[keep]
 
 
 def timeline_path(store: FrameStore):

@@ -130,12 +130,14 @@ def test_frame_results_count_each_frame_once_and_track_bytes(redis_server):
     q.record_frame(job_id, 6, "failed", 0, "POV-Ray said no", nbytes=0)
     q.record_frame(job_id, 7, "done", 3, reused_from=2, nbytes=50)
     q.record_frame(job_id, 6, "done", 9, nbytes=30)  # failed once, then done
+    q.record_frame(job_id, 8, "done", 4, nbytes=10)
+    q.record_frame(job_id, 8, "failed", 0, "then it failed", nbytes=0)
     st = q.summary(job_id)
-    assert (st.frames_done, st.frames_failed, st.bytes_written) == (3, 0, 200)
+    assert (st.frames_done, st.frames_failed, st.bytes_written) == (3, 1, 200)
     assert q.bytes_used(owner) == 200
     assert q.frame_results(job_id, 0, 10) == {5: ("done", 17, "", None), 6: ("done", 9, "", None),
-                                              7: ("done", 3, "", 2)}
-    assert r.hlen(errors_key(job_id)) == 0
+                                              7: ("done", 3, "", 2), 8: ("failed", 0, "then it failed", None)}
+    assert r.hlen(errors_key(job_id)) == 1
     q.record_frame(job_id, 999_999, "failed", 0, "the last frame failed")
     assert q.frame_results(job_id, 999_990, 1_000_000) == {999_999: ("failed", 0, "the last frame failed", None)}
     # A million frames' results: 13 bytes each, in one string.
@@ -146,6 +148,26 @@ def test_frame_results_count_each_frame_once_and_track_bytes(redis_server):
     assert q.bytes_used(owner) == 0
     assert q.record_frame(job_id, 1, "done", 1, nbytes=10) is False
     assert not r.exists(job_key(job_id), results_key(job_id))
+
+
+# --- skip_night without the sun of every frame -----------------------------------------------
+
+@pytest.mark.parametrize("lat, lon, tz, start, end, step_s", [
+    (20.57, -100.37, "America/Mexico_City", "2013-01-01T00:00:00", "2013-03-01T00:00:00", 30),
+    (69.65, 18.96, "Europe/Oslo", "2013-01-01T00:00:00", "2013-12-31T23:50:00", 300),  # polar night and day
+    (-77.85, 166.67, "Antarctica/McMurdo", "2013-02-01T00:00:00", "2013-04-01T00:00:00", 120),
+    (0.0, 0.0, "UTC", "2013-03-18T00:00:00", "2013-03-25T00:00:00", 7),
+])
+def test_night_frames_are_dropped_exactly_as_the_full_plan_does(lat, lon, tz, start, end, step_s):
+    from shadowgt.timeline import planned_instants
+
+    req = JobRequest.model_validate(make_request(
+        location={"latitude_deg": lat, "longitude_deg": lon, "timezone": tz},
+        time={"start": start, "end": end, "step_s": step_s, "skip_night": True}))
+    fast = planned_instants(req)
+    # The reference: every frame's own SPA sun, as planning does.
+    full = plan_frames(req).times_utc
+    assert len(full) > 1000 and fast.equals(full)
 
 
 # --- item 10: the frame table paged and streamed --------------------------------------------
