@@ -8,7 +8,8 @@ cancel, Redis memory of the job (its keys plus its chunks on the queue), and the
 API and of the worker (its work horses included) while each job is posted, rendered and read.
 
 The million-frame job is a year (2013) every 30 s inside a daily window of 00:00-22:49
-(999,370 frames); the others are that many consecutive 30 s steps. A last figure: the results
+(999,370 frames); the others are that many consecutive 30 s steps; one more is the whole year
+every 30 s with ``skip_night`` (529,355 frames, the night dropped by the sun at the POST). A last figure: the results
 of a million frames all recorded (a separate Redis, no worker), to bound Redis for a finished job.
 
 Run: ``PYTHONPATH=. python3 bench/growth.py [--json docs/growth.json]`` (a few minutes).
@@ -44,14 +45,20 @@ BASE = {
                            "color": [0.9, 0.8, 0.2]}]},
     "output": {"mask_method": "exact", "images": False},
 }
-SIZES = [1_000, 10_000, 100_000, 1_000_000]
+SIZES = [1_000, 10_000, 100_000, 1_000_000, -1]
 SAMPLE_S = 8.0
 """How long the worker renders each job before it is canceled."""
 
 
+YEAR_SKIP_NIGHT = -1
+"""Size code of one more job: the whole year 2013 every 30 s with ``skip_night`` (529,355 frames)."""
+
+
 def job_for(n: int) -> dict:
     req = json.loads(json.dumps(BASE))
-    if n >= 1_000_000:
+    if n == YEAR_SKIP_NIGHT:
+        req["time"] = {"start": "2013-01-01T00:00:00", "end": "2013-12-31T23:59:30", "step_s": 30, "skip_night": True}
+    elif n >= 1_000_000:
         req["time"] = {"start": "2013-01-01T00:00:00", "end": "2013-12-31T23:59:30", "step_s": 30,
                        "daily_window": ["00:00", "22:49"]}
     else:
@@ -144,6 +151,8 @@ def measure(stack: Stack, rss: RssPeak, n: int) -> dict:
     time.sleep(1.0)
     done = c.get(url).json()["frames_done"]
     out = {
+        "job": "a year, skip_night" if n == YEAR_SKIP_NIGHT else ("a year, daily window" if n >= 1_000_000 else
+                                                                  f"{n:,} steps of 30 s"),
         "frames": total, "post_ms": post_ms, "chunks_queued_at_post": queued, "status_ms": status_ms,
         "page_1000_ms": page_ms, "page_10000_ms": page10k_ms, "stream_ms": stream_ms,
         "stream_mib": stream_bytes / 2**20, "cancel_ms": cancel_ms, "frames_rendered": done,
@@ -229,9 +238,9 @@ def main(argv=None) -> None:
     result = {"machine": machine_info(), "sizes": rows, "million_recorded": full}
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
-    headers = ["frames", "POST ms", "chunks queued", "status ms", "page 1k ms", "page 10k ms", "whole table s (MiB)",
+    headers = ["job", "frames", "POST ms", "chunks queued", "status ms", "page 1k ms", "page 10k ms", "whole table s (MiB)",
                "cancel ms", "Redis MiB", "API RSS MiB", "worker RSS MiB", "horse RSS MiB", "rendered"]
-    table = [[f"{r['frames']:,}", f"{r['post_ms']:.0f}", r["chunks_queued_at_post"], f"{r['status_ms']:.1f}",
+    table = [[r["job"], f"{r['frames']:,}", f"{r['post_ms']:.0f}", r["chunks_queued_at_post"], f"{r['status_ms']:.1f}",
               f"{r['page_1000_ms']:.0f}", f"{r['page_10000_ms']:.0f}",
               f"{r['stream_ms'] / 1000:.2f} ({r['stream_mib']:.1f})", f"{r['cancel_ms']:.0f}",
               f"{r['redis_mib']:.2f}", f"{r['api_rss_mib']:.0f}", f"{r['worker_rss_mib']:.0f}",
