@@ -137,7 +137,11 @@ class FrameRenderer:
         processes: int | None = None,
         frames_per_process: int = cfg.FRAMES_PER_POVRAY_PROCESS,
         trace_only_shadow_region: bool = True,
+        exposure: float | None = None,
     ):
+        self.exposure = exposure
+        """Clear-sky images: the whole sequence's exposure (:func:`shadowgt.daylight.sequence_exposure`);
+        None computes it from ``plan``, right when ``plan`` is the whole sequence, not a chunk's slice."""
         self.trace_only_shadow_region = trace_only_shadow_region
         """False traces every pixel of every pass (the benchmark measures what the region saves)."""
         self.request = request
@@ -336,10 +340,16 @@ class FrameRenderer:
         """Each frame's sun intensity and sky ambient in the images (``scene.lighting``; :mod:`shadowgt.daylight`)."""
         if getattr(self, "_lighting", None) is None:
             n = len(self.plan)
-            if self.request.scene.lighting.model is LightingModel.clear_sky and self.plan.irradiance is not None:
-                irr = self.plan.irradiance
-                dni, dhi = irr["dni_w_m2"].to_numpy(), irr["dhi_w_m2"].to_numpy()
-                k = sequence_exposure(dni, dhi, self.plan.sun_apparent_elevation_deg)
+            # A chunk's plan is a slice (shadowgt.timeline.PlanSlice): arrays indexed by the job's frame index.
+            base, first = getattr(self.plan, "plan", self.plan), getattr(self.plan, "first", 0)
+            if self.request.scene.lighting.model is LightingModel.clear_sky and base.irradiance is not None:
+                irr = base.irradiance
+                dni, dhi = np.zeros(n), np.zeros(n)
+                dni[first:] = irr["dni_w_m2"].to_numpy()
+                dhi[first:] = irr["dhi_w_m2"].to_numpy()
+                k = self.exposure
+                if k is None:
+                    k = sequence_exposure(dni[first:], dhi[first:], base.sun_apparent_elevation_deg)
                 self._lighting = (k * dni, k * dhi)
             else:
                 self._lighting = (np.full(n, cfg.SUN_INTENSITY), np.full(n, cfg.SKY_AMBIENT))
@@ -349,7 +359,10 @@ class FrameRenderer:
     def disc_radius_deg(self) -> np.ndarray:
         """The solar disc's angular radius at each planned frame, degrees (from the Earth–Sun distance)."""
         if getattr(self, "_disc_radius", None) is None:
-            self._disc_radius = solar_disc_radius_deg(self.plan.times_utc)
+            base, first = getattr(self.plan, "plan", self.plan), getattr(self.plan, "first", 0)
+            radius = np.zeros(first + len(base))
+            radius[first:] = solar_disc_radius_deg(base.times_utc)
+            self._disc_radius = radius
         return self._disc_radius
 
     def _render_penumbra(self, indices: list[int]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
