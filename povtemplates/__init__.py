@@ -14,7 +14,12 @@ from importlib import resources
 from string import Template
 
 _WORD = re.compile(r"#?[A-Za-z_][A-Za-z0-9_]*")
-_COMMENT = re.compile(r"//[^\n]*|/\*.*?\*/", re.S)
+# POV-Ray ends a ``//`` comment at CR as well as at LF: so must the filter, or
+# ``// x\r#fopen ...`` would read as one comment here and as a directive there.
+_COMMENT = re.compile(r"//[^\r\n]*|/\*.*?\*/", re.S)
+_ALLOWED_CHARS = re.compile(r"[^\n\x20-\x7e]")
+"""The templates are printable ASCII and LF; anything else (CR, NUL, form feed, other
+control characters, non-ASCII) is refused rather than second-guessing POV-Ray's tokenizer."""
 _NUMBER = re.compile(r"(?<![A-Za-z_])\d*\.?\d+(?:[eE][+-]?\d+)?")
 _SLOT = re.compile(r"\$\{[A-Za-z_][A-Za-z0-9_]*\}")
 
@@ -54,4 +59,6 @@ def foreign_words(scene_text: str) -> list[str]:
     bad = sorted(_words(scene_text) - vocabulary())
     if '"' in _COMMENT.sub(" ", scene_text):
         bad.append('"')
+    odd = sorted(set(_ALLOWED_CHARS.findall(scene_text)))
+    bad += [f"U+{ord(c):04X}" for c in odd[:10]]
     return bad

@@ -105,6 +105,10 @@ class Health(BaseModel):
     povray: bool
     povray_version: str | None = None
     detail: str | None = None
+    sandbox: str | None = Field(default=None, description="SHADOWGT_SANDBOX as this API sees it: bwrap or off")
+    workers_by_sandbox: dict[str, int] | None = Field(
+        default=None, description="live workers by how they confine POV-Ray, e.g. {\"bwrap\": 2, \"off\": 0}")
+    warnings: list[str] = Field(default_factory=list, description="e.g. workers running POV-Ray without a sandbox")
 
 
 BAD_BODY = {400: {"description": "the body could not be read as JSON (bytes that are not UTF-8, say)"}}

@@ -8,7 +8,9 @@
     │   ├── PovrayFailed            POV-Ray exited non-zero (its stderr is kept)
     │   ├── PovrayTimeout           POV-Ray ran past its time limit and was killed
     │   ├── PovrayOutputInvalid     POV-Ray's output image is missing or malformed
-    │   └── SceneRejected           scene text outside the templates' vocabulary (never run)
+    │   ├── SceneRejected           scene text outside the templates' vocabulary (never run)
+    │   └── SandboxUnavailable      the POV-Ray sandbox (bubblewrap) cannot run here
+    ├── RenderCanceled              the job was canceled while its frames rendered
     ├── StorageError                a job's files could not be written or read
     └── JobNotFound                 no job has that id (for this caller)
 
@@ -56,6 +58,14 @@ class SceneRejected(RenderError):
     """Scene text outside the templates' vocabulary: refused before POV-Ray runs."""
 
 
+class SandboxUnavailable(RenderError):
+    """``SHADOWGT_SANDBOX=bwrap`` but bubblewrap is missing or cannot run here."""
+
+
+class RenderCanceled(ShadowgtError):
+    """The job was canceled: POV-Ray was killed, no further frame is rendered (not a render failure)."""
+
+
 class StorageError(ShadowgtError):
     """A job's files could not be written or read (the data directory is full, gone or read-only)."""
 
@@ -72,6 +82,8 @@ __all__ = [
     "PovrayTimeout",
     "PovrayOutputInvalid",
     "SceneRejected",
+    "SandboxUnavailable",
+    "RenderCanceled",
     "StorageError",
     "JobNotFound",
 ]

@@ -10,6 +10,22 @@ that shadowgt's strict ``povray.conf`` (file I/O only in that folder, no
 shell-outs) is the user-level policy, and with ``POVINI`` pointing at an empty
 INI so no stray ``povray.ini`` is read. Output is 16-bit linear PPM
 (``File_Gamma=1.0``), parsed with numpy.
+
+**Sandbox.** POV-Ray 3.7 does not apply ``povray.conf`` to the scene language's
+``#fopen``, so with ``sandbox="bwrap"`` (the default, ``SHADOWGT_SANDBOX``) each
+process runs under bubblewrap: the system read-only and only what POV-Ray needs
+of it (``/usr``, ``/etc/povray``), its own folder the one writable place, no
+network, its own PID, IPC and UTS namespaces, a new session, and death with its
+parent. :func:`check_sandbox` runs a trivial sandboxed command once (the worker
+refuses to start when it fails, unless ``SHADOWGT_SANDBOX=off``).
+
+**Scratch folders** live in ``/dev/shm`` and carry the boot id, pid and start
+time of the process that made them (``shadowgt-pov-<boot>-<pid>-<start>-*``), so
+:func:`sweep_dead_scratch` can remove what a killed worker left and never touch
+a live process's folder.
+
+**Cancel.** A runner given a ``cancel`` event polls it while POV-Ray runs and
+kills the process group as soon as it is set (:class:`RenderCanceled`).
 """
 
 from __future__ import annotations
@@ -20,6 +36,8 @@ import shutil
 import signal
 import subprocess
 import tempfile
+import threading
+import time
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -27,16 +45,88 @@ from pathlib import Path
 import numpy as np
 
 import povtemplates
-from shadowgt.errors import PovrayFailed, PovrayNotFound, PovrayOutputInvalid, PovrayTimeout, SceneRejected
-from shadowgt.settings import POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
+from shadowgt.errors import (
+    PovrayFailed,
+    PovrayNotFound,
+    PovrayOutputInvalid,
+    PovrayTimeout,
+    RenderCanceled,
+    SandboxUnavailable,
+    SceneRejected,
+)
+from shadowgt.sandbox import SANDBOX_MODES, sandbox_command
+from shadowgt.settings import CANCEL_POLL_S, POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
 from shadowgt.region import PixelRegion
 
 _STDERR_TAIL_CHARS = 4000
+SCRATCH_PREFIX = "shadowgt-pov-"
+_SCRATCH_NAME = re.compile(re.escape(SCRATCH_PREFIX) + r"([0-9a-f]{8})-(\d+)-(\d+)-")
+"""``shadowgt-pov-<boot id, 8 hex>-<pid>-<process start, clock ticks since boot>-<random>``."""
 
 
 def _scratch_root() -> str | None:
     shm = Path("/dev/shm")
     return str(shm) if shm.is_dir() and os.access(shm, os.W_OK) else None
+
+
+def _default_sandbox() -> str:
+    from shadowgt.settings import get_settings
+
+    return get_settings().sandbox
+
+
+def boot_id() -> str:
+    """The first 8 hex digits of this boot's id (``/proc/sys/kernel/random/boot_id``), or ``00000000``."""
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip().replace("-", "")[:8]
+    except OSError:
+        return "0" * 8
+
+
+def process_start_ticks(pid: int) -> int | None:
+    """When process ``pid`` started (field 22 of ``/proc/<pid>/stat``), or None when there is no such process.
+
+    A pid with the same start time is the same process: pids are reused, start times are not.
+    """
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except (OSError, ValueError):
+        return None
+    # The command name (field 2) is in parentheses and may hold spaces: split after it.
+    try:
+        return int(stat[stat.rindex(")") + 2:].split()[19])
+    except (ValueError, IndexError):
+        return None
+
+
+def scratch_prefix() -> str:
+    """This process's scratch-folder prefix (the pid of whoever calls, e.g. RQ's work horse)."""
+    pid = os.getpid()
+    return f"{SCRATCH_PREFIX}{boot_id()}-{pid}-{process_start_ticks(pid) or 0}-"
+
+
+def sweep_dead_scratch(root: str | Path | None = None) -> list[Path]:
+    """Remove scratch folders whose process is dead (a SIGKILLed worker leaves them); the ones removed.
+
+    A folder is dead when it names another boot, or a pid that is not running
+    with the start time in its name. Folders without the name pattern (an older
+    version's, or someone else's) are left alone, as are live processes' folders.
+    """
+    root = Path(root or _scratch_root() or tempfile.gettempdir())
+    removed: list[Path] = []
+    if not root.is_dir():
+        return removed
+    me = boot_id()
+    for d in root.glob(SCRATCH_PREFIX + "*"):
+        m = _SCRATCH_NAME.match(d.name)
+        if m is None or not d.is_dir() or d.is_symlink():
+            continue
+        boot, pid, start = m.group(1), int(m.group(2)), int(m.group(3))
+        if boot == me and process_start_ticks(pid) == start:
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        removed.append(d)
+    return removed
 
 
 @dataclass
@@ -47,6 +137,11 @@ class PovrayRunner:
     timeout_s: float = POVRAY_TIMEOUT_S
     per_frame_timeout_s: float = POVRAY_FRAME_TIMEOUT_S
     scratch_dir: str | None = field(default_factory=_scratch_root)
+    sandbox: str = field(default_factory=_default_sandbox)
+    """``"bwrap"`` (run POV-Ray under bubblewrap) or ``"off"``."""
+    cancel: threading.Event | None = None
+    """When set, running POV-Ray processes are killed within ``CANCEL_POLL_S`` and
+    :class:`RenderCanceled` is raised; no new process starts."""
 
     def binary(self) -> str:
         path = shutil.which(self.povray)
@@ -80,8 +175,17 @@ class PovrayRunner:
         foreign = povtemplates.foreign_words(scene_text)
         if foreign:
             raise SceneRejected(f"scene text uses words no template has: {', '.join(foreign[:10])}")
+        return self.run_unfiltered(scene_text, frame_count, width_px, height_px, antialias=antialias, region=region)
+
+    def run_unfiltered(self, scene_text: str, frame_count: int, width_px: int, height_px: int, *,
+                       antialias: bool = False, region: PixelRegion | None = None) -> list[np.ndarray]:
+        """:meth:`render_batch` without the scene filter: the sandbox alone stands between the
+        scene and the machine. For tests of the sandbox; everything else goes through the filter."""
+        if self.sandbox not in SANDBOX_MODES:
+            raise SandboxUnavailable(f"unknown sandbox {self.sandbox!r}; use one of {', '.join(SANDBOX_MODES)}")
+        self._raise_if_canceled()
         binary = self.binary()
-        with tempfile.TemporaryDirectory(prefix="shadowgt-pov-", dir=self.scratch_dir) as work:
+        with tempfile.TemporaryDirectory(prefix=scratch_prefix(), dir=self.scratch_dir) as work:
             work_dir = Path(work)
             conf_dir = work_dir / ".povray" / "3.7"
             conf_dir.mkdir(parents=True)
@@ -123,6 +227,8 @@ class PovrayRunner:
                 "LANG": "C",
             }
             timeout = self.timeout_s + self.per_frame_timeout_s * frame_count
+            if self.sandbox == "bwrap":
+                args = sandbox_command(args, work_dir, binary)
             proc = subprocess.Popen(
                 args,
                 cwd=work_dir,
@@ -133,17 +239,46 @@ class PovrayRunner:
                 start_new_session=True,
                 preexec_fn=_die_with_parent,
             )
-            try:
-                _, stderr = proc.communicate(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.communicate()
-                raise PovrayTimeout(timeout) from None
+            stderr = self._wait(proc, timeout)
             err_text = stderr.decode("utf-8", "replace")[-_STDERR_TAIL_CHARS:]
             if proc.returncode != 0:
                 raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
             files = _frame_files(work_dir, frame_count)
             return [_read_frame(p, width_px, height_px, region) for p in files]
+
+    def _raise_if_canceled(self) -> None:
+        if self.cancel is not None and self.cancel.is_set():
+            raise RenderCanceled("canceled")
+
+    def _wait(self, proc: subprocess.Popen, timeout_s: float) -> bytes:
+        """POV-Ray's stderr once it exits; kill its process group on timeout or cancel."""
+        deadline = time.monotonic() + timeout_s
+        # Without a cancel event one wait suffices; with one, wake up to look at it.
+        step = CANCEL_POLL_S if self.cancel is not None else timeout_s
+        while True:
+            try:
+                _, stderr = proc.communicate(timeout=max(0.01, min(step, deadline - time.monotonic())))
+                return stderr or b""
+            except subprocess.TimeoutExpired:
+                canceled = self.cancel is not None and self.cancel.is_set()
+                if canceled or time.monotonic() >= deadline:
+                    _kill_group(proc)
+                    if canceled:
+                        raise RenderCanceled("canceled while POV-Ray ran") from None
+                    raise PovrayTimeout(timeout_s) from None
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    """SIGKILL the process group POV-Ray (or bubblewrap) leads, then reap it.
+
+    Under bubblewrap POV-Ray sits in its own session inside a PID namespace whose
+    init is bubblewrap's child: killing bubblewrap kills the namespace's init, and
+    the kernel then kills every process in the namespace."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.communicate()
 
 
 def _die_with_parent() -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -42,6 +43,12 @@ POVRAY_FRAME_TIMEOUT_S = 30.0
 """Extra wall-clock allowance per frame in a batch."""
 FRAMES_PER_POVRAY_PROCESS = 8
 """Frames rendered by one POV-Ray process (animation mode amortises its start-up)."""
+SANDBOX = "bwrap"
+"""How POV-Ray is confined: ``"bwrap"`` (bubblewrap) or ``"off"`` (``SHADOWGT_SANDBOX``)."""
+SANDBOX_CHECK_TIMEOUT_S = 10.0
+"""Limit of the trivial sandboxed command a worker runs at start."""
+CANCEL_POLL_S = 0.25
+"""How often a running chunk looks whether its job was canceled (and POV-Ray waits look at that)."""
 SKY_AMBIENT = 0.2
 """Share of a surface's albedo lit by the sky in the beauty images (linear)."""
 SUN_INTENSITY = 0.8
@@ -69,6 +76,7 @@ class Settings(BaseSettings):
     povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
     max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
+    sandbox: Literal["bwrap", "off"] = Field(default=SANDBOX, alias="SHADOWGT_SANDBOX")
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
 
 

@@ -63,19 +63,23 @@ def cmd_worker(args: argparse.Namespace) -> int:
     import worker.jobs  # noqa: F401
     import worker.preview  # noqa: F401
     from shadowgt.queue import PREVIEW_QUEUE, RENDER_QUEUE
-    from worker.worker import ShadowgtWorker
+    from worker.worker import SandboxRefused, ShadowgtWorker, prepare_host
     from shadowgt.settings import get_settings
 
     settings = get_settings()
     if not settings.redis_url:
         print("shadowgt: REDIS_URL is not set", file=sys.stderr)
         return 2
+    try:
+        prepare_host(settings.sandbox)
+    except SandboxRefused as e:
+        return int(e.code)
     delay_s = REDIS_RECONNECT_MIN_S
     while True:
         conn = redis.Redis.from_url(settings.redis_url)
         try:
             # The preview queue first: a lab preview is one frame and someone is waiting for it.
-            worker = ShadowgtWorker([PREVIEW_QUEUE, RENDER_QUEUE], connection=conn)
+            worker = ShadowgtWorker([PREVIEW_QUEUE, RENDER_QUEUE], connection=conn, sandbox=settings.sandbox)
             worker.work(burst=args.burst, logging_level="WARNING", with_scheduler=True)
             return 0
         except (redis.ConnectionError, redis.TimeoutError) as e:

@@ -79,7 +79,8 @@ if grep -q -- '{marker}' scene.pov; then printf 'P6\\n8 8\\n65535\\ngarbage' > f
 exec /usr/bin/povray "$@"
 """)
     job = client.post("/v1/jobs", json=job_req).json()
-    worker(SHADOWGT_POVRAY=str(fake))
+    # The stand-in counts its calls in files outside its folder: the sandbox would stop that.
+    worker(SHADOWGT_POVRAY=str(fake), SHADOWGT_SANDBOX="off")
     st = wait_for(lambda: (lambda s: s if s["status"] in ("finished", "failed") else None)(
         client.get(job["status_url"]).json()), 240, what="the job to end")
     frames = client.get(f"{job['status_url']}/frames").json()

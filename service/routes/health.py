@@ -6,11 +6,13 @@ import shutil
 import subprocess
 from functools import lru_cache
 
+import redis
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
 from service.deps import QueueDep, SettingsDep
 from service.schemas import Health
+from shadowgt.sandbox import workers_by_sandbox
 
 router = APIRouter(tags=["health"])
 
@@ -35,6 +37,18 @@ def healthz(queue: QueueDep, settings: SettingsDep):
     redis_ok = queue.ping()
     version = povray_version(settings.povray)
     ok = redis_ok and version is not None
+    by_sandbox = None
+    warnings = []
+    if redis_ok:
+        try:
+            by_sandbox = workers_by_sandbox(queue.redis)
+        except redis.RedisError:
+            by_sandbox = None
+    if by_sandbox and by_sandbox.get("off"):
+        warnings.append(f"{by_sandbox['off']} worker(s) run POV-Ray without a sandbox (SHADOWGT_SANDBOX=off)")
+    if settings.sandbox == "off":
+        warnings.append("SHADOWGT_SANDBOX=off is set for this API's host")
     body = Health(status="ok" if ok else "degraded", redis=redis_ok, povray=version is not None, povray_version=version,
-                  detail=None if ok else ", ".join(n for n, up in (("redis", redis_ok), ("povray", version)) if not up) + " unreachable")
+                  detail=None if ok else ", ".join(n for n, up in (("redis", redis_ok), ("povray", version)) if not up) + " unreachable",
+                  sandbox=settings.sandbox, workers_by_sandbox=by_sandbox, warnings=warnings)
     return JSONResponse(body.model_dump(), status_code=200 if ok else 503)
