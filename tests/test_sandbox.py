@@ -50,8 +50,22 @@ def test_the_filter_refuses_what_povray_would_read_differently(scene, tmp_path):
     fake.write_text(f"#!/bin/sh\ntouch {spy}\nexit 1\n")
     fake.chmod(0o755)
     with pytest.raises(SceneRejected):
-        PovrayRunner(povray=str(fake), sandbox="off").render_batch(scene + CAMERA, 1, 8, 6)
+        PovrayRunner(povray=str(fake), sandbox="off").render_batch(scene, 1, 8, 6)
     assert not spy.exists()
+
+
+def test_template_words_alone_pass_the_filter(tmp_path):
+    """The cases above fail for their trick alone: the same text without it passes."""
+    from povtemplates import foreign_words
+
+    assert foreign_words("sphere { 0, 1 }\n// a comment\n/* another */\n") == []
+
+
+def test_a_line_comment_ends_at_carriage_return_as_in_povray():
+    from povtemplates import _words
+
+    assert "#fopen" in _words("// x\r#fopen F")
+    assert "#fopen" not in _words("// x #fopen F\n")
 
 
 # --- the sandbox, with the filter bypassed ----------------------------------------------------
