@@ -19,7 +19,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from shadowgt import settings as cfg
-from shadowgt.errors import RenderError, StorageError
+from shadowgt.errors import RenderCanceled, RenderError, StorageError
 from shadowgt.models import DistortionOutput, JobRequest, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
 from shadowgt.camera import CameraFrame, camera_frame
@@ -307,6 +307,9 @@ class FrameRenderer:
         StorageError
             When a file cannot be written (a full disk, say): no frame is
             reported done whose files are not all in place.
+        RenderCanceled
+            When the runner's ``cancel`` event was set: POV-Ray was killed, the
+            remaining frames are not rendered.
         """
         indices = list(indices)
         reuse = self.reuse_map(indices)
@@ -332,14 +335,15 @@ class FrameRenderer:
         if batches:
             with ThreadPoolExecutor(max_workers=min(self.processes, len(batches))) as pool:
                 futures = [pool.submit(work, b) for b in batches]
-                errors = []
+                errors: list[Exception] = []
                 for f in futures:
                     try:
                         f.result()
-                    except StorageError as e:
+                    except (StorageError, RenderCanceled) as e:
+                        # Let the other batches end first (a cancel ends them at once).
                         errors.append(e)
                 if errors:
-                    raise errors[0]
+                    raise next((e for e in errors if isinstance(e, StorageError)), errors[0])
         if reuse and not (should_stop and should_stop()):
             done = {r.index: r for r in results if r.status is FrameStatus.done}
             for target, source in sorted(reuse.items()):

@@ -74,7 +74,9 @@ def utc_now_iso() -> str:
 
 # Record one frame's result; move counters only when its status changes.
 # KEYS: job hash, frames hash. ARGV: index, status, encoded result.
+# A canceled job records nothing more: a frame that ends after the cancel is dropped.
 _RECORD_FRAME = """
+if redis.call('HGET', KEYS[1], 'status') == 'canceled' then return -1 end
 local prev = redis.call('HGET', KEYS[2], ARGV[1])
 redis.call('HSET', KEYS[2], ARGV[1], ARGV[3])
 local was = nil

@@ -16,7 +16,7 @@ import logging
 import redis
 from rq import get_current_job
 
-from shadowgt.errors import StorageError
+from shadowgt.errors import RenderCanceled, StorageError
 from shadowgt.models import JobRequest
 from shadowgt.queue import JobQueue, JobStatus
 from shadowgt.settings import get_settings
@@ -24,6 +24,7 @@ from shadowgt.store import DataDir, FileKind
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, frame_table_rows
 from shadowgt.plan import plan_frames
 from shadowgt.povray import PovrayRunner
+from worker.cancel import CancelWatch
 
 log = logging.getLogger("shadowgt.worker")
 
@@ -34,10 +35,10 @@ def _queue() -> JobQueue:
     return JobQueue(conn)
 
 
-def _renderer(job_id: str, request: JobRequest, plan) -> FrameRenderer:
+def _renderer(job_id: str, request: JobRequest, plan, cancel=None) -> FrameRenderer:
     s = get_settings()
     store = DataDir(s.data_dir).job_store(job_id)
-    runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s)
+    runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s, sandbox=s.sandbox, cancel=cancel)
     return FrameRenderer(request, plan, store, runner=runner, processes=s.render_processes)
 
 
@@ -56,7 +57,8 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
     q.set_status(job_id, JobStatus.running)
     request = load_job_request(job_id)
     plan = plan_frames(request)
-    renderer = _renderer(job_id, request, plan)
+    watch = CancelWatch(q.redis, job_id)
+    renderer = _renderer(job_id, request, plan, cancel=watch.event)
     done = q.frame_results(job_id)
     todo = [
         i for i in range(first, stop)
@@ -70,7 +72,10 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
         return q.get(job_id).status in (JobStatus.canceled, JobStatus.failed)
 
     try:
-        renderer.render(todo, on_result=on_result, should_stop=should_stop)
+        with watch:
+            renderer.render(todo, on_result=on_result, should_stop=should_stop)
+    except RenderCanceled:
+        pass  # canceled (or failed elsewhere) while rendering: POV-Ray is already gone
     except StorageError as e:
         # A full disk or an unwritable data directory will not get better on retry.
         q.set_status(job_id, JobStatus.failed, f"storage: {e}")
