@@ -20,6 +20,7 @@ from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import calibrations, evaluate, health, jobs, lab, previews, sun
 from shadowgt.settings import Settings, get_settings
+from shadowgt.task import TaskLimitReached
 from shadowgt.store import DataDir
 
 
@@ -93,6 +94,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _redis_down(request: Request, exc: redis.RedisError):
         return JSONResponse({"detail": f"the job store (Redis) is unavailable: {type(exc).__name__}"}, status_code=503,
                             headers={"Retry-After": "5"})
+
+    @app.exception_handler(TaskLimitReached)
+    async def _limit(request: Request, exc: TaskLimitReached):
+        # 429, naming the setting that bounds it (the body's loc), as a 422 names a field.
+        return JSONResponse({"detail": [{"type": "limit", "loc": ["settings", exc.setting], "msg": str(exc)}]},
+                            status_code=429, headers={"Retry-After": "10"})
 
     @app.exception_handler(StorageError)
     async def _storage(request: Request, exc: StorageError):

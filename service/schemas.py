@@ -267,3 +267,40 @@ class EvaluationReport(BaseModel):
     overall: EvaluationOverall
     frames: list[EvaluationFrame]
     plot_png_base64: str = Field(description="PNG of each frame's precision and recall against its index (like the paper's Fig. 10)")
+
+
+class TaskAccepted(BaseModel):
+    """``202`` for a queued calibration or evaluation: where to ask for its state."""
+
+    id: str
+    status_url: str
+
+
+class TaskError(BaseModel):
+    type: str = "value_error"
+    loc: list[str | int]
+    msg: str
+
+
+class TaskStatus(BaseModel):
+    id: str
+    status: str = Field(description="queued, running, finished or failed")
+    created_at: str | None = None
+    started_at: str | None = None
+    finished_at: str | None = None
+    error: str | None = Field(default=None, description="why it failed")
+    errors: list[TaskError] = Field(default_factory=list,
+                                    description="when the input was at fault: FastAPI's 422 shape, naming the field")
+
+
+class CalibrationStatus(TaskStatus):
+    """``GET /v1/calibrations/{id}``."""
+
+    result: CalibrationPublic | None = Field(default=None, description="the calibrated camera, once finished")
+
+
+class EvaluationStatus(TaskStatus):
+    """``GET /v1/jobs/{id}/evaluations/{eid}``."""
+
+    job_id: str | None = None
+    result: EvaluationReport | None = Field(default=None, description="the scores, once finished")

@@ -24,7 +24,7 @@ from PIL import Image
 from shadowgt import settings as limits
 
 MAX_CALIBRATION_IMAGES = 40
-"""Images one calibration request may carry (it runs synchronously in the API)."""
+"""Images one calibration request may carry (a queued task, run by a worker)."""
 MAX_CALIBRATION_IMAGE_PIXELS = limits.MAX_IMAGE_PIXELS
 """Largest image accepted, pixels (checked from the header, before decoding)."""
 MIN_VIEWS = 3
@@ -89,25 +89,55 @@ class CalibrationResult:
         }
 
 
-def decode_gray(data: bytes, name: str, index: int) -> np.ndarray:
-    """Image bytes → 8-bit grey ``(H, W)``; refuses what is not an image or is too large."""
+def _open_checked(data, name: str, index: int) -> Image.Image:
     try:
-        im = Image.open(io.BytesIO(data))
+        im = Image.open(io.BytesIO(data) if isinstance(data, (bytes, bytearray)) else data)
     except Exception:
         raise CalibrationInputError("files", f"{name!r} is not an image (PNG, JPEG, TIFF, BMP, PPM or WebP)", index) from None
-    with im:
+    try:
         if im.format not in IMAGE_FORMATS:
             raise CalibrationInputError("files", f"{name!r} is {im.format}; give PNG, JPEG, TIFF, BMP, PPM or WebP", index)
         w, h = im.size
         if w * h > MAX_CALIBRATION_IMAGE_PIXELS:
             raise CalibrationInputError("files", f"{name!r} is {w}×{h} px, over the {MAX_CALIBRATION_IMAGE_PIXELS} pixel limit", index)
+    except BaseException:
+        im.close()
+        raise
+    return im
+
+
+def image_size(data, name: str, index: int) -> tuple[int, int]:
+    """(width, height) of an image from its header alone (no pixel is decoded: the API calls this).
+
+    ``data`` is bytes or a binary file. Raises CalibrationInputError naming ``files`` and the
+    file's position when it is not an image of an accepted format or is too large.
+    """
+    with _open_checked(data, name, index) as im:
+        return im.size
+
+
+def check_same_size(sizes: list[tuple[str, tuple[int, int]]]) -> None:
+    """Every image one size, like the first (one camera, one resolution); else CalibrationInputError."""
+    if not sizes:
+        return
+    w, h = sizes[0][1]
+    for k, (name, (wk, hk)) in enumerate(sizes):
+        if (wk, hk) != (w, h):
+            raise CalibrationInputError("files", f"{name!r} is {wk}×{hk} px; every image must be "
+                                                 f"{w}×{h} px like the first (one camera, one resolution)", k)
+
+
+def decode_gray(data, name: str, index: int) -> np.ndarray:
+    """Image bytes (or a path) → 8-bit grey ``(H, W)``; refuses what is not an image or is too large."""
+    with _open_checked(data, name, index) as im:
         try:
             if im.mode.startswith("I;16") or im.mode == "I":
                 a = np.asarray(im, dtype=np.float64)
                 return np.clip(a / max(a.max(), 1.0) * 255.0, 0, 255).astype(np.uint8)
             return np.asarray(im.convert("L"))
-        except (OSError, ValueError) as e:
-            raise CalibrationInputError("files", f"{name!r} cannot be decoded ({e})", index) from None
+        except Exception as e:  # Pillow raises many types for corrupt pixel data
+            raise CalibrationInputError("files", f"{name!r} cannot be decoded ({type(e).__name__}: {str(e)[:200]})",
+                                        index) from None
 
 
 def find_corners(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:

@@ -24,8 +24,11 @@ BER; the salient-object F-measure with β² = 0.3, as in the SBU/ISTD papers):
 from __future__ import annotations
 
 import io
+import lzma
 import math
 import re
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
@@ -198,6 +201,135 @@ def evaluate(pairs: Iterable[FramePair]) -> dict:
 
 def _counts_dict(c: Counts) -> dict:
     return {"tp": c.tp, "fp": c.fp, "fn": c.fn, "tn": c.tn}
+
+
+# --- a zip of predictions (the API and its worker) --------------------------------
+
+MAX_MEMBER_BYTES = 64 * 1024 * 1024
+"""Largest uncompressed zip member (a mask PNG is far smaller)."""
+MAX_MEMBER_RATIO = 200
+"""Largest uncompressed / compressed size of one member. A mask PNG is compressed already, so
+zip shrinks it little: an all-zero 4096 × 3072 mask is about 35:1; a zip bomb is about 1000:1."""
+MAX_PREDICTIONS_UNCOMPRESSED_BYTES = 256 * 1024 * 1024
+"""Largest sum of the members' uncompressed sizes (what checking the zip inflates)."""
+ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate", zipfile.ZIP_BZIP2: "bzip2",
+               zipfile.ZIP_LZMA: "LZMA"}
+"""Compression methods read (Python's zipfile reads these and no others)."""
+_MEMBER_NAME = re.compile(r"(?:masks/)?(\d{6})\.png")
+_IGNORED_MEMBER = re.compile(r"(?:^|/)(?:__MACOSX/|\.[^/]*$)")
+"""Directory entries, macOS resource forks and hidden files (``.DS_Store``) are skipped."""
+_READ_CHUNK_BYTES = 1 << 20
+
+
+def open_predictions(source, label: str = "predictions") -> zipfile.ZipFile:
+    """The zip in ``source`` (a path or a binary file); EvaluationError naming ``label`` when it is not one.
+
+    A truncated upload loses the zip's central directory, which is at its end: that is caught here.
+    """
+    try:
+        return zipfile.ZipFile(source)
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError, NotImplementedError) as e:
+        raise EvaluationError(label, f"is not a readable zip file (truncated or corrupt: {type(e).__name__})") from None
+
+
+def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_bytes: int | None = None
+                       ) -> dict[int, zipfile.ZipInfo]:
+    """Frame index → zip member, checked from the zip's directory alone (nothing is inflated).
+
+    Names must be ``masks/000000.png`` or ``000000.png``, once each, one for every
+    rendered frame and none for another; each member must use a method Python reads
+    (not method 7, say), stay within :data:`MAX_MEMBER_BYTES` and
+    :data:`MAX_MEMBER_RATIO`, lie inside the archive (``archive_bytes``), and all of
+    them together within :data:`MAX_PREDICTIONS_UNCOMPRESSED_BYTES`.
+
+    Raises
+    ------
+    EvaluationError
+        Naming the member (or the frame) and the reason.
+    """
+    out: dict[int, zipfile.ZipInfo] = {}
+    total = 0
+    for info in zf.infolist():
+        name = info.filename[:200]
+        if info.is_dir() or _IGNORED_MEMBER.search(info.filename):
+            continue
+        m = _MEMBER_NAME.fullmatch(info.filename)
+        if m is None:
+            raise EvaluationError(name, f"{name!r} is not a mask name: use masks/000000.png or 000000.png "
+                                        "(six-digit frame index)")
+        i = int(m.group(1))
+        if i in out:
+            raise EvaluationError(name, f"frame {i} is in the zip twice ({out[i].filename} and {name})")
+        if info.compress_type not in ZIP_METHODS:
+            raise EvaluationError(name, f"{name} uses zip compression method {info.compress_type}, which is not "
+                                        f"read here: use {', '.join(ZIP_METHODS.values())}")
+        if info.flag_bits & 0x1:
+            raise EvaluationError(name, f"{name} is encrypted")
+        if info.file_size > MAX_MEMBER_BYTES:
+            raise EvaluationError(name, f"{name} is {info.file_size} bytes uncompressed; at most {MAX_MEMBER_BYTES}")
+        if info.file_size > MAX_MEMBER_RATIO * max(info.compress_size, 1):
+            raise EvaluationError(name, f"{name} inflates {info.compress_size} bytes to {info.file_size} "
+                                        f"(over {MAX_MEMBER_RATIO}:1): not a mask, a zip bomb")
+        if archive_bytes is not None and info.header_offset + info.compress_size > archive_bytes:
+            raise EvaluationError(name, f"{name} runs past the end of the zip (truncated)")
+        total += info.file_size
+        if total > MAX_PREDICTIONS_UNCOMPRESSED_BYTES:
+            raise EvaluationError(name, f"the masks add up to more than {MAX_PREDICTIONS_UNCOMPRESSED_BYTES} bytes "
+                                        "uncompressed")
+        out[i] = info
+    done = sorted(rendered)
+    missing = [i for i in done if i not in out]
+    if missing:
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        first = f"{missing[0]:06d}.png"
+        raise EvaluationError(first, f"no predicted mask for frame {missing[0]} ({first}); {len(missing)} rendered "
+                                     f"frame(s) lack one: {', '.join(map(str, missing[:5]))}{more}")
+    done_set = set(done)
+    extra = sorted(i for i in out if i not in done_set)
+    if extra:
+        raise EvaluationError(out[extra[0]].filename, f"frame {extra[0]} ({out[extra[0]].filename}) has no rendered "
+                                                      f"ground truth in this job ({len(done)} frames are done)")
+    return out
+
+
+def read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> bytes:
+    """A member's bytes, inflated at most to :data:`MAX_MEMBER_BYTES` and checked against its CRC.
+
+    Raises
+    ------
+    EvaluationError
+        Naming the member when its data is corrupt (deflate, bzip2 or LZMA), truncated,
+        fails its CRC, or inflates past its declared size.
+    """
+    name = info.filename[:200]
+    try:
+        with zf.open(info) as f:
+            parts, n = [], 0
+            while True:
+                block = f.read(_READ_CHUNK_BYTES)
+                if not block:
+                    break
+                n += len(block)
+                if n > min(info.file_size, MAX_MEMBER_BYTES):
+                    raise EvaluationError(name, f"{name} inflates past its declared {info.file_size} bytes")
+                parts.append(block)
+    except EvaluationError:
+        raise
+    except zlib.error as e:
+        raise EvaluationError(name, f"{name}: corrupt deflate data ({e})") from None
+    except lzma.LZMAError as e:
+        raise EvaluationError(name, f"{name}: corrupt LZMA data ({e})") from None
+    except (zipfile.BadZipFile, EOFError, OSError, RuntimeError, ValueError, NotImplementedError) as e:
+        # BadZipFile: a bad CRC or local header; EOFError: data cut short; OSError: bzip2's errors.
+        raise EvaluationError(name, f"{name} cannot be read from the zip ({type(e).__name__}: {str(e)[:200]})") from None
+    return b"".join(parts)
+
+
+def check_predictions(zf: zipfile.ZipFile, members: dict[int, zipfile.ZipInfo]) -> None:
+    """Inflate every member once and check its CRC (bounded by the directory checks), so a corrupt
+    member is named before any mask is decoded. Raises EvaluationError naming the member."""
+    for i in sorted(members):
+        read_member(zf, members[i])
 
 
 # --- folders (the CLI) -----------------------------------------------------

@@ -31,6 +31,12 @@ MAX_BODY_BYTES = 8 * 1024 * 1024
 """Largest request body the API reads."""
 MAX_ACTIVE_JOBS_PER_KEY = 20
 """Queued or running jobs one API key (or the open service) may have at once."""
+MAX_ACTIVE_CALIBRATIONS_PER_KEY = 2
+"""Queued or running calibrations one key may have (one 4096 × 3072 image takes ~14 s and ~3 GB)."""
+MAX_ACTIVE_EVALUATIONS_PER_KEY = 2
+"""Queued or running evaluations one key may have."""
+MAX_ACTIVE_PREVIEWS_PER_KEY = 4
+"""Queued or running lab previews one key may have (a person checks one frame at a time)."""
 
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
@@ -76,6 +82,12 @@ class Settings(BaseSettings):
     povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
     max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
+    max_active_calibrations_per_key: int = Field(default=MAX_ACTIVE_CALIBRATIONS_PER_KEY,
+                                                 alias="SHADOWGT_MAX_ACTIVE_CALIBRATIONS_PER_KEY", ge=1)
+    max_active_evaluations_per_key: int = Field(default=MAX_ACTIVE_EVALUATIONS_PER_KEY,
+                                                alias="SHADOWGT_MAX_ACTIVE_EVALUATIONS_PER_KEY", ge=1)
+    max_active_previews_per_key: int = Field(default=MAX_ACTIVE_PREVIEWS_PER_KEY,
+                                             alias="SHADOWGT_MAX_ACTIVE_PREVIEWS_PER_KEY", ge=1)
     sandbox: Literal["bwrap", "off"] = Field(default=SANDBOX, alias="SHADOWGT_SANDBOX")
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
 

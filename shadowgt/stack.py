@@ -60,9 +60,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
 
     # Import the job code (pandas, pvlib, numpy) once here: RQ forks a work horse per
     # chunk, and a horse that inherits these modules starts rendering at once.
+    import worker.calibrations  # noqa: F401
+    import worker.evaluations  # noqa: F401
     import worker.jobs  # noqa: F401
     import worker.preview  # noqa: F401
     from shadowgt.queue import PREVIEW_QUEUE, RENDER_QUEUE
+    from shadowgt.task import ANALYSIS_QUEUE
     from worker.worker import SandboxRefused, ShadowgtWorker, prepare_host
     from shadowgt.settings import get_settings
 
@@ -78,9 +81,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
     while True:
         conn = redis.Redis.from_url(settings.redis_url)
         try:
-            # The preview queue first: a lab preview is one frame and someone is waiting for it.
-            worker = ShadowgtWorker([PREVIEW_QUEUE, RENDER_QUEUE], connection=conn, sandbox=settings.sandbox)
-            worker.work(burst=args.burst, logging_level="WARNING", with_scheduler=True)
+            # Queues in turn (round robin): a lab preview is one frame and someone waits for it, but
+            # 40 queued previews (or calibrations) must not stall job chunks behind them.
+            worker = ShadowgtWorker([PREVIEW_QUEUE, ANALYSIS_QUEUE, RENDER_QUEUE], connection=conn,
+                                    sandbox=settings.sandbox)
+            worker.work(burst=args.burst, logging_level="WARNING", with_scheduler=True,
+                        dequeue_strategy="round_robin")
             return 0
         except (redis.ConnectionError, redis.TimeoutError) as e:
             # Redis went away (a restart, a failover): wait and join again. Chunks that were

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import math
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import cv2
@@ -19,10 +20,9 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
-from service.app import create_app
 from shadowgt.models import JobRequest
-from shadowgt.settings import Settings
 from tests.conftest import make_request, render_known_suns
+from tests.stack import wait_for
 
 COLS, ROWS, SQUARE_M = 9, 6, 0.1
 WIDTH, HEIGHT = 480, 360
@@ -74,10 +74,12 @@ def views(tmp_path_factory) -> dict[str, list[bytes]]:
     return {"pinhole": render_views(root / "pinhole", None), "distorted": render_views(root / "distorted", TRUE_DISTORTION)}
 
 
-@pytest.fixture(scope="module")
-def client() -> TestClient:
-    # Calibration never touches Redis: any URL will do.
-    return TestClient(create_app(Settings(REDIS_URL="redis://127.0.0.1:9/0")))
+@pytest.fixture()
+def client(stack) -> TestClient:
+    """The API on a real Redis, with one real worker that runs the calibrations."""
+    client, worker, data, tmp = stack
+    worker()
+    return client
 
 
 def post(client, images: list[bytes], names=None, **form):
@@ -86,6 +88,22 @@ def post(client, images: list[bytes], names=None, **form):
     names = names or [f"view{k}.png" for k in range(len(images))]
     files = [("files", (n, data, "image/png")) for n, data in zip(names, images)]
     return client.post("/v1/calibrations", data=fields, files=files)
+
+
+def calibrate(client, images: list[bytes], names=None, timeout_s: float = 180, **form) -> dict:
+    """POST, expect 202 with a status URL, and wait for the worker: the calibration's final state."""
+    r = post(client, images, names, **form)
+    assert r.status_code == 202, r.text
+    url = r.json()["status_url"]
+    assert r.headers["location"] == url == f"/v1/calibrations/{r.json()['id']}"
+    return wait_for(lambda: (lambda st: st if st["status"] in ("finished", "failed") else None)(client.get(url).json()),
+                    timeout_s, what="the calibration")
+
+
+def finished(client, images, **kw) -> dict:
+    st = calibrate(client, images, **kw)
+    assert st["status"] == "finished", st
+    return st["result"]
 
 
 def lens_displacement(k: np.ndarray, dist, radius: float) -> np.ndarray:
@@ -111,9 +129,7 @@ def assert_intrinsics_close(got: dict, fraction: float) -> None:
 
 
 def test_recovers_non_square_off_centre_intrinsics(client, views):
-    r = post(client, views["pinhole"])
-    assert r.status_code == 200, r.text
-    out = r.json()
+    out = finished(client, views["pinhole"])
     assert out["images_used"] == 10 and out["images_without_chessboard"] == []
     assert out["image_size"] == [WIDTH, HEIGHT]
     assert out["reprojection_error_px"] < 0.3
@@ -130,9 +146,7 @@ def test_recovers_non_square_off_centre_intrinsics(client, views):
 
 
 def test_recovers_the_lens_of_distorted_renders(client, views):
-    r = post(client, views["distorted"])
-    assert r.status_code == 200, r.text
-    out = r.json()
+    out = finished(client, views["distorted"])
     got = out["camera"]["intrinsics"]
     assert_intrinsics_close(got, 0.02)
     d = out["camera"]["distortion"]
@@ -143,7 +157,7 @@ def test_recovers_the_lens_of_distorted_renders(client, views):
 
 
 def test_the_result_is_a_job_camera(client, views):
-    out = post(client, views["pinhole"][:5]).json()
+    out = finished(client, views["pinhole"][:5])
     req = make_request()
     req["camera"] = {**out["camera"], "position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3]}
     cam = JobRequest.model_validate(req).camera
@@ -163,10 +177,16 @@ def test_errors_name_the_field(client, views):
         assert r.status_code == 422, r.text
         return r.json()["detail"][0]
 
-    d = detail(post(client, [blank, blank, blank]))
+    def failed(st):
+        assert st["status"] == "failed" and st["result"] is None, st
+        return st["errors"][0]
+
+    # Found by the worker (it decodes the images): the calibration fails, naming the field.
+    d = failed(calibrate(client, [blank, blank, blank]))
     assert d["loc"] == ["body", "files"] and "no chessboard" in d["msg"] and "inner corners" in d["msg"]
-    d = detail(post(client, views["pinhole"][:2] + [blank], names=["a.png", "b.png", "c.png"]))
+    d = failed(calibrate(client, views["pinhole"][:2] + [blank], names=["a.png", "b.png", "c.png"]))
     assert d["loc"] == ["body", "files"] and "at least 3" in d["msg"] and "c.png" in d["msg"]
+    # Found from the headers at once: a 422.
     small = png_bytes(np.full((100, 120), 200, np.uint8))
     d = detail(post(client, [views["pinhole"][0], small], names=["a.png", "small.png"]))
     assert d["loc"] == ["body", "files", 1] and "small.png" in d["msg"] and "120×100" in d["msg"]
@@ -184,3 +204,38 @@ def test_errors_name_the_field(client, views):
     assert detail(r)["loc"] == ["body", "square_size_m"]
     r = client.post("/v1/calibrations", data={"pattern_cols": "9", "pattern_rows": "6", "square_size_m": "0.1"})
     assert detail(r)["loc"] == ["body", "files"]
+
+
+def test_pixels_that_do_not_decode_fail_in_the_worker_naming_the_file(client):
+    good = png_bytes(np.full((HEIGHT, WIDTH), 200, np.uint8))
+    broken = good[: len(good) // 2]  # a valid header, the pixel data cut short
+    d = calibrate(client, [good, broken, good], names=["a.png", "cut.png", "c.png"])["errors"][0]
+    assert d["loc"] == ["body", "files", 1] and "cut.png" in d["msg"] and "cannot be decoded" in d["msg"]
+
+
+def test_the_api_only_queues_and_each_key_is_bounded(stack, views):
+    """No worker: the API answers 202 and never calibrates itself; over the key's limit it answers 429
+    naming the setting; a worker then runs what was queued, and the key may queue again."""
+    client, worker, data, tmp = stack
+    limit = client.app.state.settings.max_active_calibrations_per_key
+    assert limit == 2
+    urls = []
+    for _ in range(limit):
+        r = post(client, views["pinhole"][:4])
+        assert r.status_code == 202, r.text
+        urls.append(r.json()["status_url"])
+    r = post(client, views["pinhole"][:4])
+    assert r.status_code == 429 and r.json()["detail"][0]["loc"] == ["settings", "max_active_calibrations_per_key"]
+    assert "at most 2" in r.json()["detail"][0]["msg"] and r.headers["retry-after"]
+    time.sleep(1)
+    assert [client.get(u).json()["status"] for u in urls] == ["queued", "queued"]
+    # Stored where a worker on another host finds them.
+    assert len(list((data / "calibrations").glob("*/input/*.png"))) == 2 * 4
+    worker()
+    for u in urls:
+        wait_for(lambda: client.get(u).json()["status"] == "finished", 180, what="the queued calibration")
+        assert client.get(u).json()["result"]["images_used"] == 4
+    assert post(client, views["pinhole"][:4]).status_code == 202
+    # Another key's calibration, or an unknown id, is a 404.
+    assert client.get("/v1/calibrations/" + "0" * 32).status_code == 404
+    assert client.get("/v1/calibrations/not-an-id").status_code == 404

@@ -1,38 +1,42 @@
-"""``POST /v1/jobs/{id}/evaluate``: score a detector's masks against a job's ground truth.
+"""``POST /v1/jobs/{id}/evaluate``: score a detector's masks against a job's ground truth, as a queued task.
 
 The body is multipart with one file, ``predictions``: a zip of predicted masks
 named like the job's (``masks/000000.png`` or ``000000.png``), one for every
-rendered frame. Scoring follows ``shadowgt/evaluation.py`` (threshold 127.5,
-counts summed over the set, F-β with β² = 0.3, BER in percent) and the report
-carries a per-frame precision and recall plot as base64 PNG. It runs in the
-request: masks are read one at a time, memory stays flat.
+rendered frame. The API checks the zip (its directory: names, methods, sizes,
+ratios; then every member inflated once against its CRC, off the event loop and
+bounded by ``MAX_PREDICTIONS_UNCOMPRESSED_BYTES``), so a corrupt or hostile zip
+is a 422 naming the member; it decodes no image. It stores the zip under
+``SHADOWGT_DATA_DIR/evaluations/<eid>/`` and answers ``202`` with
+``/v1/jobs/{id}/evaluations/{eid}``; a worker scores it
+(``worker/evaluations.py``, ``shadowgt/evaluation.py``: threshold 127.5,
+counts summed over the set, F-β with β² = 0.3, BER in percent, a per-frame
+precision and recall plot as base64 PNG). A key may have
+``max_active_evaluations_per_key`` evaluations queued or running (429 beyond).
 """
 
 from __future__ import annotations
 
-import base64
-import re
-import zipfile
+import json
+import os
+import shutil
 
-from fastapi import APIRouter, File, UploadFile
+from fastapi import APIRouter, File, HTTPException, Response, UploadFile, status
+from starlette.concurrency import run_in_threadpool
 
 from service.auth import CallerDep, owned_job
-from service.deps import DataDirDep, QueueDep
-from shadowgt.models import RequestFieldError
-from shadowgt.queue import JobStatus
+from service.deps import DataDirDep, QueueDep, SettingsDep
 from service.responses import field_error_response
-from service.schemas import BAD_BODY, EvaluationReport
-from shadowgt.store import FRAME_FILE_FORMAT, FileKind
-from shadowgt.evaluation import EvaluationError, FramePair, decode_mask, evaluate, precision_recall_plot_png
+from service.schemas import BAD_BODY, EvaluationStatus, TaskAccepted
+from shadowgt.errors import JobNotFound
+from shadowgt.evaluation import EvaluationError, check_predictions, open_predictions, prediction_members
+from shadowgt.models import RequestFieldError
 from shadowgt.pipeline import FrameStatus
+from shadowgt.queue import JobStatus
+from shadowgt.task import INPUT_DIR, PARAMS_FILE, TaskKind, TaskStore
 
 router = APIRouter(prefix="/v1/jobs", tags=["evaluation"])
-
-MAX_MEMBER_BYTES = 64 * 1024 * 1024
-"""Largest uncompressed zip member (a mask PNG is far smaller)."""
-_NAME = re.compile(r"(?:masks/)?(\d{6})\.png")
-_IGNORED = re.compile(r"(?:^|/)(?:__MACOSX/|\.[^/]*$)")
-"""Directory entries, macOS resource forks and hidden files (``.DS_Store``) are skipped."""
+KIND = TaskKind.evaluation
+PREDICTIONS_FILE = "predictions.zip"
 
 RESPONSES = {
     **BAD_BODY,
@@ -40,96 +44,87 @@ RESPONSES = {
     401: {"description": "an API key is required (when the service has keys)"},
     409: {"description": "the job is still queued or running, or has no rendered frame"},
     413: {"description": "the upload is over max_body_bytes (SHADOWGT_MAX_BODY_BYTES)"},
-    422: {"description": "the zip cannot be read, a name does not match masks/000000.png or 000000.png, a rendered "
-                         "frame has no prediction, a prediction has no rendered frame, or a mask's size differs "
-                         "from the frame's; the error names the frame"},
-    503: {"description": "Redis is unreachable"},
+    422: {"description": "the zip cannot be read (truncated, corrupt deflate or LZMA data, a bad CRC, an unsupported "
+                         "compression method, a zip bomb), a name does not match masks/000000.png or 000000.png, a "
+                         "rendered frame has no prediction, or a prediction has no rendered frame; the error names "
+                         "the member"},
+    429: {"description": "this key has max_active_evaluations_per_key evaluations queued or running"},
+    503: {"description": "Redis or the data directory is unavailable"},
 }
 
 
-def _invalid(msg: str, *loc):
-    return field_error_response(RequestFieldError(("predictions", *loc), msg))
+def _invalid(e: EvaluationError):
+    msg = e.msg if e.name in e.msg else f"{e.name}: {e.msg}"
+    loc = ("predictions",) if e.name == "predictions" else ("predictions", e.name)
+    return field_error_response(RequestFieldError(loc, msg))
 
 
-def _conflict(msg: str):
-    from fastapi import HTTPException
-
-    return HTTPException(status_code=409, detail=msg)
-
-
-def predicted_members(zf: zipfile.ZipFile) -> dict[int, zipfile.ZipInfo]:
-    """Frame index → zip member, from names ``masks/000000.png`` or ``000000.png``."""
-    out: dict[int, zipfile.ZipInfo] = {}
-    for info in zf.infolist():
-        name = info.filename
-        if info.is_dir() or _IGNORED.search(name):
-            continue
-        m = _NAME.fullmatch(name)
-        if m is None:
-            raise _invalid(f"{name[:200]!r} is not a mask name: use masks/000000.png or 000000.png (six-digit frame index)",
-                           name[:200])
-        i = int(m.group(1))
-        if i in out:
-            raise _invalid(f"frame {i} is in the zip twice ({out[i].filename} and {name})", name)
-        if info.file_size > MAX_MEMBER_BYTES:
-            raise _invalid(f"{name} is {info.file_size} bytes uncompressed; at most {MAX_MEMBER_BYTES}", name)
-        out[i] = info
-    return out
-
-
-@router.post("/{job_id}/evaluate", response_model=EvaluationReport, responses=RESPONSES)
-def evaluate_job(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
-                 predictions: UploadFile = File(description="zip of predicted masks named like the job's masks/")):
-    """Precision, recall, F-β (β² = 0.3), IoU and BER of predicted masks against the job's cast-shadow masks.
+@router.post("/{job_id}/evaluate", status_code=status.HTTP_202_ACCEPTED, response_model=TaskAccepted,
+             responses=RESPONSES)
+async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
+                       settings: SettingsDep,
+                       predictions: UploadFile = File(description="zip of predicted masks named like the job's masks/")
+                       ) -> TaskAccepted:
+    """Queue the scoring of predicted masks against the job's cast-shadow masks: precision, recall,
+    F-β (β² = 0.3), IoU and BER.
 
     Every rendered (done) frame needs a prediction and every prediction a
-    rendered frame; sizes must match the frame's. Overall numbers are computed
-    from the counts summed over all frames; per-frame numbers come with them
-    and a precision/recall plot (``plot_png_base64``).
+    rendered frame; sizes must match the frame's (checked by the worker: the
+    evaluation then fails naming the frame). Overall numbers are computed from
+    the counts summed over all frames; per-frame numbers come with them and a
+    precision/recall plot (``plot_png_base64``), at the status URL once finished.
     """
-    state = owned_job(queue, job_id, owner)
+    state = await run_in_threadpool(owned_job, queue, job_id, owner)
     if state.status in (JobStatus.queued, JobStatus.running):
-        raise _conflict(f"the job is {state.status.value}: evaluate it once it has ended")
-    done = sorted(i for i, r in queue.frame_results(job_id).items() if r[0] == FrameStatus.done.value)
+        raise HTTPException(status_code=409, detail=f"the job is {state.status.value}: evaluate it once it has ended")
+    results = await run_in_threadpool(queue.frame_results, job_id)
+    done = sorted(i for i, r in results.items() if r[0] == FrameStatus.done.value)
     if not done:
-        raise _conflict("the job has no rendered frame to evaluate against")
+        raise HTTPException(status_code=409, detail="the job has no rendered frame to evaluate against")
+    tasks = TaskStore(queue.redis, data.root)
+
+    def check() -> None:
+        f = predictions.file
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+        f.seek(0)
+        with open_predictions(f) as zf:
+            members = prediction_members(zf, done, size)
+            check_predictions(zf, members)
+
     try:
-        zf = zipfile.ZipFile(predictions.file)
-    except (zipfile.BadZipFile, OSError, ValueError):
-        raise _invalid("is not a zip file") from None
-    store = data.job_store(job_id)
-    with zf:
-        members = predicted_members(zf)
-        missing = [i for i in done if i not in members]
-        if missing:
-            more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
-            raise _invalid(f"no predicted mask for frame {missing[0]} ({FRAME_FILE_FORMAT.format(missing[0])}); "
-                           f"{len(missing)} rendered frame(s) lack one: {', '.join(map(str, missing[:5]))}{more}",
-                           FRAME_FILE_FORMAT.format(missing[0]))
-        done_set = set(done)
-        extra = sorted(i for i in members if i not in done_set)
-        if extra:
-            raise _invalid(f"frame {extra[0]} ({members[extra[0]].filename}) has no rendered ground truth in this job "
-                           f"({len(done)} frames are done)", members[extra[0]].filename)
+        await run_in_threadpool(check)
+    except EvaluationError as e:
+        raise _invalid(e) from None
+    eval_id = tasks.reserve(KIND, owner, settings.max_active_evaluations_per_key, "max_active_evaluations_per_key",
+                            job_id=job_id)
 
-        def read_member(info: zipfile.ZipInfo, size):
-            try:
-                with zf.open(info) as f:
-                    blob = f.read(MAX_MEMBER_BYTES + 1)
-            except (zipfile.BadZipFile, OSError, RuntimeError, ValueError) as e:
-                raise EvaluationError(info.filename, f"cannot be read from the zip ({type(e).__name__})") from None
-            return decode_mask(blob, info.filename, size)
+    def store() -> None:
+        folder = tasks.folder(KIND, eval_id)
+        (folder / INPUT_DIR).mkdir(parents=True, exist_ok=True)
+        predictions.file.seek(0)
+        with open(folder / INPUT_DIR / PREDICTIONS_FILE, "wb") as out:
+            shutil.copyfileobj(predictions.file, out)
+        (folder / PARAMS_FILE).write_text(json.dumps({"job_id": job_id, "rendered": done}), encoding="utf-8")
 
-        pairs = [FramePair(
-            name=FRAME_FILE_FORMAT.format(i), index=i,
-            truth=lambda i=i: decode_mask(store.frame_path(FileKind.mask, i), f"ground truth of frame {i}"),
-            predicted=lambda size, info=members[i]: read_member(info, size),
-        ) for i in done]
-        try:
-            report = evaluate(pairs)
-        except EvaluationError as e:
-            raise _invalid(e.msg if e.name in e.msg else f"{e.name}: {e.msg}", e.name) from None
-    report["job_id"] = job_id
-    report["plot_png_base64"] = base64.b64encode(
-        precision_recall_plot_png(report["frames"], title=f"Per-frame precision and recall, job {job_id[:8]}")).decode()
-    return report
+    try:
+        await run_in_threadpool(store)
+        tasks.enqueue(KIND, eval_id)
+    except BaseException:
+        tasks.discard(KIND, eval_id, owner)
+        raise
+    url = f"/v1/jobs/{job_id}/evaluations/{eval_id}"
+    response.headers["Location"] = url
+    return TaskAccepted(id=eval_id, status_url=url)
+
+
+@router.get("/{job_id}/evaluations/{evaluation_id}", response_model=EvaluationStatus,
+            responses={404: {"description": "no such job or evaluation (or another key's)"},
+                       401: {"description": "an API key is required (when the service has keys)"},
+                       503: {"description": "Redis is unreachable"}})
+def get_evaluation(job_id: str, evaluation_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> dict:
+    """An evaluation's status (queued, running, finished, failed) and, once finished, its report."""
+    st = TaskStore(queue.redis, data.root).get(KIND, evaluation_id, owner)
+    if st.get("job_id") != job_id:
+        raise JobNotFound(evaluation_id)
+    return st

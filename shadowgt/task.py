@@ -1,0 +1,207 @@
+"""Calibrations and evaluations as queued tasks: state in Redis, files in the data dir, a bound per key.
+
+The API never calibrates or scores: it checks what is cheap to check, stores the
+upload under ``SHADOWGT_DATA_DIR/<kind>s/<id>/`` and enqueues the task on
+:data:`ANALYSIS_QUEUE`; a worker (``worker/calibrations.py``,
+``worker/evaluations.py``) reads the files, does the work and writes
+``result.json`` beside them. ``GET`` on the task's status URL answers its state
+and, once finished, the result.
+
+Keys (``{kind}`` is ``calibration`` or ``evaluation``, ``{id}`` 32 hex digits)::
+
+    shadowgt:{kind}:{id}                hash: status, owner, job_id, created_at, started_at,
+                                        finished_at, error, errors (JSON list of {loc, msg})
+    shadowgt:{kind}s:active:{owner}     set: the owner's queued or running task ids
+
+A task's state and files expire after :data:`TASK_TTL_S`. At most
+``max_active_<kind>s_per_key`` tasks of a kind may be queued or running for one
+key; one more is refused (:class:`TaskLimitReached`, a 429 in the API).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from enum import Enum
+from pathlib import Path
+
+import redis
+
+from shadowgt.errors import JobNotFound, ShadowgtError
+from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
+from shadowgt.store import atomic_write
+
+ANALYSIS_QUEUE = "shadowgt-analysis"
+"""RQ queue of calibrations and evaluations (workers take it in turn with previews and chunks)."""
+TASK_TTL_S = 7 * 86400
+"""How long a finished task's state and files are kept: a week."""
+TASK_JOB_TIMEOUT_S = 3600
+"""RQ's limit for one calibration or evaluation."""
+RESULT_FILE = "result.json"
+INPUT_DIR = "input"
+PARAMS_FILE = "params.json"
+ACTIVE = ("queued", "running")
+
+
+class TaskKind(str, Enum):
+    calibration = "calibration"
+    evaluation = "evaluation"
+
+    @property
+    def entry_point(self) -> str:
+        return {"calibration": "worker.calibrations.run_calibration",
+                "evaluation": "worker.evaluations.run_evaluation"}[self.value]
+
+    @property
+    def failure_callback(self) -> str:
+        return "worker.tasks.on_task_failure"
+
+
+class TaskLimitReached(ShadowgtError):
+    """The key already has ``limit`` tasks of this kind queued or running."""
+
+    def __init__(self, kind: TaskKind, setting: str, limit: int):
+        super().__init__(f"this key already has {limit} {kind.value}s queued or running; at most {limit} at once "
+                         f"({setting}); retry when one has ended")
+        self.kind = kind
+        self.setting = setting
+        self.limit = limit
+
+
+def task_key(kind: TaskKind, task_id: str) -> str:
+    return f"shadowgt:{kind.value}:{task_id}"
+
+
+def active_key(kind: TaskKind, owner: str) -> str:
+    return f"shadowgt:{kind.value}s:active:{owner or 'open'}"
+
+
+class TaskStore:
+    """Tasks of both kinds: what the API and the workers share."""
+
+    def __init__(self, connection: redis.Redis, data_dir: Path | str):
+        self.redis = connection
+        self.data_dir = Path(data_dir)
+
+    def folder(self, kind: TaskKind, task_id: str) -> Path:
+        if not is_job_id(task_id):
+            raise ValueError("not a task id")
+        return self.data_dir / f"{kind.value}s" / task_id
+
+    # -- the API side ---------------------------------------------------------
+
+    def reserve(self, kind: TaskKind, owner: str, limit: int, setting: str, **fields) -> str:
+        """A new task id, counted against ``owner``'s limit at once (before its upload is stored).
+
+        Raises
+        ------
+        TaskLimitReached
+            When ``owner`` already has ``limit`` tasks of ``kind`` queued or running.
+        """
+        akey = active_key(kind, owner)
+        self._prune_active(kind, akey)
+        task_id = new_job_id()
+        pipe = self.redis.pipeline()
+        pipe.hset(task_key(kind, task_id), mapping={"status": "queued", "owner": owner, "created_at": utc_now_iso(),
+                                                    "error": "", "errors": "", **{k: str(v) for k, v in fields.items()}})
+        pipe.expire(task_key(kind, task_id), TASK_TTL_S)
+        pipe.sadd(akey, task_id)
+        pipe.scard(akey)
+        *_, count = pipe.execute()
+        if count > limit:
+            # Two racing requests may both be refused here; neither passes the limit.
+            self.discard(kind, task_id, owner)
+            raise TaskLimitReached(kind, setting, limit)
+        return task_id
+
+    def discard(self, kind: TaskKind, task_id: str, owner: str) -> None:
+        """Forget a reserved task whose upload was refused: its state, files and slot."""
+        pipe = self.redis.pipeline()
+        pipe.delete(task_key(kind, task_id))
+        pipe.srem(active_key(kind, owner), task_id)
+        pipe.execute()
+        shutil.rmtree(self.folder(kind, task_id), ignore_errors=True)
+
+    def enqueue(self, kind: TaskKind, task_id: str, *args) -> None:
+        from rq import Queue
+        from rq.job import Callback
+
+        Queue(ANALYSIS_QUEUE, connection=self.redis).enqueue(
+            kind.entry_point, task_id, *args,
+            job_id=f"{kind.value}-{task_id}", job_timeout=TASK_JOB_TIMEOUT_S, result_ttl=600,
+            failure_ttl=TASK_TTL_S, on_failure=Callback(kind.failure_callback),
+        )
+
+    def get(self, kind: TaskKind, task_id: str, owner: str) -> dict:
+        """The task's state (``status``, timestamps, ``error``, ``errors``, ``result``); JobNotFound when it is
+        unknown, expired or another key's."""
+        h = self.redis.hgetall(task_key(kind, task_id)) if is_job_id(task_id) else {}
+        st = {k.decode(): v.decode() for k, v in h.items()}
+        if not st or st.get("owner", "") != owner:
+            raise JobNotFound(task_id)
+        result = None
+        if st.get("status") == "finished":
+            try:
+                result = json.loads((self.folder(kind, task_id) / RESULT_FILE).read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                result = None
+        return {
+            "id": task_id,
+            "status": st.get("status", "queued"),
+            "created_at": st.get("created_at"),
+            "started_at": st.get("started_at") or None,
+            "finished_at": st.get("finished_at") or None,
+            "error": st.get("error") or None,
+            "errors": json.loads(st["errors"]) if st.get("errors") else [],
+            "result": result,
+            **({"job_id": st["job_id"]} if st.get("job_id") else {}),
+        }
+
+    # -- the worker side ------------------------------------------------------
+
+    def state(self, kind: TaskKind, task_id: str) -> dict[str, str]:
+        h = self.redis.hgetall(task_key(kind, task_id))
+        return {k.decode(): v.decode() for k, v in h.items()}
+
+    def start(self, kind: TaskKind, task_id: str) -> None:
+        self.redis.hset(task_key(kind, task_id), mapping={"status": "running", "started_at": utc_now_iso()})
+
+    def finish(self, kind: TaskKind, task_id: str, result: dict) -> None:
+        atomic_write(self.folder(kind, task_id) / RESULT_FILE, json.dumps(result, allow_nan=False).encode())
+        self._end(kind, task_id, "finished")
+
+    def fail(self, kind: TaskKind, task_id: str, error: str, errors: list[dict] | None = None) -> None:
+        self._end(kind, task_id, "failed", error=error[:2000], errors=json.dumps(errors or []))
+
+    def _end(self, kind: TaskKind, task_id: str, status: str, **fields) -> None:
+        key = task_key(kind, task_id)
+        owner = (self.redis.hget(key, "owner") or b"").decode()
+        pipe = self.redis.pipeline()
+        pipe.hset(key, mapping={"status": status, "finished_at": utc_now_iso(), **fields})
+        pipe.expire(key, TASK_TTL_S)
+        pipe.srem(active_key(kind, owner), task_id)
+        pipe.execute()
+
+    def _prune_active(self, kind: TaskKind, akey: str) -> None:
+        """Drop ids whose task has ended or expired (a lost callback must not hold a slot for ever)."""
+        for raw in self.redis.smembers(akey):
+            tid = raw.decode()
+            if (self.redis.hget(task_key(kind, tid), "status") or b"").decode() not in ACTIVE:
+                self.redis.srem(akey, tid)
+
+    def prune_old(self, kind: TaskKind, max_age_s: float = TASK_TTL_S) -> int:
+        """Remove task folders older than ``max_age_s`` (their Redis state has expired); how many."""
+        root = self.data_dir / f"{kind.value}s"
+        if not root.is_dir():
+            return 0
+        now = time.time()
+        removed = 0
+        for d in root.iterdir():
+            try:
+                if d.is_dir() and is_job_id(d.name) and now - d.stat().st_mtime > max_age_s:
+                    shutil.rmtree(d, ignore_errors=True)
+                    removed += 1
+            except OSError:
+                continue
+        return removed
