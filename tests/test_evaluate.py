@@ -206,6 +206,37 @@ def post_eval(client, job_id, data: bytes):
     return client.post(f"/v1/jobs/{job_id}/evaluate", files={"predictions": ("pred.zip", data, "application/zip")})
 
 
+def evaluation(client, job_id, data: bytes) -> dict:
+    """POST, expect 202 and a status URL, wait for the worker: the evaluation's final state."""
+    r = post_eval(client, job_id, data)
+    assert r.status_code == 202, r.text
+    url = r.json()["status_url"]
+    assert url == f"/v1/jobs/{job_id}/evaluations/{r.json()['id']}" == r.headers["location"]
+    return wait_for(lambda: (lambda st: st if st["status"] in ("finished", "failed") else None)(client.get(url).json()),
+                    120, what="the evaluation")
+
+
+def report_of(client, job_id, data: bytes) -> dict:
+    st = evaluation(client, job_id, data)
+    assert st["status"] == "finished", st
+    return st["result"]
+
+
+@pytest.fixture()
+def finished_job(stack):
+    """A finished 3-frame job, its truth masks, and the stack (its worker stopped)."""
+    from tests.stack import stop_process
+
+    client, worker, data, tmp = stack
+    job = client.post("/v1/jobs", json=SMALL_JOB).json()
+    w = worker()
+    wait_for(lambda: client.get(job["status_url"]).json()["status"] == "finished", 120, what="the job")
+    stop_process(w)
+    frames = client.get(f"{job['status_url']}/frames").json()
+    truth = {f["index"]: np.asarray(Image.open(io.BytesIO(client.get(f["mask_url"]).content))) for f in frames}
+    return client, worker, job, truth
+
+
 def test_api_evaluate_a_job(stack):
     client, worker, data, tmp = stack
     job = client.post("/v1/jobs", json=SMALL_JOB).json()
@@ -222,20 +253,17 @@ def test_api_evaluate_a_job(stack):
     # The truth itself: a perfect score. Either naming is accepted, hidden files are skipped.
     perfect = {f"masks/{i:06d}.png": png(t) for i, t in truth.items()}
     perfect[".DS_Store"] = b"junk"
-    r = post_eval(client, job["id"], zip_of(perfect))
-    assert r.status_code == 200, r.text
-    rep = r.json()
+    rep = report_of(client, job["id"], zip_of(perfect))
     assert rep["overall"]["precision"] == 1.0 and rep["overall"]["recall"] == 1.0 and rep["overall"]["ber"] == 0.0
     assert rep["overall"]["frames"] == 3 and [f["index"] for f in rep["frames"]] == [0, 1, 2]
+    assert rep["job_id"] == job["id"]
     assert Image.open(io.BytesIO(base64.b64decode(rep["plot_png_base64"]))).format == "PNG"
 
     # A detector that finds frame 0's shadow only, and marks one false pixel in frame 1's.
     pred = {0: truth[0].copy(), 1: np.zeros_like(truth[1]), 2: np.zeros_like(truth[2])}
     ys, xs = np.nonzero(truth[1] == 0)
     pred[1][ys[0], xs[0]] = 255
-    r = post_eval(client, job["id"], zip_of({f"{i:06d}.png": png(p) for i, p in pred.items()}))
-    assert r.status_code == 200, r.text
-    rep = r.json()
+    rep = report_of(client, job["id"], zip_of({f"{i:06d}.png": png(p) for i, p in pred.items()}))
     t = {i: int((m > 127).sum()) for i, m in truth.items()}
     n = truth[0].size
     o = rep["overall"]
@@ -246,7 +274,7 @@ def test_api_evaluate_a_job(stack):
     assert f0["recall"] == 1.0 and f1["precision"] == 0.0 and f2["precision"] is None and f2["recall"] == 0.0
     assert f1["non_shadow_error"] == pytest.approx(100.0 / (n - t[1]))
 
-    # Clear errors, each naming the frame or the file.
+    # Clear errors, each naming the frame or the file: at once from the zip's directory (422) ...
     def err(members):
         r = post_eval(client, job["id"], zip_of(members))
         assert r.status_code == 422, r.text
@@ -256,8 +284,6 @@ def test_api_evaluate_a_job(stack):
     assert d["loc"] == ["body", "predictions", "000001.png"] and "frame 1" in d["msg"]
     d = err({**{f"{i:06d}.png": png(t) for i, t in truth.items()}, "000003.png": png(truth[0])})
     assert "frame 3" in d["msg"] and "no rendered ground truth" in d["msg"]
-    d = err({**{f"{i:06d}.png": png(t) for i, t in truth.items()}, "000001.png": png(np.zeros((48, 60), np.uint8))})
-    assert d["loc"][-1] == "000001.png" and "60×48" in d["msg"] and "64×48" in d["msg"]
     d = err({**{f"{i:06d}.png": png(t) for i, t in truth.items()}, "frame1.png": png(truth[1])})
     assert "frame1.png" in d["msg"] and "masks/000000.png" in d["msg"]
     d = err({"000000.png": png(truth[0]), "masks/000000.png": png(truth[0])})
@@ -266,3 +292,109 @@ def test_api_evaluate_a_job(stack):
     assert r.status_code == 422 and "zip" in r.json()["detail"][0]["msg"]
     assert client.post(f"/v1/jobs/{job['id']}/evaluate").status_code == 422  # no file at all
     assert post_eval(client, "0" * 32, zip_of({})).status_code == 404
+    # ... or from the pixels, by the worker: the evaluation fails, naming the frame.
+    st = evaluation(client, job["id"], zip_of({**{f"{i:06d}.png": png(t) for i, t in truth.items()},
+                                                "000001.png": png(np.zeros((48, 60), np.uint8))}))
+    assert st["status"] == "failed" and st["result"] is None
+    d = st["errors"][0]
+    assert d["loc"][-1] == "000001.png" and "60×48" in d["msg"] and "64×48" in d["msg"]
+    assert client.get(f"/v1/jobs/{job['id']}/evaluations/{'0' * 32}").status_code == 404
+
+
+def test_evaluations_are_queued_and_bounded_per_key(finished_job):
+    client, worker, job, truth = finished_job
+    members = zip_of({f"{i:06d}.png": png(t) for i, t in truth.items()})
+    urls = []
+    for _ in range(client.app.state.settings.max_active_evaluations_per_key):
+        r = post_eval(client, job["id"], members)
+        assert r.status_code == 202, r.text
+        urls.append(r.json()["status_url"])
+    r = post_eval(client, job["id"], members)
+    assert r.status_code == 429, r.text
+    assert r.json()["detail"][0]["loc"] == ["settings", "max_active_evaluations_per_key"]
+    # No worker runs: the API did not score them itself.
+    assert [client.get(u).json()["status"] for u in urls] == ["queued", "queued"]
+    worker()
+    for u in urls:
+        wait_for(lambda: client.get(u).json()["status"] == "finished", 120, what="the evaluation")
+        assert client.get(u).json()["result"]["overall"]["iou"] == 1.0
+    assert post_eval(client, job["id"], members).status_code == 202
+
+
+def _cd_entry(b: bytes, name: str) -> int:
+    """Offset of ``name``'s central-directory entry (signature PK\\x01\\x02, name at +46)."""
+    at = bytes(b).find(b"PK\x01\x02")
+    while at >= 0:
+        if bytes(b[at + 46: at + 46 + len(name)]) == name.encode():
+            return at
+        at = bytes(b).find(b"PK\x01\x02", at + 1)
+    raise AssertionError(f"no central-directory entry for {name}")
+
+
+def _patch_method(data: bytes, name: str, method: int) -> bytes:
+    """Set a member's compression method in its local header and its central-directory entry."""
+    b = bytearray(data)
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        info = zf.getinfo(name)
+    b[info.header_offset + 8: info.header_offset + 10] = method.to_bytes(2, "little")
+    cd = _cd_entry(b, name)
+    b[cd + 10: cd + 12] = method.to_bytes(2, "little")
+    return bytes(b)
+
+
+def _corrupt_data(data: bytes, name: str) -> bytes:
+    """Overwrite the middle of a member's compressed data (headers and sizes untouched)."""
+    b = bytearray(data)
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        info = zf.getinfo(name)
+    start = info.header_offset + 30 + len(name.encode()) + len(info.extra)
+    mid = start + info.compress_size // 3
+    b[mid: mid + 16] = b"\xff\x00\xa5\x5a" * 4
+    return bytes(b)
+
+
+def zip_with(members: dict[str, bytes], compression=zipfile.ZIP_STORED) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=compression) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+def test_a_corrupt_or_hostile_zip_is_a_422_naming_the_member(finished_job):
+    client, worker, job, truth = finished_job
+    masks = {f"{i:06d}.png": png(t) for i, t in truth.items()}
+    # Bigger, noisier PNGs so the compressed data has a middle to corrupt.
+    rng = np.random.default_rng(1)
+    noisy = {**masks, "000001.png": png((rng.random((48, 64)) > 0.5).astype(np.uint8) * 255)}
+    bomb = {**masks, "000001.png": b"\0" * (20 * 1024 * 1024)}
+    cases = {
+        "method 7": (_patch_method(zip_with(masks), "000001.png", 7), "000001.png", "compression method 7"),
+        "corrupt deflate": (_corrupt_data(zip_with(noisy, zipfile.ZIP_DEFLATED), "000001.png"), "000001.png", ""),
+        "corrupt LZMA": (_corrupt_data(zip_with(noisy, zipfile.ZIP_LZMA), "000001.png"), "000001.png", ""),
+        "corrupt bzip2": (_corrupt_data(zip_with(noisy, zipfile.ZIP_BZIP2), "000001.png"), "000001.png", ""),
+        "bad CRC": (_corrupt_data(zip_with(noisy), "000001.png"), "000001.png", "CRC"),
+        "zip bomb": (zip_with(bomb, zipfile.ZIP_DEFLATED), "000001.png", "zip bomb"),
+    }
+    for label, (data, member, words) in cases.items():
+        r = post_eval(client, job["id"], data)
+        assert r.status_code == 422, (label, r.status_code, r.text)
+        d = r.json()["detail"][0]
+        assert d["loc"] == ["body", "predictions", member] and member in d["msg"] and words in d["msg"], (label, d)
+    # Truncated: the central directory (at the end) is gone; the upload is named.
+    whole = zip_with(masks, zipfile.ZIP_DEFLATED)
+    for cut in (len(whole) // 2, len(whole) - 10):
+        r = post_eval(client, job["id"], whole[:cut])
+        assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "predictions"], r.text
+        assert "truncated" in r.json()["detail"][0]["msg"]
+    # A directory that says a member runs past the end of the file.
+    b = bytearray(whole)
+    with zipfile.ZipFile(io.BytesIO(whole)) as zf:
+        info = zf.getinfo("000002.png")
+    cd = _cd_entry(b, "000002.png")
+    b[cd + 20: cd + 24] = (info.compress_size + 10_000).to_bytes(4, "little")
+    r = post_eval(client, job["id"], bytes(b))
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "predictions", "000002.png"], r.text
+    # None of them was queued.
+    assert not (client.app.state.data_dir.root / "evaluations").exists() or \
+        not any((client.app.state.data_dir.root / "evaluations").iterdir())
