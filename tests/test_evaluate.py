@@ -342,12 +342,15 @@ def _patch_method(data: bytes, name: str, method: int) -> bytes:
     return bytes(b)
 
 
-def _corrupt_data(data: bytes, name: str) -> bytes:
-    """Overwrite the middle of a member's compressed data (headers and sizes untouched)."""
+def _corrupt_data(data: bytes, name: str, first_byte: int | None = None) -> bytes:
+    """Overwrite the middle of a member's compressed data (headers and sizes untouched), or its first byte."""
     b = bytearray(data)
     with zipfile.ZipFile(io.BytesIO(data)) as zf:
         info = zf.getinfo(name)
     start = info.header_offset + 30 + len(name.encode()) + len(info.extra)
+    if first_byte is not None:
+        b[start] = first_byte
+        return bytes(b)
     mid = start + info.compress_size // 3
     b[mid: mid + 16] = b"\xff\x00\xa5\x5a" * 4
     return bytes(b)
@@ -370,8 +373,12 @@ def test_a_corrupt_or_hostile_zip_is_a_422_naming_the_member(finished_job):
     bomb = {**masks, "000001.png": b"\0" * (20 * 1024 * 1024)}
     cases = {
         "method 7": (_patch_method(zip_with(masks), "000001.png", 7), "000001.png", "compression method 7"),
-        "corrupt deflate": (_corrupt_data(zip_with(noisy, zipfile.ZIP_DEFLATED), "000001.png"), "000001.png", ""),
-        "corrupt LZMA": (_corrupt_data(zip_with(noisy, zipfile.ZIP_LZMA), "000001.png"), "000001.png", ""),
+        # A final block of type 3, which deflate does not have: zlib.error.
+        "corrupt deflate": (_corrupt_data(zip_with(noisy, zipfile.ZIP_DEFLATED), "000001.png", 0x07), "000001.png",
+                            "corrupt deflate"),
+        # Garbage in mid-stream: a CRC mismatch or an error, depending on where it lands.
+        "deflate garbage": (_corrupt_data(zip_with(noisy, zipfile.ZIP_DEFLATED), "000001.png"), "000001.png", ""),
+        "corrupt LZMA": (_corrupt_data(zip_with(noisy, zipfile.ZIP_LZMA), "000001.png"), "000001.png", "corrupt LZMA"),
         "corrupt bzip2": (_corrupt_data(zip_with(noisy, zipfile.ZIP_BZIP2), "000001.png"), "000001.png", ""),
         "bad CRC": (_corrupt_data(zip_with(noisy), "000001.png"), "000001.png", "CRC"),
         "zip bomb": (zip_with(bomb, zipfile.ZIP_DEFLATED), "000001.png", "zip bomb"),
