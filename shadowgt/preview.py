@@ -49,6 +49,28 @@ def preview_key(preview_id: str) -> str:
     return PREVIEW_KEY_PREFIX + preview_id
 
 
+def active_previews_key(owner: str) -> str:
+    """Set of ``owner``'s queued or running preview ids (``max_active_previews_per_key`` bounds it)."""
+    return f"shadowgt:previews:active:{owner or 'open'}"
+
+
+def reserve_preview(conn: redis.Redis, owner: str, preview_id: str, limit: int) -> None:
+    """Count a new preview against ``owner``'s limit; TaskLimitReached (429) when it is full."""
+    from shadowgt.task import reserve_slot
+
+    def active(pid: str) -> bool:
+        return (conn.hget(preview_key(pid), "status") or b"").decode() in ("queued", "running")
+
+    reserve_slot(conn, active_previews_key(owner), preview_id, limit, is_active=active, what="previews",
+                 setting="max_active_previews_per_key")
+
+
+def release_preview(conn: redis.Redis, preview_id: str) -> None:
+    """The preview ended: its slot is free."""
+    owner = (conn.hget(preview_key(preview_id), "owner") or b"").decode()
+    conn.srem(active_previews_key(owner), preview_id)
+
+
 def previews_root(data_dir: Path | str) -> Path:
     return Path(data_dir) / "previews"
 

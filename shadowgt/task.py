@@ -59,14 +59,39 @@ class TaskKind(str, Enum):
 
 
 class TaskLimitReached(ShadowgtError):
-    """The key already has ``limit`` tasks of this kind queued or running."""
+    """The key already has ``limit`` tasks of this kind (calibrations, evaluations, previews) queued or running."""
 
-    def __init__(self, kind: TaskKind, setting: str, limit: int):
-        super().__init__(f"this key already has {limit} {kind.value}s queued or running; at most {limit} at once "
+    def __init__(self, what: str, setting: str, limit: int):
+        super().__init__(f"this key already has {limit} {what} queued or running; at most {limit} at once "
                          f"({setting}); retry when one has ended")
-        self.kind = kind
+        self.what = what
         self.setting = setting
         self.limit = limit
+
+
+def reserve_slot(connection: redis.Redis, set_key: str, member: str, limit: int, *, is_active, what: str,
+                 setting: str) -> None:
+    """Add ``member`` to the owner's set of active ids ``set_key`` unless that makes more than ``limit``.
+
+    ``is_active(id)`` tells whether an id already in the set is still queued or running; ids that are
+    not (ended, expired, a lost callback) are dropped first, so a slot is never held for ever.
+
+    Raises
+    ------
+    TaskLimitReached
+    """
+    for raw in connection.smembers(set_key):
+        if not is_active(raw.decode()):
+            connection.srem(set_key, raw)
+    pipe = connection.pipeline()
+    pipe.sadd(set_key, member)
+    pipe.scard(set_key)
+    pipe.expire(set_key, TASK_TTL_S)
+    _, count, _ = pipe.execute()
+    if count > limit:
+        # Two racing requests may both be refused here; neither passes the limit.
+        connection.srem(set_key, member)
+        raise TaskLimitReached(what, setting, limit)
 
 
 def task_key(kind: TaskKind, task_id: str) -> str:
@@ -99,20 +124,19 @@ class TaskStore:
         TaskLimitReached
             When ``owner`` already has ``limit`` tasks of ``kind`` queued or running.
         """
-        akey = active_key(kind, owner)
-        self._prune_active(kind, akey)
         task_id = new_job_id()
         pipe = self.redis.pipeline()
         pipe.hset(task_key(kind, task_id), mapping={"status": "queued", "owner": owner, "created_at": utc_now_iso(),
                                                     "error": "", "errors": "", **{k: str(v) for k, v in fields.items()}})
         pipe.expire(task_key(kind, task_id), TASK_TTL_S)
-        pipe.sadd(akey, task_id)
-        pipe.scard(akey)
-        *_, count = pipe.execute()
-        if count > limit:
-            # Two racing requests may both be refused here; neither passes the limit.
-            self.discard(kind, task_id, owner)
-            raise TaskLimitReached(kind, setting, limit)
+        pipe.execute()
+        try:
+            reserve_slot(self.redis, active_key(kind, owner), task_id, limit, what=f"{kind.value}s", setting=setting,
+                         is_active=lambda tid: tid == task_id or (
+                             self.redis.hget(task_key(kind, tid), "status") or b"").decode() in ACTIVE)
+        except TaskLimitReached:
+            self.redis.delete(task_key(kind, task_id))
+            raise
         return task_id
 
     def discard(self, kind: TaskKind, task_id: str, owner: str) -> None:
@@ -182,13 +206,6 @@ class TaskStore:
         pipe.expire(key, TASK_TTL_S)
         pipe.srem(active_key(kind, owner), task_id)
         pipe.execute()
-
-    def _prune_active(self, kind: TaskKind, akey: str) -> None:
-        """Drop ids whose task has ended or expired (a lost callback must not hold a slot for ever)."""
-        for raw in self.redis.smembers(akey):
-            tid = raw.decode()
-            if (self.redis.hget(task_key(kind, tid), "status") or b"").decode() not in ACTIVE:
-                self.redis.srem(akey, tid)
 
     def prune_old(self, kind: TaskKind, max_age_s: float = TASK_TTL_S) -> int:
         """Remove task folders older than ``max_age_s`` (their Redis state has expired); how many."""

@@ -17,6 +17,7 @@ from shadowgt.preview import (
     preview_key,
     preview_store,
     prune_old_previews,
+    release_preview,
     set_preview_state as _set,
 )
 from shadowgt.queue import utc_now_iso
@@ -35,16 +36,23 @@ def _connection() -> redis.Redis:
 
 def render_preview(preview_id: str) -> dict:
     """RQ entry point: render the preview's one frame and its overlay."""
-    from shadowgt.models import JobRequest
-    from shadowgt.pipeline import FrameRenderer, FrameStatus
-    from shadowgt.plan import plan_frames
-    from shadowgt.povray import PovrayRunner
-
     conn = _connection()
     key = preview_key(preview_id)
     state = {k.decode(): v.decode() for k, v in conn.hgetall(key).items()}
     if not state:
         return {"skipped": "expired"}
+    try:
+        return _render(conn, preview_id, state)
+    finally:
+        release_preview(conn, preview_id)
+
+
+def _render(conn: redis.Redis, preview_id: str, state: dict) -> dict:
+    from shadowgt.models import JobRequest
+    from shadowgt.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.plan import plan_frames
+    from shadowgt.povray import PovrayRunner
+
     _set(conn, preview_id, status="running", started_at=utc_now_iso())
     s = get_settings()
     t0 = time.monotonic()
@@ -57,7 +65,7 @@ def render_preview(preview_id: str) -> dict:
         if not 0 <= index < len(plan):
             raise ValueError(f"frame_index {index} is not among the {len(plan)} planned frames")
         one = plan.select(np.array([index]))
-        runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s)
+        runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s, sandbox=s.sandbox)
         renderer = FrameRenderer(request, one, store, runner=runner, processes=1)
         [result] = renderer.render([0])
         render_s = time.monotonic() - t0
@@ -88,3 +96,4 @@ def on_preview_failure(job, connection, exc_type, exc_value, traceback) -> None:
     if connection.exists(preview_key(preview_id)):
         _set(connection, preview_id, status="failed", error=f"{exc_type.__name__}: {exc_value}"[:2000],
              finished_at=utc_now_iso())
+        release_preview(connection, preview_id)

@@ -15,7 +15,7 @@ from fastapi.responses import FileResponse
 from rq.job import Callback
 
 from service.auth import CallerDep
-from service.deps import DataDirDep, QueueDep
+from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt.errors import JobNotFound
 from shadowgt.models import JobRequest, RequestFieldError
 from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
@@ -30,6 +30,7 @@ from shadowgt.preview import (
     preview_image_size,
     preview_key,
     preview_store,
+    reserve_preview,
 )
 
 router = APIRouter(prefix="/v1/previews", tags=["previews"])
@@ -38,7 +39,8 @@ NOT_FOUND = {404: {"description": "no preview with that id (or it expired, is an
              401: {"description": "an API key is required (when the service has keys)"}}
 UNAVAILABLE = {503: {"description": "Redis is unreachable; the reason is in the body"}}
 INVALID = {**BAD_BODY, 422: {"description": "the request or frame_index is not valid: each error names its field"},
-           401: {"description": "an API key is required (when the service has keys)"}}
+           401: {"description": "an API key is required (when the service has keys)"},
+           429: {"description": "this key has max_active_previews_per_key previews queued or running"}}
 
 
 def _invalid(loc: tuple, msg: str):
@@ -52,7 +54,8 @@ def _urls(preview_id: str) -> dict:
 
 @router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=PreviewAccepted,
              responses={**INVALID, **UNAVAILABLE})
-def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
+def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner: CallerDep,
+                   settings: SettingsDep) -> PreviewAccepted:
     """Validate a job request, pick one planned frame and enqueue a small render of it."""
     try:
         plan = plan_frames(body.request)
@@ -75,6 +78,8 @@ def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner
     request_json["output"]["images"] = True
     JobRequest.model_validate(request_json)  # the small request is still a valid request
     preview_id = new_job_id()
+    # Counted before anything is stored: over the key's limit, nothing is written (429).
+    reserve_preview(queue.redis, owner, preview_id, settings.max_active_previews_per_key)
     store = preview_store(data.root, preview_id)
     store.write_request(request_json)
     key = preview_key(preview_id)

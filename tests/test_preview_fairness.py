@@ -1,0 +1,77 @@
+"""Previews cannot starve jobs (issue 14, item 8): previews are bounded per key (429 naming
+``max_active_previews_per_key``), and a worker takes its queues in turn, so a job's chunks keep
+moving while previews wait. Real redis-server, API app, one worker process, POV-Ray."""
+
+from __future__ import annotations
+
+import time
+
+from fastapi.testclient import TestClient
+
+from service.app import create_app
+from shadowgt.settings import Settings
+from tests.conftest import make_request
+from tests.stack import wait_for
+
+KEYS = [f"key-{k:02d}" for k in range(10)]
+PREVIEW = {"request": make_request(output={"mask_method": "exact", "images": True}), "frame_index": 0}
+# About 1.5 s of rendering on one worker: 3 frames, images on.
+JOB = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:02:00", "step_s": 60},
+                   camera={"width_px": 96, "height_px": 72})
+
+
+def keyed_client(stack) -> TestClient:
+    client, worker, data, tmp = stack
+    s = client.app.state.settings
+    return TestClient(create_app(Settings(REDIS_URL=s.redis_url, SHADOWGT_DATA_DIR=data,
+                                          SHADOWGT_API_KEYS=",".join(KEYS))))
+
+
+def post_preview(client, key):
+    return client.post("/v1/previews", json=PREVIEW, headers={"X-API-Key": key})
+
+
+def test_previews_are_bounded_per_key(stack):
+    client, worker, data, tmp = stack
+    c = keyed_client(stack)
+    limit = c.app.state.settings.max_active_previews_per_key
+    assert limit == 4
+    urls = [post_preview(c, KEYS[0]) for _ in range(limit)]
+    assert all(r.status_code == 202 for r in urls), [r.text for r in urls]
+    r = post_preview(c, KEYS[0])
+    assert r.status_code == 429, r.text
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["settings", "max_active_previews_per_key"] and "at most 4" in d["msg"]
+    assert post_preview(c, KEYS[1]).status_code == 202  # another key has its own bound
+    worker()
+    for r in urls:
+        u = r.json()["status_url"]
+        wait_for(lambda: c.get(u, headers={"X-API-Key": KEYS[0]}).json()["status"] == "finished", 120,
+                 what="the previews")
+    assert post_preview(c, KEYS[0]).status_code == 202  # they ended: the key may preview again
+
+
+def test_a_job_does_not_wait_behind_forty_previews(stack):
+    client, worker, data, tmp = stack
+    c = keyed_client(stack)
+    worker()
+    wait_for(lambda: client.get("/healthz").json()["workers_by_sandbox"]["bwrap"] == 1, 60, what="the worker")
+    previews = []
+    for key in KEYS:
+        for _ in range(4):
+            r = post_preview(c, key)
+            assert r.status_code == 202, r.text
+            previews.append((key, r.json()["status_url"]))
+    t0 = time.monotonic()  # the previews are queued (the first may be running)
+    job = c.post("/v1/jobs", json=JOB, headers={"X-API-Key": KEYS[0]}).json()
+    wait_for(lambda: c.get(job["status_url"], headers={"X-API-Key": KEYS[0]}).json()["status"] == "finished", 300,
+             interval_s=0.1, what="the job")
+    wait_s = time.monotonic() - t0
+    done = sum(c.get(u, headers={"X-API-Key": k}).json()["status"] == "finished" for k, u in previews)
+    print(f"job finished {wait_s:.1f} s after it was posted, behind {done} of {len(previews)} previews")
+    # Taken in turn: the job's one chunk comes after at most a couple of previews, not all 40.
+    assert done <= 5, done
+    # And the job itself is not slow: a few seconds for its frames, not the 40 previews' minute.
+    assert wait_s < 30, wait_s
+    wait_for(lambda: all(c.get(u, headers={"X-API-Key": k}).json()["status"] == "finished" for k, u in previews),
+             300, interval_s=1, what="the previews")
