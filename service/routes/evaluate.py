@@ -92,12 +92,16 @@ async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: D
             members = prediction_members(zf, done, size)
             check_predictions(zf, members)
 
-    try:
-        await run_in_threadpool(check)
-    except EvaluationError as e:
-        raise _invalid(e) from None
+    # The slot first: a key at its limit cannot make the API inflate zips either.
     eval_id = tasks.reserve(KIND, owner, settings.max_active_evaluations_per_key, "max_active_evaluations_per_key",
                             job_id=job_id)
+    try:
+        await run_in_threadpool(check)
+    except BaseException as e:
+        tasks.discard(KIND, eval_id, owner)
+        if isinstance(e, EvaluationError):
+            raise _invalid(e) from None
+        raise
 
     def store() -> None:
         folder = tasks.folder(KIND, eval_id)
