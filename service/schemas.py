@@ -111,6 +111,10 @@ class Health(BaseModel):
     povray: bool
     povray_version: str | None = None
     detail: str | None = None
+    sandbox: str | None = Field(default=None, description="SHADOWGT_SANDBOX as this API sees it: bwrap or off")
+    workers_by_sandbox: dict[str, int] | None = Field(
+        default=None, description="live workers by how they confine POV-Ray, e.g. {\"bwrap\": 2, \"off\": 0}")
+    warnings: list[str] = Field(default_factory=list, description="e.g. workers running POV-Ray without a sandbox")
 
 
 BAD_BODY = {400: {"description": "the body could not be read as JSON (bytes that are not UTF-8, say)"}}
@@ -287,3 +291,38 @@ class AssetPublic(BaseModel):
     width_px: int | None = Field(default=None, description="images: width")
     height_px: int | None = Field(default=None, description="images: height")
     mode: str | None = Field(default=None, description="images: Pillow's mode (RGB, L, RGBA, ...)")
+class TaskAccepted(BaseModel):
+    """``202`` for a queued calibration or evaluation: where to ask for its state."""
+
+    id: str
+    status_url: str
+
+
+class TaskError(BaseModel):
+    type: str = "value_error"
+    loc: list[str | int]
+    msg: str
+
+
+class TaskStatus(BaseModel):
+    id: str
+    status: str = Field(description="queued, running, finished or failed")
+    created_at: str | None = None
+    started_at: str | None = None
+    finished_at: str | None = None
+    error: str | None = Field(default=None, description="why it failed")
+    errors: list[TaskError] = Field(default_factory=list,
+                                    description="when the input was at fault: FastAPI's 422 shape, naming the field")
+
+
+class CalibrationStatus(TaskStatus):
+    """``GET /v1/calibrations/{id}``."""
+
+    result: CalibrationPublic | None = Field(default=None, description="the calibrated camera, once finished")
+
+
+class EvaluationStatus(TaskStatus):
+    """``GET /v1/jobs/{id}/evaluations/{eid}``."""
+
+    job_id: str | None = None
+    result: EvaluationReport | None = Field(default=None, description="the scores, once finished")

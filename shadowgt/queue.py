@@ -144,6 +144,8 @@ STATUS_NAMES = {v: k for k, v in STATUS_CODES.items()}
 # A job that is gone (purged) records nothing: a straggling chunk must not bring its keys back.
 _RECORD_FRAME = """
 if redis.call('EXISTS', KEYS[1]) == 0 then return -1 end
+-- A canceled job records nothing more: a frame that ends after the cancel is dropped.
+if redis.call('HGET', KEYS[1], 'status') == 'canceled' then return -1 end
 local size = %d
 local off = tonumber(ARGV[1]) * size
 local prev = redis.call('GETRANGE', KEYS[2], off, off + size - 1)

@@ -11,6 +11,7 @@ import difflib
 import os
 from functools import lru_cache
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -102,6 +103,12 @@ SWEEP_INTERVAL_S = 3600.0
 ORPHAN_GRACE_S = 600.0
 """A job folder with no job in Redis is removed by the sweep once it is this old (a purged job's
 last chunk may still have been writing)."""
+MAX_ACTIVE_CALIBRATIONS_PER_KEY = 2
+"""Queued or running calibrations one key may have (one 4096 × 3072 image takes ~14 s and ~3 GB)."""
+MAX_ACTIVE_EVALUATIONS_PER_KEY = 2
+"""Queued or running evaluations one key may have."""
+MAX_ACTIVE_PREVIEWS_PER_KEY = 4
+"""Queued or running lab previews one key may have (a person checks one frame at a time)."""
 
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
@@ -114,6 +121,12 @@ POVRAY_FRAME_TIMEOUT_S = 30.0
 """Extra wall-clock allowance per frame in a batch."""
 FRAMES_PER_POVRAY_PROCESS = 8
 """Frames rendered by one POV-Ray process (animation mode amortises its start-up)."""
+SANDBOX = "bwrap"
+"""How POV-Ray is confined: ``"bwrap"`` (bubblewrap) or ``"off"`` (``SHADOWGT_SANDBOX``)."""
+SANDBOX_CHECK_TIMEOUT_S = 10.0
+"""Limit of the trivial sandboxed command a worker runs at start."""
+CANCEL_POLL_S = 0.25
+"""How often a running chunk looks whether its job was canceled (and POV-Ray waits look at that)."""
 SKY_AMBIENT = 0.2
 """Share of a surface's albedo lit by the sky in the beauty images (linear)."""
 SUN_INTENSITY = 0.8
@@ -141,6 +154,13 @@ class Settings(BaseSettings):
     povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
     max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
+    max_active_calibrations_per_key: int = Field(default=MAX_ACTIVE_CALIBRATIONS_PER_KEY,
+                                                 alias="SHADOWGT_MAX_ACTIVE_CALIBRATIONS_PER_KEY", ge=1)
+    max_active_evaluations_per_key: int = Field(default=MAX_ACTIVE_EVALUATIONS_PER_KEY,
+                                                alias="SHADOWGT_MAX_ACTIVE_EVALUATIONS_PER_KEY", ge=1)
+    max_active_previews_per_key: int = Field(default=MAX_ACTIVE_PREVIEWS_PER_KEY,
+                                             alias="SHADOWGT_MAX_ACTIVE_PREVIEWS_PER_KEY", ge=1)
+    sandbox: Literal["bwrap", "off"] = Field(default=SANDBOX, alias="SHADOWGT_SANDBOX")
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
     max_asset_bytes: int = Field(default=MAX_ASSET_BYTES, alias="SHADOWGT_MAX_ASSET_BYTES", gt=0)
     max_mesh_triangles: int = Field(default=MAX_MESH_TRIANGLES, alias="SHADOWGT_MAX_MESH_TRIANGLES", gt=0)

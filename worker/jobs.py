@@ -25,7 +25,7 @@ import redis
 from rq import get_current_job
 
 from shadowgt import settings as cfg
-from shadowgt.errors import JobNotFound, StorageError
+from shadowgt.errors import JobNotFound, RenderCanceled, StorageError
 from shadowgt.daylight import sequence_exposure
 from shadowgt.models import JobRequest, LightingModel
 from shadowgt.queue import TERMINAL, JobQueue, JobStatus, errors_key, job_key
@@ -35,6 +35,7 @@ from shadowgt.pipeline import (FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, 
                                write_instance_files)
 from shadowgt.povray import PovrayRunner
 from shadowgt.timeline import Timeline, table_rows
+from worker.cancel import CancelWatch
 
 log = logging.getLogger("shadowgt.worker")
 
@@ -45,10 +46,10 @@ def _queue() -> JobQueue:
     return JobQueue(conn, chunks_ahead=get_settings().chunks_ahead)
 
 
-def _renderer(job_id: str, request: JobRequest, plan) -> FrameRenderer:
+def _renderer(job_id: str, request: JobRequest, plan, cancel=None) -> FrameRenderer:
     s = get_settings()
     store = DataDir(s.data_dir).job_store(job_id)
-    runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s)
+    runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s, sandbox=s.sandbox, cancel=cancel)
     exposure = None
     if request.scene.lighting.model is LightingModel.clear_sky:
         exposure = _sequence_exposure(job_id, store, request)
@@ -121,7 +122,8 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
     request = load_job_request(job_id)
     store = DataDir(settings.data_dir).job_store(job_id)
     plan = Timeline(store, request.location, request).plan_slice(first, stop)
-    renderer = _renderer(job_id, request, plan)
+    watch = CancelWatch(q.redis, job_id)
+    renderer = _renderer(job_id, request, plan, cancel=watch.event)
     done = q.frame_results(job_id, first, stop)
     todo = [
         i for i in range(first, stop)
@@ -144,7 +146,10 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
 
     try:
         if not should_stop():
-            renderer.render(todo, on_result=on_result, should_stop=should_stop)
+            with watch:
+                renderer.render(todo, on_result=on_result, should_stop=should_stop)
+    except RenderCanceled:
+        pass  # canceled (or failed elsewhere) while rendering: POV-Ray is already gone
     except StorageError as e:
         # A full disk or an unwritable data directory will not get better on retry.
         q.set_status(job_id, JobStatus.failed, f"storage: {e}")
