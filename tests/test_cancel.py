@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 
-from shadowgt.queue import JobQueue, JobStatus, frames_key
+from shadowgt.queue import JobQueue, JobStatus
 from tests.conftest import make_request
 from tests.proctree import povray_below
 from tests.stack import wait_for
@@ -22,6 +22,11 @@ SHORT_JOB = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-2
                          camera={"width_px": 32, "height_px": 24})
 
 
+def recorded(conn, job_id: str) -> int:
+    """Frames with a recorded result (done or failed)."""
+    return int((JobQueue(conn).frame_arrays(job_id).status != 0).sum())
+
+
 def test_cancel_kills_running_povray_within_2_s_and_records_nothing_after(stack, redis_server):
     client, worker, data, tmp = stack
     job = client.post("/v1/jobs", json=LONG_JOB).json()
@@ -33,12 +38,12 @@ def test_cancel_kills_running_povray_within_2_s_and_records_nothing_after(stack,
     t0 = time.monotonic()
     assert r.status_code == 200 and r.json()["status"] == "canceled"
     conn = redis_server.client()
-    recorded_at_cancel = conn.hlen(frames_key(job["id"]))
+    recorded_at_cancel = recorded(conn, job["id"])
     wait_for(lambda: not povray_below(w.pid), CANCEL_BOUND_S, interval_s=0.05, what="POV-Ray to be killed")
     took_s = time.monotonic() - t0
     print(f"cancel → no POV-Ray left: {took_s:.2f} s")
     time.sleep(3)  # a batch that was not stopped would record its frames now
-    assert conn.hlen(frames_key(job["id"])) == recorded_at_cancel
+    assert recorded(conn, job["id"]) == recorded_at_cancel
     st = client.get(job["status_url"]).json()
     assert st["status"] == "canceled" and st["frames_done"] + st["frames_failed"] == recorded_at_cancel
     assert st["frames_done"] < st["frames_total"]
