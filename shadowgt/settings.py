@@ -37,6 +37,34 @@ MAX_ASSET_BYTES = 64 * 1024 * 1024
 MAX_MESH_TRIANGLES = 2_000_000
 """Largest mesh accepted, in triangles after triangulation."""
 
+# --- camera pose from footage (POST /v1/camera-poses) ----------------------
+POSE_MIN_POINTS = 4
+"""Fewest 2D–3D points a pose is solved from (SQPnP needs 3; a fourth removes the ambiguity)."""
+POSE_MAX_POINTS = 500
+"""Most points one pose request may carry (solved in the API's thread pool: milliseconds)."""
+POSE_RANSAC_MIN_POINTS = 8
+"""From this many points on, RANSAC separates outliers before the fit."""
+POSE_RANSAC_THRESHOLD_PX = 3.0
+"""RANSAC: a point reprojecting further than this (pixels) is an outlier."""
+POSE_RANSAC_ITERATIONS = 500
+POSE_MAX_RMS_PX = 10.0
+"""A best pose whose RMS reprojection error (over the inliers) is larger fits no camera: refused.
+OpenCV keeps every point in front of the camera, so points that only fit behind it end here."""
+POSE_COLLINEAR_RATIO = 1e-6
+"""Points whose second principal extent is below this share of the first lie on one line."""
+
+# --- footage (POST /v1/jobs/{id}/footage) ----------------------------------
+MAX_FOOTAGE_FRAMES = 100_000
+"""Frames one footage zip may hold (a job's frame limit)."""
+MAX_FOOTAGE_MEMBER_BYTES = 64 * 1024 * 1024
+"""Largest uncompressed frame in a footage zip."""
+FOOTAGE_TINT_RGB = (255, 40, 40)
+"""Colour the cast shadows are tinted with over real footage."""
+FOOTAGE_TINT_ALPHA = 0.45
+"""How strongly the tint covers a shadowed footage pixel."""
+FOOTAGE_OUTLINE_RGB = (255, 255, 0)
+"""Colour of the objects' outlines drawn over real footage."""
+
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
 """Air temperature for the refraction correction when the request gives none."""
