@@ -20,6 +20,7 @@ from shadowgt.models import RequestFieldError
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
+from service.routes import camera_poses, footage, timezone
 from shadowgt.settings import Settings, get_settings
 from shadowgt.store import DataDir
 
@@ -106,6 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _storage(request: Request, exc: StorageError):
         return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
 
+    app.include_router(footage.router)  # before jobs: its /frames/{n}/footage-overlay.png is more specific
     app.include_router(jobs.router)
     app.include_router(assets.router)
     app.include_router(evaluate.router)
@@ -114,5 +116,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(previews.router)
     app.include_router(lab.router)
+    app.include_router(camera_poses.router)
+    app.include_router(timezone.router)
     app.mount("/static", StaticFiles(directory=lab.STATIC_DIR), name="static")
     return app

@@ -6,7 +6,9 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from shadowgt.models import EXAMPLE_REQUEST, IsoDatetime, JobRequest, Location, TimeRange, check_time_range
+from shadowgt.models import (EXAMPLE_REQUEST, Distortion, Intrinsics, IsoDatetime, JobRequest, Location, TimeRange,
+                             check_time_range)
+from shadowgt.settings import MAX_IMAGE_SIDE_PX, POSE_MAX_POINTS
 from shadowgt.queue import JobStatus
 from shadowgt.pipeline import FrameStatus
 
@@ -20,6 +22,7 @@ class JobAccepted(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{"id": EXAMPLE_ID, "status_url": f"/v1/jobs/{EXAMPLE_ID}"}]})
     id: str
     status_url: str
+    warnings: list["WarningItem"] = Field(default_factory=list, description="accepted, but probably not meant (loc, msg)")
 
 
 class JobSummary(BaseModel):
@@ -38,6 +41,8 @@ class JobPublic(JobSummary):
         "created_at": "2026-12-12T08:00:00.000Z", "finished_at": None, "error": None, "request": EXAMPLE_REQUEST}]})
     error: str | None
     request: dict
+    warnings: list["WarningItem"] = Field(default_factory=list, description="kept from submission: e.g. a time zone "
+                                                                             "that does not match the coordinates")
 
 
 class FramePublic(BaseModel):
@@ -117,6 +122,7 @@ class ErrorBody(BaseModel):
 class PreviewAccepted(BaseModel):
     id: str
     status_url: str
+    warnings: list["WarningItem"] = Field(default_factory=list)
 
 
 class PreviewCreate(BaseModel):
@@ -125,6 +131,8 @@ class PreviewCreate(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"request": EXAMPLE_REQUEST, "frame_index": 0}]})
     request: JobRequest
     frame_index: int = Field(default=0, description="index into the request's planned frames (0 = the first)")
+    backdrop: str | None = Field(default=None, description="an image asset's id (POST /v1/assets), the camera's size: "
+                                                           "the answer then has backdrop_overlay_url")
 
 
 class PreviewPublic(BaseModel):
@@ -146,6 +154,9 @@ class PreviewPublic(BaseModel):
     image_url: str | None
     mask_url: str | None
     overlay_url: str | None
+    backdrop_overlay_url: str | None = Field(default=None, description="with a backdrop: the real frame with the cast "
+                                                                       "shadows tinted and the objects outlined")
+    warnings: list["WarningItem"] = Field(default_factory=list)
 
 
 class EstimateRates(BaseModel):
@@ -279,3 +290,82 @@ class AssetPublic(BaseModel):
     width_px: int | None = Field(default=None, description="images: width")
     height_px: int | None = Field(default=None, description="images: height")
     mode: str | None = Field(default=None, description="images: Pillow's mode (RGB, L, RGBA, ...)")
+
+
+# --- camera pose from footage, time zones, warnings ----------------------------------
+
+
+class WarningItem(BaseModel):
+    """Something accepted that is probably not what was meant (the request still runs)."""
+
+    loc: list[str | int] = Field(description="the field it is about, like a 422's loc")
+    msg: str
+    suggested: str | None = Field(default=None, description="a value that would silence it (e.g. the zone at the coordinates)")
+
+
+_PIXEL = 1.0e6
+"""Image coordinates beyond this many pixels are not a click in any frame."""
+
+
+class PosePoint(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    image_px: list[float] = Field(min_length=2, max_length=2,
+                                  description="[u, v] in the frame, pixels (column, row from the top; pixel centres at i + 0.5)")
+    world_m: list[float] = Field(min_length=3, max_length=3, description="[x, y, z] ENU metres")
+
+    @model_validator(mode="after")
+    def _bounded(self) -> "PosePoint":
+        from shadowgt import settings as limits
+
+        if any(abs(x) > _PIXEL for x in self.image_px):
+            raise ValueError(f"image_px must lie within {_PIXEL:g} px of the origin")
+        if any(abs(x) > limits.MAX_SCENE_EXTENT_M for x in self.world_m):
+            raise ValueError(f"world_m must lie within {limits.MAX_SCENE_EXTENT_M:g} m of the origin")
+        return self
+
+
+class PoseRequest(BaseModel):
+    """``POST /v1/camera-poses``: a calibrated camera and points seen in its footage."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [{
+        "intrinsics": {"fx_px": 600.0, "fy_px": 600.0, "cx_px": 320.0, "cy_px": 240.0},
+        "width_px": 640, "height_px": 480,
+        "points": [{"image_px": [102.5, 377.0], "world_m": [0, 0, 0]}, {"image_px": [530.0, 380.5], "world_m": [4, 0, 0]},
+                   {"image_px": [500.5, 160.0], "world_m": [4, 6, 0]}, {"image_px": [140.0, 150.5], "world_m": [0, 6, 0]},
+                   {"image_px": [318.0, 120.0], "world_m": [2, 3, 2.5]}]}]})
+    intrinsics: Intrinsics
+    distortion: Distortion | None = Field(default=None, description="OpenCV lens distortion; image_px are then raw-frame pixels")
+    width_px: int = Field(ge=1, le=MAX_IMAGE_SIDE_PX)
+    height_px: int = Field(ge=1, le=MAX_IMAGE_SIDE_PX)
+    points: list[PosePoint] = Field(max_length=POSE_MAX_POINTS,
+                                    description=f"at least 4 (RANSAC from 8 on), at most {POSE_MAX_POINTS}")
+
+
+class PosePointResult(BaseModel):
+    residual_px: float = Field(description="distance between image_px and the point reprojected with the pose, pixels")
+    inlier: bool = Field(description="used in the fit (RANSAC keeps it); false for an outlier")
+
+
+class PoseCamera(BaseModel):
+    """A job's ``camera`` block, as it is: position, orientation and intrinsics."""
+
+    position_m: list[float]
+    rotation_matrix: list[list[float]]
+    intrinsics: IntrinsicsOut
+    distortion: DistortionOut | None = None
+    width_px: int
+    height_px: int
+
+
+class PosePublic(BaseModel):
+    """The solved pose."""
+
+    position_m: list[float] = Field(description="camera centre, ENU metres")
+    position_sigma_m: list[float | None] = Field(description="standard error of position_m per axis, metres (from the residuals)")
+    rotation_matrix: list[list[float]] = Field(description="OpenCV's world → camera R (rows: right, down, forward in ENU)")
+    rotation_deg: dict = Field(description="the same orientation as {yaw, pitch, roll}, degrees")
+    reprojection_error_px: float = Field(description="RMS residual over the inliers, pixels")
+    points: list[PosePointResult]
+    outliers: list[int] = Field(description="indices of the points RANSAC left out")
+    method: str = Field(description="solvePnP SQPnP + LM refinement, with RANSAC from 8 points")
+    camera: PoseCamera = Field(description="paste into a job's camera (it carries rotation_matrix; no look_at_m)")

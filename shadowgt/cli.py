@@ -47,6 +47,14 @@ def load_request(path: str) -> JobRequest:
         sys.exit(EXIT_BAD_REQUEST)
 
 
+def print_warnings(request: JobRequest) -> None:
+    """Print the request's warnings (a time zone that does not match the coordinates) on stderr."""
+    from shadowgt.timezones import request_warnings
+
+    for w in request_warnings(request):
+        print(f"shadowgt: warning: {'.'.join(map(str, w['loc']))}: {w['msg']}", file=sys.stderr)
+
+
 def _plan_or_exit(request: JobRequest, path: str):
     from shadowgt.plan import plan_frames
 
@@ -63,6 +71,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     from shadowgt.progress import Progress
 
     request = load_request(args.request)
+    print_warnings(request)
     plan = _plan_or_exit(request, args.request)
     progress = Progress(len(plan))
     if len(plan) == 0:
@@ -80,6 +89,7 @@ def cmd_sun(args: argparse.Namespace) -> int:
     from shadowgt.plan import SUN_COLUMNS
 
     request = load_request(args.request)
+    print_warnings(request)
     plan = _plan_or_exit(request, args.request)
     w = csv.DictWriter(sys.stdout, fieldnames=SUN_COLUMNS, lineterminator="\n")
     w.writeheader()

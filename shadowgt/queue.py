@@ -113,6 +113,7 @@ class JobState:
     error: str | None
     request: dict
     owner: str
+    warnings: list | None = None
 
     def public(self) -> dict:
         return {
@@ -125,6 +126,7 @@ class JobState:
             "finished_at": self.finished_at,
             "error": self.error,
             "request": self.request,
+            "warnings": self.warnings or [],
         }
 
 
@@ -153,8 +155,12 @@ class JobQueue:
 
     # -- creating ---------------------------------------------------------
 
-    def create(self, job_id: str, request_json: dict, frames_total: int, *, owner: str = "", chunk_frames: int = CHUNK_FRAMES) -> None:
-        """Record a job and enqueue its chunks (a job with no frames finishes at once)."""
+    def create(self, job_id: str, request_json: dict, frames_total: int, *, owner: str = "", chunk_frames: int = CHUNK_FRAMES,
+               warnings: list | None = None) -> None:
+        """Record a job and enqueue its chunks (a job with no frames finishes at once).
+
+        ``warnings`` (``[{"loc", "msg"}]``, e.g. a time zone that does not match the
+        coordinates) are kept with the job and returned by :meth:`get`."""
         chunks = [(a, min(a + chunk_frames, frames_total)) for a in range(0, frames_total, chunk_frames)]
         now = utc_now_iso()
         pipe = self.redis.pipeline()
@@ -170,6 +176,7 @@ class JobQueue:
                 "created_at": now,
                 "request": json.dumps(request_json),
                 "owner": owner,
+                "warnings": json.dumps(warnings or []),
             },
         )
         pipe.zadd(JOBS_INDEX_KEY, {job_id: time.time()})
@@ -209,6 +216,7 @@ class JobQueue:
             error=d.get("error") or None,
             request=json.loads(d["request"]),
             owner=d.get("owner", ""),
+            warnings=json.loads(d.get("warnings") or "[]"),
         )
 
     def frame_results(self, job_id: str) -> dict[int, tuple[str, int, str, int | None]]:

@@ -2,24 +2,40 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import json
+
+from fastapi import APIRouter, Response
 
 from service.auth import CallerDep
 from shadowgt.models import RequestFieldError
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, SunFrame, SunRequest
 from shadowgt.plan import plan_sun
+from shadowgt.timezones import timezone_warnings
+
+WARNINGS_HEADER = "X-Shadowgt-Warnings"
+"""The answer is the frame table (a list, as in v1), so its warnings ride in this header (JSON, ASCII)."""
 
 router = APIRouter(prefix="/v1", tags=["sun"])
 MAX_SUN_FRAMES = 100_000
 
 
 @router.post("/sun", response_model=list[SunFrame], responses={**BAD_BODY, 422: {"description": "each error names its field"},
+                                                                   200: {"description": "the frame table", "headers": {
+                                                                       WARNINGS_HEADER: {"description": "JSON list of warnings [{loc, msg, suggested}], when there are any",
+                                                                                         "schema": {"type": "string"}}}},
                                                                    401: {"description": "an API key is required"}})
-def sun(body: SunRequest, owner: CallerDep) -> list[dict]:
-    """The frame table's time and sun columns for a place and time; nothing is rendered."""
+def sun(body: SunRequest, owner: CallerDep, response: Response) -> list[dict]:
+    """The frame table's time and sun columns for a place and time; nothing is rendered.
+
+    Warnings (``[{"loc", "msg", "suggested"}]``: a time zone that does not match the
+    coordinates) come in the ``X-Shadowgt-Warnings`` header as JSON, since the body is the v1 list.
+    """
     try:
         plan = plan_sun(body.location, body.time_range, max_frames=MAX_SUN_FRAMES)
     except RequestFieldError as e:
         raise field_error_response(e)
+    warnings = timezone_warnings(body.location, body.time_range.start)
+    if warnings:
+        response.headers[WARNINGS_HEADER] = json.dumps(warnings)
     return [plan.row(i) for i in range(len(plan))]
