@@ -12,11 +12,13 @@ preview's folder::
     shadowless/000000.png   rendered without shadows
     masks/000000.png        the cast-shadow mask
     overlay.png             the image with the mask tinted red
+    backdrop-overlay.png    with a backdrop image asset: the real frame, shadows tinted, objects outlined
 
 State (Redis hash ``shadowgt:preview:<id>``, expiring after
 :data:`PREVIEW_TTL_S`): ``status`` (queued, running, finished, failed),
 ``frame_index``, ``frame`` (the frame-table row, JSON), ``error``,
-``render_s``, ``created_at``, ``finished_at``, ``width_px``, ``height_px`` and ``owner``
+``render_s``, ``created_at``, ``finished_at``, ``width_px``, ``height_px``, ``backdrop`` (an
+asset id or empty), ``warnings`` (JSON) and ``owner``
 (the API key's owner id, as for jobs: another key's preview answers 404).
 """
 
@@ -43,6 +45,8 @@ OVERLAY_COLOR = (255, 0, 0)
 OVERLAY_ALPHA = 0.55
 """How strongly the mask's red covers the image in ``overlay.png``."""
 OVERLAY_FILE = "overlay.png"
+BACKDROP_OVERLAY_FILE = "backdrop-overlay.png"
+"""With a backdrop: the real frame (shrunk to the preview's size) with the shadows tinted and the objects outlined."""
 
 
 def preview_key(preview_id: str) -> str:

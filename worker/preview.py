@@ -12,6 +12,7 @@ from PIL import Image
 
 from shadowgt.mask import encode_png
 from shadowgt.preview import (
+    BACKDROP_OVERLAY_FILE,
     OVERLAY_FILE,
     overlay_png,
     preview_key,
@@ -70,6 +71,8 @@ def render_preview(preview_id: str) -> dict:
         with Image.open(store.frame_path(FileKind.mask, 0)) as im:
             mask = np.asarray(im.convert("L"))
         atomic_write(store.root / OVERLAY_FILE, encode_png(overlay_png(image, mask)))
+        if state.get("backdrop"):
+            _backdrop(store, request, state["backdrop"], state.get("owner", ""), mask)
         frame = json.loads(state.get("frame") or "{}")
         frame["shadow_pixels"] = result.shadow_pixels
         _set(conn, preview_id, status="finished", frame=json.dumps(frame), render_s=f"{render_s:.3f}",
@@ -80,6 +83,23 @@ def render_preview(preview_id: str) -> dict:
         _set(conn, preview_id, status="failed", error=f"{type(e).__name__}: {e}"[:2000],
              render_s=f"{time.monotonic() - t0:.3f}", finished_at=utc_now_iso())
         return {"failed": str(e)}
+
+
+def _backdrop(store, request, asset_id: str, owner: str, mask: np.ndarray) -> None:
+    """The preview's shadows and the objects' outlines over the backdrop (a real frame of the camera)."""
+    import shutil
+    import tempfile
+
+    from shadowgt.assets import AssetStore
+    from worker.footage import backdrop_overlay, render_objects_mask
+
+    path = AssetStore.in_data_dir(get_settings().data_dir).data_path(asset_id, owner)
+    work = tempfile.mkdtemp(prefix=".objects-", dir=store.root)
+    try:
+        objects = render_objects_mask(request.model_dump(mode="json"), work)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    atomic_write(store.root / BACKDROP_OVERLAY_FILE, encode_png(backdrop_overlay(path, mask > 127, objects)))
 
 
 def on_preview_failure(job, connection, exc_type, exc_value, traceback) -> None:

@@ -21,6 +21,8 @@ from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic,
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, iter_zip
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path
 from shadowgt.plan import FramePlan, plan_frames
+from shadowgt.timezones import request_warnings
+from shadowgt.overlay import FOOTAGE_DIR, find_footage, overlay_path
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -71,17 +73,18 @@ def create_job(job: JobRequest, response: Response, queue: QueueDep, data: DataD
     job_id = new_job_id()
     request_json = job.model_dump(mode="json")
     data.job_store(job_id).write_request(request_json)
-    queue.create(job_id, request_json, len(plan), owner=owner)
+    warnings = request_warnings(job)
+    queue.create(job_id, request_json, len(plan), owner=owner, warnings=warnings)
     url = f"/v1/jobs/{job_id}"
     response.headers["Location"] = url
-    return JobAccepted(id=job_id, status_url=url)
+    return JobAccepted(id=job_id, status_url=url, warnings=warnings)
 
 
 @router.get("", response_model=list[JobSummary], responses=UNAVAILABLE)
 def list_jobs(queue: QueueDep, owner: CallerDep, limit: int = 50) -> list[JobSummary]:
     """Recent jobs (of this key), newest first."""
     limit = max(1, min(limit, 500))
-    return [JobSummary(**{k: v for k, v in s.public().items() if k not in ("request", "error")})
+    return [JobSummary(**{k: v for k, v in s.public().items() if k not in ("request", "error", "warnings")})
             for s in queue.recent(limit, owner=owner)]
 
 
@@ -182,6 +185,7 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
     else:
         folders = [(kind.value, kind) for kind in (FileKind.mask, FileKind.image, FileKind.shadowless)]
     with_attached = layout == "default" and bool(output.get("attached_shadow_mask", False))
+    with_footage = layout == "default" and (store.root / FOOTAGE_DIR).is_dir()
 
     def members():
         buf = io.StringIO()
@@ -200,6 +204,10 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                 yield f"{folder}/{name}", store.frame_path(kind, i)
             if with_attached:
                 yield f"attached/{name}", attached_path(store, i)
+            footage = find_footage(store.root, i) if with_footage else None
+            if footage is not None:
+                yield f"footage/{footage.name}", footage
+                yield f"overlays/{name}", overlay_path(store.root, i)
 
     return StreamingResponse(
         iter_zip(members()),

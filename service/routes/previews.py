@@ -23,7 +23,10 @@ from service.responses import field_error_response
 from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic
 from shadowgt.store import FileKind
 from shadowgt.plan import plan_frames
+from shadowgt.assets import AssetNotFound, AssetStore, is_asset_id
+from shadowgt.timezones import request_warnings
 from shadowgt.preview import (
+    BACKDROP_OVERLAY_FILE,
     OVERLAY_FILE,
     PREVIEW_JOB_TIMEOUT_S,
     PREVIEW_TTL_S,
@@ -50,6 +53,21 @@ def _urls(preview_id: str) -> dict:
     return {"image_url": f"{base}/image.png", "mask_url": f"{base}/mask.png", "overlay_url": f"{base}/{OVERLAY_FILE}"}
 
 
+def _check_backdrop(data_root, asset_id: str, owner: str, width_px: int, height_px: int) -> None:
+    """The backdrop must be one of this caller's image assets, the camera's size; else 422 naming it."""
+    if not is_asset_id(asset_id):
+        raise _invalid(("backdrop",), "must be an asset id (64 hex digits) from POST /v1/assets")
+    try:
+        info = AssetStore.in_data_dir(data_root).get(asset_id, owner)
+    except AssetNotFound:
+        raise _invalid(("backdrop",), "no such asset (upload the frame with POST /v1/assets first)") from None
+    if info.kind != "image":
+        raise _invalid(("backdrop",), f"asset {asset_id[:12]}… is a {info.kind}, not an image")
+    if (info.width_px, info.height_px) != (width_px, height_px):
+        raise _invalid(("backdrop",), f"the image is {info.width_px}×{info.height_px} px; the camera is "
+                                      f"{width_px}×{height_px} px (a backdrop is a frame of that camera)")
+
+
 @router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=PreviewAccepted,
              responses={**INVALID, **UNAVAILABLE})
 def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner: CallerDep) -> PreviewAccepted:
@@ -63,6 +81,9 @@ def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner
         raise _invalid(("frame_index",), "the request plans no frames (the range, window or night leave none)")
     if not 0 <= body.frame_index < n:
         raise _invalid(("frame_index",), f"must be a planned frame, from 0 to {n - 1}")
+    if body.backdrop is not None:
+        _check_backdrop(data.root, body.backdrop, owner, body.request.camera.width_px, body.request.camera.height_px)
+    warnings = [{**w, "loc": ["request", *w["loc"]]} for w in request_warnings(body.request)]
     request_json = body.request.model_dump(mode="json")
     w, h = preview_image_size(body.request.camera.width_px, body.request.camera.height_px)
     sx, sy = w / body.request.camera.width_px, h / body.request.camera.height_px
@@ -82,6 +103,7 @@ def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner
     pipe.hset(key, mapping={
         "status": "queued", "frame_index": body.frame_index, "frame": json.dumps(plan.row(body.frame_index)),
         "created_at": utc_now_iso(), "width_px": w, "height_px": h, "error": "", "render_s": "", "owner": owner,
+        "backdrop": body.backdrop or "", "warnings": json.dumps(warnings),
     })
     pipe.expire(key, PREVIEW_TTL_S)
     pipe.execute()
@@ -94,7 +116,7 @@ def create_preview(body: PreviewCreate, queue: QueueDep, data: DataDirDep, owner
         failure_ttl=PREVIEW_TTL_S,
         on_failure=Callback("worker.preview.on_preview_failure"),
     )
-    return PreviewAccepted(id=preview_id, status_url=f"/v1/previews/{preview_id}")
+    return PreviewAccepted(id=preview_id, status_url=f"/v1/previews/{preview_id}", warnings=warnings)
 
 
 def _state(queue, preview_id: str, owner: str) -> dict:
@@ -112,6 +134,7 @@ def get_preview(preview_id: str, queue: QueueDep, owner: CallerDep) -> PreviewPu
     st = _state(queue, preview_id, owner)
     done = st.get("status") == "finished"
     urls = _urls(preview_id) if done else {"image_url": None, "mask_url": None, "overlay_url": None}
+    backdrop_url = f"/v1/previews/{preview_id}/{BACKDROP_OVERLAY_FILE}" if done and st.get("backdrop") else None
     return PreviewPublic(
         id=preview_id,
         status=st.get("status", "queued"),
@@ -120,6 +143,8 @@ def get_preview(preview_id: str, queue: QueueDep, owner: CallerDep) -> PreviewPu
         render_s=float(st["render_s"]) if st.get("render_s") else None,
         width_px=int(st.get("width_px") or 0),
         height_px=int(st.get("height_px") or 0),
+        backdrop_overlay_url=backdrop_url,
+        warnings=json.loads(st.get("warnings") or "[]"),
         **urls,
     )
 
@@ -133,8 +158,8 @@ def preview_file(preview_id: str, name: str, queue: QueueDep, data: DataDirDep, 
     """The preview's ``image.png``, ``mask.png``, ``overlay.png`` (the image with the mask in red) or ``shadowless.png``."""
     _state(queue, preview_id, owner)
     store = preview_store(data.root, preview_id)
-    if name == OVERLAY_FILE:
-        path = store.root / OVERLAY_FILE
+    if name in (OVERLAY_FILE, BACKDROP_OVERLAY_FILE):
+        path = store.root / name
     elif name in FILES:
         path = store.frame_path(FILES[name], 0)
     else:
