@@ -65,6 +65,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="shadowgt",
         version="1.0",
         description="Ground-truth data sets of shadows cast by static objects outdoors: jobs, frames, downloads.",
+        docs_url=None,  # /docs and /redoc are served from vendored files (service/routes/lab.py): no CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.queue = JobQueue(make_redis(settings.redis_url))

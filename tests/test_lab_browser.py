@@ -193,10 +193,22 @@ def open_form(page):
     page.wait_for_selector("body[data-ready='1']")
 
 
-def load_preset(page, name: str) -> None:
-    page.select_option("#preset", name)
-    page.click("#load-preset")
-    page.wait_for_selector("body[data-preset-pending='0']", state="attached")
+def load_preset(page, name: str, *, replace_edits: bool = True) -> list[str]:
+    """Load a preset; when the form holds edits the page asks first: answer ``replace_edits``. The questions asked."""
+    asked: list[str] = []
+
+    def answer(dialog):
+        asked.append(dialog.message)
+        dialog.accept() if replace_edits else dialog.dismiss()
+
+    page.on("dialog", answer)
+    try:
+        page.select_option("#preset", name)
+        page.click("#load-preset")
+        page.wait_for_selector("body[data-preset-pending='0']", state="attached")
+    finally:
+        page.remove_listener("dialog", answer)
+    return asked
 
 
 def field(page, path: str):
@@ -429,7 +441,7 @@ def test_compose_preview_submit_follow_download(page, stack, api, tmp_path):
     # The slider walks the sequence.
     page.evaluate("s => { s.value = 0; s.dispatchEvent(new Event('input')); }", page.locator("#frame-slider").element_handle())
     expect(page.locator("#frame-info")).to_contain_text("frame 0 · 2012-06-23T15:00:00-05:00")
-    expect(page.locator("#frame-slider-label")).to_have_text("1 / 6")
+    expect(page.locator("#frame-slider-label")).to_have_text("frame 0 of 0–5")  # the API's 0-based index everywhere
 
     # The archive downloads as a zip with masks/, images/, frames.csv.
     with page.expect_download() as dl:

@@ -12,7 +12,8 @@ from pathlib import Path
 from zoneinfo import available_timezones
 
 from fastapi import APIRouter
-from fastapi.responses import FileResponse
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import FileResponse, HTMLResponse
 from rq import Worker
 
 from service.auth import CallerDep
@@ -46,6 +47,24 @@ def index() -> FileResponse:
 def job_page(job_id: str) -> FileResponse:
     """The lab's job page: the same page, which reads the id from the URL."""
     return FileResponse(INDEX_HTML, media_type="text/html", headers={"Cache-Control": "no-cache"})
+
+
+VENDOR = "/static/vendor"
+"""Swagger UI (npm swagger-ui-dist 5.36.0) and ReDoc (npm redoc 2.5.4), vendored with their licences:
+a lab network without internet still gets its API documentation."""
+
+
+@router.get("/docs", include_in_schema=False)
+def swagger_docs() -> HTMLResponse:
+    return get_swagger_ui_html(openapi_url="/openapi.json", title="shadowgt API",
+                               swagger_js_url=f"{VENDOR}/swagger-ui/swagger-ui-bundle.js",
+                               swagger_css_url=f"{VENDOR}/swagger-ui/swagger-ui.css", swagger_favicon_url="data:,")
+
+
+@router.get("/redoc", include_in_schema=False)
+def redoc_docs() -> HTMLResponse:
+    return get_redoc_html(openapi_url="/openapi.json", title="shadowgt API", redoc_js_url=f"{VENDOR}/redoc/redoc.standalone.js",
+                          redoc_favicon_url="data:,", with_google_fonts=False)
 
 
 @lru_cache(maxsize=1)

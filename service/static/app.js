@@ -19,6 +19,11 @@ const state = {
   previewSeq: 0,
   objectSchemas: null,    // per object type, from /openapi.json
   job: null,              // the job page: its status, frames, timers
+  base: {},               // the request last loaded (preset, job, import, draft): fields the form has no input for survive
+  cleanJson: null,        // the form's request right after it was filled: edits since make it "dirty"
+  previewJson: null,      // what the latest preview was rendered from: any change makes it "outdated"
+  backdrop: null,         // {id, width_px, height_px, url} of the uploaded backdrop frame
+  posePoints: [],         // [{u, v, x, y, z}] clicked on the backdrop
 };
 
 // ------------------------------------------------------------------ helpers
@@ -44,7 +49,7 @@ async function api(method, url, body) {
   let data = null;
   const text = await r.text();
   try { data = text ? JSON.parse(text) : null; } catch (e) { data = {detail: text}; }
-  return {ok: r.ok, status: r.status, data};
+  return {ok: r.ok, status: r.status, data, headers: r.headers};
 }
 
 /** A URL an <img> can load: the URL itself, or with an API key a blob: URL of the file. */
@@ -124,6 +129,32 @@ function setLensMode(mode) {
   $(`input[name=lens-mode][value=${mode}]`).checked = true;
   $$(".lens-fov").forEach((e) => (e.hidden = mode !== "fov"));
   $$(".lens-sensor").forEach((e) => (e.hidden = mode !== "sensor"));
+  $$(".lens-intrinsics").forEach((e) => (e.hidden = mode !== "intrinsics"));
+}
+
+function orientMode() {
+  return $("input[name=orient-mode]:checked").value;
+}
+
+function setOrientMode(mode) {
+  $(`input[name=orient-mode][value=${mode}]`).checked = true;
+  for (const m of ["look_at", "rotation", "matrix"]) $$(`.orient-${m}`).forEach((e) => (e.hidden = mode !== m));
+}
+
+// Which fields each mode leaves out of the request (the other modes' inputs keep their values).
+const MODE_FIELDS = {
+  lens: {fov: ["camera.hfov_deg"], sensor: ["camera.sensor_width_mm", "camera.focal_length_mm"],
+         intrinsics: ["camera.intrinsics."]},
+  orient: {look_at: ["camera.look_at_m", "camera.up_m"], rotation: ["camera.rotation_deg."], matrix: ["camera.rotation_matrix"]},
+};
+
+function leftOut(path) {
+  for (const [group, mode] of [["lens", lensMode()], ["orient", orientMode()]]) {
+    for (const [m, paths] of Object.entries(MODE_FIELDS[group])) {
+      if (m !== mode && paths.some((p) => path === p || (p.endsWith(".") && path.startsWith(p)))) return true;
+    }
+  }
+  return false;
 }
 
 function numberOrRaw(text) {
@@ -152,6 +183,12 @@ function fieldValue(f) {
     if (optional && vs.every((v) => v === "")) return undefined;
     return vs.map((v) => (v === "" ? null : numberOrRaw(v)));
   }
+  if (kind === "mat3") {
+    const vs = $$("input", f).map((i) => i.value.trim());
+    if (vs.every((v) => v === "")) return undefined;
+    const n = vs.map((v) => (v === "" ? null : numberOrRaw(v)));
+    return [n.slice(0, 3), n.slice(3, 6), n.slice(6, 9)];
+  }
   if (kind === "window") {
     if (!$(".win-on", f).checked) return undefined;
     return [$(".win-a", f).value, $(".win-b", f).value];
@@ -174,6 +211,9 @@ function setFieldValue(f, v) {
   } else if (kind === "vec3") {
     const ins = $$("input", f);
     ins.forEach((inp, i) => (inp.value = v && v[i] != null ? v[i] : ""));
+  } else if (kind === "mat3") {
+    const flat = Array.isArray(v) ? v.flat() : [];
+    $$("input", f).forEach((inp, i) => (inp.value = flat[i] != null ? flat[i] : ""));
   } else if (kind === "window") {
     $(".win-on", f).checked = Array.isArray(v);
     if (Array.isArray(v)) { $(".win-a", f).value = v[0]; $(".win-b", f).value = v[1]; }
@@ -183,22 +223,52 @@ function setFieldValue(f, v) {
 }
 
 const DEFAULTS = {"output.images": true, "output.antialias": false, "time.skip_night": false,
-                  "location.north_reference": "true", "output.mask_method": "exact"};
+                  "location.north_reference": "true", "output.mask_method": "exact", "output.distortion": "none",
+                  "output.attached_shadow_mask": false};
+// Parents whose every field has an input: the form's value replaces the loaded one whole.
+const OWNED_PARENTS = ["camera.rotation_deg", "camera.intrinsics", "camera.distortion"];
+
+function deletePath(obj, path) {
+  const keys = path.split(".");
+  let o = obj;
+  for (const k of keys.slice(0, -1)) { if (o == null || typeof o !== "object") return; o = o[k]; }
+  if (o && typeof o === "object") delete o[keys[keys.length - 1]];
+}
+
+function pruneEmpty(o) {
+  if (!o || typeof o !== "object" || Array.isArray(o)) return o;
+  for (const [k, v] of Object.entries(o)) {
+    if (v && typeof v === "object" && !Array.isArray(v)) {
+      pruneEmpty(v);
+      if (!Object.keys(v).length) delete o[k];
+    }
+  }
+  return o;
+}
 
 /** The job request the form describes; sections = which top-level keys to collect. */
 function collectRequest(sections = ["location", "time", "camera", "scene", "output"]) {
-  const req = {};
-  const mode = lensMode();
-  for (const f of $$("[data-field]", $("#job-form"))) {
+  // Start from the loaded request, so a field the form has no input for (a newer API's) is kept as it was.
+  const req = JSON.parse(JSON.stringify(state.base || {}));
+  for (const k of Object.keys(req)) if (!sections.includes(k)) delete req[k];
+  for (const p of OWNED_PARENTS) deletePath(req, p);
+  const fields = $$("[data-field]", $("#job-form"));
+  for (const f of fields) deletePath(req, f.dataset.field);
+  pruneEmpty(req);
+  for (const f of fields) {
     const path = f.dataset.field;
     if (!sections.includes(path.split(".")[0])) continue;
-    if (mode === "fov" && (path === "camera.sensor_width_mm" || path === "camera.focal_length_mm")) continue;
-    if (mode === "sensor" && path === "camera.hfov_deg") continue;
+    if (leftOut(path)) continue;
     if (path === "output.threshold" && $("[data-field='output.mask_method']").value !== "difference") continue;
     const v = fieldValue(f);
     if (v !== undefined) setPath(req, path, v);
   }
   return req;
+}
+
+/** The request as JSON text, or null while a field cannot be read (the objects' JSON is broken). */
+function requestJson() {
+  try { return JSON.stringify(collectRequest()); } catch (e) { return null; }
 }
 
 function fillForm(req) {
@@ -209,18 +279,27 @@ function fillForm(req) {
     setFieldValue(f, v);
   }
   const cam = req.camera || {};
-  setLensMode(cam.hfov_deg == null && (cam.sensor_width_mm != null || cam.focal_length_mm != null) ? "sensor" : "fov");
+  setLensMode(cam.intrinsics ? "intrinsics" :
+    cam.hfov_deg == null && (cam.sensor_width_mm != null || cam.focal_length_mm != null) ? "sensor" : "fov");
+  setOrientMode(cam.rotation_matrix ? "matrix" : cam.rotation_deg ? "rotation" : "look_at");
+  state.base = JSON.parse(JSON.stringify(req));
   clearErrors();
   onObjectsInput();
   updateDerived();
   refreshSun();
+  state.cleanJson = requestJson();
+  markOutdated();
+  drawSketch();
 }
 
-async function loadPreset(name) {
+async function loadPreset(name, {ask = true} = {}) {
   // body[data-preset-pending] counts loads in flight (the browser tests wait for 0).
   const body = document.body;
   body.dataset.presetPending = Number(body.dataset.presetPending || 0) + 1;
   try {
+    // A preset replaces every field: ask first when the form holds edits.
+    if (ask && state.cleanJson !== null && requestJson() !== state.cleanJson &&
+        !confirm("Load the preset? It replaces the edits you made in the form.")) return;
     const r = await api("GET", `/static/presets/${name}.json`);
     if (!r.ok) { showFormError(`cannot load the preset ${name}: HTTP ${r.status}`); return; }
     $("#preset").value = name;
@@ -462,6 +541,7 @@ const refreshSun = debounce(async () => {
   const r = await api("POST", "/v1/sun", body);
   if (seq !== state.sunSeq) return;
   clearErrors(["location", "time"]);
+  showZoneWarning(r.ok ? JSON.parse(r.headers.get("X-Shadowgt-Warnings") || "[]") : []);
   if (!r.ok) {
     state.sunRows = [];
     $("#frame-count").textContent = "–";
@@ -485,7 +565,20 @@ const refreshSun = debounce(async () => {
   slider.value = idx;
   onPreviewIndex();
   updateEstimate();
+  document.body.dataset.sunSeq = seq;  // the browser tests wait for the answer to an edit
 }, 300);
+
+/** A time zone that does not match the coordinates: the warning beside the zone, the suggested zone one click away. */
+function showZoneWarning(warnings) {
+  const w = warnings.find((x) => (x.loc || []).join(".") === "location.timezone");
+  const box = $("#tz-warning");
+  box.hidden = !w;
+  $("#tz-warning-msg").textContent = w ? w.msg + " " : "";
+  const use = $("#tz-use");
+  use.hidden = !(w && w.suggested);
+  use.textContent = w && w.suggested ? `Use ${w.suggested}` : "";
+  use.dataset.zone = w?.suggested || "";
+}
 
 function svgEl(tag, attrs) {
   const e = document.createElementNS("http://www.w3.org/2000/svg", tag);
@@ -577,8 +670,9 @@ function onPreviewIndex() {
   const i = Number($("#preview-index").value) || 0;
   const row = state.sunRows[i];
   $("#preview-frame-info").textContent = row ?
-    `${row.time_local} · sun azimuth ${row.sun_azimuth_deg.toFixed(1)}°, elevation ${row.sun_apparent_elevation_deg.toFixed(1)}°${row.sun_apparent_elevation_deg <= 0 ? " (night: the mask is empty)" : ""}` : "";
+    `frame ${i} of 0–${state.sunRows.length - 1} · ${row.time_local} · sun azimuth ${row.sun_azimuth_deg.toFixed(1)}°, elevation ${row.sun_apparent_elevation_deg.toFixed(1)}°${row.sun_apparent_elevation_deg <= 0 ? " (night: the mask is empty)" : ""}` : "";
   drawSunPlot();
+  drawSketch();
 }
 
 async function loadRates() {
@@ -640,8 +734,11 @@ async function runPreview() {
   const frame_index = Number($("#preview-index").value) || 0;
   $("#preview-btn").disabled = true;
   status.textContent = "sending…";
+  const body = {request, frame_index};
+  if (state.backdrop) body.backdrop = state.backdrop.id;
+  const sentJson = previewKey();
   try {
-    const r = await api("POST", "/v1/previews", {request, frame_index});
+    const r = await api("POST", "/v1/previews", body);
     if (!r.ok) {
       status.textContent = r.status === 422 ? "the request is not valid: see the fields marked in red" : `HTTP ${r.status}: ${JSON.stringify(r.data?.detail)}`;
       if (r.status === 422) showApiErrors(r.data.detail, {drop: ["request"]});
@@ -655,10 +752,15 @@ async function runPreview() {
       const p = s.data;
       if (p.status === "finished") {
         state.lastPreview = p;
+        state.previewJson = sentJson;
         $("#preview-result").hidden = false;
+        $("#preview-view-backdrop").hidden = !p.backdrop_overlay_url;
+        if (p.backdrop_overlay_url) $("input[name=preview-view][value=backdrop_overlay]").checked = true;
+        else if ($("input[name=preview-view]:checked").value === "backdrop_overlay") $("input[name=preview-view][value=overlay]").checked = true;
+        markOutdated();
         await previewView();
         const f = p.frame;
-        $("#preview-meta").textContent = `frame ${f.index} · ${f.time_local} · sun az ${f.sun_azimuth_deg.toFixed(1)}°, el ${f.sun_apparent_elevation_deg.toFixed(1)}° · ${p.width_px}×${p.height_px} px preview · ${f.shadow_pixels} shadow px`;
+        $("#preview-meta").textContent = `frame ${f.index} of 0–${Math.max(0, state.sunRows.length - 1)} · ${f.time_local} · sun az ${f.sun_azimuth_deg.toFixed(1)}°, el ${f.sun_apparent_elevation_deg.toFixed(1)}° · ${p.width_px}×${p.height_px} px preview · ${f.shadow_pixels} shadow px`;
         status.textContent = `rendered in ${p.render_s.toFixed(2)} s (${((performance.now() - t0) / 1000).toFixed(1)} s with the queue)`;
         loadRates();
         return;
@@ -691,6 +793,7 @@ async function submitJob(ev) {
     const r = await api("POST", "/v1/jobs", request);
     if (r.status === 202) {
       status.textContent = "";
+      saveDraft();
       navigate(`/jobs/${r.data.id}`);
       return;
     }
@@ -828,6 +931,9 @@ function showJob(id) {
   $("#frame-slider").value = 0;
   $("#frame-slider").max = 0;
   $("#download-link").href = `/v1/jobs/${id}/archive.zip`;
+  $("#download-istd").href = `/v1/jobs/${id}/archive.zip?layout=istd`;
+  $("#download-istd-test").href = `/v1/jobs/${id}/archive.zip?layout=istd&split=test`;
+  $("#job-warnings").hidden = true;
   $("#failed-frames").hidden = true;
   setProgress(0, 0, 0);
   pollJob();
@@ -883,9 +989,19 @@ async function pollJob() {
     return;
   }
   const job = r.data;
+  const statusChanged = j.status !== job.status;
   j.status = job.status;
   j.request = job.request;
-  $("#job-status").replaceWith(Object.assign(badge(job.status), {id: "job-status"}));
+  if (statusChanged) {
+    const b = Object.assign(badge(job.status), {id: "job-status"});
+    b.setAttribute("role", "status");
+    b.setAttribute("aria-live", "polite");
+    $("#job-status").replaceWith(b);
+    refreshRecent();  // the recent-jobs table below shows this job's new status too
+  }
+  const warnings = job.warnings || [];
+  $("#job-warnings").hidden = !warnings.length;
+  $("#job-warnings").textContent = warnings.map((w) => `warning (${(w.loc || []).join(".")}): ${w.msg}`).join(" ");
   $("#job-meta").textContent = `${describeRequest(job.request)} · created ${fmtWhen(job.created_at)}${job.finished_at ? ` · ended ${fmtWhen(job.finished_at)}` : ""}`;
   setProgress(job.frames_done, job.frames_failed, job.frames_total);
   $("#time-left").textContent = timeLeft(job);
@@ -931,7 +1047,7 @@ function updateFrames() {
         const c = el("canvas", {width: 4, height: 3});
         const b = el("button", {type: "button", class: "thumb", "data-index": f.index, title: `frame ${f.index}: open a larger view`,
                                 onclick: () => openLightbox(f.index)},
-          c, el("span", {class: "cap", text: `#${f.index} · ${localClock(f.time_local).slice(6)}`}));
+          c, el("span", {class: "cap", text: `frame ${f.index} · ${localClock(f.time_local).slice(6)}`}));
         paint(c, f, "overlay").then(() => b.classList.add("loaded")).catch(() => {});
         return b;
       }));
@@ -954,7 +1070,7 @@ async function showSliderFrame() {
   const i = Number($("#frame-slider").value);
   const f = j.frames[i];
   if (!f) return;
-  $("#frame-slider-label").textContent = `${i + 1} / ${j.frames.length}`;
+  $("#frame-slider-label").textContent = `frame ${i} of 0–${j.frames.length - 1}`;
   $("#frame-info").textContent = frameInfo(f);
   const canvas = $("#frame-canvas"), ph = $("#frame-placeholder");
   if (f.status !== "done") {
@@ -975,7 +1091,7 @@ async function openLightbox(index) {
   if (!f) return;
   const box = $("#lightbox");
   box.dataset.index = index;
-  $("#lightbox-title").textContent = `Frame ${index} of ${j.frames.length}`;
+  $("#lightbox-title").textContent = `frame ${index} of 0–${j.frames.length - 1}`;
   $("#lightbox-info").textContent = f.status === "done" ? frameInfo(f) : `frame ${index}: ${f.status}`;
   if (!box.open) box.showModal();
   if (f.status === "done") await paint($("#lightbox-canvas"), f, $("#view-mode").value);
@@ -1005,6 +1121,312 @@ function reuseRequest() {
   if (!req) return;
   navigate("/");
   fillForm(req);
+  saveDraft();
+}
+
+// ------------------------------------------------------------------ drafts, outdated previews, JSON in and out
+
+const DRAFT_STORAGE = "shadowgt.draft";
+
+/** Keep what the form holds in localStorage (even broken objects JSON), so a reload loses nothing. */
+function saveDraft() {
+  let request = null;
+  try { request = collectRequest(); } catch (e) { request = null; }
+  const draft = {request: request || state.base, objectsText: $("#objects-editor").value, preset: $("#preset").value,
+                 previewIndex: Number($("#preview-index").value) || 0};
+  try { localStorage.setItem(DRAFT_STORAGE, JSON.stringify(draft)); } catch (e) { /* storage full or off: nothing to do */ }
+}
+const saveDraftSoon = debounce(saveDraft, 300);
+
+function restoreDraft() {
+  let draft = null;
+  try { draft = JSON.parse(localStorage.getItem(DRAFT_STORAGE) || "null"); } catch (e) { draft = null; }
+  if (!draft || !draft.request) return false;
+  if (draft.preset) $("#preset").value = draft.preset;
+  fillForm(draft.request);
+  if (typeof draft.objectsText === "string") { $("#objects-editor").value = draft.objectsText; onObjectsInput(); }
+  $("#preview-index").value = draft.previewIndex || 0;
+  state.cleanJson = requestJson();
+  $("#draft-note").textContent = "Your draft was restored (the form is saved in this browser as you type).";
+  return true;
+}
+
+/** What a preview depends on: the request, the frame and the backdrop. */
+function previewKey() {
+  return JSON.stringify([requestJson(), Number($("#preview-index").value) || 0, state.backdrop?.id || null]);
+}
+
+function markOutdated() {
+  const outdated = !!state.lastPreview && state.previewJson !== null && previewKey() !== state.previewJson;
+  $("#preview-outdated").hidden = !outdated;
+  $("#preview-result").classList.toggle("is-outdated", outdated);
+}
+
+function exportJson() {
+  const box = $("#request-json"), status = $("#request-json-status");
+  try {
+    box.value = JSON.stringify(collectRequest(), null, 2);
+    status.textContent = "the form as a job request (POST /v1/jobs takes it as it is)";
+  } catch (e) {
+    status.textContent = `cannot export: ${e.message}`;
+  }
+}
+
+function importJson() {
+  const status = $("#request-json-status");
+  let req;
+  try { req = JSON.parse($("#request-json").value); } catch (e) { status.textContent = `not JSON: ${e.message}`; return; }
+  if (!req || typeof req !== "object" || Array.isArray(req)) { status.textContent = "must be a JSON object (a job request)"; return; }
+  fillForm(req);
+  saveDraft();
+  status.textContent = "the form now holds this request";
+}
+
+function downloadJson() {
+  exportJson();
+  const url = URL.createObjectURL(new Blob([$("#request-json").value], {type: "application/json"}));
+  const a = el("a", {href: url, download: "request.json"});
+  document.body.append(a); a.click(); a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 60000);
+}
+
+/** Tie every error slot to its inputs (aria-describedby), so a screen reader reads the reason with the field. */
+function linkErrors() {
+  let n = 0;
+  for (const slot of $$("[data-error-for]")) {
+    const key = slot.dataset.errorFor;
+    if (!key) continue;
+    slot.id ||= `err-${key.replace(/[^A-Za-z0-9_-]/g, "-")}-${n++}`;
+    slot.setAttribute("aria-live", "polite");
+    const owner = slot.closest(".field") || null;
+    const inputs = owner ? $$("input, select, textarea", owner) : [];
+    for (const i of inputs) {
+      const ids = new Set((i.getAttribute("aria-describedby") || "").split(/\s+/).filter(Boolean));
+      ids.add(slot.id);
+      i.setAttribute("aria-describedby", [...ids].join(" "));
+    }
+  }
+}
+
+// ------------------------------------------------------------------ the top-down sketch
+
+function num(path) {
+  const f = $(`[data-field='${path}']`);
+  const v = f ? Number(f.value) : NaN;
+  return f && f.value.trim() !== "" && isFinite(v) ? v : NaN;
+}
+
+/** The camera's heading (unit [east, north] of the optical axis) and horizontal field of view from the fields. */
+function sketchCamera() {
+  let req;
+  try { req = collectRequest(["camera"]); } catch (e) { return null; }
+  const c = req.camera || {};
+  const p = c.position_m;
+  if (!Array.isArray(p) || !p.slice(0, 2).every((x) => typeof x === "number" && isFinite(x))) return null;
+  let fwd = null;
+  if (c.rotation_matrix) fwd = c.rotation_matrix[2];
+  else if (c.rotation_deg) {
+    const y = (c.rotation_deg.yaw || 0) * Math.PI / 180, t = (c.rotation_deg.pitch || 0) * Math.PI / 180;
+    fwd = [Math.sin(y) * Math.cos(t), Math.cos(y) * Math.cos(t), Math.sin(t)];
+  } else if (Array.isArray(c.look_at_m)) fwd = c.look_at_m.map((x, i) => x - p[i]);
+  if (!fwd || !fwd.every((x) => typeof x === "number" && isFinite(x))) return null;
+  const h = Math.hypot(fwd[0], fwd[1]);
+  const heading = h > 1e-9 ? [fwd[0] / h, fwd[1] / h] : null;  // straight down or up: no heading
+  const w = Number(c.width_px) || 1;
+  let hfov = c.hfov_deg;
+  if (c.intrinsics) hfov = 2 * Math.atan(w / 2 / c.intrinsics.fx_px) * 180 / Math.PI;
+  else if (c.sensor_width_mm && c.focal_length_mm) hfov = 2 * Math.atan(c.sensor_width_mm / (2 * c.focal_length_mm)) * 180 / Math.PI;
+  return {p, heading, hfov: Number(hfov) || 50};
+}
+
+/** Each object's footprint as a polygon of [east, north] points (circles as 24-gons). */
+function footprints(objects) {
+  const circle = (c, r) => Array.from({length: 24}, (_, k) => [c[0] + r * Math.cos(k * Math.PI / 12), c[1] + r * Math.sin(k * Math.PI / 12)]);
+  const out = [];
+  for (const o of objects || []) {
+    if (!o || typeof o !== "object") continue;
+    try {
+      if (o.type === "box") {
+        const [sx, sy] = o.size_m, a = (o.yaw_deg || 0) * Math.PI / 180, [cx, cy] = o.center_m;
+        out.push([[-1, -1], [1, -1], [1, 1], [-1, 1]].map(([u, v]) => {
+          const x = u * sx / 2, y = v * sy / 2;
+          return [cx + x * Math.cos(a) - y * Math.sin(a), cy + x * Math.sin(a) + y * Math.cos(a)];
+        }));
+      } else if (["cylinder", "cone"].includes(o.type)) out.push(circle(o.base_m, o.radius_m));
+      else if (o.type === "tree") out.push(circle(o.base_m, Math.max(o.crown_radius_m, o.trunk_radius_m)));
+      else if (o.type === "sphere") out.push(circle(o.center_m, o.radius_m));
+      else if (o.type === "prism") out.push(o.footprint_m.map((q) => [q[0], q[1]]));
+      else if (Array.isArray(o.position_m)) out.push(circle(o.position_m, 0.5));  // newer types: a marker
+    } catch (e) { /* a half-typed object has no footprint yet */ }
+  }
+  return out.filter((f) => f.every((q) => isFinite(q[0]) && isFinite(q[1])));
+}
+
+function drawSketch() {
+  const svg = $("#sketch");
+  if (!svg) return;
+  svg.replaceChildren();
+  const S = 320, M = 26;
+  const cam = sketchCamera();
+  const parsed = parseObjects($("#objects-editor").value);
+  const polys = footprints(parsed.value || []);
+  const pts = polys.flat();
+  if (cam) pts.push([cam.p[0], cam.p[1]]);
+  if (!pts.length) { svg.dataset.objects = 0; return; }
+  const xs = pts.map((q) => q[0]), ys = pts.map((q) => q[1]);
+  const cx = (Math.min(...xs) + Math.max(...xs)) / 2, cy = (Math.min(...ys) + Math.max(...ys)) / 2;
+  const span = Math.max(1e-6, Math.max(...xs) - Math.min(...xs), Math.max(...ys) - Math.min(...ys)) * 1.25;
+  const k = (S - 2 * M) / span;
+  const X = (x) => S / 2 + (x - cx) * k, Y = (y) => S / 2 - (y - cy) * k;  // north up
+  svg.append(svgEl("rect", {x: 0, y: 0, width: S, height: S, class: "sk-bg"}));
+  const g = svgEl("g", {class: "sk-objects"});
+  for (const poly of polys) g.append(svgEl("polygon", {points: poly.map((q) => `${X(q[0]).toFixed(1)},${Y(q[1]).toFixed(1)}`).join(" "), class: "sk-object"}));
+  svg.append(g);
+  svg.dataset.objects = polys.length;
+  if (cam) {
+    const px = X(cam.p[0]), py = Y(cam.p[1]);
+    if (cam.heading) {
+      const L = S * 0.6, half = Math.min(85, cam.hfov / 2) * Math.PI / 180;
+      const a = Math.atan2(cam.heading[0], cam.heading[1]);  // clockwise from north
+      const ray = (d) => `${(px + L * Math.sin(a + d)).toFixed(1)},${(py - L * Math.cos(a + d)).toFixed(1)}`;
+      svg.append(svgEl("polygon", {points: `${px.toFixed(1)},${py.toFixed(1)} ${ray(-half)} ${ray(half)}`, class: "sk-fov"}));
+    } else {
+      svg.append(svgEl("circle", {cx: px, cy: py, r: 14, class: "sk-fov"}));  // looking straight down or up
+    }
+    svg.append(svgEl("circle", {cx: px, cy: py, r: 5, class: "sk-camera"}));
+  }
+  // North arrow (the scene's +y).
+  const n = svgEl("g", {class: "sk-north"});
+  n.append(svgEl("path", {d: `M${S - 18},40 L${S - 24},56 L${S - 18},52 L${S - 12},56 Z`}));
+  const nt = svgEl("text", {x: S - 18, y: 34, "text-anchor": "middle"}); nt.textContent = "N"; n.append(nt);
+  svg.append(n);
+  // The sun at the preview frame: an arrow towards it from the middle (shadows fall the other way).
+  const row = state.sunRows[Number($("#preview-index").value) || 0];
+  if (row && row.sun_apparent_elevation_deg > 0) {
+    const a = row.sun_azimuth_scene_deg * Math.PI / 180, r = S * 0.42;
+    const sx = S / 2 + r * Math.sin(a), sy = S / 2 - r * Math.cos(a);
+    svg.append(svgEl("line", {x1: S / 2, y1: S / 2, x2: sx, y2: sy, class: "sk-sun-ray"}));
+    svg.append(svgEl("circle", {cx: sx, cy: sy, r: 8, class: "sk-sun"}));
+    const t = svgEl("text", {x: 8, y: S - 8, class: "sk-label"});
+    t.textContent = `sun: azimuth ${row.sun_azimuth_scene_deg.toFixed(0)}°, elevation ${row.sun_apparent_elevation_deg.toFixed(0)}°`;
+    svg.append(t);
+    svg.dataset.sun = row.sun_azimuth_scene_deg.toFixed(3);
+  } else delete svg.dataset.sun;
+}
+
+// ------------------------------------------------------------------ backdrop and camera pose
+
+async function uploadBackdrop() {
+  const file = $("#backdrop-file").files[0];
+  const status = $("#backdrop-status");
+  setSlot($("[data-error-for='backdrop']"), []);
+  if (!file) return;
+  status.textContent = "uploading…";
+  const fd = new FormData();
+  fd.append("file", file, file.name);
+  const r = await fetch("/v1/assets", {method: "POST", body: fd, headers: authHeaders()});
+  const data = await r.json().catch(() => ({}));
+  if (!r.ok) {
+    status.textContent = "";
+    const d = Array.isArray(data.detail) ? data.detail.map((e) => e.msg).join("; ") : data.detail;
+    setSlot($("[data-error-for='backdrop']"), [`not usable as a backdrop: ${d}`]);
+    return;
+  }
+  if (data.kind !== "image") { status.textContent = ""; setSlot($("[data-error-for='backdrop']"), ["the file is not an image"]); return; }
+  if (state.backdrop?.url) URL.revokeObjectURL(state.backdrop.url);
+  state.backdrop = {id: data.id, width_px: data.width_px, height_px: data.height_px, url: URL.createObjectURL(file)};
+  state.posePoints = [];
+  $("#backdrop-img").src = state.backdrop.url;
+  $("#backdrop-box").hidden = false;
+  const w = num("camera.width_px"), h = num("camera.height_px");
+  status.textContent = `${data.width_px}×${data.height_px} px` + (w !== data.width_px || h !== data.height_px ?
+    ` — the camera is ${w}×${h} px: previews need the camera's size` : " — click points you know the world coordinates of");
+  renderPosePoints();
+  markOutdated();
+}
+
+function backdropClick(ev) {
+  const img = $("#backdrop-img"), b = state.backdrop;
+  if (!b) return;
+  const box = img.getBoundingClientRect();
+  // Continuous pixel coordinates of the contract: the image spans [0, W] × [0, H].
+  const u = ((ev.clientX - box.left) / box.width) * b.width_px, v = ((ev.clientY - box.top) / box.height) * b.height_px;
+  state.posePoints.push({u: +u.toFixed(2), v: +v.toFixed(2), x: "", y: "", z: ""});
+  renderPosePoints();
+  $(`#pose-points tr:last-child input[data-k='x']`)?.focus();
+}
+
+function renderPosePoints(result = null) {
+  const body = $("#pose-points");
+  body.replaceChildren(...state.posePoints.map((p, i) => {
+    const cell = (k, label) => el("td", {}, el("input", {type: "number", step: "any", value: p[k], "data-k": k, "aria-label": `point ${i} ${label}`,
+      oninput: (ev) => { p[k] = ev.target.value; drawPoseMarks(); }}));
+    const res = result ? result.points[i] : null;
+    return el("tr", {"data-index": i, class: res && !res.inlier ? "outlier" : ""},
+      el("td", {text: String(i)}), cell("u", "u px"), cell("v", "v px"), cell("x", "x m"), cell("y", "y m"), cell("z", "z m"),
+      el("td", {class: "residual", text: res ? `${res.residual_px.toFixed(2)} px${res.inlier ? "" : " (outlier)"}` : ""}),
+      el("td", {}, el("button", {type: "button", class: "small", "aria-label": `remove point ${i}`, text: "✕",
+        onclick: () => { state.posePoints.splice(i, 1); renderPosePoints(); }})));
+  }));
+  drawPoseMarks();
+}
+
+function drawPoseMarks() {
+  const svg = $("#backdrop-marks"), b = state.backdrop;
+  if (!b) return;
+  svg.setAttribute("viewBox", `0 0 ${b.width_px} ${b.height_px}`);
+  svg.replaceChildren(...state.posePoints.flatMap((p, i) => {
+    const t = svgEl("text", {x: Number(p.u) + 6, y: Number(p.v) - 6, class: "pose-label"}); t.textContent = String(i);
+    return [svgEl("circle", {cx: Number(p.u), cy: Number(p.v), r: Math.max(2, b.width_px / 160), class: "pose-mark"}), t];
+  }));
+}
+
+/** The camera's pinhole from the lens fields: calibrated intrinsics, or the field of view's centred square pixels. */
+function poseIntrinsics() {
+  const w = num("camera.width_px"), h = num("camera.height_px");
+  if (lensMode() === "intrinsics") {
+    return {fx_px: num("camera.intrinsics.fx_px"), fy_px: num("camera.intrinsics.fy_px"),
+            cx_px: num("camera.intrinsics.cx_px"), cy_px: num("camera.intrinsics.cy_px")};
+  }
+  const hfov = lensMode() === "sensor" ? 2 * Math.atan(num("camera.sensor_width_mm") / (2 * num("camera.focal_length_mm"))) : num("camera.hfov_deg") * Math.PI / 180;
+  const f = w / 2 / Math.tan(hfov / 2);
+  return {fx_px: f, fy_px: f, cx_px: w / 2, cy_px: h / 2};
+}
+
+async function solvePose() {
+  const status = $("#pose-status");
+  setSlot($("[data-error-for='points']"), []);
+  const dist = {};
+  for (const k of ["k1", "k2", "p1", "p2", "k3"]) { const v = num(`camera.distortion.${k}`); if (isFinite(v)) dist[k] = v; }
+  const body = {intrinsics: poseIntrinsics(), width_px: num("camera.width_px"), height_px: num("camera.height_px"),
+                points: state.posePoints.map((p) => ({image_px: [Number(p.u), Number(p.v)], world_m: [Number(p.x), Number(p.y), Number(p.z)]}))};
+  if (Object.keys(dist).length) body.distortion = dist;
+  status.textContent = "solving…";
+  const r = await api("POST", "/v1/camera-poses", body);
+  if (!r.ok) {
+    status.textContent = "";
+    const msgs = Array.isArray(r.data?.detail) ? r.data.detail.map((e) => `${(e.loc || []).slice(1).join(".")}: ${e.msg}`) : [String(r.data?.detail)];
+    setSlot($("[data-error-for='points']"), msgs);
+    return;
+  }
+  const a = r.data;
+  setOrientMode("matrix");
+  setFieldValue($("[data-field='camera.rotation_matrix']"), a.rotation_matrix);
+  setFieldValue($("[data-field='camera.position_m']"), a.position_m);
+  renderPosePoints(a);
+  status.textContent = `solved: RMS ${a.reprojection_error_px.toFixed(3)} px over ${a.points.length - a.outliers.length} points` +
+    (a.outliers.length ? `; outliers ${a.outliers.join(", ")}` : "") +
+    ` · yaw ${a.rotation_deg.yaw.toFixed(2)}°, pitch ${a.rotation_deg.pitch.toFixed(2)}°, roll ${a.rotation_deg.roll.toFixed(2)}°`;
+  onFormEdited();
+}
+
+/** After any edit: stale messages go, previews are marked outdated, the sketch and the draft follow. */
+function onFormEdited() {
+  $("#submit-status").textContent = "";
+  showFormError("");
+  markOutdated();
+  drawSketch();
+  saveDraftSoon();
 }
 
 // ------------------------------------------------------------------ routing
@@ -1060,9 +1482,12 @@ function wire() {
     }
     updateDerived();
     updateEstimate();
+    onFormEdited();
   });
   form.addEventListener("change", (ev) => {
     if (ev.target.name === "lens-mode") { setLensMode(lensMode()); updateDerived(); }
+    if (ev.target.name === "orient-mode") setOrientMode(orientMode());
+    onFormEdited();
     if (ev.target.closest("[data-field^='time.'], [data-field^='location.']")) refreshSun();
   });
   $("#objects-editor").addEventListener("input", debounce(onObjectsInput, 250));
@@ -1072,15 +1497,31 @@ function wire() {
     onObjectsInput();
   });
   $("#load-preset").addEventListener("click", () => loadPreset($("#preset").value));
+  $("#tz-use").addEventListener("click", () => {
+    const f = $("[data-field='location.timezone']");
+    f.value = $("#tz-use").dataset.zone;
+    f.dispatchEvent(new Event("input", {bubbles: true}));
+  });
+  $("#export-json").addEventListener("click", exportJson);
+  $("#import-json").addEventListener("click", importJson);
+  $("#download-json").addEventListener("click", downloadJson);
+  $("#json-io").addEventListener("toggle", () => { if ($("#json-io").open) exportJson(); });
+  $("#backdrop-file").addEventListener("change", uploadBackdrop);
+  $("#backdrop-img").addEventListener("click", backdropClick);
+  $("#solve-pose").addEventListener("click", solvePose);
+  $("#download-istd").addEventListener("click", downloadArchive);
+  $("#download-istd-test").addEventListener("click", downloadArchive);
   $("#preview-index").addEventListener("input", () => {
     $("#preview-slider").value = $("#preview-index").value;
     setSlot($("[data-error-for='frame_index']"), []);
     onPreviewIndex();
+    markOutdated();
   });
   $("#preview-slider").addEventListener("input", () => {
     $("#preview-index").value = $("#preview-slider").value;
     setSlot($("[data-error-for='frame_index']"), []);
     onPreviewIndex();
+    markOutdated();
   });
   $("#sun-plot").addEventListener("click", plotClick);
   $("#preview-btn").addEventListener("click", runPreview);
@@ -1120,8 +1561,10 @@ function wire() {
 
 async function main() {
   wire();
+  linkErrors();
   route();
-  await Promise.all([loadTimezones(), loadObjectSchemas(), loadRates(), loadPreset(PRESETS[0])]);
+  const restored = restoreDraft();
+  await Promise.all([loadTimezones(), loadObjectSchemas(), loadRates(), restored ? null : loadPreset(PRESETS[0], {ask: false})]);
   document.body.dataset.ready = "1";
 }
 
