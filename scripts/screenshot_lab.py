@@ -5,7 +5,8 @@ Starts the same real stack as ``tests/test_lab_browser.py`` (redis-server, the
 API, one worker) in a temporary folder, composes the paper's cylinder in the
 form (24 frames, 320 x 240 px), previews a frame, submits it, waits for the
 job to finish and saves a full-page screenshot of the job page (default
-``docs/lab-job-page.png``). Needs Chromium at /usr/bin/chromium, redis-server
+``docs/lab-job-page.png``), and beside it the form at 1280 x 900 (``lab-form.png``) and the form
+and the job page at 390 x 844 (``lab-form-390.png``, ``lab-job-390.png``). Needs Chromium at /usr/bin/chromium, redis-server
 and POV-Ray, like the tests.
 """
 
@@ -45,6 +46,9 @@ def main(argv: list[str]) -> int:
                 page.wait_for_function("document.querySelector('#frame-count').textContent === '24'")
                 page.click("#preview-btn")
                 page.wait_for_function("document.querySelector('#preview-img').naturalWidth > 0", timeout=60_000)
+                out.parent.mkdir(parents=True, exist_ok=True)
+                # The form as a 1280 x 900 window shows it (the preview panel beside the fields).
+                page.screenshot(path=str(out.with_name("lab-form.png")))
                 page.click("#submit-btn")
                 page.wait_for_url("**/jobs/*")
                 page.wait_for_selector("body[data-job-status='finished']", timeout=180_000)
@@ -55,6 +59,15 @@ def main(argv: list[str]) -> int:
                 page.wait_for_timeout(500)
                 out.parent.mkdir(parents=True, exist_ok=True)
                 page.screenshot(path=str(out), full_page=True)
+                job_url = page.url
+                # A 390 x 844 phone: the form and the job page, whole.
+                phone = browser.new_page(viewport={"width": 390, "height": 844}, base_url=stack.url)
+                lab.open_form(phone)
+                phone.screenshot(path=str(out.with_name("lab-form-390.png")), full_page=True)
+                phone.goto(job_url)
+                phone.wait_for_selector("body[data-job-status='finished']")
+                phone.wait_for_timeout(500)
+                phone.screenshot(path=str(out.with_name("lab-job-390.png")), full_page=True)
                 browser.close()
         finally:
             stack.close()

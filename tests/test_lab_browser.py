@@ -560,3 +560,289 @@ def test_preview_scales_calibrated_intrinsics(redis_server, tmp_path):
     stored = _json.loads((tmp_path / "d" / "previews" / r.json()["id"] / "request.json").read_text())
     assert stored["camera"]["width_px"] == 512 and stored["camera"]["height_px"] == 384
     assert stored["camera"]["intrinsics"] == {"fx_px": 500.0, "fy_px": 550.0, "cx_px": 250.0, "cy_px": 200.0}
+
+
+# ---------------------------------------------------------------------------- issue 12: a form that loses nothing
+
+def calibrated_request() -> dict:
+    """A request the old form could not express: intrinsics, distortion, rotation_deg and every output option."""
+    req = json.loads((EXAMPLES / "paper_cylinder.json").read_text())
+    req["location"].update(pressure_pa=81234.5, temperature_c=21.25)
+    req["time"].update(end="2012-06-23T15:05:00", daily_window=["10:00", "17:00"], skip_night=True)
+    cam = req["camera"]
+    for k in ("look_at_m", "up_m", "hfov_deg"):
+        cam.pop(k, None)
+    cam.update(width_px=128, height_px=96, rotation_deg={"yaw": 33.25, "pitch": -12.5, "roll": 1.75},
+               intrinsics={"fx_px": 120.5, "fy_px": 126.25, "cx_px": 65.125, "cy_px": 47.5},
+               distortion={"k1": -0.21, "k2": 0.051, "p1": 0.0011, "p2": -0.0009, "k3": 0.002})
+    cam["position_m"] = [-1.2, -3.0, 1.6]
+    req["output"] = {"mask_method": "exact", "images": True, "antialias": True, "distortion": "apply",
+                     "attached_shadow_mask": True, "reuse_tolerance_px": 0.5}
+    return req
+
+
+def export_from_form(page) -> dict:
+    if not page.locator("#json-io").evaluate("d => d.open"):
+        page.click("#json-io summary")
+    page.click("#export-json")
+    return json.loads(page.locator("#request-json").input_value())
+
+
+def normalised(req: dict) -> dict:
+    from shadowgt.models import JobRequest
+
+    return JobRequest.model_validate(req).model_dump(mode="json")
+
+
+def test_new_job_from_a_calibrated_request_round_trips_every_field(page, api):
+    from playwright.sync_api import expect
+
+    req = calibrated_request()
+    r = api.post("/v1/jobs", json=req)
+    assert r.status_code == 202, r.text
+    job_id = r.json()["id"]
+    api.delete(f"/v1/jobs/{job_id}")  # its request is what matters here, not its frames
+    stored = api.get(f"/v1/jobs/{job_id}").json()["request"]
+    page.goto(f"/jobs/{job_id}")
+    page.wait_for_selector("body[data-job-status]")
+    page.click("#reuse-btn")
+    expect(field(page, "camera.intrinsics.fx_px")).to_have_value("120.5")
+    expect(field(page, "camera.distortion.k1")).to_have_value("-0.21")
+    expect(field(page, "camera.rotation_deg.yaw")).to_have_value("33.25")
+    expect(field(page, "output.distortion")).to_have_value("apply")
+    expect(field(page, "output.reuse_tolerance_px")).to_have_value("0.5")
+    assert page.locator("input[name=orient-mode][value=rotation]").is_checked()
+    assert page.locator("input[name=lens-mode][value=intrinsics]").is_checked()
+    exported = export_from_form(page)
+    assert "look_at_m" not in exported["camera"] and "hfov_deg" not in exported["camera"]
+    assert normalised(exported) == normalised(stored) == normalised(req)
+    # Submitted again from the form, the new job's request is the same request.
+    page.click("#submit-btn")
+    page.wait_for_url(re.compile(r"/jobs/(?!" + job_id + r")[0-9a-f]{32}$"))
+    new_id = page.url.rsplit("/", 1)[1]
+    assert normalised(api.get(f"/v1/jobs/{new_id}").json()["request"]) == normalised(req)
+    api.delete(f"/v1/jobs/{new_id}")
+
+    # JSON import of a rotation-matrix camera, and export again.
+    open_form(page)
+    req2 = calibrated_request()
+    del req2["camera"]["rotation_deg"]
+    req2["camera"]["rotation_matrix"] = [[0.8, -0.6, 0.0], [0.0, 0.0, -1.0], [0.6, 0.8, 0.0]]
+    page.click("#json-io summary")
+    page.fill("#request-json", json.dumps(req2))
+    page.click("#import-json")
+    assert page.locator("input[name=orient-mode][value=matrix]").is_checked()
+    assert normalised(export_from_form(page)) == normalised(req2)
+
+
+def test_draft_survives_a_reload_and_presets_ask_before_replacing_edits(page):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    field(page, "camera.width_px").fill("333")
+    page.locator("#objects-editor").fill('[{"type": "sphere", "center_m": [1, 2, 0.5], "radius_m": 0.25}]')
+    page.wait_for_function("(localStorage.getItem('shadowgt.draft') || '').includes('333')")
+    page.reload()
+    page.wait_for_selector("body[data-ready='1']")
+    expect(field(page, "camera.width_px")).to_have_value("333")
+    expect(page.locator("#objects-editor")).to_have_value(re.compile('"type": "sphere"'))
+    expect(page.locator("#draft-note")).to_contain_text("restored")
+    # A preset asks first; "no" keeps the edits, "yes" replaces them.
+    asked = load_preset(page, "paper_tree", replace_edits=False)
+    assert asked and "replaces the edits" in asked[0]
+    expect(field(page, "camera.width_px")).to_have_value("333")
+    assert load_preset(page, "paper_tree", replace_edits=True)
+    expect(field(page, "camera.hfov_deg")).to_have_value("55")
+    # Right after a preset the form holds no edits: loading another one does not ask.
+    assert load_preset(page, "paper_cylinder") == []
+
+
+def overflow_px(page) -> int:
+    return page.evaluate("document.documentElement.scrollWidth - document.documentElement.clientWidth")
+
+
+def test_390_px_has_no_horizontal_overflow_and_the_panel_stays_on_screen(browser, stack, api):
+    r = api.post("/v1/jobs", json={**calibrated_request(), "output": {"mask_method": "exact", "images": True}})
+    job_id = r.json()["id"]
+    narrow = browser.new_context(viewport={"width": 390, "height": 844}, base_url=stack.url)
+    try:
+        pg = narrow.new_page()
+        pg.goto("/")
+        pg.wait_for_selector("body[data-ready='1']")
+        assert overflow_px(pg) <= 0, "the form is wider than the phone"
+        pg.goto(f"/jobs/{job_id}")
+        pg.wait_for_selector("body[data-job-status]")
+        pg.wait_for_selector(f"#recent-jobs-2 tr[data-job-id='{job_id}']")
+        assert overflow_px(pg) <= 0, "the job page is wider than the phone"
+    finally:
+        narrow.close()
+    wide = browser.new_context(viewport={"width": 1280, "height": 900}, base_url=stack.url)
+    try:
+        pg = wide.new_page()
+        pg.goto("/")
+        pg.wait_for_selector("body[data-ready='1']")
+        # Editing the objects at the bottom of the form, the preview and submit buttons stay in view.
+        pg.locator("#fs-output").scroll_into_view_if_needed()
+        pg.locator("#objects-editor").click()
+        for sel in ("#submit-btn", "#preview-btn"):
+            box = pg.locator(sel).bounding_box()
+            assert box and 0 <= box["y"] and box["y"] + box["height"] <= 900, (sel, box)
+    finally:
+        wide.close()
+
+
+def test_outdated_preview_and_stale_messages_cleared(page):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    small_cylinder(page)
+    page.click("#preview-btn")
+    expect(page.locator("#preview-status")).to_contain_text("rendered in", timeout=60_000)
+    expect(page.locator("#preview-outdated")).to_be_hidden()
+    page.locator("[data-field='camera.position_m'] input").first.fill("2.5")
+    expect(page.locator("#preview-outdated")).to_be_visible()
+    expect(page.locator("#preview-outdated")).to_contain_text("outdated")
+    page.locator("[data-field='camera.position_m'] input").first.fill("2")
+    expect(page.locator("#preview-outdated")).to_be_hidden()  # back to what was rendered
+    # "not submitted: N problems" goes once the fields change.
+    field(page, "camera.hfov_deg").fill("200")
+    page.click("#submit-btn")
+    expect(page.locator("#submit-status")).to_contain_text("not submitted")
+    field(page, "camera.hfov_deg").fill("50")
+    expect(page.locator("#submit-status")).to_be_empty()
+
+
+CONTRAST_JS = """() => {
+  const lum = (c) => { const v = c.map((x) => { x /= 255; return x <= 0.03928 ? x / 12.92 : ((x + 0.055) / 1.055) ** 2.4; });
+                       return 0.2126 * v[0] + 0.7152 * v[1] + 0.0722 * v[2]; };
+  const rgba = (s) => { const m = s.match(/[\\d.]+/g); return m ? m.map(Number) : [0, 0, 0, 0]; };
+  const bg = (e) => { for (; e; e = e.parentElement) { const c = rgba(getComputedStyle(e).backgroundColor);
+                        if ((c[3] ?? 1) > 0.5) return c; } return [255, 255, 255, 1]; };
+  const bad = [];
+  const all = [...document.querySelectorAll("body *")];
+  for (const e of all) {
+    const own = [...e.childNodes].some((n) => n.nodeType === 3 && n.textContent.trim());
+    if (!own || !e.getClientRects().length || e.closest("[hidden], option, datalist, dialog:not([open])")) continue;
+    const cs = getComputedStyle(e);
+    if (cs.visibility === "hidden" || Number(cs.opacity) === 0) continue;
+    const svg = e instanceof SVGElement;
+    const fg = rgba(svg ? cs.fill : cs.color);
+    const b = bg(svg ? e.ownerSVGElement : e);
+    const l1 = lum(fg), l2 = lum(b);
+    const ratio = (Math.max(l1, l2) + 0.05) / (Math.min(l1, l2) + 0.05);
+    if (ratio < 4.5) bad.push(`${e.tagName}.${e.className?.baseVal ?? e.className} "${e.textContent.trim().slice(0, 30)}" ${ratio.toFixed(2)}`);
+  }
+  return bad;
+}"""
+
+
+def test_accessibility_live_status_described_errors_and_contrast(page):
+    open_form(page)
+    small_cylinder(page)
+    for sel in ("#preview-status", "#submit-status", "#frame-count-note", "#tz-warning"):
+        live = page.locator(sel).evaluate("e => e.closest('[aria-live]')?.getAttribute('aria-live')")
+        assert live == "polite", sel
+    # Each input names its error slot; an API error lands in the slot it names.
+    inp = field(page, "camera.hfov_deg")
+    slot_id = error_for(page, "camera.hfov_deg").get_attribute("id")
+    assert slot_id and slot_id in inp.get_attribute("aria-describedby").split()
+    for vec_input in page.locator("[data-field='camera.position_m'] input").all():
+        assert error_for(page, "camera.position_m").get_attribute("id") in vec_input.get_attribute("aria-describedby")
+    # Every visible text, the sun plot's axis labels included, at 4.5:1 or better.
+    page.wait_for_selector("#sun-plot text.tick")
+    assert page.evaluate(CONTRAST_JS) == []
+    assert float(page.locator("#sun-plot text.tick").first.evaluate("e => parseFloat(getComputedStyle(e).fontSize)")) >= 12
+
+
+def test_time_zone_warning_offers_the_zone_of_the_coordinates_and_the_sketch(page):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    small_cylinder(page)
+    expect(page.locator("#tz-warning")).to_be_hidden()
+    field(page, "location.latitude_deg").fill("50.8798")
+    field(page, "location.longitude_deg").fill("4.7005")
+    expect(page.locator("#tz-warning")).to_be_visible()
+    expect(page.locator("#tz-warning")).to_contain_text("America/Mexico_City")
+    expect(page.locator("#tz-use")).to_have_text("Use Europe/Brussels")
+    page.click("#tz-use")
+    expect(field(page, "location.timezone")).to_have_value("Europe/Brussels")
+    expect(page.locator("#tz-warning")).to_be_hidden()
+    # The sketch: camera, field-of-view wedge, one footprint an object, north, and the sun of the preview frame.
+    page.locator("#objects-editor").fill(json.dumps([
+        {"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0},
+        {"type": "box", "center_m": [1, 1, 0.5], "size_m": [0.5, 0.4, 1.0], "yaw_deg": 30},
+        {"type": "prism", "footprint_m": [[-1, 1], [-0.5, 1], [-0.5, 1.5]], "height_m": 2}]))
+    sketch = page.locator("#sketch")
+    expect(sketch).to_have_attribute("data-objects", "3")
+    assert sketch.locator(".sk-camera").count() == 1 and sketch.locator("polygon.sk-fov").count() == 1
+    assert sketch.locator(".sk-north").count() == 1
+    page.wait_for_function("document.querySelector('#sketch').dataset.sun !== undefined")
+    rows = page.evaluate("state.sunRows")
+    i = int(page.locator("#preview-index").input_value())
+    assert abs(float(sketch.get_attribute("data-sun")) - rows[i]["sun_azimuth_scene_deg"]) < 1e-3
+
+
+def test_docs_and_redoc_load_without_the_internet(page, stack):
+    outside: list[str] = []
+
+    def only_local(route):
+        if route.request.url.startswith(stack.url) or route.request.url.startswith(("data:", "blob:")):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    page.route("**/*", only_local)
+    page.goto("/docs")
+    page.wait_for_selector(".swagger-ui .info .title", timeout=30_000)
+    assert "shadowgt" in page.locator(".swagger-ui .info .title").inner_text()
+    page.goto("/redoc")
+    page.wait_for_selector("h1:has-text('shadowgt')", timeout=30_000)
+    assert outside == [], outside
+
+
+def test_backdrop_points_solve_the_pose_and_the_preview_shows_the_real_frame(page, api, tmp_path):
+    from playwright.sync_api import expect
+
+    from shadowgt.camera import camera_frame
+    from shadowgt.models import Camera
+
+    open_form(page)
+    small_cylinder(page)
+    cam = {"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50, "width_px": 128, "height_px": 96}
+    frame = camera_frame(Camera(**cam))
+    world = np.array([[0, 0, 0], [0.6, 0.3, 0], [-0.5, 0.4, 0], [0.2, -0.8, 0], [0, 0, 1.0], [0.4, 0.5, 0.6], [-0.3, -0.2, 0.4]])
+    u, v, depth = frame.project(world)
+    assert (depth > 0).all() and ((0 < u) & (u < 128) & (0 < v) & (v < 96)).all()
+    backdrop = tmp_path / "frame.png"
+    Image.fromarray(np.random.default_rng(4).integers(0, 256, (96, 128, 3), dtype=np.uint8)).save(backdrop)
+    page.set_input_files("#backdrop-file", str(backdrop))
+    expect(page.locator("#backdrop-box")).to_be_visible()
+    expect(page.locator("#backdrop-status")).to_contain_text("128×96")
+    img = page.locator("#backdrop-img")
+    box = img.bounding_box()
+    for k in range(len(world)):  # click near each point, then type exact values
+        img.click(position={"x": box["width"] * u[k] / 128, "y": box["height"] * v[k] / 96})
+    rows = page.locator("#pose-points tr")
+    expect(rows).to_have_count(len(world))
+    for k in range(len(world)):
+        clicked_u = float(rows.nth(k).locator("input[data-k='u']").input_value())
+        assert abs(clicked_u - u[k]) < 1.0  # the click landed where it was made
+        for key, val in zip("uvxyz", (u[k], v[k], *world[k])):
+            rows.nth(k).locator(f"input[data-k='{key}']").fill(repr(float(val)))
+    page.click("#solve-pose")
+    expect(page.locator("#pose-status")).to_contain_text("solved")
+    assert page.locator("input[name=orient-mode][value=matrix]").is_checked()
+    pos = [float(x.input_value()) for x in page.locator("[data-field='camera.position_m'] input").all()]
+    assert np.abs(np.array(pos) - cam["position_m"]).max() < 1e-4
+    assert all(float(t.split()[0]) < 0.01 for t in rows.locator("td.residual").all_inner_texts())
+    # The preview renders with the backdrop and shows the shadows over it.
+    page.click("#preview-btn")
+    expect(page.locator("#preview-status")).to_contain_text("rendered in", timeout=60_000)
+    expect(page.locator("#preview-img")).to_have_attribute("src", re.compile(r"/backdrop-overlay\.png$"))
+    page.wait_for_function("document.querySelector('#preview-img').naturalWidth === 128")
+    # A backdrop of another size is refused beside the backdrop field.
+    field(page, "camera.width_px").fill("130")
+    page.click("#preview-btn")
+    expect(error_for(page, "backdrop")).to_contain_text("128×96")

@@ -1133,7 +1133,7 @@ function saveDraft() {
   let request = null;
   try { request = collectRequest(); } catch (e) { request = null; }
   const draft = {request: request || state.base, objectsText: $("#objects-editor").value, preset: $("#preset").value,
-                 previewIndex: Number($("#preview-index").value) || 0};
+                 previewIndex: Number($("#preview-index").value) || 0, base: state.base, clean: state.cleanJson};
   try { localStorage.setItem(DRAFT_STORAGE, JSON.stringify(draft)); } catch (e) { /* storage full or off: nothing to do */ }
 }
 const saveDraftSoon = debounce(saveDraft, 300);
@@ -1146,7 +1146,9 @@ function restoreDraft() {
   fillForm(draft.request);
   if (typeof draft.objectsText === "string") { $("#objects-editor").value = draft.objectsText; onObjectsInput(); }
   $("#preview-index").value = draft.previewIndex || 0;
-  state.cleanJson = requestJson();
+  // The draft's edits are still edits: what counts as unedited is what was loaded before them.
+  if (draft.base) state.base = draft.base;
+  state.cleanJson = draft.clean ?? null;
   $("#draft-note").textContent = "Your draft was restored (the form is saved in this browser as you type).";
   return true;
 }
