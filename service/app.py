@@ -23,6 +23,7 @@ from shadowgt.models import RequestFieldError
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
+from service.routes import camera_poses, footage, timezone
 from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED, Settings, get_settings
 from shadowgt.task import TaskLimitReached
 from shadowgt.store import DataDir
@@ -95,6 +96,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="shadowgt",
         version="1.0",
         description="Ground-truth data sets of shadows cast by static objects outdoors: jobs, frames, downloads.",
+        docs_url=None,  # /docs and /redoc are served from vendored files (service/routes/lab.py): no CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     app.state.queue = JobQueue(make_redis(settings.redis_url), chunks_ahead=settings.chunks_ahead)
@@ -141,6 +144,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def _storage(request: Request, exc: StorageError):
         return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
 
+    app.include_router(footage.router)  # before jobs: its /frames/{n}/footage-overlay.png is more specific
     app.include_router(jobs.router)
     app.include_router(assets.router)
     app.include_router(evaluate.router)
@@ -149,6 +153,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(previews.router)
     app.include_router(lab.router)
+    app.include_router(camera_poses.router)
+    app.include_router(timezone.router)
     app.mount("/static", StaticFiles(directory=lab.STATIC_DIR), name="static")
 
     default_openapi = app.openapi

@@ -242,6 +242,8 @@ class JobState:
     bytes_written: int = 0
     created_ts: float = 0.0
     finished_ts: float | None = None
+    warnings: list | None = None
+    """``[{"loc", "msg", "suggested"}]`` found at submission (a time zone that does not match the place)."""
 
     @property
     def head(self) -> dict:
@@ -261,6 +263,7 @@ class JobState:
             "finished_at": self.finished_at,
             "error": self.error,
             "request": self.request,
+            "warnings": self.warnings or [],
         }
 
 
@@ -283,6 +286,7 @@ def _state(job_id: str, d: dict, request: dict | None) -> JobState:
         bytes_written=int(d.get("bytes") or 0),
         created_ts=float(d.get("created_ts") or 0.0),
         finished_ts=float(d["finished_ts"]) if d.get("finished_ts") else None,
+        warnings=json.loads(d.get("warnings") or "[]"),
     )
 
 
@@ -325,7 +329,7 @@ class JobQueue:
 
     def create(self, job_id: str, request_json: dict, frames_total: int, *, owner: str = "",
                chunk_frames: int = CHUNK_FRAMES, max_active: int | None = None, quota_bytes: int = 0,
-               retention_s: float = 0.0) -> None:
+               retention_s: float = 0.0, warnings: list | None = None) -> None:
         """Record a job and put its first chunks on the queue (a job with no frames finishes at once).
 
         With ``max_active`` the owner's active jobs are counted and the job added in one
@@ -359,6 +363,7 @@ class JobQueue:
             "active_key": owner_active_key(owner),
             "jobs_key": owner_jobs_key(owner),
             "bytes_key": owner_bytes_key(owner),
+            "warnings": json.dumps(warnings or []),
         }
         active_key = owner_active_key(owner)
         with self.redis.pipeline() as pipe:

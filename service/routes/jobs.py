@@ -26,6 +26,8 @@ from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind, iter_zip
 from shadowgt import instances as inst
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, instance_path, penumbra_path
 from shadowgt.timeline import Timeline, planned_instants, table_rows, write_timeline
+from shadowgt.timezones import request_warnings
+from shadowgt.overlay import FOOTAGE_DIR, find_footage, overlay_path
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -113,9 +115,10 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
     store = data.job_store(job_id)
     store.write_request(request_json)
     write_timeline(store, times)
+    warnings = request_warnings(job)
     try:
         queue.create(job_id, request_json, len(times), owner=owner, max_active=settings.max_active_jobs_per_key,
-                     quota_bytes=quota, retention_s=settings.retention_days * 86400)
+                     quota_bytes=quota, retention_s=settings.retention_days * 86400, warnings=warnings)
     except ActiveJobLimit as e:  # another POST of this key took the last place meanwhile
         shutil.rmtree(store.root, ignore_errors=True)
         raise field_error_response(RequestFieldError((), str(e)))
@@ -123,14 +126,14 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
         queue.schedule_sweep(settings.sweep_interval_s)
     url = f"/v1/jobs/{job_id}"
     response.headers["Location"] = url
-    return JobAccepted(id=job_id, status_url=url)
+    return JobAccepted(id=job_id, status_url=url, warnings=warnings)
 
 
 @router.get("", response_model=list[JobSummary], responses=UNAVAILABLE)
 def list_jobs(queue: QueueDep, owner: CallerDep, limit: int = 50) -> list[JobSummary]:
     """Recent jobs (of this key), newest first."""
     limit = max(1, min(limit, 500))
-    return [JobSummary(**{k: v for k, v in s.public().items() if k not in ("request", "error")})
+    return [JobSummary(**{k: v for k, v in s.public().items() if k not in ("request", "error", "warnings")})
             for s in queue.recent(limit, owner=owner)]
 
 
@@ -297,6 +300,7 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
             fr = queue.frame_arrays(job_id, a, min(a + cfg.FRAMES_BLOCK, state.frames_total))
             for k in (fr.status == 1).nonzero()[0].tolist():
                 yield a + k
+    with_footage = layout == "default" and (store.root / FOOTAGE_DIR).is_dir()
 
     def members():
         if state.status.value == "finished" and store.frames_csv_path.is_file():
@@ -326,6 +330,10 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                 yield (f"annotations/SOBA_{split}.json" if layout == "soba" else inst.ANNOTATIONS_JSON), ann
         if with_instances and (store.root / inst.INSTANCES_CSV).is_file():
             yield inst.INSTANCES_CSV, store.root / inst.INSTANCES_CSV
+            footage = find_footage(store.root, i) if with_footage else None
+            if footage is not None:
+                yield f"footage/{footage.name}", footage
+                yield f"overlays/{name}", overlay_path(store.root, i)
 
     return StreamingResponse(
         iter_zip(members()),
