@@ -167,6 +167,14 @@ class Settings(BaseSettings):
     body_timeout_s: float = Field(default=BODY_TIMEOUT_S, alias="SHADOWGT_BODY_TIMEOUT_S", gt=0, le=3600)
     max_concurrent_uploads: int = Field(default=MAX_CONCURRENT_UPLOADS, alias="SHADOWGT_MAX_CONCURRENT_UPLOADS", ge=1)
     max_uploads_per_key: int = Field(default=MAX_UPLOADS_PER_KEY, alias="SHADOWGT_MAX_UPLOADS_PER_KEY", ge=1)
+    quota_bytes_per_key: int = Field(default=QUOTA_BYTES_PER_KEY, alias="SHADOWGT_QUOTA_BYTES_PER_KEY", ge=0,
+                                     description="bytes; 0 means no quota")
+    min_free_disk_bytes: int = Field(default=MIN_FREE_DISK_BYTES, alias="SHADOWGT_MIN_FREE_DISK_BYTES", ge=0)
+    retention_days: float = Field(default=RETENTION_DAYS, alias="SHADOWGT_RETENTION_DAYS", ge=0, le=36500,
+                                  allow_inf_nan=False, description="days; 0 keeps jobs forever")
+    sweep_interval_s: float = Field(default=SWEEP_INTERVAL_S, alias="SHADOWGT_SWEEP_INTERVAL_S", gt=0,
+                                    allow_inf_nan=False)
+    chunks_ahead: int = Field(default=CHUNKS_AHEAD, alias="SHADOWGT_CHUNKS_AHEAD", ge=1, le=10_000)
 
     @model_validator(mode="before")
     @classmethod
@@ -206,14 +214,7 @@ def check_environment(environ) -> None:
         lines.append(f"{name}: no such setting" + (f"; did you mean {close[0]}?" if close else
                                                    f" (known: {', '.join(known)})"))
     raise SettingsError("unknown shadowgt environment variable(s): " + "; ".join(lines))
-    quota_bytes_per_key: int = Field(default=QUOTA_BYTES_PER_KEY, alias="SHADOWGT_QUOTA_BYTES_PER_KEY", ge=0,
-                                     description="bytes; 0 means no quota")
-    min_free_disk_bytes: int = Field(default=MIN_FREE_DISK_BYTES, alias="SHADOWGT_MIN_FREE_DISK_BYTES", ge=0)
-    retention_days: float = Field(default=RETENTION_DAYS, alias="SHADOWGT_RETENTION_DAYS", ge=0, le=36500,
-                                  allow_inf_nan=False, description="days; 0 keeps jobs forever")
-    sweep_interval_s: float = Field(default=SWEEP_INTERVAL_S, alias="SHADOWGT_SWEEP_INTERVAL_S", gt=0,
-                                    allow_inf_nan=False)
-    chunks_ahead: int = Field(default=CHUNKS_AHEAD, alias="SHADOWGT_CHUNKS_AHEAD", ge=1, le=10_000)
+
 
 
 @lru_cache(maxsize=1)
