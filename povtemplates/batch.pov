@@ -6,6 +6,7 @@
 #declare SunDirs = array[FrameCount] { ${sun_dirs} };
 #declare Passes = array[FrameCount] { ${passes} };
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
+// Passes 3-5: the sun-independent buffers of deferred shading (shadowgt.shading).
 #declare K = frame_number;
 #declare Pass = Passes[K];
 #declare SunDir = SunDirs[K];
@@ -34,6 +35,26 @@ camera {
   #macro Material(Albedo)
     pigment { rgb 1 }
     finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
+  #end
+#elseif (Pass = 3 | Pass = 4)
+  // Normal buffer: shadowless parallel lights along +x, +y, +z (pass 3) or -x, -y, -z (pass 4),
+  // one a channel, Lambert with brilliance 1 and nothing else: a channel is max(0, n . axis),
+  // so pass 3 minus pass 4 is the shading normal POV-Ray lights with, to 16-bit precision.
+  #declare S = (Pass = 3 ? 1 : -1);
+  background { rgb 0 }
+  light_source { <S, 0, 0> * ${light_distance} color rgb <1, 0, 0> parallel point_at <0, 0, 0> shadowless }
+  light_source { <0, S, 0> * ${light_distance} color rgb <0, 1, 0> parallel point_at <0, 0, 0> shadowless }
+  light_source { <0, 0, S> * ${light_distance} color rgb <0, 0, 1> parallel point_at <0, 0, 0> shadowless }
+  #macro Material(Albedo)
+    pigment { rgb 1 }
+    finish { ambient 0 emission 0 diffuse 1 brilliance 1 specular 0 phong 0 }
+  #end
+#elseif (Pass = 5)
+  // Albedo buffer: the pigment alone (ambient 1, no light), black where no surface is hit.
+  background { rgb 0 }
+  #macro Material(Albedo)
+    pigment { rgb Albedo }
+    finish { ambient 1 emission 0 diffuse 0 specular 0 phong 0 }
   #end
 #else
   background { rgb <${sky_r}, ${sky_g}, ${sky_b}> }

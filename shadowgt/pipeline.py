@@ -36,6 +36,7 @@ from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
 from shadowgt.scene import Pass, PreparedScene, batch_scene_text, object_bounds, prepare_scene
+from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
 
 
 FRAME_ATTEMPTS = 2
@@ -79,6 +80,27 @@ def passes_for(request: JobRequest) -> list[Pass]:
     return [Pass.image, Pass.shadowless]
 
 
+GBUFFER_PASSES = (Pass.normals_pos, Pass.normals_neg, Pass.albedo)
+"""The sun-independent renders deferred shading needs once a sequence (``shadowgt.shading``)."""
+
+
+def resolve_images_method(request: JobRequest, method: ImagesMethod | str | None = None) -> tuple[ImagesMethod, str | None]:
+    """The images method a renderer uses for ``request``, and why it is not deferred (None if it is).
+
+    ``method`` None reads ``SHADOWGT_IMAGES_METHOD`` (default ``"deferred"``); a request that deferred
+    shading cannot reproduce (:func:`shadowgt.shading.deferred_unsupported`) renders directly.
+    """
+    if method is None:
+        from shadowgt.settings import get_settings
+
+        method = get_settings().images_method
+    method = ImagesMethod(method)
+    if method is ImagesMethod.direct:
+        return method, "asked for"
+    reason = deferred_unsupported(request)
+    return (ImagesMethod.direct, reason) if reason else (ImagesMethod.deferred, None)
+
+
 def darkest_albedo(request: JobRequest) -> float:
     """The smallest largest-channel albedo of any surface (difference threshold)."""
     colors = [request.scene.ground.color]
@@ -103,6 +125,7 @@ class FrameRenderer:
         processes: int | None = None,
         frames_per_process: int = cfg.FRAMES_PER_POVRAY_PROCESS,
         trace_only_shadow_region: bool = True,
+        images_method: ImagesMethod | str | None = None,
     ):
         self.trace_only_shadow_region = trace_only_shadow_region
         """False traces every pixel of every pass (the benchmark measures what the region saves)."""
@@ -112,13 +135,45 @@ class FrameRenderer:
         self.runner = runner or PovrayRunner()
         self.processes = processes or cfg.default_render_processes()
         self.frames_per_process = max(1, frames_per_process)
-        self.passes = passes_for(request)
+        self.images_method, self.images_direct_reason = resolve_images_method(request, images_method)
+        """``deferred``: images composed from :attr:`gbuffer` and the mask pass; ``direct``: rendered
+        (``images_direct_reason`` says why)."""
+        self.passes = [Pass.mask] if self.deferred else passes_for(request)
+        self._gbuffer: GBuffer | None = None
+        self._gbuffer_lock = threading.Lock()
         self._scene: PreparedScene | None = None
         self._scene_lock = threading.Lock()
         self._darkest = darkest_albedo(request)
         self._bounds = [object_bounds(o) for o in request.scene.objects]
         self._warp: DistortionWarp | None = None
         self._warp_built = False
+
+    @property
+    def deferred(self) -> bool:
+        """Whether images are composed by deferred shading (only when the request keeps images)."""
+        return self.images_method is ImagesMethod.deferred
+
+    @property
+    def gbuffer(self) -> GBuffer:
+        """The sequence's normal and albedo buffers at canvas resolution, rendered on first use
+        (one POV-Ray process of three full frames; no anti-aliasing, like the mask pass)."""
+        with self._gbuffer_lock:
+            if self._gbuffer is None:
+                cam = self.render_camera
+                scale = self.canvas_scale
+                # The buffers do not depend on the sun; the template still wants one a frame.
+                up = np.tile([0.0, 0.0, 1.0], (len(GBUFFER_PASSES), 1))
+                text = batch_scene_text(self.scene, up, list(GBUFFER_PASSES))
+                pos, neg, albedo = self.runner.render_batch(
+                    text, len(GBUFFER_PASSES), cam.width_px * scale, cam.height_px * scale, antialias=False)
+                self._gbuffer = GBuffer.from_passes(pos, neg, albedo)
+            return self._gbuffer
+
+    def _deferred_images(self, index: int, cast_shadow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Frame ``index``'s image with shadows and shadowless one, composed (canvas resolution)."""
+        gb = self.gbuffer
+        sun = self.scene.transform.direction(self.plan.sun_direction_enu[index])
+        return gb.compose(sun, cast_shadow), gb.compose(sun, None)
 
     @property
     def warp(self) -> DistortionWarp | None:
@@ -228,6 +283,9 @@ class FrameRenderer:
         attached = None
         if out.mask_method is MaskMethod.exact:
             mask = exact_cast_shadow_mask(renders[Pass.mask])
+            if self.deferred:
+                renders = dict(renders)
+                renders[Pass.image], renders[Pass.shadowless] = self._deferred_images(index, mask)
             if out.attached_shadow_mask:
                 attached = attached_shadow_mask(renders[Pass.mask])
         else:
@@ -330,7 +388,11 @@ class FrameRenderer:
             report(self.render_batch(batch))
 
         if batches:
-            with ThreadPoolExecutor(max_workers=min(self.processes, len(batches))) as pool:
+            with ThreadPoolExecutor(max_workers=min(self.processes, len(batches)) + self.deferred) as pool:
+                if self.deferred:
+                    # Render the buffers beside the first mask batches instead of before them (a POV-Ray
+                    # process mostly waits); a failure here is met again, and reported, by the batches.
+                    pool.submit(self._warm_gbuffer)
                 futures = [pool.submit(work, b) for b in batches]
                 errors = []
                 for f in futures:
@@ -355,6 +417,12 @@ class FrameRenderer:
                     self.store.copy_frame_file(kind, source, target)
                 report([FrameResult(target, FrameStatus.done, src.shadow_pixels, reused_from=source)])
         return sorted(results, key=lambda r: r.index)
+
+    def _warm_gbuffer(self) -> None:
+        try:
+            self.gbuffer
+        except RenderError:
+            pass
 
     def reuse_map(self, indices: list[int]) -> dict[int, int]:
         """Frames that reuse an earlier rendered one: {frame: rendered frame}.

@@ -48,6 +48,12 @@ class Pass(IntEnum):
     """The image with shadows."""
     shadowless = 2
     """The same image with a shadowless sun."""
+    normals_pos = 3
+    """Deferred shading: max(0, n · +x), max(0, n · +y), max(0, n · +z) (POV-Ray axes), shadowless."""
+    normals_neg = 4
+    """Deferred shading: the same along −x, −y, −z."""
+    albedo = 5
+    """Deferred shading: the pigment alone; black where no surface is hit."""
 
 
 class _Num(str):

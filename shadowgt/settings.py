@@ -42,6 +42,10 @@ POVRAY_FRAME_TIMEOUT_S = 30.0
 """Extra wall-clock allowance per frame in a batch."""
 FRAMES_PER_POVRAY_PROCESS = 8
 """Frames rendered by one POV-Ray process (animation mode amortises its start-up)."""
+IMAGES_METHOD = "deferred"
+"""How beauty images are made (``SHADOWGT_IMAGES_METHOD``): ``"deferred"`` composes them from buffers
+rendered once a sequence and each frame's exact mask (``shadowgt.shading``); ``"direct"`` renders two
+more POV-Ray passes a frame. Requests deferred shading cannot reproduce render directly either way."""
 SKY_AMBIENT = 0.2
 """Share of a surface's albedo lit by the sky in the beauty images (linear)."""
 SUN_INTENSITY = 0.8
@@ -66,6 +70,7 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default=Path("./data"), alias="SHADOWGT_DATA_DIR")
     povray: str = Field(default="povray", alias="SHADOWGT_POVRAY")
     render_processes: int = Field(default_factory=default_render_processes, alias="SHADOWGT_RENDER_PROCESSES", ge=1, le=256)
+    images_method: str = Field(default=IMAGES_METHOD, alias="SHADOWGT_IMAGES_METHOD", pattern="^(deferred|direct)$")
     povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")
     max_body_bytes: int = Field(default=MAX_BODY_BYTES, alias="SHADOWGT_MAX_BODY_BYTES", gt=0)
