@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Callable, Iterable
 
@@ -112,6 +112,29 @@ def darkest_albedo(request: JobRequest) -> float:
     return max(min(max(c) for c in colors), 1e-3)
 
 
+def window_scene(scene: PreparedScene, region: PixelRegion, width_px: int, height_px: int) -> PreparedScene:
+    """``scene`` seen through only ``region`` of its ``width_px`` × ``height_px`` image: render it at the
+    region's size and pixel ``(r, c)`` of that image is pixel ``(row0 + r, col0 + c)`` of the whole.
+
+    POV-Ray shoots ``direction + s·right + t·up`` with ``s = (c + ½)/W − ½``, ``t = ½ − (r + ½)/H``
+    (``CameraFrame.povray_vectors``); over a window of ``W'`` columns from ``col0`` the same rays are
+    ``s = (col0/W + W'/2W − ½) + (W'/W)·s'``, so ``right`` shrinks by ``W'/W`` and ``direction`` moves by
+    the window's centre (rows alike). The rays agree to rounding (about 1e-16 relative).
+    """
+    c = scene.camera_slots
+    d = np.array([c["dir_x"], c["dir_y"], c["dir_z"]], dtype=float)
+    r = np.array([c["right_x"], c["right_y"], c["right_z"]], dtype=float)
+    u = np.array([c["up_x"], c["up_y"], c["up_z"]], dtype=float)
+    cols, rows = region.col1 - region.col0 + 1, region.row1 - region.row0 + 1
+    ds = region.col0 / width_px + cols / (2.0 * width_px) - 0.5
+    dt = 0.5 - region.row0 / height_px - rows / (2.0 * height_px)
+    d2, r2, u2 = d + ds * r + dt * u, r * (cols / width_px), u * (rows / height_px)
+    slots = dict(c)
+    slots.update(dir_x=d2[0], dir_y=d2[1], dir_z=d2[2], right_x=r2[0], right_y=r2[1], right_z=r2[2],
+                 up_x=u2[0], up_y=u2[1], up_z=u2[2])
+    return replace(scene, camera_slots=slots)
+
+
 class FrameRenderer:
     """Renders frames of one job into a :class:`FrameStore`."""
 
@@ -126,8 +149,13 @@ class FrameRenderer:
         frames_per_process: int = cfg.FRAMES_PER_POVRAY_PROCESS,
         trace_only_shadow_region: bool = True,
         images_method: ImagesMethod | str | None = None,
+        region_as_window: bool = True,
     ):
         self.trace_only_shadow_region = trace_only_shadow_region
+        self.region_as_window = region_as_window
+        """True renders a shadow region as an image of its own size through a camera narrowed to it
+        (same rays); False renders the whole frame size with POV-Ray's ``+SR/+ER/+SC/+EC`` (which still
+        allocates, writes and hands back every pixel: about a third of a mask frame's CPU)."""
         """False traces every pixel of every pass (the benchmark measures what the region saves)."""
         self.request = request
         self.plan = plan
@@ -169,10 +197,13 @@ class FrameRenderer:
                 self._gbuffer = GBuffer.from_passes(pos, neg, albedo)
             return self._gbuffer
 
-    def _deferred_images(self, index: int, cast_shadow: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Frame ``index``'s image with shadows and shadowless one, composed (canvas resolution)."""
+    def _deferred_images(self, index: int, cast_shadow: np.ndarray, *, srgb8: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Frame ``index``'s image with shadows and shadowless one, composed at canvas resolution:
+        8-bit sRGB, or linear light (to be resampled into a distorted frame first)."""
         gb = self.gbuffer
         sun = self.scene.transform.direction(self.plan.sun_direction_enu[index])
+        if srgb8:
+            return gb.compose_srgb8(sun, cast_shadow)
         return gb.compose(sun, cast_shadow), gb.compose(sun, None)
 
     @property
@@ -261,8 +292,19 @@ class FrameRenderer:
             if not todo:
                 return
             frames = [(i, p) for i in todo for p in group]
-            text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
+            scene = self.scene
+            if region is not None and self.region_as_window and not antialias:
+                scene = window_scene(scene, region, w, h)
+            text = batch_scene_text(scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames])
             # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
+            if scene is not self.scene:
+                rows, cols = region.row1 - region.row0 + 1, region.col1 - region.col0 + 1
+                images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False)
+                for (i, p), win in zip(frames, images):
+                    full = np.zeros((h, w, 3), dtype=np.float32)
+                    full[region.row0 : region.row1 + 1, region.col0 : region.col1 + 1] = win
+                    out[i][p] = full
+                return
             images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
@@ -285,7 +327,7 @@ class FrameRenderer:
             mask = exact_cast_shadow_mask(renders[Pass.mask])
             if self.deferred:
                 renders = dict(renders)
-                renders[Pass.image], renders[Pass.shadowless] = self._deferred_images(index, mask)
+                renders[Pass.image], renders[Pass.shadowless] = self._deferred_images(index, mask, srgb8=warp is None)
             if out.attached_shadow_mask:
                 attached = attached_shadow_mask(renders[Pass.mask])
         else:
@@ -302,7 +344,9 @@ class FrameRenderer:
         if out.images:
             for kind, p in ((FileKind.image, Pass.image), (FileKind.shadowless, Pass.shadowless)):
                 img = renders[p] if warp is None else warp.image(renders[p])
-                self.store.write_frame_file(kind, index, encode_png(linear_to_srgb8(img)))
+                if img.dtype != np.uint8:  # deferred shading hands over 8-bit sRGB already
+                    img = linear_to_srgb8(img)
+                self.store.write_frame_file(kind, index, encode_png(img))
         if attached is not None:
             atomic_write(attached_path(self.store, index), encode_png(attached))
         self.store.write_frame_file(FileKind.mask, index, encode_png(mask))

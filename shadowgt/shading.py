@@ -38,6 +38,7 @@ from enum import Enum
 import numpy as np
 
 from shadowgt import settings as cfg
+from shadowgt.mask import linear_to_srgb8
 from shadowgt.models import Box, Cone, Cylinder, JobRequest, MaskMethod, Prism, Sphere, Tree
 from shadowgt.scene import SKY_COLOR
 
@@ -45,6 +46,9 @@ FLAT_OBJECT_TYPES = (Box, Cylinder, Cone, Sphere, Prism, Tree)
 """Object types rendered with one flat colour and POV-Ray's own normals: the ones deferred shading
 reproduces. A type added later (meshes with textures, say) renders its images directly until it is
 checked here and in ``tests/test_deferred.py``."""
+SRGB_LUT_STEPS = 65535
+"""Linear light is looked up in a table of this many steps to 8-bit sRGB (POV-Ray's 16-bit output
+has the same step): half a step is 7.6e-6, under a tenth of an 8-bit level where sRGB is steepest."""
 HIT_MIN_NORMAL_L1 = 0.5
 """A pixel is a surface where |n_x| + |n_y| + |n_z| exceeds this (a unit normal has at least 1,
 the background exactly 0)."""
@@ -81,6 +85,17 @@ def deferred_unsupported(request: JobRequest) -> str | None:
         if any(getattr(obj, name, None) is not None for name in ("texture", "texture_asset", "image_asset")):
             return "textured objects are not flat colours"
     return None
+
+
+_SRGB_LUT = linear_to_srgb8(np.arange(SRGB_LUT_STEPS + 1, dtype=np.float64) / SRGB_LUT_STEPS)
+
+
+def linear_to_srgb8_fast(linear: np.ndarray) -> np.ndarray:
+    """:func:`shadowgt.mask.linear_to_srgb8` through a table of ``SRGB_LUT_STEPS`` steps, a few times
+    faster; it differs from the exact conversion only where a value lies within half a step of an 8-bit
+    rounding boundary, and then by one level."""
+    idx = np.clip(linear, 0.0, 1.0) * np.float32(SRGB_LUT_STEPS) + np.float32(0.5)
+    return _SRGB_LUT[idx.astype(np.uint16)]
 
 
 @dataclass(frozen=True)
@@ -158,3 +173,24 @@ class GBuffer:
         img = self.albedo * light[..., None]
         img[~self.hit] = np.asarray(sky_color, dtype=np.float32)
         return img
+
+    def compose_srgb8(
+        self,
+        sun_dir_pov,
+        cast_shadow: np.ndarray,
+        *,
+        sun_intensity: float = cfg.SUN_INTENSITY,
+        sky_ambient: float = cfg.SKY_AMBIENT,
+        sky_color=SKY_COLOR,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's image with shadows and its shadowless image as 8-bit sRGB, shape ``(H, W, 3)``
+        uint8 each: :meth:`compose` then the sRGB table, sharing the work of the pair (the two differ
+        only in the cast shadow, which is lit by the sky alone: ``albedo · sky_ambient``)."""
+        free = linear_to_srgb8_fast(self.compose(sun_dir_pov, None, sun_intensity=sun_intensity,
+                                                 sky_ambient=sky_ambient, sky_color=sky_color))
+        if cast_shadow.shape != self.shape:
+            raise ValueError(f"cast-shadow mask is {cast_shadow.shape}, buffers are {self.shape}")
+        img = free.copy()
+        if cast_shadow.any():
+            img[cast_shadow] = linear_to_srgb8_fast(self.albedo[cast_shadow] * np.float32(sky_ambient))
+        return img, free

@@ -165,3 +165,59 @@ def test_compose_refuses_bad_input():
         gb.compose([0.0, float("nan"), 1.0], None)
     with pytest.raises(ValueError):
         gb.compose([0.0, 1.0, 0.0], np.zeros((3, 2), bool))
+
+
+def test_srgb_table_is_within_one_level_of_the_exact_conversion():
+    from shadowgt.shading import linear_to_srgb8_fast
+
+    x = np.linspace(-0.1, 1.1, 2_000_003, dtype=np.float32)
+    exact, fast = linear_to_srgb8(x).astype(int), linear_to_srgb8_fast(x).astype(int)
+    assert np.abs(exact - fast).max() <= 1 and (exact != fast).mean() < 1e-3
+
+
+# --- the shadow region rendered as a window of its own size keeps every mask pixel ---------------
+
+
+def _ray(slots: dict, s: float, t: float) -> np.ndarray:
+    v = lambda k: np.array([slots[f"{k}_x"], slots[f"{k}_y"], slots[f"{k}_z"]], float)  # noqa: E731
+    return v("dir") + s * v("right") + t * v("up")
+
+
+def test_window_camera_shoots_the_same_rays():
+    from shadowgt.pipeline import window_scene
+    from shadowgt.region import PixelRegion
+    from shadowgt.scene import prepare_scene
+
+    req = JobRequest.model_validate(scene_request())
+    scene = prepare_scene(req)
+    w, h = 160, 120
+    region = PixelRegion(row0=37, row1=90, col0=11, col1=140)
+    win = window_scene(scene, region, w, h)
+    rows, cols = region.row1 - region.row0 + 1, region.col1 - region.col0 + 1
+    for r_, c_ in [(0, 0), (rows - 1, cols - 1), (5, 77), (rows // 2, 3)]:
+        full = _ray(scene.camera_slots, (region.col0 + c_ + 0.5) / w - 0.5, 0.5 - (region.row0 + r_ + 0.5) / h)
+        part = _ray(win.camera_slots, (c_ + 0.5) / cols - 0.5, 0.5 - (r_ + 0.5) / rows)
+        assert np.allclose(full, part, rtol=0, atol=1e-12), (r_, c_)
+
+
+def test_window_masks_equal_whole_frame_masks(tmp_path):
+    # An off-centre principal point and fx ≠ fy: the window's direction shift is not symmetric.
+    req = scene_request()
+    req["output"]["images"] = False
+    req["camera"] = {"position_m": [0.3, -3.0, 1.4], "look_at_m": [0.0, 2.0, 0.6],
+                     "intrinsics": {"fx_px": 100.0, "fy_px": 108.0, "cx_px": 70.0, "cy_px": 66.0},
+                     "width_px": 160, "height_px": 120}
+    jr = JobRequest.model_validate(req)
+    plan = known_sun_plan(SUNS)
+    masks = {}
+    for name, kw in {"whole": {"trace_only_shadow_region": False},
+                     "+SR/+ER": {"region_as_window": False},
+                     "window": {}}.items():
+        store = FrameStore(tmp_path / name.replace("/", "_"))
+        res = FrameRenderer(jr, plan, store, **kw).render(range(len(SUNS)))
+        assert all(r.status is FrameStatus.done for r in res)
+        masks[name] = [png(store, FileKind.mask, i) for i in range(len(SUNS))]
+    assert sum(int((m > 0).sum()) for m in masks["whole"]) > 2000
+    for name in ("+SR/+ER", "window"):
+        for i in range(len(SUNS)):
+            assert np.array_equal(masks[name][i], masks["whole"][i]), (name, SUNS[i])
