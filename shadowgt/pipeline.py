@@ -10,6 +10,8 @@ below the horizon get an all-zero mask and no render.
 
 from __future__ import annotations
 
+import hashlib
+import io
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -135,6 +137,36 @@ def window_scene(scene: PreparedScene, region: PixelRegion, width_px: int, heigh
     return replace(scene, camera_slots=slots)
 
 
+GBUFFER_CACHE_DIR = "cache"
+"""Folder of a job's store where the deferred-shading buffers are kept, so that every chunk of the job
+reads them instead of rendering them again (not part of the archive, which lists its members)."""
+GBUFFER_CACHE_MAX_PIXELS = 4096 * 3072
+"""Buffers of canvases larger than this are rendered again by each chunk rather than stored."""
+
+
+def _read_gbuffer_cache(path, shape: tuple[int, ...]) -> list[np.ndarray] | None:
+    """The cached buffer renders (16-bit values as POV-Ray wrote them), or None when absent or unusable."""
+    try:
+        raw = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    if raw.shape != shape or raw.dtype != np.uint16:
+        return None
+    return [raw[k].astype(np.float32) * np.float32(1.0 / 65535.0) for k in range(shape[0])]
+
+
+def _write_gbuffer_cache(path, passes: list[np.ndarray]) -> None:
+    if passes[0].shape[0] * passes[0].shape[1] > GBUFFER_CACHE_MAX_PIXELS:
+        return
+    raw = np.rint(np.stack(passes) * 65535.0).astype(np.uint16)  # exactly POV-Ray's 16-bit values
+    buf = io.BytesIO()
+    np.save(buf, raw, allow_pickle=False)
+    try:
+        atomic_write(path, buf.getvalue())
+    except StorageError:
+        pass  # only a cache: the next chunk renders the buffers itself
+
+
 class FrameRenderer:
     """Renders frames of one job into a :class:`FrameStore`."""
 
@@ -189,12 +221,17 @@ class FrameRenderer:
             if self._gbuffer is None:
                 cam = self.render_camera
                 scale = self.canvas_scale
+                w, h = cam.width_px * scale, cam.height_px * scale
                 # The buffers do not depend on the sun; the template still wants one a frame.
                 up = np.tile([0.0, 0.0, 1.0], (len(GBUFFER_PASSES), 1))
                 text = batch_scene_text(self.scene, up, list(GBUFFER_PASSES))
-                pos, neg, albedo = self.runner.render_batch(
-                    text, len(GBUFFER_PASSES), cam.width_px * scale, cam.height_px * scale, antialias=False)
-                self._gbuffer = GBuffer.from_passes(pos, neg, albedo)
+                cache = self.store.root / GBUFFER_CACHE_DIR / (
+                    hashlib.sha256(f"{w}x{h}\n{text}".encode()).hexdigest()[:32] + ".npy")
+                passes = _read_gbuffer_cache(cache, (len(GBUFFER_PASSES), h, w, 3))
+                if passes is None:
+                    passes = self.runner.render_batch(text, len(GBUFFER_PASSES), w, h, antialias=False)
+                    _write_gbuffer_cache(cache, passes)
+                self._gbuffer = GBuffer.from_passes(*passes)
             return self._gbuffer
 
     def _deferred_images(self, index: int, cast_shadow: np.ndarray, *, srgb8: bool) -> tuple[np.ndarray, np.ndarray]:

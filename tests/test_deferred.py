@@ -221,3 +221,32 @@ def test_window_masks_equal_whole_frame_masks(tmp_path):
     for name in ("+SR/+ER", "window"):
         for i in range(len(SUNS)):
             assert np.array_equal(masks[name][i], masks["whole"][i]), (name, SUNS[i])
+
+
+# --- chunks of one job share the buffers through the job's store --------------------------------
+
+
+def test_later_chunks_read_the_buffers_instead_of_rendering_them(tmp_path):
+    from shadowgt.pipeline import GBUFFER_CACHE_DIR
+
+    req = JobRequest.model_validate(scene_request())
+    plan = known_sun_plan(SUNS[:4])
+    store = FrameStore(tmp_path)
+    first, second = CountingRunner(), CountingRunner()
+    FrameRenderer(req, plan, store, runner=first).render([0, 1])
+    assert 3 in first.frames and len(list((tmp_path / GBUFFER_CACHE_DIR).glob("*.npy"))) == 1
+    FrameRenderer(req, plan, store, runner=second).render([2, 3])
+    assert sum(second.frames) == 2, second.frames  # the mask passes only
+    # Same images as a renderer that made its own buffers.
+    alone = FrameStore(tmp_path / "alone")
+    FrameRenderer(req, plan, alone).render([2, 3])
+    for i in (2, 3):
+        assert np.array_equal(png(store, FileKind.image, i), png(alone, FileKind.image, i))
+    cached, fresh = FrameRenderer(req, plan, store).gbuffer, FrameRenderer(req, plan, FrameStore(tmp_path / "x")).gbuffer
+    assert np.array_equal(cached.normal, fresh.normal) and np.array_equal(cached.albedo, fresh.albedo)
+    # Another camera is another cache entry; a damaged entry is rendered again, not trusted.
+    for f in (tmp_path / GBUFFER_CACHE_DIR).glob("*.npy"):
+        f.write_bytes(b"\x93NUMPY garbage")
+    third = CountingRunner()
+    FrameRenderer(req, plan, store, runner=third).render([1])
+    assert 3 in third.frames
