@@ -40,8 +40,11 @@ POVRAY_TIMEOUT_S = 120.0
 """Wall-clock limit of one POV-Ray process (one batch of frames)."""
 POVRAY_FRAME_TIMEOUT_S = 30.0
 """Extra wall-clock allowance per frame in a batch."""
-FRAMES_PER_POVRAY_PROCESS = 8
-"""Frames rendered by one POV-Ray process (animation mode amortises its start-up)."""
+FRAMES_PER_POVRAY_PROCESS = 24
+"""Most frames one POV-Ray process renders (animation mode amortises its start-up); a sequence is
+spread over the processes first, so this bounds long sequences only. 24 rather than 8: each process
+then starts once in a 301-frame sequence at 16 processes, 1.36× less CPU a mask frame
+(docs/BENCHMARKS.md, section F)."""
 IMAGES_METHOD = "deferred"
 """How beauty images are made (``SHADOWGT_IMAGES_METHOD``): ``"deferred"`` composes them from buffers
 rendered once a sequence and each frame's exact mask (``shadowgt.shading``); ``"direct"`` renders two
