@@ -161,7 +161,9 @@ def main() -> int:
                 "frames": rs[0]["frames"], "method": rs[0]["method"], "processes": rs[0]["processes"],
                 "frames_per_process": rs[0]["frames_per_process"]}
 
-    result = {"date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "load_start": load0,
+    from bench.common import machine_info
+
+    result = {"date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "git": machine_info()["git"], "load_start": load0,
               "load_end": os.getloadavg(), "minutes": (time.time() - t_start) / 60, "rounds": rounds, "quick": a.quick,
               "summary": {k: summary(k) for k, *_ in settings}, "runs": runs, "equal_cylinder": equal_check,
               "equal_sweep": sweep}
@@ -205,7 +207,7 @@ def markdown(res: dict) -> str:
         BEGIN, "## F. Speed, round 2: images by deferred shading, and the knobs", "",
         f"Written by `python3 bench/speed2.py` on {res['date_utc']} UTC in {res['minutes']:.1f} min (load average "
         f"{res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end: **other engineers' work shared the 2 cores "
-        "throughout**). The paper's cylinder, exact masks, 512×384" + (" (quick: smaller)" if res["quick"] else "") +
+        f"throughout**; code at {res.get('git', '?')}). The paper's cylinder, exact masks, 512×384" + (" (quick: smaller)" if res["quick"] else "") +
         f"; {res['rounds']} interleaved rounds (each setting once a round, the order rotated), medians, ratios against "
         "the first row of each table, measured in the same run. CPU = the renderer's process plus its POV-Ray "
         "children, per frame; the last column is what that CPU alone would allow on two idle cores (2000 ms ÷ CPU ms), "
