@@ -142,7 +142,7 @@ def _wait(pred, timeout_s: float, what: str, interval_s: float = 0.1):
         time.sleep(interval_s)
 
 
-def run_job(api: str, request: dict, timeout_s: float = 1800, poll_s: float = 0.1) -> dict:
+def run_job(api: str, request: dict, timeout_s: float = 1800, poll_s: float = 0.1, progress=None) -> dict:
     """Submit a job and wait for it to end: wall seconds from submit until a terminal status."""
     import httpx
 
@@ -160,6 +160,8 @@ def run_job(api: str, request: dict, timeout_s: float = 1800, poll_s: float = 0.
             now = time.perf_counter() - t0
             if first is None and st["frames_done"] > 0:
                 first = now
+            if progress is not None:
+                progress(now, st)
             if st["status"] in ("finished", "failed", "canceled"):
                 break
             if time.monotonic() > deadline:

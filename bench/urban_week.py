@@ -115,7 +115,15 @@ def main() -> int:
             log(f"urban week: submitting {req['time']} ({a.method} + images) to the stack")
             t0 = time.time()
             with PeakMemory(api_pid, workers) as mem:
-                job = run_job(st.api, req, timeout_s=4 * 3600, poll_s=1.0)
+                last = [0.0]
+
+                def progress(now, state):
+                    if now - last[0] >= 60:
+                        last[0] = now
+                        log(f"urban week: {now:.0f} s, {state['frames_done']:,} of {state['frames_total']:,} done, "
+                            f"peak memory so far {mem.peak}")
+
+                job = run_job(st.api, req, timeout_s=4 * 3600, poll_s=1.0, progress=progress)
             log(f"urban week: {job['status']} after {hms(job['wall_s'])}")
             import redis
 
