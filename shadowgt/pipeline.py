@@ -10,9 +10,11 @@ below the horizon get an all-zero mask and no render.
 
 from __future__ import annotations
 
+import hashlib
+import io
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Callable, Iterable
 
@@ -40,6 +42,7 @@ from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
 from shadowgt.scene import (Pass, PreparedScene, batch_scene_text, building_bounds, object_bounds, prepare_scene,
                             shadow_casters)
+from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
 
 
 FRAME_ATTEMPTS = 2
@@ -113,6 +116,27 @@ def passes_for(request: JobRequest) -> list[Pass]:
     return [Pass.image, Pass.shadowless]
 
 
+GBUFFER_PASSES = (Pass.normals_pos, Pass.normals_neg, Pass.albedo)
+"""The sun-independent renders deferred shading needs once a sequence (``shadowgt.shading``)."""
+
+
+def resolve_images_method(request: JobRequest, method: ImagesMethod | str | None = None) -> tuple[ImagesMethod, str | None]:
+    """The images method a renderer uses for ``request``, and why it is not deferred (None if it is).
+
+    ``method`` None reads ``SHADOWGT_IMAGES_METHOD`` (default ``"deferred"``); a request that deferred
+    shading cannot reproduce (:func:`shadowgt.shading.deferred_unsupported`) renders directly.
+    """
+    if method is None:
+        from shadowgt.settings import get_settings
+
+        method = get_settings().images_method
+    method = ImagesMethod(method)
+    if method is ImagesMethod.direct:
+        return method, "asked for"
+    reason = deferred_unsupported(request)
+    return (ImagesMethod.direct, reason) if reason else (ImagesMethod.deferred, None)
+
+
 def darkest_albedo(request: JobRequest) -> float:
     """The smallest largest-channel albedo of any surface (difference threshold)."""
     colors = [request.scene.ground.color]
@@ -122,6 +146,59 @@ def darkest_albedo(request: JobRequest) -> float:
         else:
             colors.append(obj.color)
     return max(min(max(c) for c in colors), 1e-3)
+
+
+def window_scene(scene: PreparedScene, region: PixelRegion, width_px: int, height_px: int) -> PreparedScene:
+    """``scene`` seen through only ``region`` of its ``width_px`` × ``height_px`` image: render it at the
+    region's size and pixel ``(r, c)`` of that image is pixel ``(row0 + r, col0 + c)`` of the whole.
+
+    POV-Ray shoots ``direction + s·right + t·up`` with ``s = (c + ½)/W − ½``, ``t = ½ − (r + ½)/H``
+    (``CameraFrame.povray_vectors``); over a window of ``W'`` columns from ``col0`` the same rays are
+    ``s = (col0/W + W'/2W − ½) + (W'/W)·s'``, so ``right`` shrinks by ``W'/W`` and ``direction`` moves by
+    the window's centre (rows alike). The rays agree to rounding (about 1e-16 relative).
+    """
+    c = scene.camera_slots
+    d = np.array([c["dir_x"], c["dir_y"], c["dir_z"]], dtype=float)
+    r = np.array([c["right_x"], c["right_y"], c["right_z"]], dtype=float)
+    u = np.array([c["up_x"], c["up_y"], c["up_z"]], dtype=float)
+    cols, rows = region.col1 - region.col0 + 1, region.row1 - region.row0 + 1
+    ds = region.col0 / width_px + cols / (2.0 * width_px) - 0.5
+    dt = 0.5 - region.row0 / height_px - rows / (2.0 * height_px)
+    d2, r2, u2 = d + ds * r + dt * u, r * (cols / width_px), u * (rows / height_px)
+    slots = dict(c)
+    slots.update(dir_x=d2[0], dir_y=d2[1], dir_z=d2[2], right_x=r2[0], right_y=r2[1], right_z=r2[2],
+                 up_x=u2[0], up_y=u2[1], up_z=u2[2])
+    return replace(scene, camera_slots=slots)
+
+
+GBUFFER_CACHE_DIR = "cache"
+"""Folder of a job's store where the deferred-shading buffers are kept, so that every chunk of the job
+reads them instead of rendering them again (not part of the archive, which lists its members)."""
+GBUFFER_CACHE_MAX_PIXELS = 4096 * 3072
+"""Buffers of canvases larger than this are rendered again by each chunk rather than stored."""
+
+
+def _read_gbuffer_cache(path, shape: tuple[int, ...]) -> list[np.ndarray] | None:
+    """The cached buffer renders (16-bit values as POV-Ray wrote them), or None when absent or unusable."""
+    try:
+        raw = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None
+    if raw.shape != shape or raw.dtype != np.uint16:
+        return None
+    return [raw[k].astype(np.float32) * np.float32(1.0 / 65535.0) for k in range(shape[0])]
+
+
+def _write_gbuffer_cache(path, passes: list[np.ndarray]) -> None:
+    if passes[0].shape[0] * passes[0].shape[1] > GBUFFER_CACHE_MAX_PIXELS:
+        return
+    raw = np.rint(np.stack(passes) * 65535.0).astype(np.uint16)  # exactly POV-Ray's 16-bit values
+    buf = io.BytesIO()
+    np.save(buf, raw, allow_pickle=False)
+    try:
+        atomic_write(path, buf.getvalue())
+    except StorageError:
+        pass  # only a cache: the next chunk renders the buffers itself
 
 
 class FrameRenderer:
@@ -138,11 +215,17 @@ class FrameRenderer:
         frames_per_process: int = cfg.FRAMES_PER_POVRAY_PROCESS,
         trace_only_shadow_region: bool = True,
         exposure: float | None = None,
+        images_method: ImagesMethod | str | None = None,
+        region_as_window: bool = True,
     ):
         self.exposure = exposure
         """Clear-sky images: the whole sequence's exposure (:func:`shadowgt.daylight.sequence_exposure`);
         None computes it from ``plan``, right when ``plan`` is the whole sequence, not a chunk's slice."""
         self.trace_only_shadow_region = trace_only_shadow_region
+        self.region_as_window = region_as_window
+        """True renders a shadow region as an image of its own size through a camera narrowed to it
+        (same rays); False renders the whole frame size with POV-Ray's ``+SR/+ER/+SC/+EC`` (which still
+        allocates, writes and hands back every pixel: about a third of a mask frame's CPU)."""
         """False traces every pixel of every pass (the benchmark measures what the region saves)."""
         self.request = request
         self.plan = plan
@@ -150,7 +233,12 @@ class FrameRenderer:
         self.runner = runner or PovrayRunner()
         self.processes = processes or cfg.default_render_processes()
         self.frames_per_process = max(1, frames_per_process)
-        self.passes = passes_for(request)
+        self.images_method, self.images_direct_reason = resolve_images_method(request, images_method)
+        """``deferred``: images composed from :attr:`gbuffer` and the mask pass; ``direct``: rendered
+        (``images_direct_reason`` says why)."""
+        self.passes = [Pass.mask] if self.deferred else passes_for(request)
+        self._gbuffer: GBuffer | None = None
+        self._gbuffer_lock = threading.Lock()
         self._scene: PreparedScene | None = None
         self._scene_lock = threading.Lock()
         self._darkest = darkest_albedo(request)
@@ -158,6 +246,41 @@ class FrameRenderer:
         self._bounds = shadow_casters(request)
         self._warp: DistortionWarp | None = None
         self._warp_built = False
+
+    @property
+    def deferred(self) -> bool:
+        """Whether images are composed by deferred shading (only when the request keeps images)."""
+        return self.images_method is ImagesMethod.deferred
+
+    @property
+    def gbuffer(self) -> GBuffer:
+        """The sequence's normal and albedo buffers at canvas resolution, rendered on first use
+        (one POV-Ray process of three full frames; no anti-aliasing, like the mask pass)."""
+        with self._gbuffer_lock:
+            if self._gbuffer is None:
+                cam = self.render_camera
+                scale = self.canvas_scale
+                w, h = cam.width_px * scale, cam.height_px * scale
+                # The buffers do not depend on the sun; the template still wants one a frame.
+                up = np.tile([0.0, 0.0, 1.0], (len(GBUFFER_PASSES), 1))
+                text = batch_scene_text(self.scene, up, list(GBUFFER_PASSES))
+                cache = self.store.root / GBUFFER_CACHE_DIR / (
+                    hashlib.sha256(f"{w}x{h}\n{text}".encode()).hexdigest()[:32] + ".npy")
+                passes = _read_gbuffer_cache(cache, (len(GBUFFER_PASSES), h, w, 3))
+                if passes is None:
+                    passes = self.runner.render_batch(text, len(GBUFFER_PASSES), w, h, antialias=False)
+                    _write_gbuffer_cache(cache, passes)
+                self._gbuffer = GBuffer.from_passes(*passes)
+            return self._gbuffer
+
+    def _deferred_images(self, index: int, cast_shadow: np.ndarray, *, srgb8: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Frame ``index``'s image with shadows and shadowless one, composed at canvas resolution:
+        8-bit sRGB, or linear light (to be resampled into a distorted frame first)."""
+        gb = self.gbuffer
+        sun = self.scene.transform.direction(self.plan.sun_direction_enu[index])
+        if srgb8:
+            return gb.compose_srgb8(sun, cast_shadow)
+        return gb.compose(sun, cast_shadow), gb.compose(sun, None)
 
     @property
     def warp(self) -> DistortionWarp | None:
@@ -245,11 +368,22 @@ class FrameRenderer:
             if not todo:
                 return
             frames = [(i, p) for i in todo for p in group]
+            scene = self.scene
+            if region is not None and self.region_as_window and not antialias:
+                scene = window_scene(scene, region, w, h)
             sun_i, sky_a = self.lighting
-            text = batch_scene_text(self.scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
+            text = batch_scene_text(scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
                                     sun_intensities=[sun_i[i] for i, _ in frames],
                                     sky_ambients=[sky_a[i] for i, _ in frames])
             # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
+            if scene is not self.scene:
+                rows, cols = region.row1 - region.row0 + 1, region.col1 - region.col0 + 1
+                images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False)
+                for (i, p), win in zip(frames, images):
+                    full = np.zeros((h, w, 3), dtype=np.float32)
+                    full[region.row0 : region.row1 + 1, region.col0 : region.col1 + 1] = win
+                    out[i][p] = full
+                return
             images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
@@ -413,6 +547,9 @@ class FrameRenderer:
         attached = None
         if out.mask_method is MaskMethod.exact:
             mask = exact_cast_shadow_mask(renders[Pass.mask])
+            if self.deferred:
+                renders = dict(renders)
+                renders[Pass.image], renders[Pass.shadowless] = self._deferred_images(index, mask, srgb8=warp is None)
             if out.attached_shadow_mask:
                 attached = attached_shadow_mask(renders[Pass.mask])
         else:
@@ -429,7 +566,9 @@ class FrameRenderer:
         if out.images:
             for kind, p in ((FileKind.image, Pass.image), (FileKind.shadowless, Pass.shadowless)):
                 img = renders[p] if warp is None else warp.image(renders[p])
-                self.store.write_frame_file(kind, index, encode_png(linear_to_srgb8(img)))
+                if img.dtype != np.uint8:  # deferred shading hands over 8-bit sRGB already
+                    img = linear_to_srgb8(img)
+                self.store.write_frame_file(kind, index, encode_png(img))
         if attached is not None:
             atomic_write(attached_path(self.store, index), encode_png(attached))
         if CASTERS in renders:
@@ -539,7 +678,11 @@ class FrameRenderer:
             report(self.render_batch(batch))
 
         if batches:
-            with ThreadPoolExecutor(max_workers=min(self.processes, len(batches))) as pool:
+            with ThreadPoolExecutor(max_workers=min(self.processes, len(batches)) + self.deferred) as pool:
+                if self.deferred:
+                    # Render the buffers beside the first mask batches instead of before them (a POV-Ray
+                    # process mostly waits); a failure here is met again, and reported, by the batches.
+                    pool.submit(self._warm_gbuffer)
                 futures = [pool.submit(work, b) for b in batches]
                 errors: list[Exception] = []
                 for f in futures:
@@ -570,6 +713,12 @@ class FrameRenderer:
                     self.store.copy_frame_file(kind, source, target)
                 report([FrameResult(target, FrameStatus.done, src.shadow_pixels, reused_from=source)])
         return sorted(results, key=lambda r: r.index)
+
+    def _warm_gbuffer(self) -> None:
+        try:
+            self.gbuffer
+        except RenderError:
+            pass
 
     def reuse_map(self, indices: list[int]) -> dict[int, int]:
         """Frames that reuse an earlier rendered one: {frame: rendered frame}.

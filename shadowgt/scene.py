@@ -52,6 +52,12 @@ class Pass(IntEnum):
     """Object ids: red = the 1-based index in ``scene.objects`` of the object seen, / 65535 (0: ground, sky)."""
     caster = 11
     """The exact-mask pass with one object alone casting shadows (``casters`` gives its id a frame)."""
+    normals_pos = 3
+    """Deferred shading: max(0, n · +x), max(0, n · +y), max(0, n · +z) (POV-Ray axes), shadowless."""
+    normals_neg = 4
+    """Deferred shading: the same along −x, −y, −z."""
+    albedo = 5
+    """Deferred shading: the pigment alone; black where no surface is hit."""
 
 
 class _Num(str):
