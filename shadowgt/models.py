@@ -579,8 +579,8 @@ class Mesh(_Object):
                        description="asset id (SHA-256 hex from POST /v1/assets); shadowgt render and shadowgt.render "
                                    "also take a file path relative to the request file")
     position_m: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="where the file's origin goes")
-    yaw_deg: float = Field(default=0.0, ge=-360.0, le=360.0, description="counter-clockwise seen from above")
-    scale: float = Field(default=1.0, gt=0.0, le=limits.MAX_MESH_SCALE, description="file units → metres")
+    yaw_deg: Number = Field(default=0.0, ge=-360.0, le=360.0, description="counter-clockwise seen from above")
+    scale: Number = Field(default=1.0, gt=0.0, le=limits.MAX_MESH_SCALE, description="file units → metres")
     up_axis: Literal["z", "y"] = Field(default="z", description='"z": file z is up; "y": file y is up (glTF)')
 
     _geometry: tuple | None = PrivateAttr(default=None)
@@ -628,9 +628,9 @@ class Buildings(_Object):
     geojson: dict[str, Any] = Field(description="a GeoJSON FeatureCollection or Feature (RFC 7946: WGS84 lon/lat)")
     height_property: str = Field(default="height", min_length=1, max_length=128,
                                  description="the feature property that holds the height in metres")
-    default_height_m: Annotated[float, Field(gt=limits.MIN_OBJECT_SIZE_M, le=limits.MAX_BUILDING_HEIGHT_M)] | None = Field(
+    default_height_m: Annotated[Number, Field(gt=limits.MIN_OBJECT_SIZE_M, le=limits.MAX_BUILDING_HEIGHT_M)] | None = Field(
         default=None, description="height of features without a usable height property; none: such a feature is an error")
-    base_z_m: float = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)
+    base_z_m: Number = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)
 
     _polygons: list = PrivateAttr(default_factory=list)
     """(the polygon's GeoJSON loc, shell lon/lat (n, 2), holes [(k, 2)], height_m) of every polygon."""
@@ -790,7 +790,7 @@ class Tree(_Strict):
 
 SceneObject = Annotated[Union[Box, Cylinder, Sphere, Cone, Prism, Tree, Mesh, Buildings], Field(discriminator="type")]
 
-Elevation = Annotated[float, Field(ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)]
+Elevation = Annotated[Number, Field(ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)]
 
 
 class Heightfield(_Strict):
@@ -872,7 +872,7 @@ class Lighting(_Strict):
         default=LightingModel.default,
         description='"default": sun 0.8 and sky 0.2 at every frame; "clear_sky": the sun ∝ DNI and the sky ∝ DHI of '
                     "pvlib's Ineichen clear sky at each frame's time and place, one exposure for the sequence")
-    linke_turbidity: float | None = Field(
+    linke_turbidity: Number | None = Field(
         default=None, gt=0.0, le=10.0,
         description="clear_sky: Linke turbidity; null takes pvlib's monthly climatology at the place")
 

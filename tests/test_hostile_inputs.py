@@ -259,11 +259,10 @@ def test_daily_windows_take_ascii_digits_only(client, window):
 
 @pytest.mark.parametrize("name", ["masks/٠٠٠٠٠٠.png", "٠٠٠٠٠١.png", "masks/00000٣.png", "masks/００００００.png"])
 def test_mask_names_take_ascii_digits_only(name):
-    from service.routes.evaluate import predicted_members
+    from shadowgt.evaluation import EvaluationError, prediction_members
 
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
         zf.writestr(name, b"png")
-    with zipfile.ZipFile(buf) as zf, pytest.raises(HTTPException) as e:
-        predicted_members(zf)
-    assert e.value.status_code == 422 and "not a mask name" in e.value.detail[0]["msg"]
+    with zipfile.ZipFile(buf) as zf, pytest.raises(EvaluationError, match="not a mask name"):
+        prediction_members(zf, [0])

@@ -141,7 +141,7 @@ HF = "scene.ground.heightfield"
     (lambda g: g["elevations_m"][1].__setitem__(2, float("nan")), f"{HF}.elevations_m.1.2", "finite"),
     (lambda g: g["elevations_m"][0].__setitem__(0, float("inf")), f"{HF}.elevations_m.0.0", "finite"),
     (lambda g: g["elevations_m"][2].__setitem__(1, 1e309), f"{HF}.elevations_m.2.1", "finite"),
-    (lambda g: g["elevations_m"][2].__setitem__(1, True), f"{HF}.elevations_m", "not true or false"),
+    (lambda g: g["elevations_m"][2].__setitem__(1, True), f"{HF}.elevations_m.2.1", "valid number"),
     (lambda g: g["elevations_m"][2].__setitem__(1, -1.0), f"{HF}.elevations_m.2.1", "below ground.z_m"),
     (lambda g: g["elevations_m"][1].pop(), f"{HF}.elevations_m.1", "columns"),
     (lambda g: g.__setitem__("elevations_m", [[0.0, 0.0]]), f"{HF}.elevations_m", "at least 2"),
