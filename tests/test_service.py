@@ -118,7 +118,10 @@ def test_cancel_a_running_job_keeps_what_is_done(stack, redis_server):
     frames = client.get(f"{job['status_url']}/frames").json()
     done = [f for f in frames if f["status"] == "done"]
     assert len(done) == done_then
-    assert len(list((data / "jobs" / job["id"] / "masks").glob("*.png"))) == done_then
+    # Every frame counted done has its mask; a batch cut by the cancel may have written a mask it
+    # never recorded (POV-Ray is killed within 2 s, but a frame already written stays on disk).
+    on_disk = {p.name for p in (data / "jobs" / job["id"] / "masks").glob("*.png")}
+    assert {f"{f['index']:06d}.png" for f in done} <= on_disk
     assert client.get(done[0]["mask_url"]).status_code == 200
     names = zipfile.ZipFile(io.BytesIO(client.get(f"{job['status_url']}/archive.zip").content)).namelist()
     assert len([n for n in names if n.startswith("masks/")]) == done_then

@@ -324,16 +324,16 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
             if with_instances:
                 for folder in (inst.OBJECTS_DIR, inst.SHADOWS_DIR):
                     yield f"{folder}/{name}", instance_path(store, folder, i)
+            footage = find_footage(store.root, i) if with_footage else None
+            if footage is not None:
+                yield f"footage/{footage.name}", footage
+                yield f"overlays/{name}", overlay_path(store.root, i)
         if with_instances or layout == "soba":
             ann = store.root / inst.ANNOTATIONS_JSON
             if ann.is_file():
                 yield (f"annotations/SOBA_{split}.json" if layout == "soba" else inst.ANNOTATIONS_JSON), ann
         if with_instances and (store.root / inst.INSTANCES_CSV).is_file():
             yield inst.INSTANCES_CSV, store.root / inst.INSTANCES_CSV
-            footage = find_footage(store.root, i) if with_footage else None
-            if footage is not None:
-                yield f"footage/{footage.name}", footage
-                yield f"overlays/{name}", overlay_path(store.root, i)
 
     return StreamingResponse(
         iter_zip(members()),
