@@ -153,7 +153,8 @@ def test_a_hanging_povray_is_killed_by_its_timeout(stack):
     fake.chmod(0o755)
     job = client.post("/v1/jobs", json=make_request(time={"start": "2012-06-23T15:00:00",
                                                           "end": "2012-06-23T15:00:00", "step_s": 60})).json()
-    worker(SHADOWGT_POVRAY=str(fake), SHADOWGT_POVRAY_TIMEOUT_S="1")
+    # The stand-in records its pids outside its folder, which the sandbox would stop.
+    worker(SHADOWGT_POVRAY=str(fake), SHADOWGT_POVRAY_TIMEOUT_S="1", SHADOWGT_SANDBOX="off")
     st = wait_job(client, job["id"], timeout_s=120)
     assert st["status"] == "failed" and "was killed" in st["error"]
     groups = {int(x) for x in (tmp / "hang.pids").read_text().split()}
