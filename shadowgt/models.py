@@ -927,12 +927,12 @@ class Output(_Strict):
         le=10.0,
         description="opt-in: reuse the last rendered frame while no shadow tip has moved by this many pixels since it",
     )
-    instances: bool = Field(
+    instances: Flag = Field(
         default=False,
         description="also store objects/ and shadows/ (16-bit ids: the object seen, and the nearest object "
                     "blocking the sun), instances.csv and COCO/SOBA-style annotations.json (exact method only)",
     )
-    penumbra: bool = Field(
+    penumbra: Flag = Field(
         default=False,
         description="also store penumbra/000000.png: 255 × the fraction of the solar disc a cast shadow hides "
                     "at the pixel (0 lit, 255 umbra; exact method only)",
