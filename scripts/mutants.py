@@ -123,11 +123,15 @@ MUTANTS = [
            "    if status in (JobStatus.canceled, JobStatus.failed):\n        _end_chunk(q, job_id, first)",
            "    if False:\n        _end_chunk(q, job_id, first)",
            ("tests/test_service.py::test_cancel_a_running_job_keeps_what_is_done",),
-           "cancel leaves the queued chunks on RQ, a chunk neither skips a canceled job nor stops between "
-           "batches: it renders on (each guard alone is enough, so all three go)",
+           "cancel is ignored: a chunk neither skips a canceled job nor stops between batches nor kills its "
+           "POV-Rays, its frames are still recorded and the next chunks still fed (each guard alone is "
+           "enough, so all five go)",
            also=(("shadowgt/queue.py", "if redis.call('HGET', KEYS[1], 'status') == 'canceled' then return -1 end\n", ""),
                  ("worker/jobs.py", "        if st is None or st in (JobStatus.canceled, JobStatus.failed):\n            return True",
-                  "        if st is None:\n            return True"))),
+                  "        if st is None:\n            return True"),
+                 ("worker/jobs.py", "            with watch:", "            if True:"),
+                 ("shadowgt/queue.py", "if nxt is None or status is None or JobStatus(status.decode()) in TERMINAL:",
+                  "if nxt is None or status is None or JobStatus(status.decode()) in (TERMINAL - {JobStatus.canceled}):"))),
     Mutant("rq-default-heartbeat-slack", "worker/worker.py",
            "return self.job_monitoring_interval + HEARTBEAT_SLACK_S", "return self.job_monitoring_interval + 60",
            ("tests/test_faults.py::test_worker_killed_mid_chunk_the_job_still_finishes",),
