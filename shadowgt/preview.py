@@ -24,15 +24,13 @@ asset id or empty), ``warnings`` (JSON) and ``owner``
 
 from __future__ import annotations
 
-import shutil
-import time
 from pathlib import Path
 
 import numpy as np
 import redis
 
 from shadowgt.queue import is_job_id
-from shadowgt.store import FrameStore
+from shadowgt.store import FrameStore, prune_old_folders
 
 PREVIEW_KEY_PREFIX = "shadowgt:preview:"
 PREVIEW_TTL_S = 86400
@@ -103,19 +101,7 @@ def overlay_png(image_rgb: np.ndarray, mask: np.ndarray, *, color=OVERLAY_COLOR,
 
 def prune_old_previews(data_dir: Path | str, max_age_s: float = PREVIEW_TTL_S) -> int:
     """Remove preview folders older than ``max_age_s`` (their Redis state has expired); how many."""
-    root = previews_root(data_dir)
-    if not root.is_dir():
-        return 0
-    now = time.time()
-    removed = 0
-    for d in root.iterdir():
-        try:
-            if d.is_dir() and is_job_id(d.name) and now - d.stat().st_mtime > max_age_s:
-                shutil.rmtree(d, ignore_errors=True)
-                removed += 1
-        except OSError:
-            continue
-    return removed
+    return prune_old_folders(previews_root(data_dir), max_age_s, is_job_id)
 
 
 def set_preview_state(conn: redis.Redis, preview_id: str, **fields) -> None:

@@ -15,11 +15,14 @@ cleanly. Paths are built from integers and fixed names only.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import os
+import shutil
 import tempfile
+import time
 from enum import Enum
 from pathlib import Path
 from typing import Iterator
@@ -36,14 +39,15 @@ class FileKind(str, Enum):
 FRAME_FILE_FORMAT = "{:06d}.png"
 
 
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
+@contextlib.contextmanager
+def _atomic_file(path: Path, mode: str = "wb", **open_kw):
+    """An open temporary file beside ``path``, renamed onto it when the block ends without error."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
         try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
+            with os.fdopen(fd, mode, **open_kw) as f:
+                yield f
             os.replace(tmp, path)
         except BaseException:
             try:
@@ -53,6 +57,29 @@ def atomic_write(path: Path, data: bytes) -> None:
             raise
     except OSError as e:
         raise StorageError(f"cannot write {path.name}: {e.strerror or e}") from e
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    with _atomic_file(path) as f:
+        f.write(data)
+
+
+def prune_old_folders(root: Path, max_age_s: float, name_ok) -> int:
+    """Remove the folders under ``root`` whose name passes ``name_ok`` and that are older than
+    ``max_age_s`` (expired previews, tasks); how many."""
+    if not root.is_dir():
+        return 0
+    now = time.time()
+    removed = 0
+    for d in root.iterdir():
+        try:
+            if d.is_dir() and name_ok(d.name) and now - d.stat().st_mtime > max_age_s:
+                shutil.rmtree(d, ignore_errors=True)
+                removed += 1
+        except OSError:
+            continue
+    return removed
 
 
 class FrameStore:
@@ -101,25 +128,11 @@ class FrameStore:
     def write_frames_csv(self, columns: list[str], rows) -> None:
         """Write the frame table from ``rows`` (any iterable of dicts), streamed to a temporary
         file and renamed into place: a million rows never sit in memory at once."""
-        path = self.frames_csv_path
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
-            try:
-                with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
-                    w.writeheader()
-                    for row in rows:
-                        w.writerow(row)
-                os.replace(tmp, path)
-            except BaseException:
-                try:
-                    os.unlink(tmp)
-                except FileNotFoundError:
-                    pass
-                raise
-        except OSError as e:
-            raise StorageError(f"cannot write {path.name}: {e.strerror or e}") from e
+        with _atomic_file(self.frames_csv_path, "w", encoding="utf-8", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+            w.writeheader()
+            for row in rows:
+                w.writerow(row)
 
 
 class DataDir:

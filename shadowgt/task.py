@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import time
 from enum import Enum
 from pathlib import Path
 
@@ -30,7 +29,7 @@ import redis
 
 from shadowgt.errors import JobNotFound, ShadowgtError
 from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
-from shadowgt.store import atomic_write
+from shadowgt.store import atomic_write, prune_old_folders
 
 ANALYSIS_QUEUE = "shadowgt-analysis"
 """RQ queue of calibrations and evaluations (workers take it in turn with previews and chunks)."""
@@ -209,16 +208,4 @@ class TaskStore:
 
     def prune_old(self, kind: TaskKind, max_age_s: float = TASK_TTL_S) -> int:
         """Remove task folders older than ``max_age_s`` (their Redis state has expired); how many."""
-        root = self.data_dir / f"{kind.value}s"
-        if not root.is_dir():
-            return 0
-        now = time.time()
-        removed = 0
-        for d in root.iterdir():
-            try:
-                if d.is_dir() and is_job_id(d.name) and now - d.stat().st_mtime > max_age_s:
-                    shutil.rmtree(d, ignore_errors=True)
-                    removed += 1
-            except OSError:
-                continue
-        return removed
+        return prune_old_folders(self.data_dir / f"{kind.value}s", max_age_s, is_job_id)
