@@ -40,5 +40,5 @@ else
   fi
 fi
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null 2>&1 || true
-"$venv/bin/python" -m pip install -q --disable-pip-version-check -e ".[test]"
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test]"
 echo "shadowgt is installed in $venv: run $venv/bin/shadowgt (or: source $venv/bin/activate)" >&2
