@@ -41,7 +41,7 @@ from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
 from shadowgt.scene import (Pass, PreparedScene, batch_scene_text, building_bounds, object_bounds, prepare_scene,
-                            shadow_casters)
+                            shadow_casters, shadow_casters_convex)
 from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
 
 
@@ -244,6 +244,7 @@ class FrameRenderer:
         self._darkest = darkest_albedo(request)
         # Each caster's (transformed) bounds: meshes as placed, each building, the terrain.
         self._bounds = shadow_casters(request)
+        self._convex = shadow_casters_convex(request)
         self._warp: DistortionWarp | None = None
         self._warp_built = False
 
@@ -319,7 +320,7 @@ class FrameRenderer:
 
     def _shadow_region(self, index: int) -> PixelRegion | None:
         return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
-                                  self.request.scene.ground.z_m)
+                                  self.request.scene.ground.z_m, self._convex)
 
     def _render_passes(self, indices: list[int]) -> dict[int, dict[Pass, np.ndarray]]:
         """Render every pass the frames need, in as few POV-Ray processes as the options allow.
@@ -376,15 +377,17 @@ class FrameRenderer:
                                     sun_intensities=[sun_i[i] for i, _ in frames],
                                     sky_ambients=[sky_a[i] for i, _ in frames])
             # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
+            # The exact-mask pass is binary (every channel 0 or 1): 8 bits hold it exactly.
+            bits = 8 if group == [Pass.mask] else 16
             if scene is not self.scene:
                 rows, cols = region.row1 - region.row0 + 1, region.col1 - region.col0 + 1
-                images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False)
+                images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False, bits=bits)
                 for (i, p), win in zip(frames, images):
                     full = np.zeros((h, w, 3), dtype=np.float32)
                     full[region.row0 : region.row1 + 1, region.col0 : region.col1 + 1] = win
                     out[i][p] = full
                 return
-            images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region, bits=bits)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 
@@ -459,7 +462,7 @@ class FrameRenderer:
                                      region.col0 * scale, (region.col1 + 1) * scale - 1)
             text = batch_scene_text(self.scene, np.array([sun[i] for i in frames]), [Pass.caster] * len(frames),
                                     casters=[k] * len(frames))
-            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8)
             for i, img in zip(frames, images):
                 out[i][k] = exact_cast_shadow_mask(img)
 
@@ -521,7 +524,7 @@ class FrameRenderer:
         if self.trace_only_shadow_region:
             todo = []
             for i in indices:
-                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z) for d in dirs[i]]
+                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z, self._convex) for d in dirs[i]]
                 rs = [r for r in rs if r is not None]
                 if rs:
                     todo.append(i)
@@ -534,7 +537,7 @@ class FrameRenderer:
             return counts
         frames = [(i, k) for i in todo for k in range(n)]
         text = batch_scene_text(self.scene, np.array([dirs[i][k] for i, k in frames]), [Pass.mask] * len(frames))
-        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8)
         for (i, k), img in zip(frames, images):
             hit = exact_cast_shadow_mask(img)
             counts[i][0][hit] += weights[k]

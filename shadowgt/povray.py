@@ -158,6 +158,7 @@ class PovrayRunner:
         *,
         antialias: bool = False,
         region: PixelRegion | None = None,
+        bits: int = 16,
     ) -> list[np.ndarray]:
         """Render ``frame_count`` animation frames of ``scene_text``.
 
@@ -166,6 +167,9 @@ class PovrayRunner:
         region : PixelRegion, optional
             Trace only these rows and columns; the rest of each returned
             image is zero.
+        bits : {16, 8}
+            Bits a channel of POV-Ray's output. 8 is exact for the binary passes (every channel
+            0 or 1) and halves what POV-Ray writes byte by byte and what is read back.
 
         Returns
         -------
@@ -175,12 +179,16 @@ class PovrayRunner:
         foreign = povtemplates.foreign_words(scene_text)
         if foreign:
             raise SceneRejected(f"scene text uses words no template has: {', '.join(foreign[:10])}")
-        return self.run_unfiltered(scene_text, frame_count, width_px, height_px, antialias=antialias, region=region)
+        return self.run_unfiltered(scene_text, frame_count, width_px, height_px, antialias=antialias, region=region,
+                                   bits=bits)
 
     def run_unfiltered(self, scene_text: str, frame_count: int, width_px: int, height_px: int, *,
-                       antialias: bool = False, region: PixelRegion | None = None) -> list[np.ndarray]:
+                       antialias: bool = False, region: PixelRegion | None = None,
+                       bits: int = 16) -> list[np.ndarray]:
         """:meth:`render_batch` without the scene filter: the sandbox alone stands between the
         scene and the machine. For tests of the sandbox; everything else goes through the filter."""
+        if bits not in (8, 16):
+            raise ValueError("bits must be 8 or 16")
         if self.sandbox not in SANDBOX_MODES:
             raise SandboxUnavailable(f"unknown sandbox {self.sandbox!r}; use one of {', '.join(SANDBOX_MODES)}")
         self._raise_if_canceled()
@@ -197,7 +205,7 @@ class PovrayRunner:
                 binary,
                 "+Iscene.pov",
                 "+Oframe.ppm",
-                "+FP16",
+                f"+FP{bits}",
                 f"+W{width_px}",
                 f"+H{height_px}",
                 "-D",

@@ -7,6 +7,13 @@ ground shadows; seen through a pinhole, a convex set in front of the camera
 projects to the hull of its projected points. The union over objects bounds
 every pixel that can be in a cast shadow, on the ground or on another object.
 Pixels outside it are known to be zero.
+
+A *convex* caster (box, cylinder, sphere, cone, a prism or building polygon
+that is convex and has no holes) cannot shadow itself, so its own volume need
+not be traced: only what receives its shadow, the ground (the hull of its
+bounding box's ground shadow) and every other caster's box where it meets the
+box around the volume. Seen from above, most of a tall object's pixels then
+drop out of the region.
 """
 
 from __future__ import annotations
@@ -78,13 +85,17 @@ def cast_shadow_region(
     bounds: list[tuple[np.ndarray, np.ndarray]],
     sun_enu: np.ndarray,
     ground_z: float,
+    convex: list[bool] | np.ndarray | None = None,
 ) -> PixelRegion | None:
     """The image region that can hold cast shadows under sun ``sun_enu`` (unit ENU, z > 0).
 
     Parameters
     ----------
     bounds : list of (low, high)
-        Each object's axis-aligned ENU bounds, shape ``(3,)`` each.
+        Each caster's axis-aligned ENU bounds, shape ``(3,)`` each.
+    convex : list of bool, optional
+        Whether each caster is convex (it cannot shadow itself; see the module's
+        docstring). None: none is, every caster's whole shadow volume is kept.
 
     Returns
     -------
@@ -99,6 +110,10 @@ def cast_shadow_region(
     corners = np.where(_CORNER_INDEX[None] == 1, hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
     drop = np.maximum(corners[..., 2] - ground_z, 0.0) / sun_enu[2]
     hull = np.concatenate([corners, corners - drop[..., None] * sun_enu], axis=1)  # (N, 16, 3)
+    if convex is not None and np.any(convex):
+        hull = _receiving_sets(hull, lo, hi, np.asarray(convex, dtype=bool), sun_enu, ground_z)
+        if hull is None:
+            return None
     depth = (hull - camera.position) @ camera.forward
     span = np.ptp(hull, axis=1).max(axis=1) + np.abs(depth).max(axis=1)
     near = np.maximum(_MIN_DEPTH, 1e-9 * span)[:, None]
@@ -126,6 +141,38 @@ def cast_shadow_region(
         return None
     return PixelRegion(int(max(r0[seen].min(), 0)), int(min(r1[seen].max(), h - 1)),
                        int(max(c0[seen].min(), 0)), int(min(c1[seen].max(), w - 1)))
+
+
+def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, sun_enu: np.ndarray,
+                    ground_z: float) -> np.ndarray | None:
+    """Point sets, shape ``(M, 16, 3)``, whose projected hulls together bound every cast shadow.
+
+    A non-convex caster keeps its whole volume ``hull[k]``. A convex one gives the
+    ground shadow of its box above the ground (a ray from a ground point towards the
+    sun meets it only above the ground) and, for every other caster ``j`` whose box
+    meets the box around its volume, the intersection of the two boxes: its shadow
+    on ``j`` lies in ``j`` and in its volume.
+    """
+    if len(convex) != len(lo):
+        raise ValueError("convex needs one flag a caster")
+    sets = [hull[~convex]]
+    vol_lo, vol_hi = hull.min(axis=1), hull.max(axis=1)
+    for k in np.flatnonzero(convex):
+        top = hi[k, 2]
+        if top > ground_z:
+            above_lo = np.array([lo[k, 0], lo[k, 1], max(lo[k, 2], ground_z)])
+            c = box_corners(above_lo, np.array([hi[k, 0], hi[k, 1], top]))
+            ground = c - ((c[:, 2] - ground_z) / sun_enu[2])[:, None] * sun_enu
+            sets.append(np.concatenate([ground, ground])[None])
+        meet_lo = np.maximum(lo, vol_lo[k])
+        meet_hi = np.minimum(hi, vol_hi[k])
+        meets = np.all(meet_lo <= meet_hi, axis=1)
+        meets[k] = False
+        for j in np.flatnonzero(meets):
+            c = box_corners(meet_lo[j], meet_hi[j])
+            sets.append(np.concatenate([c, c])[None])
+    sets = [x for x in sets if len(x)]
+    return np.concatenate(sets) if sets else None
 
 
 def shadow_tip_pixels(

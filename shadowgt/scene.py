@@ -219,6 +219,40 @@ def shadow_casters(request: JobRequest) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+def _convex_polygon(shell: np.ndarray, holes) -> bool:
+    """Whether a footprint (ENU metres, shape ``(n, 2)``) bounds a convex region: no holes and every
+    turn the same way (collinear vertices allowed)."""
+    if holes:
+        return False
+    p = np.asarray(shell, dtype=float)
+    if len(p) > 1 and np.allclose(p[0], p[-1]):
+        p = p[:-1]
+    e = np.roll(p, -1, axis=0) - p
+    cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    tol = 1e-12 * float(np.abs(e).max()) ** 2
+    return bool(np.all(cross >= -tol) or np.all(cross <= tol))
+
+
+def shadow_casters_convex(request: JobRequest) -> list[bool]:
+    """For each of :func:`shadow_casters`'s boxes, whether its solid is convex (then it cannot shadow
+    itself, and :func:`shadowgt.region.cast_shadow_region` leaves its own pixels out).
+
+    Boxes, cylinders, spheres and cones are; a prism or a building polygon when its footprint is
+    convex and has no holes; trees (a crown over a trunk), meshes and terrain are not.
+    """
+    out: list[bool] = []
+    for obj in request.scene.objects:
+        if isinstance(obj, Buildings):
+            out += [_convex_polygon(shell, holes) for _, shell, holes, _ in obj.footprints()]
+        elif isinstance(obj, Prism):
+            out.append(_convex_polygon(np.asarray(obj.footprint_m, dtype=float), getattr(obj, "holes_m", None)))
+        else:
+            out.append(isinstance(obj, (Box, Cylinder, Sphere, Cone)))
+    if request.scene.ground.heightfield is not None:
+        out.append(False)
+    return out
+
+
 def scene_transform(request: JobRequest) -> SceneTransform:
     """Centre the scene over the ground and scale it to ``NORMALISED_RADIUS``."""
     pts = [np.asarray(request.camera.position_m, dtype=float)]

@@ -46,3 +46,117 @@ def test_no_visible_shadow_gives_no_region():
     region = cast_shadow_region(frame, bounds, sun_vector(270.0, 2.0), 0.0)
     ref, _ = reference_masks(cam, objs, 270.0, 2.0)
     assert region is not None and ref.any() and not (ref & ~region.mask(48, 64)).any()
+
+
+# --- convex casters: their own pixels are left out ------------------------------------------------
+
+def _mixed_objects(rng) -> list[dict]:
+    """A tall box beside a cylinder (its shadow climbs the cylinder), a floating sphere, an L-shaped
+    prism (it shadows its own inner walls) and a tree (its crown shadows its trunk)."""
+    return [
+        {"type": "box", "center_m": [0.0, 0.0, 1.0], "size_m": [0.4, 0.4, 2.0], "yaw_deg": float(rng.uniform(0, 90))},
+        {"type": "cylinder", "base_m": [float(rng.uniform(0.5, 0.9)), float(rng.uniform(-0.4, 0.4)), 0.0],
+         "radius_m": 0.25, "height_m": 1.2},
+        {"type": "sphere", "center_m": [-1.0, 0.6, float(rng.uniform(0.4, 1.0))], "radius_m": 0.25},
+        {"type": "prism", "footprint_m": [[-1.6, -1.4], [-0.6, -1.4], [-0.6, -1.0], [-1.2, -1.0], [-1.2, -0.2],
+                                          [-1.6, -0.2]], "height_m": float(rng.uniform(0.4, 1.2))},
+        {"type": "tree", "base_m": [1.2, -1.2, 0.0], "trunk_radius_m": 0.06, "trunk_height_m": 0.8,
+         "crown_radius_m": 0.4, "crown_height_m": 0.6},
+    ]
+
+
+def test_convex_flags_name_the_solids_that_cannot_shadow_themselves():
+    from shadowgt.scene import shadow_casters_convex
+
+    rng = np.random.default_rng(1)
+    req = JobRequest.model_validate(make_request(scene={"objects": _mixed_objects(rng) + [
+        {"type": "cone", "base_m": [2.0, 2.0, 0.0], "radius_m": 0.3, "height_m": 1.0},
+        {"type": "prism", "footprint_m": [[3, 0], [4, 0], [4, 1], [3, 1]], "height_m": 1.0},
+        {"type": "prism", "footprint_m": [[5, 0], [7, 0], [7, 2], [5, 2]], "height_m": 1.0,
+         "holes_m": [[[5.5, 0.5], [6.5, 0.5], [6.5, 1.5], [5.5, 1.5]]]}]}))
+    assert shadow_casters_convex(req) == [True, True, True, False, False, True, True, False]
+
+
+def test_convex_region_contains_every_reference_shadow_pixel():
+    from shadowgt.scene import shadow_casters, shadow_casters_convex
+
+    rng = np.random.default_rng(11)
+    checked = on_objects = 0
+    for _ in range(50):
+        cam = {"position_m": [float(rng.uniform(-4, 4)), float(rng.uniform(-6, -3)), float(rng.uniform(0.5, 6))],
+               "look_at_m": [float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)), 0.0],
+               "hfov_deg": float(rng.uniform(40, 90)), "width_px": 96, "height_px": 72}
+        objs = _mixed_objects(rng)
+        az, el = float(rng.uniform(0, 360)), float(rng.uniform(3, 85))
+        req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": objs}))
+        sun = sun_vector(az, el)
+        region = cast_shadow_region(camera_frame(req.camera), shadow_casters(req), sun, 0.0, shadow_casters_convex(req))
+        ref, silhouette = reference_masks(cam, objs, az, el)
+        if region is None:
+            assert not ref.any()
+            continue
+        assert not (ref & ~region.mask(72, 96)).any(), (cam, az, el, region)
+        checked += int(ref.any())
+        on_objects += int((ref & silhouette).sum())
+    assert checked > 30 and on_objects > 200, (checked, on_objects)
+
+
+def test_convex_region_leaves_a_tall_casters_own_pixels_out():
+    from shadowgt.scene import shadow_casters, shadow_casters_convex
+
+    objs = [{"type": "cylinder", "base_m": [0.0, 0.0, 0.0], "radius_m": 0.5, "height_m": 6.0}]
+    cam = {"position_m": [0.0, -8.0, 9.0], "look_at_m": [0.0, 0.0, 1.0], "hfov_deg": 70, "width_px": 96, "height_px": 72}
+    req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": objs}))
+    frame, bounds, sun = camera_frame(req.camera), shadow_casters(req), sun_vector(200.0, 50.0)
+    whole = cast_shadow_region(frame, bounds, sun, 0.0)
+    tight = cast_shadow_region(frame, bounds, sun, 0.0, shadow_casters_convex(req))
+    ref, _ = reference_masks(cam, objs, 200.0, 50.0)
+    assert ref.any() and not (ref & ~tight.mask(72, 96)).any()
+    assert tight.pixels < 0.6 * whole.pixels, (tight, whole)
+
+
+def test_convex_region_masks_equal_whole_frame_traces(tmp_path):
+    """POV-Ray's own masks: tracing only the tight region changes no pixel."""
+    from shadowgt.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.store import FileKind, FrameStore
+    from tests.conftest import known_sun_plan
+    from shadowgt.mask import read_mask_png
+
+    rng = np.random.default_rng(5)
+    cam = {"position_m": [1.5, -5.0, 3.5], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 70, "width_px": 96, "height_px": 72}
+    req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": _mixed_objects(rng)},
+                                                 output={"mask_method": "exact", "images": False}))
+    suns = [(250.0, 20.0), (200.0, 45.0), (135.0, 30.0), (90.0, 12.0), (300.0, 60.0)]
+    plan = known_sun_plan(suns)
+    masks = {}
+    for name, whole in (("whole", True), ("region", False)):
+        store = FrameStore(tmp_path / name)
+        res = FrameRenderer(req, plan, store, trace_only_shadow_region=not whole).render(range(len(suns)))
+        assert all(r.status is FrameStatus.done for r in res), [r.error for r in res]
+        masks[name] = [read_mask_png(store.frame_path(FileKind.mask, i)) for i in range(len(suns))]
+    assert sum(int(m.sum()) for m in masks["whole"]) > 1000
+    for i, sun in enumerate(suns):
+        assert np.array_equal(masks["region"][i], masks["whole"][i]), (sun, int((masks["region"][i] != masks["whole"][i]).sum()))
+
+
+def test_region_keeps_the_shadows_a_tree_or_a_concave_prism_casts_on_itself():
+    from shadowgt.scene import shadow_casters, shadow_casters_convex
+
+    tree = {"type": "tree", "base_m": [0.0, 0.0, 0.0], "trunk_radius_m": 0.1, "trunk_height_m": 1.5,
+            "crown_radius_m": 0.6, "crown_height_m": 0.8}
+    ell = {"type": "prism", "footprint_m": [[0, 0], [2, 0], [2, 0.5], [0.5, 0.5], [0.5, 2], [0, 2]], "height_m": 2.5}
+    checked = 0
+    for obj, cam, suns in (
+            (tree, {"position_m": [0.0, -5.0, 0.6], "look_at_m": [0.0, 0.0, 1.2], "hfov_deg": 50},
+             [(180.0, 65.0), (210.0, 65.0), (150.0, 60.0)]),
+            (ell, {"position_m": [4.0, 4.0, 0.8], "look_at_m": [0.5, 0.5, 1.5], "hfov_deg": 60},
+             [(90.0, 35.0), (150.0, 20.0), (180.0, 50.0)])):
+        cam = dict(cam, width_px=96, height_px=72)
+        req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": [obj]}))
+        for az, el in suns:
+            region = cast_shadow_region(camera_frame(req.camera), shadow_casters(req), sun_vector(az, el), 0.0,
+                                        shadow_casters_convex(req))
+            ref, silhouette = reference_masks(cam, [obj], az, el)
+            assert region is not None and not (ref & ~region.mask(72, 96)).any(), (obj["type"], az, el)
+            checked += int((ref & silhouette).sum() > 20)
+    assert checked == 6
