@@ -41,7 +41,16 @@ from shadowgt.errors import JobNotFound, ShadowgtError
 RENDER_QUEUE = "shadowgt-render"
 PREVIEW_QUEUE = "shadowgt-preview"
 CHUNK_FRAMES = 24
-"""Frames in one RQ job: small enough that progress moves and work spreads over workers."""
+"""Fewest frames in one RQ job (a short job's chunks): small enough that progress moves and work
+spreads over workers."""
+CHUNK_FRAMES_MAX = 96
+"""Most frames in one RQ job. A chunk's frames are spread over its worker's POV-Ray processes, so a
+24-frame chunk gives each of 16 processes one or two frames and pays POV-Ray's start-up for each;
+96 gives them six (the urban block: 1.17× the frames/s of 48-frame chunks, within 7 % of 240-frame
+ones). Larger chunks would also hold a worker longer while previews wait their turn."""
+CHUNKS_SPREAD = 16
+"""A job is cut into at least this many chunks when that keeps them at ``CHUNK_FRAMES`` or more, so
+that up to this many workers share it."""
 CHUNK_TIMEOUT_S = 3600
 """RQ's limit for one chunk (POV-Ray's own per-process limits are much tighter)."""
 CHUNK_RETRIES = 2
@@ -51,6 +60,16 @@ KEY_PREFIX = "shadowgt"
 RETENTION_SLACK_S = 2 * 86400
 """Redis keys of an ended job expire this long after its retention, so the sweep (which also
 removes the files and gives the bytes back) normally gets there first."""
+
+
+def chunk_frames_for(frames_total: int) -> int:
+    """Frames a chunk of a ``frames_total``-frame job holds: ``frames_total / CHUNKS_SPREAD`` rounded up,
+    within ``CHUNK_FRAMES`` … ``CHUNK_FRAMES_MAX``.
+
+    >>> chunk_frames_for(100), chunk_frames_for(1000), chunk_frames_for(17_640)
+    (24, 63, 96)
+    """
+    return int(min(CHUNK_FRAMES_MAX, max(CHUNK_FRAMES, -(-int(frames_total) // CHUNKS_SPREAD))))
 
 
 class JobStatus(str, Enum):
@@ -328,7 +347,7 @@ class JobQueue:
     # -- creating ---------------------------------------------------------
 
     def create(self, job_id: str, request_json: dict, frames_total: int, *, owner: str = "",
-               chunk_frames: int = CHUNK_FRAMES, max_active: int | None = None, quota_bytes: int = 0,
+               chunk_frames: int | None = None, max_active: int | None = None, quota_bytes: int = 0,
                retention_s: float = 0.0, warnings: list | None = None) -> None:
         """Record a job and put its first chunks on the queue (a job with no frames finishes at once).
 
@@ -340,6 +359,7 @@ class JobQueue:
         ActiveJobLimit
             When the owner already has ``max_active`` queued or running jobs.
         """
+        chunk_frames = int(chunk_frames or chunk_frames_for(frames_total))
         n_chunks = -(-frames_total // chunk_frames)
         first_feed = min(n_chunks, self.chunks_ahead)
         now_ts = time.time()

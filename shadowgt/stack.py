@@ -73,6 +73,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
     if not settings.redis_url:
         print("shadowgt: REDIS_URL is not set", file=sys.stderr)
         return 2
+    # What the imports made lives as long as the process: frozen, a horse's garbage collections
+    # skip it (they were about 5 % of a chunk's CPU) and its pages stay shared with the worker.
+    import gc
+
+    gc.collect()
+    gc.freeze()
     try:
         prepare_host(settings.sandbox)
     except SandboxRefused as e:

@@ -17,7 +17,7 @@ from rq import Queue, Worker
 from rq.job import Job
 
 from shadowgt.pipeline import FRAME_ATTEMPTS
-from shadowgt.queue import CHUNK_FRAMES, CHUNK_RETRIES, RENDER_QUEUE
+from shadowgt.queue import CHUNK_RETRIES, RENDER_QUEUE, chunk_frames_for
 from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request
 from tests.stack import stop_process, wait_for
@@ -107,8 +107,8 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
     st = client.get(job["status_url"]).json()
     done_at_kill = st["frames_done"]
     frames = client.get(f"{job['status_url']}/frames").json()
-    chunk_done = sum(1 for f in frames if first <= f["index"] < first + CHUNK_FRAMES and f["status"] == "done")
-    assert chunk_done < CHUNK_FRAMES, "the chunk ended before the kill: nothing was interrupted"
+    chunk_done = sum(1 for f in frames if first <= f["index"] < first + chunk_frames_for(120) and f["status"] == "done")
+    assert chunk_done < chunk_frames_for(120), "the chunk ended before the kill: nothing was interrupted"
     # Nothing of the killed work goes on: no orphan horse finishes the chunk behind our back.
     time.sleep(3)
     assert client.get(job["status_url"]).json()["frames_done"] == done_at_kill
@@ -125,7 +125,7 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
     assert st["status"] == "finished", st
     # The last chunk finishes the job from inside its RQ execution: wait for RQ to close it too.
     chunks = wait_for(lambda: (lambda cs: cs if all(c.ended_at for c in cs) else None)(
-        [Job.fetch(f"{job['id']}-{a:06d}", connection=conn) for a in range(0, 120, CHUNK_FRAMES)]),
+        [Job.fetch(f"{job['id']}-{a:06d}", connection=conn) for a in range(0, 120, chunk_frames_for(120))]),
         30, what="RQ to record every chunk's end")
     busy_s = max((c.ended_at - c.started_at).total_seconds() for c in chunks if c.id != chunk_id)
     # RQ looks for abandoned chunks only between chunks and when an idle worker's blocking

@@ -72,3 +72,19 @@ def test_an_ended_job_keeps_its_status(queue):
     assert not queue.set_status(job_id, JobStatus.finished)
     st = queue.get(job_id)
     assert st.status is JobStatus.canceled and st.finished_at
+
+
+def test_chunks_grow_with_the_job_up_to_their_cap(queue, redis_server):
+    from rq import Queue
+
+    from shadowgt.queue import CHUNK_FRAMES, CHUNK_FRAMES_MAX, RENDER_QUEUE, chunk_frames_for, job_key
+
+    conn = redis_server.client()
+    for frames_total, per in ((100, CHUNK_FRAMES), (1000, 63), (17_640, CHUNK_FRAMES_MAX)):
+        assert chunk_frames_for(frames_total) == per
+        job_id = new_job_id()
+        queue.create(job_id, {"note": "no worker runs these chunks"}, frames_total)
+        assert int(conn.hget(job_key(job_id), "chunk_frames")) == per
+        assert int(conn.hget(job_key(job_id), "chunks_total")) == -(-frames_total // per)
+        first = [j for j in Queue(RENDER_QUEUE, connection=conn).get_jobs() if j.id.startswith(job_id)][:2]
+        assert [j.args[1:] for j in first] == [(0, per), (per, 2 * per)], [j.args for j in first]

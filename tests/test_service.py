@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
-from shadowgt.queue import CHUNK_FRAMES
+from shadowgt.queue import chunk_frames_for
 from shadowgt.settings import Settings
 from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request
@@ -88,7 +88,7 @@ def test_cylinder_sequence_end_to_end(stack):
 def chunks_of(conn, job_id: str, frames_total: int) -> list:
     from rq.job import Job
 
-    return [Job.fetch(f"{job_id}-{a:06d}", connection=conn) for a in range(0, frames_total, CHUNK_FRAMES)]
+    return [Job.fetch(f"{job_id}-{a:06d}", connection=conn) for a in range(0, frames_total, chunk_frames_for(frames_total))]
 
 
 def test_cancel_a_running_job_keeps_what_is_done(stack, redis_server):
@@ -114,7 +114,7 @@ def test_cancel_a_running_job_keeps_what_is_done(stack, redis_server):
     after = client.get(job["status_url"]).json()
     done_then = after["frames_done"]
     # Only the chunk running at the cancel (one worker: one chunk) may end its batches.
-    assert 0 < done_then <= CHUNK_FRAMES and after["frames_total"] == 481, after
+    assert 0 < done_then <= chunk_frames_for(481) and after["frames_total"] == 481, after
     frames = client.get(f"{job['status_url']}/frames").json()
     done = [f for f in frames if f["status"] == "done"]
     assert len(done) == done_then
