@@ -39,7 +39,7 @@ from shadowgt import instances as inst
 from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png_values, solar_disc_radius_deg
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
-from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
+from shadowgt.region import PixelRegion, cast_shadow_region, cover_rectangles, reuse_keyframes, shadow_tip_pixels
 from shadowgt.scene import (Pass, PreparedScene, batch_scene_text, building_bounds, object_bounds, prepare_scene,
                             shadow_casters, shadow_casters_convex)
 from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
@@ -217,11 +217,14 @@ class FrameRenderer:
         exposure: float | None = None,
         images_method: ImagesMethod | str | None = None,
         region_as_window: bool = True,
+        max_windows: int = cfg.REGION_MAX_WINDOWS,
     ):
         self.exposure = exposure
         """Clear-sky images: the whole sequence's exposure (:func:`shadowgt.daylight.sequence_exposure`);
         None computes it from ``plan``, right when ``plan`` is the whole sequence, not a chunk's slice."""
         self.trace_only_shadow_region = trace_only_shadow_region
+        self.max_windows = max(1, int(max_windows))
+        """Most windows (POV-Ray processes) a batch's shadow region is traced in (1: its bounding box)."""
         self.region_as_window = region_as_window
         """True renders a shadow region as an image of its own size through a camera narrowed to it
         (same rays); False renders the whole frame size with POV-Ray's ``+SR/+ER/+SC/+EC`` (which still
@@ -322,6 +325,23 @@ class FrameRenderer:
         return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
                                   self.request.scene.ground.z_m, self._convex)
 
+    def _shadow_parts(self, index: int) -> np.ndarray | None:
+        """The boxes (rows and columns, inclusive) whose union holds frame ``index``'s cast shadows."""
+        return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
+                                  self.request.scene.ground.z_m, self._convex, boxes_only=True)
+
+    def _windows(self, indices: list[int], parts: dict[int, np.ndarray | None], scale: int) -> list[PixelRegion]:
+        """Rectangles of the ``scale``× canvas that cover every frame's shadow boxes, each traced as a window
+        of its own (:func:`shadowgt.region.cover_rectangles`)."""
+        cam = self.render_camera
+        cover = np.zeros((cam.height_px * scale, cam.width_px * scale), dtype=bool)
+        for i in indices:
+            for r0, r1, c0, c1 in parts[i]:
+                cover[r0 * scale : (r1 + 1) * scale, c0 * scale : (c1 + 1) * scale] = True
+        # A cut pays when the pixels it saves, over every frame, outweigh one more POV-Ray process.
+        return cover_rectangles(cover, max_parts=self.max_windows,
+                                min_saving_px=-(-cfg.WINDOW_COST_PX // max(1, len(indices))))
+
     def _render_passes(self, indices: list[int]) -> dict[int, dict[Pass, np.ndarray]]:
         """Render every pass the frames need, in as few POV-Ray processes as the options allow.
 
@@ -346,8 +366,12 @@ class FrameRenderer:
             groups.setdefault(mask_way if p is Pass.mask else image_way, []).append(p)
         out: dict[int, dict[Pass, np.ndarray]] = {i: {} for i in indices}
         regions: dict[int, PixelRegion | None] = {}
+        parts: dict[int, np.ndarray | None] = {}
         if any(crop for crop, _, _ in groups):
-            regions = {i: self._shadow_region(i) for i in indices}
+            parts = {i: self._shadow_parts(i) for i in indices}
+            regions = {i: None if p is None else PixelRegion(int(p[:, 0].min()), int(p[:, 1].max()),
+                                                             int(p[:, 2].min()), int(p[:, 3].max()))
+                       for i, p in parts.items()}
 
         def render_group(way: tuple[bool, bool, int], group: list[Pass]) -> None:
             crop, antialias, scale = way
@@ -369,25 +393,41 @@ class FrameRenderer:
             if not todo:
                 return
             frames = [(i, p) for i in todo for p in group]
-            scene = self.scene
-            if region is not None and self.region_as_window and not antialias:
-                scene = window_scene(scene, region, w, h)
             sun_i, sky_a = self.lighting
-            text = batch_scene_text(scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
-                                    sun_intensities=[sun_i[i] for i, _ in frames],
-                                    sky_ambients=[sky_a[i] for i, _ in frames])
-            # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
+
+            def text_of(scene: PreparedScene) -> str:
+                return batch_scene_text(scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
+                                        sun_intensities=[sun_i[i] for i, _ in frames],
+                                        sky_ambients=[sky_a[i] for i, _ in frames])
+
             # The exact-mask pass is binary (every channel 0 or 1): 8 bits hold it exactly.
             bits = 8 if group == [Pass.mask] else 16
-            if scene is not self.scene:
-                rows, cols = region.row1 - region.row0 + 1, region.col1 - region.col0 + 1
-                images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False, bits=bits)
-                for (i, p), win in zip(frames, images):
-                    full = np.zeros((h, w, 3), dtype=np.float32)
-                    full[region.row0 : region.row1 + 1, region.col0 : region.col1 + 1] = win
-                    out[i][p] = full
+            if region is not None and self.region_as_window and not antialias:
+                # A few windows, each through a camera narrowed to it (the same rays), one POV-Ray
+                # process each, all at once: together they trace fewer pixels than the batch's bounding
+                # box. POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples
+                # the same view finer.
+                windows = self._windows(todo, parts, scale)
+                full = {f: np.zeros((h, w, 3), dtype=np.float32) for f in frames}
+
+                def one(win: PixelRegion) -> None:
+                    rows, cols = win.row1 - win.row0 + 1, win.col1 - win.col0 + 1
+                    images = self.runner.render_batch(text_of(window_scene(self.scene, win, w, h)), len(frames),
+                                                      cols, rows, antialias=False, bits=bits)
+                    for f, img in zip(frames, images):
+                        full[f][win.row0 : win.row1 + 1, win.col0 : win.col1 + 1] = img
+
+                if len(windows) == 1:
+                    one(windows[0])
+                else:
+                    with ThreadPoolExecutor(max_workers=len(windows)) as pool:
+                        for fut in [pool.submit(one, win) for win in windows]:
+                            fut.result()
+                for (i, p), img in full.items():
+                    out[i][p] = img
                 return
-            images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region, bits=bits)
+            images = self.runner.render_batch(text_of(self.scene), len(frames), w, h, antialias=antialias,
+                                              region=region, bits=bits)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 

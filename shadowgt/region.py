@@ -86,7 +86,9 @@ def cast_shadow_region(
     sun_enu: np.ndarray,
     ground_z: float,
     convex: list[bool] | np.ndarray | None = None,
-) -> PixelRegion | None:
+    *,
+    boxes_only: bool = False,
+) -> PixelRegion | np.ndarray | None:
     """The image region that can hold cast shadows under sun ``sun_enu`` (unit ENU, z > 0).
 
     Parameters
@@ -97,10 +99,14 @@ def cast_shadow_region(
         Whether each caster is convex (it cannot shadow itself; see the module's
         docstring). None: none is, every caster's whole shadow volume is kept.
 
+    boxes_only : bool, default False
+        Return the boxes whose union is the region instead of its bounding box.
+
     Returns
     -------
-    PixelRegion or None
-        None when no cast shadow can be seen.
+    PixelRegion, ndarray or None
+        The region's bounding box; with ``boxes_only`` its parts, shape ``(M, 4)``: rows
+        ``row0, row1, col0, col1`` (inclusive, inside the image). None when no cast shadow can be seen.
     """
     w, h = camera.width_px, camera.height_px
     if sun_enu[2] <= 0 or not bounds:
@@ -139,8 +145,10 @@ def cast_shadow_region(
     seen = (c1 >= 0) & (r1 >= 0) & (c0 <= w - 1) & (r0 <= h - 1)
     if not seen.any():
         return None
-    return PixelRegion(int(max(r0[seen].min(), 0)), int(min(r1[seen].max(), h - 1)),
-                       int(max(c0[seen].min(), 0)), int(min(c1[seen].max(), w - 1)))
+    parts = np.column_stack([np.maximum(r0[seen], 0), np.minimum(r1[seen], h - 1),
+                             np.maximum(c0[seen], 0), np.minimum(c1[seen], w - 1)]).astype(np.int64)
+    return parts if boxes_only else PixelRegion(int(parts[:, 0].min()), int(parts[:, 1].max()),
+                                                int(parts[:, 2].min()), int(parts[:, 3].max()))
 
 
 def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, sun_enu: np.ndarray,
@@ -211,3 +219,95 @@ def reuse_keyframes(tips: np.ndarray, tolerance_px: float) -> np.ndarray:
                 continue
         last = k
     return key
+
+
+def cover_rectangles(mask: np.ndarray, *, max_parts: int = 4, min_saving_px: int = 4096) -> list[PixelRegion]:
+    """A few rectangles that together cover every True pixel of ``mask``, with fewer pixels than its
+    bounding box: each is traced as a window of its own (one POV-Ray process a rectangle).
+
+    The bounding box is cut in two (along the row or column that leaves the smallest sum of the two
+    halves' bounding boxes) and each half again, while a cut saves at least ``min_saving_px`` pixels
+    and there are fewer than ``max_parts`` rectangles. Rectangles never overlap.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+        The pixels to cover (e.g. the union of a batch's :func:`cast_shadow_region` boxes).
+    max_parts : int, keyword-only
+        Most rectangles returned.
+    min_saving_px : int, keyword-only
+        Fewest pixels a cut must save (a window costs a POV-Ray process).
+
+    Returns
+    -------
+    list of PixelRegion
+        Empty when ``mask`` has no True pixel.
+
+    Examples
+    --------
+    >>> m = np.zeros((4, 6), bool); m[0, 0] = m[3, 5] = True
+    >>> cover_rectangles(m, min_saving_px=1)
+    [PixelRegion(row0=0, row1=0, col0=0, col1=0), PixelRegion(row0=3, row1=3, col0=5, col1=5)]
+    >>> cover_rectangles(m)
+    [PixelRegion(row0=0, row1=3, col0=0, col1=5)]
+    """
+    mask = np.asarray(mask, dtype=bool)
+
+    def bbox(r0: int, r1: int, c0: int, c1: int) -> PixelRegion | None:
+        sub = mask[r0 : r1 + 1, c0 : c1 + 1]
+        rows, cols = np.flatnonzero(sub.any(axis=1)), np.flatnonzero(sub.any(axis=0))
+        if len(rows) == 0:
+            return None
+        return PixelRegion(r0 + int(rows[0]), r0 + int(rows[-1]), c0 + int(cols[0]), c0 + int(cols[-1]))
+
+    def best_cut(box: PixelRegion) -> tuple[int, PixelRegion, PixelRegion] | None:
+        sub = mask[box.row0 : box.row1 + 1, box.col0 : box.col1 + 1]
+        best = None
+        for axis in (0, 1):
+            m = sub if axis == 0 else sub.T
+            n, width = m.shape
+            any_ = m.any(axis=1)
+            idx = np.arange(width)
+            lo = np.where(m, idx, width).min(axis=1)  # each line's first and last True
+            hi = np.where(m, idx, -1).max(axis=1)
+            line = np.arange(n)
+            # Extent of lines [0, k) (head) and [k, n) (tail) for every cut k = 1 … n-1.
+            h_first = np.minimum.accumulate(np.where(any_, line, n))
+            h_last = np.maximum.accumulate(np.where(any_, line, -1))
+            h_lo, h_hi = np.minimum.accumulate(lo), np.maximum.accumulate(hi)
+            t_first = np.minimum.accumulate(np.where(any_, line, n)[::-1])[::-1]
+            t_last = np.maximum.accumulate(np.where(any_, line, -1)[::-1])[::-1]
+            t_lo = np.minimum.accumulate(lo[::-1])[::-1]
+            t_hi = np.maximum.accumulate(hi[::-1])[::-1]
+            k = np.arange(1, n)
+            head = np.where(h_last[k - 1] >= 0, (h_last[k - 1] - h_first[k - 1] + 1) * (h_hi[k - 1] - h_lo[k - 1] + 1), 0)
+            tail = np.where(t_last[k] >= 0, (t_last[k] - t_first[k] + 1) * (t_hi[k] - t_lo[k] + 1), 0)
+            ok = (head > 0) & (tail > 0)
+            if not ok.any():
+                continue
+            cost = np.where(ok, head + tail, np.iinfo(np.int64).max)
+            j = int(np.argmin(cost))
+            if best is None or cost[j] < best[0]:
+                cut = int(k[j])
+                if axis == 0:
+                    a = bbox(box.row0, box.row0 + cut - 1, box.col0, box.col1)
+                    b = bbox(box.row0 + cut, box.row1, box.col0, box.col1)
+                else:
+                    a = bbox(box.row0, box.row1, box.col0, box.col0 + cut - 1)
+                    b = bbox(box.row0, box.row1, box.col0 + cut, box.col1)
+                best = (int(cost[j]), a, b)
+        return best
+
+    whole = bbox(0, mask.shape[0] - 1, 0, mask.shape[1] - 1)
+    if whole is None:
+        return []
+    parts = [whole]
+    while len(parts) < max_parts:
+        cuts = [(p.pixels - c[0], n, c) for n, p in enumerate(parts) if (c := best_cut(p)) is not None]
+        if not cuts:
+            break
+        saving, n, (_, a, b) = max(cuts, key=lambda x: x[0])
+        if saving < min_saving_px:
+            break
+        parts[n : n + 1] = [a, b]
+    return parts

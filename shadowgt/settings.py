@@ -151,6 +151,13 @@ FRAMES_PER_POVRAY_PROCESS = 24
 spread over the processes first, so this bounds long sequences only. 24 rather than 8: each process
 then starts once in a 301-frame sequence at 16 processes, 1.36× less CPU a mask frame
 (docs/BENCHMARKS.md, section H)."""
+REGION_MAX_WINDOWS = 4
+"""Most rectangles a batch's shadow region is cut into, each traced by a POV-Ray process of its own
+(``shadowgt.region.cover_rectangles``): on the urban block 4 trace 37 % fewer pixels than one box."""
+WINDOW_COST_PX = 20_000
+"""What one more POV-Ray process costs, in traced pixels: its start-up, about 10–15 ms of CPU, traces
+15,000–25,000 pixels of a mask pass (0.6–1 µs a pixel). A batch's region is cut into one more window
+only when that saves this many pixels summed over the batch's frames."""
 IMAGES_METHOD = "deferred"
 """How beauty images are made (``SHADOWGT_IMAGES_METHOD``): ``"deferred"`` composes them from buffers
 rendered once a sequence and each frame's exact mask (``shadowgt.shading``); ``"direct"`` renders two

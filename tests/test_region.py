@@ -160,3 +160,63 @@ def test_region_keeps_the_shadows_a_tree_or_a_concave_prism_casts_on_itself():
             assert region is not None and not (ref & ~region.mask(72, 96)).any(), (obj["type"], az, el)
             checked += int((ref & silhouette).sum() > 20)
     assert checked == 6
+
+
+def test_cover_rectangles_cover_every_pixel_with_fewer():
+    from shadowgt.region import cover_rectangles
+
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        m = np.zeros((120, 160), bool)
+        for _ in range(int(rng.integers(1, 6))):
+            r0, c0 = int(rng.integers(0, 110)), int(rng.integers(0, 150))
+            m[r0 : r0 + int(rng.integers(1, 30)), c0 : c0 + int(rng.integers(1, 40))] = True
+        parts = cover_rectangles(m, max_parts=4, min_saving_px=64)
+        cov = np.zeros_like(m)
+        for p in parts:
+            assert not cov[p.row0 : p.row1 + 1, p.col0 : p.col1 + 1].any()  # no pixel traced twice
+            cov[p.row0 : p.row1 + 1, p.col0 : p.col1 + 1] = True
+        rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+        assert not (m & ~cov).any() and 1 <= len(parts) <= 4
+        assert cov.sum() <= (rows[-1] - rows[0] + 1) * (cols[-1] - cols[0] + 1)
+    two = np.zeros((100, 100), bool)
+    two[:10, :10] = two[-10:, -10:] = True
+    assert sum(p.pixels for p in cover_rectangles(two, min_saving_px=64)) == 200
+
+
+def test_several_windows_trace_the_same_masks_as_one(tmp_path):
+    """Two casters far apart: the region is cut into windows, one POV-Ray process each; no pixel changes."""
+    from shadowgt.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.povray import PovrayRunner
+    from shadowgt.store import FileKind, FrameStore
+    from tests.conftest import known_sun_plan
+    from shadowgt.mask import read_mask_png
+
+    class Counting(PovrayRunner):
+        sizes: list = []
+
+        def render_batch(self, text, n, w, h, **kw):
+            self.sizes.append((w, h))
+            return super().render_batch(text, n, w, h, **kw)
+
+    objs = [{"type": "cylinder", "base_m": [-2.5, 0.0, 0.0], "radius_m": 0.6, "height_m": 2.5},
+            {"type": "box", "center_m": [2.5, 0.5, 1.0], "size_m": [1.2, 1.2, 2.0], "yaw_deg": 20.0}]
+    cam = {"position_m": [0.0, -6.0, 5.0], "look_at_m": [0.0, 0.5, 0.0], "hfov_deg": 80, "width_px": 256, "height_px": 192}
+    req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": objs},
+                                                 output={"mask_method": "exact", "images": False}))
+    suns = [(175.0 + k, 50.0 - 0.5 * k) for k in range(12)]
+    plan = known_sun_plan(suns)
+    masks = {}
+    for name, kw in (("whole", {"trace_only_shadow_region": False}), ("one", {"max_windows": 1}), ("four", {})):
+        runner = Counting()
+        runner.sizes = []
+        store = FrameStore(tmp_path / name)
+        res = FrameRenderer(req, plan, store, runner=runner, processes=1, **kw).render(range(len(suns)))
+        assert all(r.status is FrameStatus.done for r in res), [r.error for r in res]
+        masks[name] = [read_mask_png(store.frame_path(FileKind.mask, i)) for i in range(len(suns))]
+        masks[name + " sizes"] = runner.sizes
+    assert len(masks["one sizes"]) == 1 and len(masks["four sizes"]) >= 2, masks["four sizes"]
+    assert sum(w * h for w, h in masks["four sizes"]) < 0.7 * sum(w * h for w, h in masks["one sizes"])
+    assert all(m.sum() > 50 for m in masks["whole"])
+    for i in range(len(suns)):
+        assert np.array_equal(masks["one"][i], masks["whole"][i]) and np.array_equal(masks["four"][i], masks["whole"][i])
