@@ -49,21 +49,22 @@ def planned_instants(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES
     return times_utc
 
 
-COARSE_STEP_S = 600.0
+COARSE_STEP_S = 1800.0
 """Step of the coarse SPA grid that sorts frames into day and night (``skip_night``)."""
-BAND_LOW_DEG, BAND_HIGH_DEG = -2.0, 1.0
+BAND_LOW_DEG, BAND_HIGH_DEG = -1.25, 0.4
 """Frames whose interpolated geometric elevation lies in this band get their own SPA. Above it
-the sun is up (refraction only lifts it); below it, under POV-Ray's refraction cut-off of
--0.83°, the apparent elevation is the geometric one. Interpolating over 10 minutes errs by
-about 0.1° at most (the sun's elevation changes at most 0.25°/min, its rate slowly)."""
+the sun is up (refraction only lifts it); below it, under SPA's refraction cut-off of -0.83°, the
+apparent elevation is the geometric one. Linear interpolation over Δt errs by at most
+Δt²/8 · |d²e/dt²|; near the horizon |d²e/dt²| ≤ ω² (ω = 360°/day, in radians 0.0044/min), so over
+30 minutes by at most 0.12°: the band keeps more than twice that on both sides."""
 
 
 def daylight_instants(request: JobRequest) -> pd.DatetimeIndex:
     """The planned instants whose apparent sun is above the horizon: exactly what
     :func:`shadowgt.plan.plan_frames` keeps with ``skip_night``, without the sun of every frame.
 
-    The sun is computed (SPA) on a 10-minute grid and interpolated; only frames near the horizon
-    get their exact SPA. A year at 30 s steps then needs about 53,000 + 20,000 sun positions
+    The sun is computed (SPA) on a 30-minute grid and interpolated; only frames near the horizon
+    get their exact SPA. A year at 30 s steps then needs about 18,000 + 12,000 sun positions
     instead of 1,051,200.
     """
     loc = request.location

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import pytest
@@ -86,14 +85,47 @@ def test_skip_night_uses_apparent_elevation():
     assert p.sun_elevation_deg[morning][0] < 0 and p.sun_elevation_deg[~morning][-1] < 0
 
 
-def test_planning_60000_frames_is_fast():
+def test_planning_60000_frames_is_one_vectorised_sun_call(monkeypatch):
+    """Planning is vectorised: one SPA call for every frame at once, never one a frame (speed itself is
+    measured by the benchmark, not by a timed test)."""
+    import shadowgt.plan as plan_module
+
+    calls = []
+    real = plan_module.spa_sun_position
+
+    def counting(times, *args, **kwargs):
+        calls.append(len(times))
+        return real(times, *args, **kwargs)
+
+    monkeypatch.setattr(plan_module, "spa_sun_position", counting)
     req = JobRequest.model_validate(make_request(time={"start": "2012-01-01T00:00:00", "end": "2012-12-31T23:59:00",
                                                        "step_s": 60, "daily_window": ["07:00", "09:44"]}))
-    t0 = time.perf_counter()
     p = plan_frames(req)
-    elapsed = time.perf_counter() - t0
     assert len(p) == 366 * 164 == 60_024
-    assert elapsed < 1.0, f"planning took {elapsed:.2f} s"
+    assert calls == [60_024]
+
+
+@pytest.mark.parametrize("place, start", [
+    ({"latitude_deg": 19.33, "longitude_deg": -99.18, "elevation_m": 2268, "timezone": "America/Mexico_City"}, "2012-03-01"),
+    ({"latitude_deg": 60.17, "longitude_deg": 24.94, "elevation_m": 10, "timezone": "Europe/Helsinki"}, "2012-12-01"),
+    (LONGYEARBYEN, "2021-04-10"),  # the last sunsets before the midnight sun: the sun grazes the horizon
+    ({"latitude_deg": -33.87, "longitude_deg": 151.21, "elevation_m": 20, "timezone": "Australia/Sydney",
+      "temperature_c": -10.0}, "2012-06-10"),
+])
+def test_skip_night_instants_are_the_frames_the_full_plan_keeps(place, start):
+    """``daylight_instants`` (coarse SPA grid, exact SPA near the horizon) keeps exactly the frames whose own
+    SPA apparent elevation is above 0, over three weeks at 30 s steps."""
+    from datetime import date, timedelta
+
+    from shadowgt.timeline import daylight_instants
+
+    end = (date.fromisoformat(start) + timedelta(days=21)).isoformat()
+    req = JobRequest.model_validate(make_request(location=place, time={
+        "start": f"{start}T00:00:00", "end": f"{end}T00:00:00", "step_s": 30, "skip_night": True}))
+    full = plan_frames(req)
+    fast = daylight_instants(req)
+    assert len(full) > 1000 and len(fast) == len(full)
+    assert (fast.asi8 == full.times_utc.asi8).all()
 
 
 # WMM2010 report (NOAA/BGS 2010), test values at 2012.5, height 0: declination, degrees east.
