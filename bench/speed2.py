@@ -49,19 +49,21 @@ TARGET_MASK_FPS = 40.0
 # as it was before this round (the region traced as a cropped whole frame, images rendered directly).
 IMAGE_SETTINGS = [
     ("img_direct", "images rendered directly (2 more passes a frame), region by +SR/+ER — before", True,
-     {"images_method": "direct", "region_as_window": False}),
+     {"images_method": "direct", "region_as_window": False, "convex_region": False, "max_windows": 1}),
     ("img_deferred_crop", "deferred shading, region by +SR/+ER", True,
-     {"images_method": "deferred", "region_as_window": False}),
-    ("img_deferred", "deferred shading, region as a window (the default)", True, {"images_method": "deferred"}),
+     {"images_method": "deferred", "region_as_window": False, "convex_region": False, "max_windows": 1}),
+    ("img_deferred", "deferred shading, region as a window (the defaults)", True, {"images_method": "deferred"}),
 ]
 MASK_SETTINGS = [
-    ("mask_crop", "16 processes × 8 frames, region by +SR/+ER — before", False,
-     {"region_as_window": False, "processes": 16, "frames_per_process": 8}),
-    ("mask_window", "16 processes × 8 frames, region as a window", False, {"processes": 16, "frames_per_process": 8}),
-    ("mask_window_32p", "32 processes × 8 frames, region as a window", False, {"processes": 32, "frames_per_process": 8}),
-    ("mask_window_24f", "16 processes × up to 24 frames, region as a window", False,
-     {"processes": 16, "frames_per_process": 24}),
-    ("mask_window_32p4", "32 processes × 4 frames, region as a window", False, {"processes": 32, "frames_per_process": 4}),
+    ("mask_crop", "16 processes × 8 frames, region by +SR/+ER, whole shadow volumes — round 1", False,
+     {"region_as_window": False, "processes": 16, "frames_per_process": 8, "convex_region": False, "max_windows": 1}),
+    ("mask_window_24f", "16 processes × up to 24 frames, region as a window, whole volumes — last round's best", False,
+     {"processes": 16, "frames_per_process": 24, "convex_region": False, "max_windows": 1}),
+    ("mask_convex", "the same, convex casters' own pixels left out", False,
+     {"processes": 16, "frames_per_process": 24, "max_windows": 1}),
+    ("mask_default", "the same, up to 4 windows (the defaults)", False, {"processes": 16, "frames_per_process": 24}),
+    ("mask_32p", "32 processes × up to 10 frames, the defaults otherwise", False,
+     {"processes": 32, "frames_per_process": 10}),
 ]
 
 

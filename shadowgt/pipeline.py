@@ -218,6 +218,7 @@ class FrameRenderer:
         images_method: ImagesMethod | str | None = None,
         region_as_window: bool = True,
         max_windows: int = cfg.REGION_MAX_WINDOWS,
+        convex_region: bool = True,
     ):
         self.exposure = exposure
         """Clear-sky images: the whole sequence's exposure (:func:`shadowgt.daylight.sequence_exposure`);
@@ -225,6 +226,8 @@ class FrameRenderer:
         self.trace_only_shadow_region = trace_only_shadow_region
         self.max_windows = max(1, int(max_windows))
         """Most windows (POV-Ray processes) a batch's shadow region is traced in (1: its bounding box)."""
+        self.convex_region = convex_region
+        """False keeps every caster's whole shadow volume in the region, convex or not (the benchmark's knob)."""
         self.region_as_window = region_as_window
         """True renders a shadow region as an image of its own size through a camera narrowed to it
         (same rays); False renders the whole frame size with POV-Ray's ``+SR/+ER/+SC/+EC`` (which still
@@ -323,12 +326,13 @@ class FrameRenderer:
 
     def _shadow_region(self, index: int) -> PixelRegion | None:
         return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
-                                  self.request.scene.ground.z_m, self._convex)
+                                  self.request.scene.ground.z_m, self._convex if self.convex_region else None)
 
     def _shadow_parts(self, index: int) -> np.ndarray | None:
         """The boxes (rows and columns, inclusive) whose union holds frame ``index``'s cast shadows."""
         return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
-                                  self.request.scene.ground.z_m, self._convex, boxes_only=True)
+                                  self.request.scene.ground.z_m, self._convex if self.convex_region else None,
+                                  boxes_only=True)
 
     def _windows(self, indices: list[int], parts: dict[int, np.ndarray | None], scale: int) -> list[PixelRegion]:
         """Rectangles of the ``scale``× canvas that cover every frame's shadow boxes, each traced as a window
@@ -564,7 +568,8 @@ class FrameRenderer:
         if self.trace_only_shadow_region:
             todo = []
             for i in indices:
-                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z, self._convex) for d in dirs[i]]
+                convex = self._convex if self.convex_region else None
+                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z, convex) for d in dirs[i]]
                 rs = [r for r in rs if r is not None]
                 if rs:
                     todo.append(i)

@@ -149,16 +149,17 @@ def plan_times(location: Location, time_range: TimeRange) -> tuple[pd.DatetimeIn
     window = time_range.window_clock()
     if window is not None:
         a, b = window
-        # Seconds since local midnight, wall clock (a DST day still runs 00:00-24:00 on the wall).
-        tod = (
-            times_local.hour.to_numpy() * 3600
-            + times_local.minute.to_numpy() * 60
-            + times_local.second.to_numpy()
-            + times_local.microsecond.to_numpy() / 1e6
-        )
-        sa = a.hour * 3600 + a.minute * 60 + a.second + a.microsecond / 1e6
-        sb = b.hour * 3600 + b.minute * 60 + b.second + b.microsecond / 1e6
+        # Nanoseconds since local midnight, wall clock (a DST day still runs 00:00-24:00 on the wall),
+        # in integers: one array of a million frames' wall clock, not four of hours, minutes, ….
+        day_ns = 86_400 * 10**9
+        tod = np.mod(times_local.tz_localize(None).asi8, day_ns)
+
+        def clock_ns(t) -> int:
+            return ((t.hour * 60 + t.minute) * 60 + t.second) * 10**9 + t.microsecond * 1000
+
+        sa, sb = clock_ns(a), clock_ns(b)
         keep = (tod >= sa) & (tod < sb) if sa < sb else (tod >= sa) | (tod < sb)
+        del tod
         times_utc, times_local = times_utc[keep], times_local[keep]
     return times_utc, times_local
 
