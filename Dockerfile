@@ -17,16 +17,16 @@ ENV PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1
 RUN python3 -m venv /opt/shadowgt
-# The dependencies first, from pyproject.toml alone, so that a change to the source reuses this
-# (slow) layer. Without a wheelhouse the COPY below copies pyproject.toml to /wheels, harmless.
-COPY pyproject.toml /src/pyproject.toml
+# The dependencies first, from pyproject.toml and the pinned versions (constraints.txt) alone, so
+# that a change to the source reuses this (slow) layer. Without a wheelhouse the COPY below copies pyproject.toml to /wheels, harmless.
+COPY pyproject.toml constraints.txt /src/
 COPY ${WHEELS:-pyproject.toml} /wheels/
 RUN python3 -c 'import tomllib; print("\n".join(tomllib.load(open("/src/pyproject.toml", "rb"))["project"]["dependencies"]))' \
         >/tmp/dependencies.txt \
     && if [ -n "$WHEELS" ]; then \
-        /opt/shadowgt/bin/pip install --no-index --find-links /wheels -r /tmp/dependencies.txt; \
+        /opt/shadowgt/bin/pip install --no-index --find-links /wheels -c /src/constraints.txt -r /tmp/dependencies.txt; \
     else \
-        /opt/shadowgt/bin/pip install -r /tmp/dependencies.txt; \
+        /opt/shadowgt/bin/pip install -c /src/constraints.txt -r /tmp/dependencies.txt; \
     fi
 COPY . /src
 RUN if [ -n "$WHEELS" ]; then \

@@ -113,7 +113,7 @@ if [ "$image_python" != "$host_python" ]; then
   echo "containers-test: the base has Python $image_python, the host's /usr/bin/python3 is $host_python" >&2
   exit 1
 fi
-key="$(cat pyproject.toml <(echo "$image_python $(uname -m)") | sha256sum | cut -c1-16)"
+key="$(cat pyproject.toml constraints.txt <(echo "$image_python $(uname -m)") | sha256sum | cut -c1-16)"
 wheels="$cache/wheels/$key"
 if [ ! -f "$wheels/.complete" ]; then
   rm -rf "$wheels" "$cache/venv-$image_python"
@@ -122,7 +122,7 @@ if [ ! -f "$wheels/.complete" ]; then
     /usr/bin/python3 -m venv "$cache/venv-$image_python"; }
   # shadowgt's own wheel is left out (the image builds it from the context); setuptools and wheel
   # are what its build backend needs inside an offline build.
-  "$cache/venv-$image_python/bin/python" -m pip wheel --quiet --disable-pip-version-check \
+  "$cache/venv-$image_python/bin/python" -m pip wheel --quiet --disable-pip-version-check -c constraints.txt \
     --wheel-dir "$wheels" . setuptools wheel >"$scratch/wheel.log" 2>&1 || { tail -30 "$scratch/wheel.log" >&2; exit 1; }
   rm -f "$wheels"/shadowgt-*.whl
   touch "$wheels/.complete"

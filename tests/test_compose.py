@@ -300,7 +300,8 @@ def test_dockerfile_installs_offline_from_a_wheelhouse(dockerfile):
     assert ("ARG", "WHEELS=") in build, "WHEELS is a build argument, empty (online) by default"
     text = " ".join(runs(build))
     assert ("COPY", "${WHEELS:-pyproject.toml} /wheels/") in build
-    assert "--no-index --find-links /wheels -r /tmp/dependencies.txt" in text
+    assert "--no-index --find-links /wheels -c /src/constraints.txt -r /tmp/dependencies.txt" in text
+    assert "pip install -c /src/constraints.txt -r /tmp/dependencies.txt" in text, "pinned as the host install is"
     assert "pip install --no-deps --no-index --find-links /wheels /src" in text
     assert "pip install --no-deps /src" in text, "the online branch installs the context from the index"
     # The dependencies are installed from pyproject.toml before the source arrives, so a source
@@ -308,7 +309,7 @@ def test_dockerfile_installs_offline_from_a_wheelhouse(dockerfile):
     steps = [f"{w} {a}" for w, a in build]
     deps = next(i for i, st in enumerate(steps) if "-r /tmp/dependencies.txt" in st)
     source = steps.index("COPY . /src")
-    assert steps.index("COPY pyproject.toml /src/pyproject.toml") < deps < source
+    assert steps.index("COPY pyproject.toml constraints.txt /src/") < deps < source
     assert "python3 -m venv /opt/shadowgt" in text, "Debian's python3 refuses pip installs (PEP 668)"
     assert not any("[test]" in r for r in runs(build) + runs(final)), "the image installs no test extras"
     # The context (and its wheelhouse) stays in the build stage: only the venv is copied on.
