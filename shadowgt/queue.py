@@ -375,7 +375,9 @@ class JobQueue:
             "created_ts": repr(now_ts),
             "request": json.dumps(request_json),
             # What paging the frame table needs, so a page never reads or parses the whole request.
-            "meta": json.dumps({k: request_json.get(k) for k in ("location", "time", "output")}),
+            "meta": json.dumps({**{k: request_json.get(k) for k in ("location", "time", "output")},
+                                "linke_turbidity": ((request_json.get("scene") or {}).get("lighting") or {})
+                                .get("linke_turbidity")}),
             "owner": owner,
             "bytes": 0,
             "quota_bytes": int(quota_bytes),

@@ -160,11 +160,15 @@ class Timeline:
         The job's place (the sun of any slice is computed for it).
     request : JobRequest, optional
         Plans the instants when the folder has none (a job stored before timelines).
+    linke_turbidity : float, optional
+        The request's ``scene.lighting.linke_turbidity`` (None: pvlib's monthly climatology), for
+        the irradiance columns; a ``request`` gives its own.
     """
 
-    def __init__(self, store: FrameStore, location: Location, request: JobRequest | None = None):
+    def __init__(self, store: FrameStore, location: Location, request: JobRequest | None = None, *,
+                 linke_turbidity: float | None = None):
         self.location = location
-        self.linke_turbidity = None if request is None else request.scene.lighting.linke_turbidity
+        self.linke_turbidity = linke_turbidity if request is None else request.scene.lighting.linke_turbidity
         path = timeline_path(store)
         if path.is_file() or request is None:
             self._ns = np.load(path, mmap_mode="r", allow_pickle=False)

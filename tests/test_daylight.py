@@ -98,3 +98,20 @@ def test_lighting_is_validated():
         JobRequest.model_validate(make_request(scene={"lighting": {"model": "clear_sky", "linke_turbidity": -1}}))
     with pytest.raises(ValueError, match="model"):
         JobRequest.model_validate(make_request(scene={"lighting": {"model": "overcast"}}))
+
+
+def test_the_service_s_frame_table_uses_the_request_s_turbidity(stack):
+    """``GET /v1/jobs/{id}/frames`` plans pages from the stored instants: with ``linke_turbidity`` set, its
+    irradiance is pvlib's for that turbidity, not the monthly climatology's (no worker needed)."""
+    client, worker, data, tmp = stack
+    body = make_request(time=DAY, scene={"lighting": {"model": "clear_sky", "linke_turbidity": 2.0}},
+                        camera={"width_px": 32, "height_px": 24})
+    job = client.post("/v1/jobs", json=body)
+    assert job.status_code == 202, job.text
+    rows = client.get(job.json()["status_url"] + "/frames", params={"offset": 0, "limit": 20}).json()
+    req = JobRequest.model_validate(body)
+    want = plan_frames(req).irradiance
+    climatology = plan_frames(JobRequest.model_validate(make_request(time=DAY))).irradiance
+    got = np.array([r["dni_w_m2"] for r in rows])
+    np.testing.assert_allclose(got, want["dni_w_m2"].to_numpy(), rtol=0, atol=5.1e-4)  # served to 3 decimals
+    assert np.abs(got - climatology["dni_w_m2"].to_numpy()).max() > 5.0

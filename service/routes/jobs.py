@@ -75,7 +75,7 @@ def timeline_of(queue: JobQueue, data: DataDir, job_id: str, meta: dict) -> Time
     store = data.job_store(job_id)
     location = Location.model_validate(meta["location"])
     try:
-        return Timeline(store, location)
+        return Timeline(store, location, linke_turbidity=meta.get("linke_turbidity"))
     except FileNotFoundError:  # a job stored before timelines: plan it from its whole request
         return Timeline(store, location, JobRequest.model_validate(queue.get(job_id).request))
 
