@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import copy
 import json
 import os
@@ -53,6 +54,48 @@ def scratch(prefix: str = "shadowgt-bench-"):
         yield Path(d)
     finally:
         shutil.rmtree(d, ignore_errors=True)
+
+
+class TreeCpu:
+    """CPU seconds used by this process and everything it starts, sandboxed POV-Ray included.
+
+    ``os.times``' children fields miss POV-Ray under bubblewrap (bubblewrap's outer process learns
+    its child's exit through a pipe and never waits for it, so the kernel charges that CPU to no
+    one we wait for). A cgroup counts every task in it whatever the waits: this process joins a
+    cgroup v1 ``cpuacct`` group of its own when it can make one (root), and ``seconds()`` reads it;
+    elsewhere ``seconds()`` is None.
+    """
+
+    ROOT = "/sys/fs/cgroup/cpuacct"
+
+    def __init__(self):
+        self.path = None
+        try:
+            path = os.path.join(self.ROOT, f"shadowgt-bench-{os.getpid()}")
+            os.makedirs(path, exist_ok=True)
+            with open(os.path.join(path, "cgroup.procs"), "w") as fh:
+                fh.write(str(os.getpid()))
+            self.path = path
+            atexit.register(self._leave)
+        except OSError:
+            self.path = None
+
+    def _leave(self) -> None:
+        try:
+            with open(os.path.join(self.ROOT, "cgroup.procs"), "w") as fh:
+                fh.write(str(os.getpid()))
+            os.rmdir(self.path)
+        except OSError:
+            pass
+
+    def seconds(self) -> float | None:
+        if self.path is None:
+            return None
+        try:
+            with open(os.path.join(self.path, "cpuacct.usage")) as fh:
+                return int(fh.read()) / 1e9
+        except (OSError, ValueError):
+            return None
 
 
 class Timer:

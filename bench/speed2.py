@@ -34,7 +34,7 @@ from PIL import Image
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import known_sun_plan, log, md_table  # noqa: E402
+from bench.common import TreeCpu, known_sun_plan, log, md_table  # noqa: E402
 from bench.scenes import sweep_request, sweep_suns  # noqa: E402
 from shadowgt.models import JobRequest  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
@@ -43,6 +43,7 @@ from shadowgt.store import FileKind, FrameStore  # noqa: E402
 
 BEGIN, END = "<!-- speed2:begin -->", "<!-- speed2:end -->"
 TARGET_IMAGES_RATIO = 3.0
+TREE = TreeCpu()
 TARGET_MASK_FPS = 40.0
 
 # (key, label, images, renderer keyword arguments). The first of each group is its baseline: the code
@@ -81,16 +82,17 @@ def run_once(req: dict, keep: Path | None = None, **kw) -> dict:
     plan = plan_frames(r)
     out = keep or Path(tempfile.mkdtemp(prefix="shadowgt-speed2-"))
     fr = FrameRenderer(r, plan, FrameStore(out), **kw)
-    c0, t0 = os.times(), time.perf_counter()
+    c0, t0, tree0 = os.times(), time.perf_counter(), TREE.seconds()
     res = fr.render(range(len(plan)))
     wall = time.perf_counter() - t0
-    c1 = os.times()
+    c1, tree1 = os.times(), TREE.seconds()
     assert all(x.status is FrameStatus.done for x in res), [x.error for x in res if x.error][:3]
     if keep is None:
         shutil.rmtree(out)
     n = len(plan)
     py = (c1.user - c0.user) + (c1.system - c0.system)
-    pov = (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system)
+    # POV-Ray (with bubblewrap): what the cgroup counted beyond this process (see bench.common.TreeCpu).
+    pov = float("nan") if tree0 is None or tree1 is None else (tree1 - tree0) - py
     return {"frames": n, "wall_s": wall, "fps": n / wall, "py_cpu_ms": 1000 * py / n, "pov_cpu_ms": 1000 * pov / n,
             "method": fr.images_method.value, "processes": fr.processes, "frames_per_process": fr.frames_per_process}
 
