@@ -22,6 +22,9 @@ _ALLOWED_CHARS = re.compile(r"[^\n\x20-\x7e]")
 control characters, non-ASCII) is refused rather than second-guessing POV-Ray's tokenizer."""
 _NUMBER = re.compile(r"(?<![A-Za-z_])\d*\.?\d+(?:[eE][+-]?\d+)?")
 _SLOT = re.compile(r"\$\{[A-Za-z_][A-Za-z0-9_]*\}")
+_TEMPLATE_FILE_LITERAL = re.compile(r'\bpng "tex\$\{index\}\.png"')
+"""The one string literal a template has: ``texture.pov``'s image file, named by its index slot."""
+_FILE_LITERAL = re.compile(r'\bpng "([^"\n]*)"')
 
 
 def _words(text: str) -> set[str]:
@@ -45,17 +48,22 @@ def vocabulary() -> frozenset[str]:
     words: set[str] = set()
     for entry in resources.files(__name__).iterdir():
         if entry.name.endswith(".pov"):
-            words |= _words(entry.read_text(encoding="utf-8"))
+            words |= _words(_TEMPLATE_FILE_LITERAL.sub(" png ", entry.read_text(encoding="utf-8")))
     return frozenset(words)
 
 
-def foreign_words(scene_text: str) -> list[str]:
-    """Words of ``scene_text`` that no template uses, and any string literal.
+def foreign_words(scene_text: str, allowed_files: frozenset[str] = frozenset()) -> list[str]:
+    """Words of ``scene_text`` that no template uses, and any string literal but ``png "NAME"`` with
+    NAME one of ``allowed_files`` (the texture files the runner writes, named by shadowgt, never by a request).
 
     POV-Ray 3.7 does not apply its I/O restrictions to ``#fopen``, so this is
     the check that keeps scene text to the templates' vocabulary: without
-    string literals and file directives, the scene language cannot name a file.
+    string literals and file directives, the scene language cannot name a file
+    (but the images it is given to read).
     """
+    if allowed_files:
+        # Only an image_map's file after the png keyword, only a name given; every other quote stays.
+        scene_text = _FILE_LITERAL.sub(lambda m: " png " if m.group(1) in allowed_files else m.group(0), scene_text)
     bad = sorted(_words(scene_text) - vocabulary())
     if '"' in _COMMENT.sub(" ", scene_text):
         bad.append('"')

@@ -41,7 +41,7 @@ camera {
   background { rgb 0 }
   light_source { SunDir * ${light_distance} color rgb <1, 0, 0> parallel point_at <0, 0, 0> }
   light_source { SunDir * ${light_distance} color rgb <0, 1, 0> parallel point_at <0, 0, 0> shadowless }
-  #macro Material(Albedo)
+  #macro Surface(Paint)
     pigment { rgb 1 }
     finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
     #if (Pass = 11)
@@ -51,7 +51,7 @@ camera {
 #elseif (Pass = 10)
   // Unlit flat colour: a pixel's red is exactly the id of the object it sees (0: ground or sky).
   background { rgb 0 }
-  #macro Material(Albedo)
+  #macro Surface(Paint)
     pigment { rgb <ObjId / 65535, 0, 0> }
     finish { ambient 1 emission 0 diffuse 0 specular 0 phong 0 }
   #end
@@ -64,15 +64,15 @@ camera {
   light_source { <S, 0, 0> * ${light_distance} color rgb <1, 0, 0> parallel point_at <0, 0, 0> shadowless }
   light_source { <0, S, 0> * ${light_distance} color rgb <0, 1, 0> parallel point_at <0, 0, 0> shadowless }
   light_source { <0, 0, S> * ${light_distance} color rgb <0, 0, 1> parallel point_at <0, 0, 0> shadowless }
-  #macro Material(Albedo)
+  #macro Surface(Paint)
     pigment { rgb 1 }
     finish { ambient 0 emission 0 diffuse 1 brilliance 1 specular 0 phong 0 }
   #end
 #elseif (Pass = 5)
   // Albedo buffer: the pigment alone (ambient 1, no light), black where no surface is hit.
   background { rgb 0 }
-  #macro Material(Albedo)
-    pigment { rgb Albedo }
+  #macro Surface(Paint)
+    pigment { Paint }
     finish { ambient 1 emission 0 diffuse 0 specular 0 phong 0 }
   #end
 #else
@@ -82,12 +82,18 @@ camera {
     parallel point_at <0, 0, 0>
     #if (Pass = 2) shadowless #end
   }
-  #macro Material(Albedo)
-    pigment { rgb Albedo }
+  #macro Surface(Paint)
+    pigment { Paint }
     finish { ambient SkyAmbient emission 0 diffuse 1 specular 0 phong 0 }
   #end
 #end
+// Surface(Paint) takes a pigment: the masks, object ids and normals above ignore it (flat white or
+// the id), the images and the albedo buffer paint with it (a flat colour, or a texture).
+#macro Material(Albedo) Surface(pigment { rgb Albedo }) #end
 
-plane { y, 0 Material(<${ground_r}, ${ground_g}, ${ground_b}>) }
+// Texture images (shadowgt.texture), named by index; only passes that paint read the files.
+${textures}
+
+plane { y, 0 ${ground_material} }
 
 ${objects}

@@ -1,1 +1,1 @@
-mesh2 { vertex_vectors { ${vertex_count}, ${vertices} } face_indices { ${face_count}, ${faces} } Material(<${r}, ${g}, ${b}>) }
+mesh2 { vertex_vectors { ${vertex_count}, ${vertices} } face_indices { ${face_count}, ${faces} } ${material} }

@@ -1,1 +1,1 @@
-prism { linear_sweep linear_spline ${y0}, ${y1}, ${point_count}, ${points} Material(<${r}, ${g}, ${b}>) }
+prism { linear_sweep linear_spline ${y0}, ${y1}, ${point_count}, ${points} ${material} }

@@ -431,7 +431,34 @@ class _Object(_Strict):
     color: Color = Field(default_factory=lambda: list(DEFAULT_OBJECT_COLOR))
 
 
-class Box(_Object):
+TileSide = Annotated[Number, Field(ge=limits.MIN_TEXTURE_TILE_M, le=limits.MAX_TEXTURE_TILE_M)]
+
+
+class Texture(_Strict):
+    """An image asset painted on a surface instead of a flat ``color`` (images only: masks never change).
+
+    The image's 8-bit values are sRGB-encoded albedo: a texel of value v on a fully lit surface
+    facing the sun shows as v, as ``color`` srgb_to_linear(v / 255) does. One tile covers
+    ``size_m``, repeated; README's "Textures" section gives the mapping of each surface.
+    """
+
+    asset: str = Field(pattern=r"^[0-9a-f]{64}$",
+                       description="image asset id (SHA-256 hex from POST /v1/assets, a PNG or JPEG)")
+    size_m: Annotated[list[TileSide], Field(min_length=2, max_length=2,
+                                            description="one tile's [width, height], metres")]
+
+
+class _Textured(_Object):
+    texture: Texture | None = Field(default=None, description="an image instead of color (images only)")
+
+    @model_validator(mode="after")
+    def _color_or_texture(self) -> "_Textured":
+        if self.texture is not None and "color" in self.model_fields_set:
+            raise RequestFieldError(("texture",), "give color or texture, not both")
+        return self
+
+
+class Box(_Textured):
     """An axis-aligned box turned by ``yaw_deg`` about the vertical through its centre."""
 
     type: Literal["box"]
@@ -478,7 +505,7 @@ def _geos_reason(polygon, x0: float, y0: float) -> str:
     return f"{m.group(1).strip().lower()} at [{float(m.group(2)) + x0:g}, {float(m.group(3)) + y0:g}]"
 
 
-class Prism(_Object):
+class Prism(_Textured):
     """A footprint polygon (ENU east, north) extruded upwards: buildings."""
 
     type: Literal["prism"]
@@ -844,8 +871,15 @@ class Heightfield(_Strict):
 
 class Ground(_Strict):
     color: Color = Field(default_factory=lambda: [0.6, 0.6, 0.6])
+    texture: Texture | None = Field(default=None, description="an image instead of color, in plan view (images only)")
     z_m: Number = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
     heightfield: Heightfield | None = Field(default=None, description="terrain over part of the ground; the plane at z_m elsewhere")
+
+    @model_validator(mode="after")
+    def _color_or_texture(self) -> "Ground":
+        if self.texture is not None and "color" in self.model_fields_set:
+            raise RequestFieldError(("texture",), "give color or texture, not both")
+        return self
 
     @model_validator(mode="after")
     def _terrain_above_plane(self) -> "Ground":
@@ -1016,9 +1050,15 @@ class JobRequest(_Strict):
                     obj.place(self.location)
                 except RequestFieldError as e:
                     raise _field_error(("scene", "objects", n, *e.loc), e.msg) from None
+        textures = textured_surfaces(self)
+        distinct = list(dict.fromkeys(t.asset for _, t in textures))
+        if len(distinct) > limits.MAX_TEXTURES_PER_SCENE:
+            loc = next(loc for loc, t in textures if t.asset == distinct[limits.MAX_TEXTURES_PER_SCENE])
+            raise _field_error((*loc, "asset"), f"a scene may use at most {limits.MAX_TEXTURES_PER_SCENE} "
+                                                "distinct texture images")
         ctx = info.context or {}
         if ctx.get("assets") is not None:
-            check_mesh_assets(self, ctx["assets"], ctx.get("owner", ""))
+            check_assets(self, ctx["assets"], ctx.get("owner", ""))
         return self
 
     @property
@@ -1056,6 +1096,44 @@ def check_mesh_assets(request: "JobRequest", store, owner: str = "") -> None:
             raise RequestFieldError(("scene", "objects", n, "scale"),
                                     f"the placed mesh would reach {reach:.3g} m from the origin; at most "
                                     f"{limits.MAX_SCENE_EXTENT_M:g} m")
+
+
+def textured_surfaces(request: "JobRequest") -> list[tuple[tuple, "Texture"]]:
+    """Every texture of the scene with the path of the field holding it: ``("scene", "ground", "texture")``,
+    ``("scene", "objects", N, "texture")``; ground first, then objects in order."""
+    out = []
+    if request.scene.ground.texture is not None:
+        out.append((("scene", "ground", "texture"), request.scene.ground.texture))
+    for n, obj in enumerate(request.scene.objects):
+        if getattr(obj, "texture", None) is not None:
+            out.append((("scene", "objects", n, "texture"), obj.texture))
+    return out
+
+
+def check_texture_assets(request: "JobRequest", store, owner: str = "") -> None:
+    """Every texture's asset exists for ``owner`` in ``store`` and is an image (as :func:`check_mesh_assets`).
+
+    Raises
+    ------
+    RequestFieldError
+        Naming ``scene.ground.texture.asset`` or ``scene.objects.N.texture.asset``.
+    """
+    from shadowgt.errors import JobNotFound
+
+    for loc, texture in textured_surfaces(request):
+        try:
+            info = store.get(texture.asset, owner)
+        except JobNotFound:  # AssetNotFound
+            raise RequestFieldError((*loc, "asset"), "no such asset (upload the image with POST /v1/assets "
+                                                     "and use its id)") from None
+        if info.kind != "image":
+            raise RequestFieldError((*loc, "asset"), f"asset {texture.asset} is a {info.kind}, not an image")
+
+
+def check_assets(request: "JobRequest", store, owner: str = "") -> None:
+    """Every asset ``request`` names (mesh objects, textures) exists for ``owner`` and is of the right kind."""
+    check_mesh_assets(request, store, owner)
+    check_texture_assets(request, store, owner)
 
 
 def check_time_range(location: Location, time_range: TimeRange) -> tuple[datetime, datetime]:

@@ -138,14 +138,19 @@ def resolve_images_method(request: JobRequest, method: ImagesMethod | str | None
 
 
 def darkest_albedo(request: JobRequest) -> float:
-    """The smallest largest-channel albedo of any surface (difference threshold)."""
-    colors = [request.scene.ground.color]
+    """The smallest largest-channel albedo of any surface (difference threshold); a texture's darkest texel."""
+    from shadowgt.texture import load as load_texture
+
+    ground = request.scene.ground
+    values = [max(ground.color) if ground.texture is None else load_texture(ground.texture.asset).darkest_albedo]
     for obj in request.scene.objects:
         if isinstance(obj, Tree):
-            colors += [obj.trunk_color, obj.crown_color]
+            values += [max(obj.trunk_color), max(obj.crown_color)]
+        elif getattr(obj, "texture", None) is not None:
+            values.append(load_texture(obj.texture.asset).darkest_albedo)
         else:
-            colors.append(obj.color)
-    return max(min(max(c) for c in colors), 1e-3)
+            values.append(max(obj.color))
+    return max(min(values), 1e-3)
 
 
 def window_scene(scene: PreparedScene, region: PixelRegion, width_px: int, height_px: int) -> PreparedScene:
@@ -264,11 +269,14 @@ class FrameRenderer:
                 # The buffers do not depend on the sun; the template still wants one a frame.
                 up = np.tile([0.0, 0.0, 1.0], (len(GBUFFER_PASSES), 1))
                 text = batch_scene_text(self.scene, up, list(GBUFFER_PASSES))
+                # The texture files' contents are part of the scene (the text names them by index only).
+                files = "".join(f"{n}:{hashlib.sha256(b).hexdigest()}\n" for n, b in sorted(self.scene.files.items()))
                 cache = self.store.root / GBUFFER_CACHE_DIR / (
-                    hashlib.sha256(f"{w}x{h}\n{text}".encode()).hexdigest()[:32] + ".npy")
+                    hashlib.sha256(f"{w}x{h}\n{files}{text}".encode()).hexdigest()[:32] + ".npy")
                 passes = _read_gbuffer_cache(cache, (len(GBUFFER_PASSES), h, w, 3))
                 if passes is None:
-                    passes = self.runner.render_batch(text, len(GBUFFER_PASSES), w, h, antialias=False)
+                    passes = self.runner.render_batch(text, len(GBUFFER_PASSES), w, h, antialias=False,
+                                      extra_files=self.scene.files)
                     _write_gbuffer_cache(cache, passes)
                 self._gbuffer = GBuffer.from_passes(*passes)
             return self._gbuffer
@@ -378,13 +386,15 @@ class FrameRenderer:
             # POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples the same view finer.
             if scene is not self.scene:
                 rows, cols = region.row1 - region.row0 + 1, region.col1 - region.col0 + 1
-                images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False)
+                images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False,
+                                      extra_files=self.scene.files)
                 for (i, p), win in zip(frames, images):
                     full = np.zeros((h, w, 3), dtype=np.float32)
                     full[region.row0 : region.row1 + 1, region.col0 : region.col1 + 1] = win
                     out[i][p] = full
                 return
-            images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region)
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region,
+                                      extra_files=self.scene.files)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 
@@ -420,7 +430,8 @@ class FrameRenderer:
         cam = self.render_camera
         scale = self.canvas_scale
         text = batch_scene_text(self.scene, np.array([[0.0, 0.0, 1.0]]), [Pass.objects])
-        [img] = self.runner.render_batch(text, 1, cam.width_px * scale, cam.height_px * scale, antialias=False)
+        [img] = self.runner.render_batch(text, 1, cam.width_px * scale, cam.height_px * scale, antialias=False,
+                                      extra_files=self.scene.files)
         ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
         warp = self.warp
         if warp is not None:
@@ -459,7 +470,8 @@ class FrameRenderer:
                                      region.col0 * scale, (region.col1 + 1) * scale - 1)
             text = batch_scene_text(self.scene, np.array([sun[i] for i in frames]), [Pass.caster] * len(frames),
                                     casters=[k] * len(frames))
-            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region,
+                                      extra_files=self.scene.files)
             for i, img in zip(frames, images):
                 out[i][k] = exact_cast_shadow_mask(img)
 
@@ -534,7 +546,8 @@ class FrameRenderer:
             return counts
         frames = [(i, k) for i in todo for k in range(n)]
         text = batch_scene_text(self.scene, np.array([dirs[i][k] for i, k in frames]), [Pass.mask] * len(frames))
-        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region)
+        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region,
+                                      extra_files=self.scene.files)
         for (i, k), img in zip(frames, images):
             hit = exact_cast_shadow_mask(img)
             counts[i][0][hit] += weights[k]

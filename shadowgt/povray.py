@@ -59,6 +59,8 @@ from shadowgt.settings import CANCEL_POLL_S, POVRAY_FRAME_TIMEOUT_S, POVRAY_TIME
 from shadowgt.region import PixelRegion
 
 _STDERR_TAIL_CHARS = 4000
+TEXTURE_FILE_NAME = re.compile(r"tex\d{1,4}\.png")
+"""Names of the extra files a scene may read (as ``shadowgt.texture.FILE_NAME``): made by index, never from a request."""
 SCRATCH_PREFIX = "shadowgt-pov-"
 _SCRATCH_NAME = re.compile(re.escape(SCRATCH_PREFIX) + r"([0-9a-f]{8})-(\d+)-(\d+)-")
 """``shadowgt-pov-<boot id, 8 hex>-<pid>-<process start, clock ticks since boot>-<random>``."""
@@ -158,6 +160,7 @@ class PovrayRunner:
         *,
         antialias: bool = False,
         region: PixelRegion | None = None,
+        extra_files: dict[str, bytes] | None = None,
     ) -> list[np.ndarray]:
         """Render ``frame_count`` animation frames of ``scene_text``.
 
@@ -166,19 +169,29 @@ class PovrayRunner:
         region : PixelRegion, optional
             Trace only these rows and columns; the rest of each returned
             image is zero.
+        extra_files : dict of str to bytes, optional
+            Files written into POV-Ray's work folder first: the texture images, under the names
+            :mod:`shadowgt.texture` makes (``tex0.png`` …). The scene filter accepts exactly these
+            names as string literals (after ``png``), and no other literal.
 
         Returns
         -------
         list of ndarray
             One float32 array a frame, shape ``(height_px, width_px, 3)``, linear light in [0, 1].
         """
-        foreign = povtemplates.foreign_words(scene_text)
+        files = dict(extra_files or {})
+        bad_names = [n for n in files if not TEXTURE_FILE_NAME.fullmatch(n)]
+        if bad_names:
+            raise SceneRejected(f"extra files must be named tex<N>.png, not {bad_names[0]!r}")
+        foreign = povtemplates.foreign_words(scene_text, allowed_files=frozenset(files))
         if foreign:
             raise SceneRejected(f"scene text uses words no template has: {', '.join(foreign[:10])}")
-        return self.run_unfiltered(scene_text, frame_count, width_px, height_px, antialias=antialias, region=region)
+        return self.run_unfiltered(scene_text, frame_count, width_px, height_px, antialias=antialias, region=region,
+                                   extra_files=files)
 
     def run_unfiltered(self, scene_text: str, frame_count: int, width_px: int, height_px: int, *,
-                       antialias: bool = False, region: PixelRegion | None = None) -> list[np.ndarray]:
+                       antialias: bool = False, region: PixelRegion | None = None,
+                       extra_files: dict[str, bytes] | None = None) -> list[np.ndarray]:
         """:meth:`render_batch` without the scene filter: the sandbox alone stands between the
         scene and the machine. For tests of the sandbox; everything else goes through the filter."""
         if self.sandbox not in SANDBOX_MODES:
@@ -193,6 +206,10 @@ class PovrayRunner:
             (conf_dir / "povray.conf").write_text(conf_text, encoding="utf-8")
             (work_dir / "empty.ini").write_text("", encoding="utf-8")
             (work_dir / "scene.pov").write_text(scene_text, encoding="utf-8")
+            for name, data in (extra_files or {}).items():
+                if not TEXTURE_FILE_NAME.fullmatch(name):
+                    raise SceneRejected(f"extra files must be named tex<N>.png, not {name!r}")
+                (work_dir / name).write_bytes(data)
             args = [
                 binary,
                 "+Iscene.pov",

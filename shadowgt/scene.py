@@ -18,7 +18,7 @@ The ENU point (e, n, u) is POV-Ray's ``<e, u, n>``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
@@ -27,6 +27,9 @@ import povtemplates
 from shadowgt import settings as cfg
 from shadowgt.models import Box, Buildings, Cone, CrownShape, Cylinder, Heightfield, JobRequest, Mesh, Prism, Sphere, Tree
 from shadowgt.camera import CameraFrame, camera_frame
+from shadowgt.texture import file_name as texture_file_name
+from shadowgt.texture import load as load_texture
+from shadowgt.texture import texture_indices
 
 NORMALISED_RADIUS = 100.0
 """Size of the normalised scene, POV-Ray units."""
@@ -244,9 +247,24 @@ def _grounded_bottom(bottom_z: float, ground_z: float, scene_span: float) -> flo
     return bottom_z
 
 
-def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_Num]:
+def _material(rgb) -> _Num:
+    """A flat colour (linear RGB)."""
+    return _fill("material", r=rgb[0], g=rgb[1], b=rgb[2])
+
+
+def _plan_paint(index: int, size_m, tf: SceneTransform) -> _Num:
+    """Texture ``index`` in plan view: the image's left-right along +east, bottom-up along +north, one tile
+    ``size_m`` [east, north], the tile grid anchored at the scene's ENU origin (0, 0)."""
+    o = tf.point([0.0, 0.0, 0.0])
+    return _fill("plan_paint", index=int(index), sx=tf.length(size_m[0]), sz=tf.length(size_m[1]), tx=o[0], tz=o[2])
+
+
+def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float,
+                textures: dict[str, int] | None = None) -> list[_Num]:
     def color(c):
         return {"r": c[0], "g": c[1], "b": c[2]}
+
+    texture = getattr(obj, "texture", None)
 
     if isinstance(obj, Box):
         half = np.asarray(obj.size_m, dtype=float) / 2.0
@@ -258,9 +276,18 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_
         t = tf.point(c)
         # POV-Ray is left-handed: a positive turn about y goes from +x (east)
         # towards -z (south), clockwise seen from above; ENU yaw is counter-clockwise.
+        if texture is None:
+            material = _material(obj.color)
+        else:
+            # In the box's own axes (turned by yaw_deg with it): each wall's tiles start at its
+            # bottom-left corner seen from outside (v from the box's base, not the grounded bottom),
+            # the top's at its south-west corner in plan view.
+            su, sv = tf.length(texture.size_m[0]), tf.length(texture.size_m[1])
+            material = _fill("box_paint", index=textures[texture.asset], su=su, sv=sv, hx=hi_p[0], hz=hi_p[2],
+                             yb=-half[2] * tf.scale, rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2])
         return [
             _fill("box", x0=lo_p[0], y0=lo_p[1], z0=lo_p[2], x1=hi_p[0], y1=hi_p[1], z1=hi_p[2],
-                  rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2], **color(obj.color))
+                  rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2], material=material)
         ]
     if isinstance(obj, Cylinder):
         b = np.asarray(obj.base_m, dtype=float)
@@ -285,15 +312,16 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_
         p = tf.point(obj.center_m)
         return [_fill("sphere", x=p[0], y=p[1], z=p[2], radius=tf.length(obj.radius_m), **color(obj.color))]
     if isinstance(obj, Prism):
-        return [_prism_pov(obj.footprint_m, obj.holes_m, obj.base_z_m, obj.height_m, obj.color, tf, ground_z, span)]
+        material = _material(obj.color) if texture is None else _prism_paint(obj, textures[texture.asset], tf)
+        return [_prism_pov(obj.footprint_m, obj.holes_m, obj.base_z_m, obj.height_m, material, tf, ground_z, span)]
     if isinstance(obj, Buildings):
-        return [_prism_pov(shell, holes, obj.base_z_m, height, obj.color, tf, ground_z, span)
+        return [_prism_pov(shell, holes, obj.base_z_m, height, _material(obj.color), tf, ground_z, span)
                 for _, shell, holes, height in obj.footprints()]
     if isinstance(obj, Mesh):
         # Not grounded like the primitives: a mesh's faces meeting the ground gave the analytic
         # box's masks exactly at suns of 0.5° to 5° (tests/test_mesh.py), so vertices stay as given.
         v, f = mesh_vertices(obj)
-        return [_mesh_pov(tf.point(v), f, obj.color)]
+        return [_mesh_pov(tf.point(v), f, _material(obj.color))]
     if isinstance(obj, Tree):
         b = np.asarray(obj.base_m, dtype=float)
         trunk_top = b[2] + obj.trunk_height_m
@@ -314,7 +342,7 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float) -> list[_
     raise TypeError(type(obj).__name__)
 
 
-def _prism_pov(shell, holes, base_z: float, height: float, rgb, tf: SceneTransform, ground_z: float,
+def _prism_pov(shell, holes, base_z: float, height: float, material: _Num, tf: SceneTransform, ground_z: float,
                span: float) -> _Num:
     """A prism with holes: POV-Ray's prism takes several closed sub-polygons and fills
     by the even-odd rule, so each hole (inside the shell, apart from the others) is cut out."""
@@ -328,16 +356,16 @@ def _prism_pov(shell, holes, base_z: float, height: float, rgb, tf: SceneTransfo
         rings.append(tf.point(np.column_stack([closed, np.full(len(closed), ground_z)]))[:, [0, 2]])
     q = np.vstack(rings)
     points = _Num(", ".join(_numbers(q, "%r")))
-    return _fill("prism", y0=y0, y1=y1, point_count=len(q), points=points, r=rgb[0], g=rgb[1], b=rgb[2])
+    return _fill("prism", y0=y0, y1=y1, point_count=len(q), points=points, material=material)
 
 
-def _mesh_pov(vertices_pov: np.ndarray, triangles: np.ndarray, rgb) -> _Num:
+def _mesh_pov(vertices_pov: np.ndarray, triangles: np.ndarray, material: _Num) -> _Num:
     """A ``mesh2`` from POV-Ray-unit vertices and integer triangles (numbers only)."""
     # 10 significant digits: 1e-8 of the ~100-unit normalised scene, far below a pixel.
     verts = _Num(", ".join(_numbers(vertices_pov, "%.10g")))
     faces = _Num(", ".join(_numbers(np.asarray(triangles, dtype=np.int64), "%d")))
     return _fill("mesh2", vertex_count=len(vertices_pov), vertices=verts, face_count=len(triangles), faces=faces,
-                 r=rgb[0], g=rgb[1], b=rgb[2])
+                 material=material)
 
 
 def terrain_mesh(hf: Heightfield, ground_z: float, sink_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -375,6 +403,13 @@ class PreparedScene:
     objects_text: str
     camera_slots: dict
     ground_color: tuple[float, float, float]
+    ground_material: str = ""
+    """The ground plane's (and terrain's) material: its flat colour or its plan-view texture."""
+    textures_text: str = ""
+    """Declarations of the texture images (``povtemplates/texture.pov``), empty without textures."""
+    files: dict[str, bytes] = field(default_factory=dict)
+    """The texture files POV-Ray reads, by generated name (``tex0.png`` …): :meth:`PovrayRunner.render_batch`'s
+    ``extra_files``."""
 
 
 def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> PreparedScene:
@@ -387,17 +422,24 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     cam = camera if camera is not None else camera_frame(request.camera)
     span = NORMALISED_RADIUS / tf.scale
     ground_z = request.scene.ground.z_m
+    textures = texture_indices(request)
+    files = {texture_file_name(i): load_texture(asset).png for asset, i in textures.items()}
+    declarations = [_fill("textures", count=len(textures))] if textures else []
+    declarations += [_fill("texture", index=i) for i in textures.values()]
+    ground = request.scene.ground
+    ground_material = (_material(ground.color) if ground.texture is None
+                       else _plan_paint(textures[ground.texture.asset], ground.texture.size_m, tf))
     parts: list[_Num] = []
     for k, obj in enumerate(request.scene.objects, start=1):
         # The object-id and one-caster passes read ObjId while the object is parsed.
         parts.append(_Num(f"#declare ObjId = {k};"))
-        parts += _object_pov(obj, tf, ground_z, span)
+        parts += _object_pov(obj, tf, ground_z, span, textures)
     # Terrain is ground: id 0 in the object-id pass.
     parts.append(_Num("#declare ObjId = 0;"))
     hf = request.scene.ground.heightfield
     if hf is not None:
         v, f = terrain_mesh(hf, ground_z, GROUND_SINK * span)
-        parts.append(_mesh_pov(tf.point(v), f, request.scene.ground.color))
+        parts.append(_mesh_pov(tf.point(v), f, ground_material))
     loc = tf.point(cam.position)
     # Explicit direction/right/up (no look_at): fx ≠ fy and an off-centre principal point
     # are exact (CameraFrame.povray_vectors derives them).
@@ -414,6 +456,9 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
         objects_text=_Num("\n".join(parts)),
         camera_slots=slots,
         ground_color=tuple(request.scene.ground.color),
+        ground_material=ground_material,
+        textures_text=_Num("\n".join(declarations)),
+        files=files,
     )
 
 
@@ -446,7 +491,71 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
         sun_intensities=_Num(", ".join(_n(x) for x in sun_i)),
         sky_ambients=_Num(", ".join(_n(x) for x in sky_a)),
         sky_r=SKY_COLOR[0], sky_g=SKY_COLOR[1], sky_b=SKY_COLOR[2],
-        ground_r=scene.ground_color[0], ground_g=scene.ground_color[1], ground_b=scene.ground_color[2],
+        ground_material=_Num(scene.ground_material or _material(scene.ground_color)),
+        textures=_Num(scene.textures_text),
         objects=_Num(scene.objects_text),
         **scene.camera_slots,
     )
+
+
+WALL_AXIS_MERGE_RAD = 1.0e-6
+"""Prism walls whose outward normals lie this close (chained) share one texture projection. POV-Ray's
+slope pattern is linear in the angle and reads about 1.5e-8 rad off for a wall facing exactly along
+its direction (acos near 1), so the walls of different projections must lie well apart from that."""
+
+
+def _wall_axes(rings) -> list[tuple[float, float, float]]:
+    """The outward wall normals of a polygon with holes, merged: (angle of the mean normal (rad,
+    counter-clockwise from east), half-width of the merged group (rad), gap to the nearest other group (rad))."""
+    angles = []
+    for k, ring in enumerate(rings):
+        r = np.asarray(ring, dtype=float)
+        nxt = np.roll(r, -1, axis=0)
+        area2 = float(np.sum(r[:, 0] * nxt[:, 1] - nxt[:, 0] * r[:, 1]))
+        # The solid lies left of a counter-clockwise shell's edges and right of a counter-clockwise hole's.
+        outward_right = (area2 > 0) == (k == 0)
+        t = nxt - r
+        normals = np.column_stack([t[:, 1], -t[:, 0]]) if outward_right else np.column_stack([-t[:, 1], t[:, 0]])
+        angles += np.arctan2(normals[:, 1], normals[:, 0]).tolist()
+    angles = np.sort(np.mod(angles, 2 * np.pi))
+    groups: list[list[float]] = []
+    for a in angles:
+        if groups and a - groups[-1][-1] <= WALL_AXIS_MERGE_RAD:
+            groups[-1].append(a)
+        else:
+            groups.append([a])
+    if len(groups) > 1 and groups[0][0] + 2 * np.pi - groups[-1][-1] <= WALL_AXIS_MERGE_RAD:
+        groups[0] = [a - 2 * np.pi for a in groups.pop()] + groups[0]
+    out = []
+    for g in groups:
+        lo, hi = g[0], g[-1]
+        mid = (lo + hi) / 2.0
+        gap = min((abs((o - mid + np.pi) % (2 * np.pi) - np.pi) for h in groups if h is not g for o in h),
+                  default=np.pi)
+        out.append((mid, (hi - lo) / 2.0, gap))
+    return out
+
+
+def _prism_paint(obj: Prism, index: int, tf: SceneTransform) -> _Num:
+    """A prism's texture: its top in plan view like the ground; on each wall u runs left to right seen
+    from outside, ``u = p · right`` with ``right`` the outward normal turned 90° counter-clockwise (measured
+    from the ENU origin, so walls facing the same way share one tile grid), v up from ``base_z_m``.
+
+    One pigment paints the whole prism (its geometry is the colour prism's, for the masks): POV-Ray's
+    slope pattern picks the top by its normal, then each wall direction in turn."""
+    su, sv = tf.length(obj.texture.size_m[0]), tf.length(obj.texture.size_m[1])
+    o = tf.point([0.0, 0.0, obj.base_z_m])
+    walls = None
+    for angle, half_width, gap in _wall_axes([obj.footprint_m, *obj.holes_m]):
+        n = np.array([math.cos(angle), math.sin(angle)])  # ENU east, north
+        right = np.array([-n[1], n[0]])
+        paint = _fill("wall_paint", index=index, su=su, sv=sv, rx=right[0], rz=right[1], nx=n[0], nz=n[1],
+                      tx=o[0], ty=o[1], tz=o[2])
+        if walls is None:
+            walls = paint
+            continue
+        # Slope along n is 1 − angle/π: this group's walls read at least 1 − half_width/π, every other
+        # wall at most 1 − gap/π; the threshold lies halfway.
+        threshold = 1.0 - ((half_width + gap) / 2.0) / math.pi
+        walls = _fill("wall_choice", nx=n[0], nz=n[1], threshold=threshold, rest=walls, same=paint)
+    return _fill("prism_paint", index=index, su=su, sv=sv, tx=o[0], tz=o[2], walls=walls)

@@ -32,6 +32,12 @@ MAX_PRISM_VERTICES = 256
 MAX_SCENE_EXTENT_M = 1.0e6
 """No coordinate may lie further than this from the origin."""
 MIN_OBJECT_SIZE_M = 1.0e-6
+MIN_TEXTURE_TILE_M = 1.0e-3
+"""Smallest side of a texture tile (``texture.size_m``): a millimetre."""
+MAX_TEXTURE_TILE_M = 1.0e4
+"""Largest side of a texture tile: 10 km, one tile over any scene worth texturing."""
+MAX_TEXTURES_PER_SCENE = 16
+"""Distinct texture images a scene may use (each is copied into every POV-Ray process that renders images)."""
 MAX_BODY_BYTES = 8 * 1024 * 1024
 """Largest request body the API reads."""
 MAX_ACTIVE_JOBS_PER_KEY = 20

@@ -82,8 +82,8 @@ def deferred_unsupported(request: JobRequest) -> str | None:
     for obj in request.scene.objects:
         if not isinstance(obj, FLAT_OBJECT_TYPES):
             return f"object type {getattr(obj, 'type', type(obj).__name__)!s} is not checked for deferred shading"
-        if any(getattr(obj, name, None) is not None for name in ("texture", "texture_asset", "image_asset")):
-            return "textured objects are not flat colours"
+        # A texture (box, prism) is in the pigment the albedo buffer renders: nothing else changes
+        # (tests/test_textures.py checks deferred against direct with textures).
     return None
 
 

@@ -18,7 +18,7 @@ from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt import settings as cfg
 from shadowgt.assets import AssetStore
 from shadowgt.errors import JobNotFound
-from shadowgt.models import JobRequest, Location, RequestFieldError, check_mesh_assets
+from shadowgt.models import JobRequest, Location, RequestFieldError, check_assets
 from shadowgt.queue import ActiveJobLimit, JobQueue, JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
@@ -94,7 +94,7 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
     """Validate a job request, plan its frames and enqueue its first chunks (the rest are fed as chunks end)."""
 
     try:
-        check_mesh_assets(job, AssetStore.in_data_dir(data.root), owner)  # mesh assets exist for this key
+        check_assets(job, AssetStore.in_data_dir(data.root), owner)  # meshes and textures exist for this key
         times = planned_instants(job)
     except RequestFieldError as e:
         raise field_error_response(e)

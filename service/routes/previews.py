@@ -20,7 +20,7 @@ from service.body import PreviewBody, body_schema
 from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt.errors import JobNotFound
 from shadowgt.assets import AssetStore
-from shadowgt.models import JobRequest, RequestFieldError, check_mesh_assets
+from shadowgt.models import JobRequest, RequestFieldError, check_assets
 from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic
@@ -79,7 +79,7 @@ def create_preview(body: PreviewBody, queue: QueueDep, data: DataDirDep, owner: 
                    settings: SettingsDep) -> PreviewAccepted:
     """Validate a job request, pick one planned frame and enqueue a small render of it."""
     try:
-        check_mesh_assets(body.request, AssetStore.in_data_dir(data.root), owner)  # mesh assets exist for this key
+        check_assets(body.request, AssetStore.in_data_dir(data.root), owner)  # meshes and textures exist for this key
         plan = plan_frames(body.request)
     except RequestFieldError as e:
         raise _invalid(("request", *e.loc), e.msg)

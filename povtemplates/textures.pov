@@ -1,0 +1,1 @@
+#declare Textures = array[${count}];

@@ -1,0 +1,1 @@
+slope <${nx}, 0, ${nz}> pigment_map { [${threshold} ${rest}] [${threshold} ${same}] }
