@@ -246,7 +246,8 @@ class FrameRenderer:
         self._gbuffer_lock = threading.Lock()
         self._scene: PreparedScene | None = None
         self._scene_lock = threading.Lock()
-        self._darkest = darkest_albedo(request)
+        # Only the difference method's default threshold needs it (a texture's darkest texel reads the image).
+        self._darkest = darkest_albedo(request) if request.output.mask_method is MaskMethod.difference else 1.0
         # Each caster's (transformed) bounds: meshes as placed, each building, the terrain.
         self._bounds = shadow_casters(request)
         self._warp: DistortionWarp | None = None

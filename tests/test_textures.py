@@ -190,7 +190,8 @@ def test_checkerboard_on_box_faces(tmp_path, store):
     the top in plan view from its south-west corner; all in the box's own axes (yaw turns them)."""
     size = [0.8, 0.6]  # cells of 0.2 m by 0.3 m
     tex = put_image(store, checker())
-    centre, dims = np.array([0.2, 0.1, 0.5]), np.array([1.5, 1.1, 1.0])  # not whole tiles: corners matter
+    # Half the height is 1.5 cells and half the width 3.75: a tile grid from the centre would show other cells.
+    centre, dims = np.array([0.2, 0.1, 0.45]), np.array([1.5, 1.1, 0.9])
     sun = (135.0, 30.0)
     s = sun_vector(*sun)
     for yaw in (0.0, -20.0):
