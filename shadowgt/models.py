@@ -30,6 +30,7 @@ from pydantic import (
     PrivateAttr,
     ValidationInfo,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -448,8 +449,21 @@ class Texture(_Strict):
                                             description="one tile's [width, height], metres")]
 
 
+def _without_color_when_textured(model, handler):
+    # The default colour is filled in when a texture is given; writing it out would make the stored
+    # request (which workers validate again) hold both.
+    data = handler(model)
+    if getattr(model, "texture", None) is not None and isinstance(data, dict):
+        data.pop("color", None)
+    return data
+
+
 class _Textured(_Object):
     texture: Texture | None = Field(default=None, description="an image instead of color (images only)")
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler):
+        return _without_color_when_textured(self, handler)
 
     @model_validator(mode="after")
     def _color_or_texture(self) -> "_Textured":
@@ -872,6 +886,10 @@ class Heightfield(_Strict):
 class Ground(_Strict):
     color: Color = Field(default_factory=lambda: [0.6, 0.6, 0.6])
     texture: Texture | None = Field(default=None, description="an image instead of color, in plan view (images only)")
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler):
+        return _without_color_when_textured(self, handler)
     z_m: Number = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
     heightfield: Heightfield | None = Field(default=None, description="terrain over part of the ground; the plane at z_m elsewhere")
 

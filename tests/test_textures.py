@@ -404,6 +404,21 @@ def test_color_and_texture_together_are_refused():
     assert req.scene.objects[0].texture is None and req.scene.objects[0].color == [0.7, 0.7, 0.7]
 
 
+def test_a_textured_request_survives_its_own_round_trip():
+    """The API stores ``model_dump(mode="json")`` and workers validate it again: no colour is written
+    beside a texture (the default one is filled in)."""
+    t = {"asset": A, "size_m": [1.0, 2.0]}
+    req = JobRequest.model_validate(make_request(scene={"ground": {"texture": t}, "objects": [
+        {"type": "box", "center_m": [0, 0, 0.5], "size_m": [1, 1, 1], "texture": t},
+        {"type": "prism", "footprint_m": [[0, 0], [1, 0], [0, 1]], "height_m": 1, "texture": t},
+        {"type": "box", "center_m": [3, 0, 0.5], "size_m": [1, 1, 1], "color": [0.1, 0.2, 0.3]}]}))
+    dumped = req.model_dump(mode="json")
+    assert "color" not in dumped["scene"]["ground"] and "color" not in dumped["scene"]["objects"][0]
+    assert "color" not in dumped["scene"]["objects"][1] and dumped["scene"]["objects"][2]["color"] == [0.1, 0.2, 0.3]
+    again = JobRequest.model_validate(json.loads(json.dumps(dumped)))
+    assert again.scene.ground.texture.size_m == [1.0, 2.0] and again.model_dump(mode="json") == dumped
+
+
 def test_too_many_distinct_textures_are_refused():
     objects = [{"type": "box", "center_m": [2.0 * k, 0, 0.5], "size_m": [1, 1, 1],
                 "texture": {"asset": f"{k:064x}", "size_m": [1, 1]}} for k in range(cfg.MAX_TEXTURES_PER_SCENE + 1)]
@@ -474,3 +489,48 @@ def test_the_filter_accepts_only_the_generated_file_names(store):
     # The real thing renders.
     [img] = runner.render_batch(text, 1, 8, 6, extra_files=scene.files)
     assert img.shape == (6, 8, 3)
+
+
+# --- end to end: the API takes the upload, a real worker renders it ------------------------------------
+
+def test_a_textured_job_through_the_api_and_a_worker(stack, monkeypatch):
+    from tests.stack import wait_for
+    from tests.test_assets import upload
+
+    client, worker, data, tmp = stack
+    r = upload(client, _png(checker()), "checker.png")
+    assert r.status_code == 201, r.text
+    tex = r.json()["id"]
+    req = make_request(camera=NEAR_CAMERA, time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:10:00",
+                                                 "step_s": 600},
+                       scene={"ground": {"texture": {"asset": tex, "size_m": [1.2, 0.9]}},
+                              "objects": [{"type": "box", "center_m": [0.2, 0.1, 0.45], "size_m": [1.5, 1.1, 0.9],
+                                           "texture": {"asset": tex, "size_m": [0.8, 0.6]}}]},
+                       output={"mask_method": "exact", "images": True})
+    job = client.post("/v1/jobs", json=req)
+    assert job.status_code == 202, job.text
+    url = job.json()["status_url"]
+    worker()
+    final = wait_for(lambda: (s := client.get(url).json())["status"] == "finished" and s, 120, what="the job")
+    assert final["frames_done"] == 2 and final["frames_failed"] == 0, final
+    # The same request rendered here, from the same store, is what the worker made.
+    monkeypatch.setenv("SHADOWGT_DATA_DIR", str(data))
+    get_settings.cache_clear()
+    try:
+        _, local = render(req, [(f["sun_azimuth_deg"], f["sun_apparent_elevation_deg"])
+                                for f in client.get(f"{url}/frames").json()], tmp / "local", "deferred")
+    finally:
+        get_settings.cache_clear()
+    for f in client.get(f"{url}/frames").json():
+        with Image.open(io.BytesIO(client.get(f["image_url"]).content)) as im:
+            remote = np.asarray(im).astype(int)
+        assert np.abs(remote - png(local, FileKind.image, f["index"])).max() <= 1
+        assert client.get(f["mask_url"]).content == local.frame_path(FileKind.mask, f["index"]).read_bytes()
+        # Textured: the checker's cells, not one colour.
+        assert len(np.unique(remote.reshape(-1, 3), axis=0)) > 20
+
+
+def _png(pixels: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(pixels).save(buf, "PNG")
+    return buf.getvalue()
