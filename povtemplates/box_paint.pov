@@ -4,17 +4,21 @@ Surface(pigment {
   // entry takes the first pigment, above its last the last.
   slope y
   pigment_map {
-    [0.75 slope x pigment_map {
-      [0.25 Textures[${index}] scale <${su}, ${sv}, 1> rotate <0, 90, 0> translate <0, ${yb}, ${hz}>]
-      [0.25 slope x pigment_map {
-        [0.75 slope z pigment_map {
-          [0.5 Textures[${index}] scale <${su}, ${sv}, 1> translate <-${hx}, ${yb}, 0>]
-          [0.5 Textures[${index}] scale <-${su}, ${sv}, 1> translate <${hx}, ${yb}, 0>]
+    // The bottom (seen only under a floating box): plan view, like the top.
+    [0.25 Textures[${index}] scale <${su}, ${sv}, 1> rotate <90, 0, 0> translate <-${hx}, 0, -${hz}>]
+    [0.25 slope y pigment_map {
+      [0.75 slope x pigment_map {
+        [0.25 Textures[${index}] scale <${su}, ${sv}, 1> rotate <0, 90, 0> translate <0, ${yb}, ${hz}>]
+        [0.25 slope x pigment_map {
+          [0.75 slope z pigment_map {
+            [0.5 Textures[${index}] scale <${su}, ${sv}, 1> translate <-${hx}, ${yb}, 0>]
+            [0.5 Textures[${index}] scale <-${su}, ${sv}, 1> translate <${hx}, ${yb}, 0>]
+          }]
+          [0.75 Textures[${index}] scale <${su}, ${sv}, 1> rotate <0, -90, 0> translate <0, ${yb}, -${hz}>]
         }]
-        [0.75 Textures[${index}] scale <${su}, ${sv}, 1> rotate <0, -90, 0> translate <0, ${yb}, -${hz}>]
       }]
+      [0.75 Textures[${index}] scale <${su}, ${sv}, 1> rotate <90, 0, 0> translate <-${hx}, 0, -${hz}>]
     }]
-    [0.75 Textures[${index}] scale <${su}, ${sv}, 1> rotate <90, 0, 0> translate <-${hx}, 0, -${hz}>]
   }
   rotate <0, ${rot_y}, 0> translate <${tx}, ${ty}, ${tz}>
 })
