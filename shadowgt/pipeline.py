@@ -277,7 +277,7 @@ class FrameRenderer:
                 passes = _read_gbuffer_cache(cache, (len(GBUFFER_PASSES), h, w, 3))
                 if passes is None:
                     passes = self.runner.render_batch(text, len(GBUFFER_PASSES), w, h, antialias=False,
-                                      extra_files=self.scene.files)
+                                                      extra_files=self.scene.files)
                     _write_gbuffer_cache(cache, passes)
                 self._gbuffer = GBuffer.from_passes(*passes)
             return self._gbuffer
@@ -388,14 +388,14 @@ class FrameRenderer:
             if scene is not self.scene:
                 rows, cols = region.row1 - region.row0 + 1, region.col1 - region.col0 + 1
                 images = self.runner.render_batch(text, len(frames), cols, rows, antialias=False,
-                                      extra_files=self.scene.files)
+                                                  extra_files=self.scene.files)
                 for (i, p), win in zip(frames, images):
                     full = np.zeros((h, w, 3), dtype=np.float32)
                     full[region.row0 : region.row1 + 1, region.col0 : region.col1 + 1] = win
                     out[i][p] = full
                 return
             images = self.runner.render_batch(text, len(frames), w, h, antialias=antialias, region=region,
-                                      extra_files=self.scene.files)
+                                              extra_files=self.scene.files)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 
@@ -432,7 +432,7 @@ class FrameRenderer:
         scale = self.canvas_scale
         text = batch_scene_text(self.scene, np.array([[0.0, 0.0, 1.0]]), [Pass.objects])
         [img] = self.runner.render_batch(text, 1, cam.width_px * scale, cam.height_px * scale, antialias=False,
-                                      extra_files=self.scene.files)
+                                         extra_files=self.scene.files)
         ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
         warp = self.warp
         if warp is not None:
@@ -472,7 +472,7 @@ class FrameRenderer:
             text = batch_scene_text(self.scene, np.array([sun[i] for i in frames]), [Pass.caster] * len(frames),
                                     casters=[k] * len(frames))
             images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region,
-                                      extra_files=self.scene.files)
+                                              extra_files=self.scene.files)
             for i, img in zip(frames, images):
                 out[i][k] = exact_cast_shadow_mask(img)
 
@@ -548,7 +548,7 @@ class FrameRenderer:
         frames = [(i, k) for i in todo for k in range(n)]
         text = batch_scene_text(self.scene, np.array([dirs[i][k] for i, k in frames]), [Pass.mask] * len(frames))
         images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region,
-                                      extra_files=self.scene.files)
+                                          extra_files=self.scene.files)
         for (i, k), img in zip(frames, images):
             hit = exact_cast_shadow_mask(img)
             counts[i][0][hit] += weights[k]
