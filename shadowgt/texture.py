@@ -24,6 +24,7 @@ from functools import lru_cache
 import numpy as np
 
 from shadowgt.models import JobRequest, textured_surfaces
+from shadowgt.settings import MAX_TEXTURES_PER_SCENE
 
 FILE_NAME = re.compile(r"tex(\d+)\.png")
 """The only names a texture file POV-Ray reads may have (``povtemplates.foreign_words`` accepts them)."""
@@ -66,10 +67,11 @@ def normalise(data: bytes) -> TextureImage:
     return TextureImage(buf.getvalue(), darkest)
 
 
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=MAX_TEXTURES_PER_SCENE)
 def load(asset_id: str) -> TextureImage:
     """The normalised texture of an image asset in ``SHADOWGT_DATA_DIR``'s store, read without an owner
-    check (the API checked the owner). Assets are content-addressed, so an id always means the same bytes."""
+    check (the API checked the owner). Assets are content-addressed, so an id always means the same bytes;
+    one scene's images are decoded once in a process (its scene and the difference threshold both ask)."""
     from shadowgt.assets import AssetError, AssetStore
     from shadowgt.settings import get_settings
 
