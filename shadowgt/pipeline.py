@@ -138,14 +138,19 @@ def resolve_images_method(request: JobRequest, method: ImagesMethod | str | None
 
 
 def darkest_albedo(request: JobRequest) -> float:
-    """The smallest largest-channel albedo of any surface (difference threshold)."""
-    colors = [request.scene.ground.color]
+    """The smallest largest-channel albedo of any surface (difference threshold); a texture's darkest texel."""
+    from shadowgt.texture import load as load_texture
+
+    ground = request.scene.ground
+    values = [max(ground.color) if ground.texture is None else load_texture(ground.texture.asset).darkest_albedo]
     for obj in request.scene.objects:
         if isinstance(obj, Tree):
-            colors += [obj.trunk_color, obj.crown_color]
+            values += [max(obj.trunk_color), max(obj.crown_color)]
+        elif getattr(obj, "texture", None) is not None:
+            values.append(load_texture(obj.texture.asset).darkest_albedo)
         else:
-            colors.append(obj.color)
-    return max(min(max(c) for c in colors), 1e-3)
+            values.append(max(obj.color))
+    return max(min(values), 1e-3)
 
 
 def window_scene(scene: PreparedScene, region: PixelRegion, width_px: int, height_px: int) -> PreparedScene:
@@ -247,7 +252,8 @@ class FrameRenderer:
         self._gbuffer_lock = threading.Lock()
         self._scene: PreparedScene | None = None
         self._scene_lock = threading.Lock()
-        self._darkest = darkest_albedo(request)
+        # Only the difference method's default threshold needs it (a texture's darkest texel reads the image).
+        self._darkest = darkest_albedo(request) if request.output.mask_method is MaskMethod.difference else 1.0
         # Each caster's (transformed) bounds: meshes as placed, each building, the terrain.
         self._bounds = shadow_casters(request)
         self._convex = shadow_casters_convex(request)
@@ -271,11 +277,14 @@ class FrameRenderer:
                 # The buffers do not depend on the sun; the template still wants one a frame.
                 up = np.tile([0.0, 0.0, 1.0], (len(GBUFFER_PASSES), 1))
                 text = batch_scene_text(self.scene, up, list(GBUFFER_PASSES))
+                # The texture files' contents are part of the scene (the text names them by index only).
+                files = "".join(f"{n}:{hashlib.sha256(b).hexdigest()}\n" for n, b in sorted(self.scene.files.items()))
                 cache = self.store.root / GBUFFER_CACHE_DIR / (
-                    hashlib.sha256(f"{w}x{h}\n{text}".encode()).hexdigest()[:32] + ".npy")
+                    hashlib.sha256(f"{w}x{h}\n{files}{text}".encode()).hexdigest()[:32] + ".npy")
                 passes = _read_gbuffer_cache(cache, (len(GBUFFER_PASSES), h, w, 3))
                 if passes is None:
-                    passes = self.runner.render_batch(text, len(GBUFFER_PASSES), w, h, antialias=False)
+                    passes = self.runner.render_batch(text, len(GBUFFER_PASSES), w, h, antialias=False,
+                                                      extra_files=self.scene.files)
                     _write_gbuffer_cache(cache, passes)
                 self._gbuffer = GBuffer.from_passes(*passes)
             return self._gbuffer
@@ -417,7 +426,8 @@ class FrameRenderer:
                 def one(win: PixelRegion) -> None:
                     rows, cols = win.row1 - win.row0 + 1, win.col1 - win.col0 + 1
                     images = self.runner.render_batch(text_of(window_scene(self.scene, win, w, h)), len(frames),
-                                                      cols, rows, antialias=False, bits=bits)
+                                                      cols, rows, antialias=False, bits=bits,
+                                                      extra_files=self.scene.files)
                     for f, img in zip(frames, images):
                         full[f][win.row0 : win.row1 + 1, win.col0 : win.col1 + 1] = img
 
@@ -431,7 +441,7 @@ class FrameRenderer:
                     out[i][p] = img
                 return
             images = self.runner.render_batch(text_of(self.scene), len(frames), w, h, antialias=antialias,
-                                              region=region, bits=bits)
+                                              region=region, bits=bits, extra_files=self.scene.files)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 
@@ -467,7 +477,8 @@ class FrameRenderer:
         cam = self.render_camera
         scale = self.canvas_scale
         text = batch_scene_text(self.scene, np.array([[0.0, 0.0, 1.0]]), [Pass.objects])
-        [img] = self.runner.render_batch(text, 1, cam.width_px * scale, cam.height_px * scale, antialias=False)
+        [img] = self.runner.render_batch(text, 1, cam.width_px * scale, cam.height_px * scale, antialias=False,
+                                         extra_files=self.scene.files)
         ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
         warp = self.warp
         if warp is not None:
@@ -506,7 +517,8 @@ class FrameRenderer:
                                      region.col0 * scale, (region.col1 + 1) * scale - 1)
             text = batch_scene_text(self.scene, np.array([sun[i] for i in frames]), [Pass.caster] * len(frames),
                                     casters=[k] * len(frames))
-            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8)
+            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8,
+                                              extra_files=self.scene.files)
             for i, img in zip(frames, images):
                 out[i][k] = exact_cast_shadow_mask(img)
 
@@ -582,7 +594,8 @@ class FrameRenderer:
             return counts
         frames = [(i, k) for i in todo for k in range(n)]
         text = batch_scene_text(self.scene, np.array([dirs[i][k] for i, k in frames]), [Pass.mask] * len(frames))
-        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8)
+        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8,
+                                          extra_files=self.scene.files)
         for (i, k), img in zip(frames, images):
             hit = exact_cast_shadow_mask(img)
             counts[i][0][hit] += weights[k]
