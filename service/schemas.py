@@ -256,6 +256,9 @@ class EvaluationScores(BaseModel):
     shadow_error: float | None = Field(description="percent: 100 (1 − TP/(TP+FN))")
     non_shadow_error: float | None = Field(description="percent: 100 (1 − TN/(TN+FP))")
     accuracy: float | None = Field(description="(TP + TN) / pixels")
+    ignored_pixels: int | None = Field(
+        default=None, description="with ignore_penumbra: pixels left out of every count (penumbra value strictly "
+                                  "between 0 and 255); null without it")
 
 
 class EvaluationFrame(EvaluationScores):

@@ -57,12 +57,17 @@ CONVENTIONS = {
 
 
 class EvaluationError(ValueError):
-    """A predicted set that cannot be scored: names the frame (or file) and the reason."""
+    """A predicted set that cannot be scored: names the frame (or file) and the reason.
 
-    def __init__(self, name: str, msg: str):
+    ``field`` is the request field at fault: ``"predictions"`` (the upload), or
+    ``"ignore_penumbra"`` when the truth has no usable penumbra to leave out.
+    """
+
+    def __init__(self, name: str, msg: str, *, field: str = "predictions"):
         super().__init__(f"{name}: {msg}" if name else msg)
         self.name = name
         self.msg = msg
+        self.field = field
 
 
 @dataclass(frozen=True)
@@ -412,10 +417,7 @@ def pair_folders(truth_dir: Path | str, predicted_dir: Path | str, *, ignore_pen
         raise EvaluationError(extra[0], f"{len(extra)} predicted mask(s) with no truth frame: {_few(extra)} (in {tdir})")
     pen_dir = penumbra_folder(truth_dir) if ignore_penumbra else None
     if pen_dir is not None:
-        lacking = sorted(n for n in truth if not (pen_dir / n).is_file())
-        if lacking:
-            raise EvaluationError(lacking[0], f"ignore_penumbra needs penumbra/{lacking[0]} beside the truth "
-                                              f"(render with output.penumbra); {len(lacking)} frame(s) lack it")
+        check_penumbra_files([pen_dir / n for n in sorted(truth)])
     out = []
     for name in sorted(truth):
         m = re.fullmatch(r"([0-9]+)\.png", name, re.IGNORECASE)
@@ -424,10 +426,40 @@ def pair_folders(truth_dir: Path | str, predicted_dir: Path | str, *, ignore_pen
             index=int(m.group(1)) if m else None,
             truth=lambda p=truth[name], n=name: decode_mask(p, n),
             predicted=lambda size, p=pred[name], n=name: decode_mask(p, n, size),
-            ignore=None if pen_dir is None else (
-                lambda size, p=pen_dir / name, n=name: penumbra_ignore_mask(_decode_levels(p, f"penumbra/{n}", size))),
+            ignore=None if pen_dir is None else (lambda size, p=pen_dir / name: penumbra_ignore(p, size)),
         ))
     return out
+
+
+def check_penumbra_files(paths: list[Path]) -> None:
+    """Every truth frame has its ``penumbra/NAME`` (``ignore_penumbra``), checked before any mask is decoded.
+
+    Raises
+    ------
+    EvaluationError
+        On field ``ignore_penumbra``, naming the first frame that lacks it.
+    """
+    lacking = [Path(p) for p in paths if not Path(p).is_file()]
+    if lacking:
+        name = f"penumbra/{lacking[0].name}"
+        raise EvaluationError(name, f"ignore_penumbra needs {name} beside the truth (render with output.penumbra); "
+                                    f"{len(lacking)} frame(s) lack it", field="ignore_penumbra")
+
+
+def penumbra_ignore(path: Path, size: tuple[int, int]) -> np.ndarray:
+    """The pixels a truth frame's ``penumbra/NAME`` marks as half-lit (:func:`penumbra_ignore_mask`).
+
+    ``size`` is the truth's (width, height). Raises EvaluationError on field
+    ``ignore_penumbra`` when the file is missing, unreadable or another size.
+    """
+    name = f"penumbra/{Path(path).name}"
+    try:
+        return penumbra_ignore_mask(_decode_levels(Path(path), name, size))
+    except FileNotFoundError:
+        raise EvaluationError(name, f"ignore_penumbra needs {name} beside the truth (render with output.penumbra)",
+                              field="ignore_penumbra") from None
+    except EvaluationError as e:
+        raise EvaluationError(name, e.msg, field="ignore_penumbra") from None
 
 
 def _decode_levels(path: Path, name: str, size: tuple[int, int]) -> np.ndarray:

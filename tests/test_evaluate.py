@@ -405,3 +405,74 @@ def test_a_corrupt_or_hostile_zip_is_a_422_naming_the_member(finished_job):
     # None of them was queued.
     assert not (client.app.state.data_dir.root / "evaluations").exists() or \
         not any((client.app.state.data_dir.root / "evaluations").iterdir())
+
+
+# --- ignore_penumbra through HTTP ------------------------------------------------------
+
+
+def _tiny_job(penumbra: bool) -> dict:
+    return make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:00:00", "step_s": 60},
+                        camera={"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50,
+                                "width_px": 4, "height_px": 4},
+                        output={"mask_method": "exact", "images": False, "penumbra": penumbra,
+                                **({"penumbra_samples": 8} if penumbra else {})})
+
+
+def test_api_ignore_penumbra_gives_the_python_api_s_counts(stack, tmp_path):
+    """The hand-made 4 × 4 frame as a job's truth: the queued evaluation with ignore_penumbra counts what
+    shadowgt.evaluate counts on the job's folder; a job without output.penumbra is a 422 naming the flag."""
+    import shadowgt
+    from shadowgt.pipeline import penumbra_path
+    from shadowgt.store import DataDir, FileKind
+    from tests.test_penumbra import PENUMBRA_4X4, PRED_4X4, TRUTH_4X4
+
+    client, worker, data, _ = stack
+    job = client.post("/v1/jobs", json=_tiny_job(penumbra=True)).json()
+    plain = client.post("/v1/jobs", json=_tiny_job(penumbra=False)).json()
+    worker()
+    for j in (job, plain):
+        wait_for(lambda: client.get(j["status_url"]).json()["status"] == "finished", 120, what="the job")
+    # The rendered truth replaced by the hand-made one (same size, same files).
+    truth = DataDir(data).job_store(job["id"])
+    Image.fromarray(TRUTH_4X4).save(truth.frame_path(FileKind.mask, 0))
+    Image.fromarray(PENUMBRA_4X4).save(penumbra_path(truth, 0))
+    (tmp_path / "pred").mkdir()
+    Image.fromarray(PRED_4X4).save(tmp_path / "pred" / "000000.png")
+    python = shadowgt.evaluate(truth.root, tmp_path / "pred", ignore_penumbra=True)
+    keys = ("tp", "fp", "fn", "tn", "ignored_pixels")
+    assert tuple(python.overall[k] for k in keys) == (3, 1, 0, 9, 3)
+
+    members = zip_of({"000000.png": png(PRED_4X4)})
+
+    def evaluate_http(**form):
+        r = client.post(f"/v1/jobs/{job['id']}/evaluate", files={"predictions": ("p.zip", members, "application/zip")},
+                        data=form)
+        assert r.status_code == 202, r.text
+        return wait_for(lambda: (lambda st: st if st["status"] in ("finished", "failed") else None)(
+            client.get(r.json()["status_url"]).json()), 120, what="the evaluation")
+
+    rep = evaluate_http(ignore_penumbra="true")["result"]
+    assert tuple(rep["overall"][k] for k in keys) == tuple(python.overall[k] for k in keys)
+    assert rep["frames"][0]["ignored_pixels"] == int(python.frames.loc["000000.png", "ignored_pixels"]) == 3
+    assert rep["overall"]["iou"] == python.overall["iou"] == 0.75
+    assert "ignore_penumbra" in rep["conventions"]
+    # Without the flag (the default) nothing is left out: the plain counts.
+    rep = evaluate_http()["result"]
+    assert (rep["overall"]["tp"], rep["overall"]["fp"], rep["overall"]["fn"], rep["overall"]["tn"]) == (3, 3, 1, 9)
+    assert rep["overall"]["ignored_pixels"] is None
+    assert evaluate_http(ignore_penumbra="false")["result"]["overall"]["fp"] == 3
+
+    def refused(job_id, **form):
+        r = client.post(f"/v1/jobs/{job_id}/evaluate", files={"predictions": ("p.zip", members, "application/zip")},
+                        data=form)
+        assert r.status_code == 422, r.text
+        return r.json()["detail"][0]
+
+    d = refused(plain["id"], ignore_penumbra="true")
+    assert d["loc"] == ["body", "ignore_penumbra"] and "output.penumbra" in d["msg"]
+    assert refused(job["id"], ignore_penumbra="maybe")["loc"] == ["body", "ignore_penumbra"]
+    # Known only to the worker: the job asked for a penumbra, but its file is gone. A 4xx-style task error.
+    penumbra_path(truth, 0).unlink()
+    st = evaluate_http(ignore_penumbra="true")
+    assert st["status"] == "failed" and st["result"] is None
+    assert st["errors"][0]["loc"] == ["body", "ignore_penumbra"] and "penumbra/000000.png" in st["errors"][0]["msg"]

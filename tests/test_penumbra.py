@@ -162,23 +162,26 @@ def test_penumbra_needs_the_exact_method_and_no_reuse():
         JobRequest.model_validate(make_request(output={"penumbra": True, "penumbra_samples": 4}))
 
 
+# A hand-made 4 × 4 frame: truth, prediction and penumbra (tests/test_evaluate.py sends it through HTTP too).
+TRUTH_4X4 = np.array([[255, 255, 0, 0],
+                      [255, 255, 0, 0],
+                      [0, 0, 0, 0],
+                      [0, 0, 0, 0]], np.uint8)
+PRED_4X4 = np.array([[255, 0, 255, 0],
+                     [255, 255, 255, 0],
+                     [0, 0, 0, 0],
+                     [255, 0, 0, 0]], np.uint8)
+PENUMBRA_4X4 = np.array([[255, 128, 40, 0],
+                         [255, 255, 1, 0],
+                         [0, 0, 0, 0],
+                         [0, 0, 0, 0]], np.uint8)
+
+
 def test_ignore_penumbra_counts_on_a_hand_made_4x4(tmp_path):
     """Truth, prediction and penumbra by hand; each count worked out on paper."""
     import shadowgt
 
-    truth = np.array([[255, 255, 0, 0],
-                      [255, 255, 0, 0],
-                      [0, 0, 0, 0],
-                      [0, 0, 0, 0]], np.uint8)
-    pred = np.array([[255, 0, 255, 0],
-                     [255, 255, 255, 0],
-                     [0, 0, 0, 0],
-                     [255, 0, 0, 0]], np.uint8)
-    pen = np.array([[255, 128, 40, 0],
-                    [255, 255, 1, 0],
-                    [0, 0, 0, 0],
-                    [0, 0, 0, 0]], np.uint8)
-    for sub, arr in (("masks", truth), ("pred", pred), ("penumbra", pen)):
+    for sub, arr in (("masks", TRUTH_4X4), ("pred", PRED_4X4), ("penumbra", PENUMBRA_4X4)):
         (tmp_path / "t" / sub).mkdir(parents=True)
         Image.fromarray(arr).save(tmp_path / "t" / sub / "000000.png")
     plain = shadowgt.evaluate(tmp_path / "t", tmp_path / "t" / "pred")

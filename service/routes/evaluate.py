@@ -5,7 +5,10 @@ named like the job's (``masks/000000.png`` or ``000000.png``), one for every
 rendered frame. The API checks the zip (its directory: names, methods, sizes,
 ratios; then every member inflated once against its CRC, off the event loop and
 bounded by ``MAX_PREDICTIONS_UNCOMPRESSED_BYTES``), so a corrupt or hostile zip
-is a 422 naming the member; it decodes no image. It stores the zip under
+is a 422 naming the member; it decodes no image. A form field ``ignore_penumbra``
+(default false) leaves the pixels the sun half-lights (the job's ``penumbra/``,
+``output.penumbra``) out of every count, as ``shadowgt.evaluate`` does; for a job
+rendered without ``output.penumbra`` it is a 422 naming ``ignore_penumbra``. It stores the zip under
 ``SHADOWGT_DATA_DIR/evaluations/<eid>/`` and answers ``202`` with
 ``/v1/jobs/{id}/evaluations/{eid}``; a worker scores it
 (``worker/evaluations.py``, ``shadowgt/evaluation.py``: threshold 127.5,
@@ -20,7 +23,7 @@ import json
 import os
 import shutil
 
-from fastapi import APIRouter, File, HTTPException, Response, UploadFile, status
+from fastapi import APIRouter, File, Form, HTTPException, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
 from service.auth import CallerDep, owned_job
@@ -48,7 +51,7 @@ RESPONSES = {
     422: {"description": "the zip cannot be read (truncated, corrupt deflate or LZMA data, a bad CRC, an unsupported "
                          "compression method, a zip bomb), a name does not match masks/000000.png or 000000.png, a "
                          "rendered frame has no prediction, or a prediction has no rendered frame; the error names "
-                         "the member"},
+                         "the member; ignore_penumbra for a job rendered without output.penumbra (or not a boolean)"},
     429: {"description": "this key has max_active_evaluations_per_key evaluations queued or running"},
     503: {"description": "Redis or the data directory is unavailable"},
 }
@@ -64,7 +67,11 @@ def _invalid(e: EvaluationError):
              responses=RESPONSES)
 async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                        settings: SettingsDep,
-                       predictions: UploadFile = File(description="zip of predicted masks named like the job's masks/")
+                       predictions: UploadFile = File(description="zip of predicted masks named like the job's masks/"),
+                       ignore_penumbra: bool = Form(
+                           False, description="leave pixels with a penumbra value strictly between 0 and 255 (the "
+                                              "job's penumbra/, output.penumbra) out of every count; the report says "
+                                              "how many (ignored_pixels)")
                        ) -> TaskAccepted:
     """Queue the scoring of predicted masks against the job's cast-shadow masks: precision, recall,
     F-β (β² = 0.3), IoU and BER.
@@ -74,10 +81,17 @@ async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: D
     evaluation then fails naming the frame). Overall numbers are computed from
     the counts summed over all frames; per-frame numbers come with them and a
     precision/recall plot (``plot_png_base64``), at the status URL once finished.
+    With ``ignore_penumbra`` the penumbra's pixels are left out of every count
+    (``ignored_pixels`` overall and per frame).
     """
     state = await run_in_threadpool(owned_job, queue, job_id, owner)
     if state.status in (JobStatus.queued, JobStatus.running):
         raise HTTPException(status_code=409, detail=f"the job is {state.status.value}: evaluate it once it has ended")
+    if ignore_penumbra and not (state.request.get("output") or {}).get("penumbra", False):
+        # Known from the job's request: no penumbra/ was ever rendered. A file missing later is the worker's 4xx-style error.
+        raise field_error_response(RequestFieldError(
+            ("ignore_penumbra",), "this job was rendered without output.penumbra, so it has no penumbra/ to leave "
+                                  "out; submit it with output.penumbra true, or evaluate without ignore_penumbra"))
     results = await run_in_threadpool(queue.frame_results, job_id)
     done = sorted(i for i, r in results.items() if r[0] == FrameStatus.done.value)
     if not done:
@@ -110,7 +124,8 @@ async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: D
         predictions.file.seek(0)
         with open(folder / INPUT_DIR / PREDICTIONS_FILE, "wb") as out:
             shutil.copyfileobj(predictions.file, out)
-        (folder / PARAMS_FILE).write_text(json.dumps({"job_id": job_id, "rendered": done}), encoding="utf-8")
+        (folder / PARAMS_FILE).write_text(json.dumps({"job_id": job_id, "rendered": done,
+                                                             "ignore_penumbra": ignore_penumbra}), encoding="utf-8")
 
     try:
         await run_in_threadpool(store)
