@@ -1,25 +1,30 @@
 """Which object casts each shadow: instance ids for objects and their cast shadows.
 
-``output.instances`` adds two 16-bit grey PNGs a frame:
+``output.instances`` adds two 16-bit grey PNGs a frame, both of *instance ids*:
+1-based and dense, the scene's objects in order, each one id, but a ``buildings``
+object one id a GeoJSON feature, in feature order (:func:`instance_table`;
+``instances.csv`` maps each id to its object index, type and feature):
 
-* ``objects/000000.png``: the 1-based index in ``scene.objects`` of the object
-  seen at the pixel (0: ground or sky). The camera and the scene do not move,
-  so one flat pass (each object's colour is its id) serves every frame.
-* ``shadows/000000.png``: the id of the *nearest occluder*, the object that
+* ``objects/000000.png``: the id of the instance seen at the pixel (0: ground
+  or sky). The camera and the scene do not move, so one flat pass (each
+  instance's colour is its id) serves every frame.
+* ``shadows/000000.png``: the id of the *nearest occluder*, the instance that
   first blocks the sun along the ray from the pixel towards it; 0 where there
   is no cast shadow. Its non-zero pixels are exactly the cast-shadow mask.
 
-Method. Per frame and object ``k``, one exact-mask pass in which only ``k``
-casts shadows, traced only in ``k``'s shadow region, gives the pixels ``k``
-blocks. Where several objects block a pixel, the nearest is found from their
-order along the sun: two disjoint convex solids met by one line parallel to the
-sun are met in the same order by every such line (a plane separates them), so
-one line through the overlap of their shadows, cut with their convex hulls,
-orders them for the whole frame. Objects that are not convex (trees, concave
-prisms, meshes, buildings) are ordered by their convex hulls; only a solid
-standing inside another one's hollow can then be misordered. A ``buildings``
-object is one instance (its features share its id), and terrain is ground (0):
-a shadow the terrain casts on itself takes the id of the nearest shadow beside it.
+Method. Per frame and instance ``k``, one exact-mask pass in which only ``k``
+casts shadows, traced only in ``k``'s shadow region (a feature's: from the
+bounds of its own polygons, so a city block of 40 features makes 40 small
+passes, not 40 over the whole image), gives the pixels ``k`` blocks. Where
+several instances block a pixel, the nearest is found from their order along
+the sun: two disjoint convex solids met by one line parallel to the sun are met
+in the same order by every such line (a plane separates them), so one line
+through the overlap of their shadows, cut with their convex hulls, orders them
+for the whole frame. Solids that are not convex (trees, concave prisms, meshes,
+building features: a footprint polygon, maybe concave, with courtyards, or
+several polygons) are ordered by their convex hulls; only a solid standing
+inside another one's hollow can then be misordered. Terrain is ground (0): a
+shadow the terrain casts on itself takes the id of the nearest shadow beside it.
 
 ``annotations.json`` (SOBA's COCO style): ``images`` are frames, ``categories``
 1 = Object and 2 = Shadow, one object and one shadow annotation per (frame,
@@ -105,15 +110,22 @@ def hull_points(obj) -> np.ndarray:
         v, f = mesh_vertices(obj)
         return v[np.unique(f)]
     if isinstance(obj, Buildings):
-        pts = [np.column_stack([shell, np.full(len(shell), z)])
-               for _, shell, _, height in obj.footprints() for z in (obj.base_z_m, obj.base_z_m + height)]
-        if pts:
-            return np.vstack(pts)
+        # The whole object (every feature); an instance's hull is its feature's (instance_solids).
+        pts = _footprint_points(obj, obj.footprints())
+        if len(pts):
+            return pts
     # Anything else: the corners of its bounds (only the order of solids depends on the hull).
     from shadowgt.scene import object_bounds
 
     lo, hi = object_bounds(obj)
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def _footprint_points(obj: Buildings, footprints: list) -> np.ndarray:
+    """The shells' corners at the base and the top of each polygon (holes lie inside the shell's hull)."""
+    pts = [np.column_stack([shell, np.full(len(shell), z)])
+           for _, shell, _, height in footprints for z in (obj.base_z_m, obj.base_z_m + height)]
+    return np.vstack(pts) if pts else np.zeros((0, 3))
 
 
 def _sun_basis(sun: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -227,23 +239,77 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
 
 @dataclass(frozen=True)
 class Instance:
+    """One id of the instance PNGs.
+
+    Attributes
+    ----------
+    id : int
+        1-based instance id (0 is the ground).
+    object_index : int
+        0-based index in ``scene.objects``.
+    type : str
+        The object's ``type``.
+    feature : int or None
+        A ``buildings`` object's feature index (0-based, the GeoJSON's order); None for other types.
+    feature_id : str or None
+        That feature's GeoJSON ``id`` (else ``properties.name``) as text, as given: data only.
+    """
+
     id: int
     object_index: int
     type: str
     feature: int | None = None
+    feature_id: str | None = None
+
+
+def instance_count(request: JobRequest) -> int:
+    """How many instance ids the scene has (one an object, one a feature of a ``buildings`` object)."""
+    return sum(o.feature_count if isinstance(o, Buildings) else 1 for o in request.scene.objects)
 
 
 def instance_table(request: JobRequest) -> list[Instance]:
-    """One instance per scene object (id = 1-based index)."""
-    return [Instance(id=k, object_index=k - 1, type=obj.type) for k, obj in enumerate(request.scene.objects, start=1)]
+    """The scene's instances: dense 1-based ids, objects in order, a ``buildings`` object one id a feature."""
+    out: list[Instance] = []
+    for n, obj in enumerate(request.scene.objects):
+        if isinstance(obj, Buildings):
+            out += [Instance(id=len(out) + 1 + f, object_index=n, type=obj.type, feature=f, feature_id=name)
+                    for f, name in enumerate(obj.feature_names)]
+        else:
+            out.append(Instance(id=len(out) + 1, object_index=n, type=obj.type))
+    return out
+
+
+def instance_solids(request: JobRequest) -> list[tuple[Instance, np.ndarray, list[tuple[np.ndarray, np.ndarray]]]]:
+    """Each instance with its hull points (N, 3) and its casters' ENU bounds [(low, high)]:
+    a building feature's own polygons, one box an other object (its shadow region is made from them)."""
+    from shadowgt.scene import object_bounds
+
+    out = []
+    by_object: dict[int, list] = {}
+    for inst in instance_table(request):
+        obj = request.scene.objects[inst.object_index]
+        if inst.feature is None:
+            out.append((inst, hull_points(obj), [object_bounds(obj)]))
+            continue
+        if inst.object_index not in by_object:
+            by_object[inst.object_index] = obj.feature_footprints()
+        polys = by_object[inst.object_index][inst.feature]
+        bounds = [(np.append(shell.min(axis=0), obj.base_z_m), np.append(shell.max(axis=0), obj.base_z_m + height))
+                  for _, shell, _, height in polys]
+        out.append((inst, _footprint_points(obj, polys), bounds))
+    return out
+
+
+INSTANCE_COLUMNS = ["id", "object_index", "type", "feature", "feature_id"]
 
 
 def instances_csv(request: JobRequest) -> bytes:
+    """``instances.csv``: :data:`INSTANCE_COLUMNS`, one row an id; empty cells where a field is None."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["id", "object_index", "type", "feature"])
+    w.writerow(INSTANCE_COLUMNS)
     for inst in instance_table(request):
-        w.writerow([inst.id, inst.object_index, inst.type, "" if inst.feature is None else inst.feature])
+        w.writerow(["" if getattr(inst, c) is None else getattr(inst, c) for c in INSTANCE_COLUMNS])
     return buf.getvalue().encode()
 
 

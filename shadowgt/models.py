@@ -634,13 +634,35 @@ class Buildings(_Object):
 
     _polygons: list = PrivateAttr(default_factory=list)
     """(the polygon's GeoJSON loc, shell lon/lat (n, 2), holes [(k, 2)], height_m) of every polygon."""
+    _polygon_feature: list = PrivateAttr(default_factory=list)
+    """The feature index (in the GeoJSON's order) of every polygon; a feature's polygons are consecutive."""
+    _feature_names: list = PrivateAttr(default_factory=list)
+    """Every feature's GeoJSON ``id`` (else its ``properties.name``) as text, or None: data only."""
     _footprints: list | None = PrivateAttr(default=None)
     """The polygons in scene ENU: (loc, shell (n, 2), holes, height_m); set by the JobRequest."""
 
     @model_validator(mode="after")
     def _read_geojson(self) -> "Buildings":
-        self._polygons = _geojson_polygons(self.geojson, self.height_property, self.default_height_m)
+        self._polygons, self._polygon_feature, self._feature_names = _geojson_polygons(
+            self.geojson, self.height_property, self.default_height_m)
         return self
+
+    @property
+    def feature_count(self) -> int:
+        """GeoJSON features (each with at least one polygon): one instance id each with ``output.instances``."""
+        return len(self._feature_names)
+
+    @property
+    def feature_names(self) -> list:
+        """Each feature's GeoJSON ``id`` (else ``properties.name``) as text, or None."""
+        return list(self._feature_names)
+
+    def feature_footprints(self) -> list[list]:
+        """The polygons of each feature, in feature order: a list a feature of :meth:`footprints` entries."""
+        out: list[list] = [[] for _ in self._feature_names]
+        for f, fp in zip(self._polygon_feature, self.footprints()):
+            out[f].append(fp)
+        return out
 
     def place(self, location: "Location") -> None:
         """Convert the footprints to ENU metres around ``location`` (the JobRequest does it)."""
@@ -718,8 +740,22 @@ def _ring_lonlat(ring, loc: tuple):
     return np.array(pts, dtype=float)
 
 
-def _geojson_polygons(gj, height_property: str, default_height_m: float | None) -> list:
-    """Every polygon of a GeoJSON FeatureCollection or Feature, checked; see :class:`Buildings`."""
+def _feature_name(feat: dict) -> str | None:
+    """A feature's GeoJSON ``id`` (RFC 7946 §3.2: a string or a number), else a text ``properties.name``."""
+    fid = feat.get("id")
+    if isinstance(fid, str) or (isinstance(fid, (int, float)) and not isinstance(fid, bool)
+                                and (not isinstance(fid, float) or math.isfinite(fid))):
+        return str(fid)
+    props = feat.get("properties")
+    name = props.get("name") if isinstance(props, dict) else None
+    return name if isinstance(name, str) else None
+
+
+def _geojson_polygons(gj, height_property: str, default_height_m: float | None) -> tuple[list, list, list]:
+    """Every polygon of a GeoJSON FeatureCollection or Feature, checked; see :class:`Buildings`.
+
+    Returns the polygons, each polygon's feature index, and each feature's name (:func:`_feature_name`).
+    """
     if not isinstance(gj, dict) or gj.get("type") not in ("FeatureCollection", "Feature"):
         raise RequestFieldError(("geojson", "type"), 'must be "FeatureCollection" or "Feature"')
     if gj["type"] == "Feature":
@@ -731,7 +767,7 @@ def _geojson_polygons(gj, height_property: str, default_height_m: float | None) 
         if len(feats) > limits.MAX_BUILDING_FEATURES:
             raise RequestFieldError(("geojson", "features"), f"at most {limits.MAX_BUILDING_FEATURES} features")
         features = [(("geojson", "features", k), f) for k, f in enumerate(feats)]
-    out, vertices = [], 0
+    out, feature_of, names, vertices = [], [], [], 0
     for loc, feat in features:
         if not isinstance(feat, dict) or feat.get("type") != "Feature":
             raise RequestFieldError(loc + ("type",), 'must be "Feature"')
@@ -763,9 +799,11 @@ def _geojson_polygons(gj, height_property: str, default_height_m: float | None) 
                 raise RequestFieldError(ploc, f"the buildings have more than {limits.MAX_BUILDING_VERTICES} positions")
             check_polygon_rings([tuple(p) for p in arrays[0]], [[tuple(p) for p in a] for a in arrays[1:]], loc=ploc)
             out.append((ploc, arrays[0], arrays[1:], height))
+            feature_of.append(len(names))
             if len(out) > limits.MAX_BUILDING_POLYGONS:
                 raise RequestFieldError(ploc, f"at most {limits.MAX_BUILDING_POLYGONS} polygons")
-    return out
+        names.append(_feature_name(feat))
+    return out, feature_of, names
 
 
 class CrownShape(str, Enum):
@@ -992,6 +1030,13 @@ class JobRequest(_Strict):
     @model_validator(mode="after")
     def _cross_checks(self) -> "JobRequest":
         check_time_range(self.location, self.time)
+        if self.output.instances:
+            # Before the buildings are placed: a scene over the limit costs no map conversion.
+            ids = sum(o.feature_count if isinstance(o, Buildings) else 1 for o in self.scene.objects)
+            if ids > limits.MAX_INSTANCE_IDS:
+                raise _field_error(("output", "instances"),
+                                   f"the scene has {ids} instances (one an object, one a feature of a buildings "
+                                   f"object); the 16-bit id PNGs hold at most {limits.MAX_INSTANCE_IDS}")
         if (self.output.distortion is DistortionOutput.apply
                 and self.camera.width_px * self.camera.height_px > DISTORTED_MAX_IMAGE_PIXELS):
             raise _field_error(("output", "distortion"),

@@ -23,7 +23,7 @@ import numpy as np
 from shadowgt import settings as cfg
 from shadowgt.errors import RenderCanceled, RenderError, StorageError
 from shadowgt.daylight import sequence_exposure
-from shadowgt.models import Buildings, DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
+from shadowgt.models import DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
 from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.distortion import DistortionWarp, build_warp
@@ -40,8 +40,7 @@ from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
-from shadowgt.scene import (Pass, PreparedScene, batch_scene_text, building_bounds, object_bounds, prepare_scene,
-                            shadow_casters)
+from shadowgt.scene import Pass, PreparedScene, batch_scene_text, prepare_scene, shadow_casters
 from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
 
 
@@ -429,11 +428,20 @@ class FrameRenderer:
             self._object_ids = ids
         return ids
 
-    def _render_casters(self, indices: list[int]) -> dict[int, dict[int, np.ndarray]]:
-        """Per frame and object, where that object alone casts a shadow (canvas pixels).
+    @property
+    def instance_solids(self) -> list:
+        """Each instance with its hull points and casters' bounds (:func:`shadowgt.instances.instance_solids`), once."""
+        with self._scene_lock:
+            solids = getattr(self, "_instance_solids", None)
+            if solids is None:
+                solids = self._instance_solids = inst.instance_solids(self.request)
+        return solids
 
-        One POV-Ray process an object, for all the batch's frames, traced only
-        in the union of that object's shadow regions over them.
+    def _render_casters(self, indices: list[int]) -> dict[int, dict[int, np.ndarray]]:
+        """Per frame and instance, where that instance alone casts a shadow (canvas pixels).
+
+        One POV-Ray process an instance, for all the batch's frames, traced only
+        in the union of that instance's shadow regions over them.
         """
         cam = self.render_camera
         scale = self.canvas_scale
@@ -441,14 +449,14 @@ class FrameRenderer:
         sun = self.plan.sun_direction_enu
         ground_z = self.request.scene.ground.z_m
         out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
-        # Each object's casters: a buildings object's polygons one by one (their union box is far larger).
-        object_casters = [building_bounds(o) if isinstance(o, Buildings) else [object_bounds(o)]
-                          for o in self.request.scene.objects]
+        # Each instance's casters: a building feature's own polygons one by one (a box round the
+        # whole block, or even round one feature's MultiPolygon, would trace far more).
+        instance_casters = [bounds for _, _, bounds in self.instance_solids]
 
         def one(k: int) -> None:
             frames, region = [], None
             for i in indices:
-                r = cast_shadow_region(self.scene.camera, object_casters[k - 1], sun[i], ground_z)
+                r = cast_shadow_region(self.scene.camera, instance_casters[k - 1], sun[i], ground_z)
                 if r is not None or not self.trace_only_shadow_region:
                     frames.append(i)
                     region = None if not self.trace_only_shadow_region else r.union(region)
@@ -463,7 +471,7 @@ class FrameRenderer:
             for i, img in zip(frames, images):
                 out[i][k] = exact_cast_shadow_mask(img)
 
-        ids = list(range(1, len(self.request.scene.objects) + 1))
+        ids = list(range(1, len(instance_casters) + 1))
         with ThreadPoolExecutor(max_workers=max(1, min(8, len(ids)))) as pool:
             for f in [pool.submit(one, k) for k in ids]:
                 f.result()
@@ -573,7 +581,7 @@ class FrameRenderer:
             atomic_write(attached_path(self.store, index), encode_png(attached))
         if CASTERS in renders:
             if not hasattr(self, "_hulls"):
-                self._hulls = {k: inst.hull_points(o) for k, o in enumerate(self.request.scene.objects, start=1)}
+                self._hulls = {i.id: hull for i, hull, _ in self.instance_solids}
             canvas_mask = exact_cast_shadow_mask(renders[Pass.mask])
             shadows = inst.nearest_occluder(renders[CASTERS], self._hulls, self.plan.sun_direction_enu[index],
                                             canvas_mask)

@@ -388,10 +388,20 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     span = NORMALISED_RADIUS / tf.scale
     ground_z = request.scene.ground.z_m
     parts: list[_Num] = []
-    for k, obj in enumerate(request.scene.objects, start=1):
-        # The object-id and one-caster passes read ObjId while the object is parsed.
-        parts.append(_Num(f"#declare ObjId = {k};"))
+    k = 1
+    for obj in request.scene.objects:
+        # The object-id and one-caster passes read ObjId (the instance id, shadowgt.instances) while
+        # the object is parsed: a buildings object's features one id each, others one id.
+        if isinstance(obj, Buildings):
+            for feature in obj.feature_footprints():
+                parts.append(_Num(f"#declare ObjId = {int(k)};"))
+                parts += [_prism_pov(shell, holes, obj.base_z_m, height, obj.color, tf, ground_z, span)
+                          for _, shell, holes, height in feature]
+                k += 1
+            continue
+        parts.append(_Num(f"#declare ObjId = {int(k)};"))
         parts += _object_pov(obj, tf, ground_z, span)
+        k += 1
     # Terrain is ground: id 0 in the object-id pass.
     parts.append(_Num("#declare ObjId = 0;"))
     hf = request.scene.ground.heightfield

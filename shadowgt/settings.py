@@ -79,6 +79,9 @@ MAX_BUILDING_VERTICES = 200_000
 """Ring positions of one ``buildings`` object, over all its polygons."""
 MAX_BUILDING_HEIGHT_M = 1_000.0
 """Tallest building a GeoJSON height may give (the tallest built is 828 m)."""
+MAX_INSTANCE_IDS = 65_535
+"""Instances a scene may have with ``output.instances`` (objects, a ``buildings`` object one a
+feature): the id PNGs are 16-bit, and 0 is the ground."""
 MAX_HEIGHTFIELD_SIDE = 1_025
 """Rows or columns of ``scene.ground.heightfield.elevations_m``."""
 MAX_HEIGHTFIELD_SAMPLES = 262_144

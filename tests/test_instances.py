@@ -114,7 +114,7 @@ def test_annotations_decode_to_exactly_the_pngs(rendered):
         both = {a["instance_id"] for a in anns if a["category_id"] == 1} & {a["instance_id"] for a in anns if a["category_id"] == 2}
         assert {p["instance_id"] for p in pairs} == both and len(both) == 3
     csv = (rendered.root / "instances.csv").read_text().splitlines()
-    assert csv == ["id,object_index,type,feature", "1,0,box,", "2,1,cylinder,", "3,2,cylinder,"]
+    assert csv == ["id,object_index,type,feature,feature_id", "1,0,box,,", "2,1,cylinder,,", "3,2,cylinder,,"]
 
 
 def test_instances_need_the_exact_method():
@@ -188,7 +188,172 @@ def test_instances_of_a_real_scene_mesh_buildings_and_terrain(tmp_path):
     shadows = read_id_png(tmp_path / "out" / "shadows" / "000000.png")
     objects = read_id_png(tmp_path / "out" / "objects" / "000000.png")
     mask = np.asarray(Image.open(result.mask_path(0))) > 127
-    n = len(req["scene"]["objects"])
+    # Instance ids: the buildings object's features one each (instances.csv lists them).
+    n = len((tmp_path / "out" / "instances.csv").read_text().splitlines()) - 1
+    assert n > len(req["scene"]["objects"])
     assert ((shadows > 0) == mask).all() and mask.any()
     assert set(np.unique(shadows).tolist()) - {0} <= set(range(1, n + 1))
     assert set(np.unique(objects).tolist()) - {0} <= set(range(1, n + 1)) and objects.max() > 0
+
+
+# --- a buildings object: one instance a GeoJSON feature ------------------------------------------
+
+# The tower and the post above as two features of one buildings object (the tower an L, concave),
+# then the box: ids 1 and 2 are the features, 3 the box (the object after the buildings).
+L_TOWER_M = [[-1.45, -0.15], [-0.95, -0.15], [-0.95, 0.05], [-1.15, 0.05], [-1.15, 0.35], [-1.45, 0.35]]
+POST_M = [[0.78, -0.32], [1.02, -0.32], [1.02, -0.08], [0.78, -0.08]]
+BOX = OBJECTS[0]
+
+
+def _buildings_scene():
+    from tests.test_buildings import ring
+
+    geojson = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "id": "tower-A", "properties": {"height": 2.0},
+         "geometry": {"type": "Polygon", "coordinates": [ring(L_TOWER_M)]}},
+        {"type": "Feature", "properties": {"height": 0.9, "name": "post, east"},
+         "geometry": {"type": "Polygon", "coordinates": [ring(POST_M)]}},
+    ]}
+    objects = [{"type": "buildings", "geojson": geojson, "color": [0.7, 0.7, 0.7]}, BOX]
+    # The same solids for the analytic reference, one a feature, in instance order.
+    reference = [{"type": "prism", "footprint_m": L_TOWER_M, "height_m": 2.0},
+                 {"type": "prism", "footprint_m": POST_M, "height_m": 0.9}, BOX]
+    return objects, reference
+
+
+@pytest.fixture(scope="module")
+def rendered_buildings(tmp_path_factory):
+    out = tmp_path_factory.mktemp("instances-buildings")
+    objects, _ = _buildings_scene()
+    request = JobRequest.model_validate(make_request(
+        camera=CAMERA, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": objects},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    plan = FramePlan.for_known_suns(SUNS)
+    store = FrameStore(out)
+    results = FrameRenderer(request, plan, store).render(range(len(SUNS)))
+    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+    write_instance_files(store, request, plan, [r.index for r in results])
+    return store
+
+
+def test_each_building_feature_is_its_own_instance(rendered_buildings):
+    """Shadow and object ids per feature against the analytic nearest occluder: IoU ≥ 0.999 per id and frame."""
+    _, reference = _buildings_scene()
+    multi = 0
+    for i, sun in enumerate(SUNS):
+        shadows = read_id_png(instance_path(rendered_buildings, "shadows", i))
+        objects = read_id_png(instance_path(rendered_buildings, "objects", i))
+        mask = np.asarray(Image.open(rendered_buildings.frame_path(FileKind.mask, i))) > 127
+        assert ((shadows > 0) == mask).all()
+        seen, ref = reference_instances(CAMERA, reference, *sun)
+        assert set(np.unique(shadows).tolist()) == set(np.unique(ref).tolist()) == {0, 1, 2, 3}
+        for k in (1, 2, 3):
+            assert (ref == k).sum() > 100, f"sun {sun}: instance {k} casts too small a shadow to score"
+            assert iou(shadows == k, ref == k) >= 0.999, (sun, k, iou(shadows == k, ref == k))
+            assert iou(objects == k, seen == k) >= 0.999, (sun, k, iou(objects == k, seen == k))
+        # The order matters: pixels another instance, further along the ray, also shadows.
+        for k, solid in enumerate(reference, start=1):
+            alone, _ = reference_masks(CAMERA, [solid], *sun)
+            multi += int((alone & (ref > 0) & (ref != k)).sum())
+    assert multi > 200, f"only {multi} pixels are blocked by two instances: the shadows must overlap"
+
+
+def test_buildings_instances_csv_and_annotations(rendered_buildings):
+    rows = (rendered_buildings.root / "instances.csv").read_text().splitlines()
+    assert rows == ["id,object_index,type,feature,feature_id", "1,0,buildings,0,tower-A",
+                    '2,0,buildings,1,"post, east"', "3,1,box,,"]
+    doc = json.loads((rendered_buildings.root / "annotations.json").read_text())
+    assert [(d["id"], d["object_index"], d["feature"], d["feature_id"]) for d in doc["instances"]] == \
+        [(1, 0, 0, "tower-A"), (2, 0, 1, "post, east"), (3, 1, None, None)]
+    for im in doc["images"]:
+        i = im["frame_index"]
+        ids = {1: read_id_png(instance_path(rendered_buildings, "objects", i)),
+               2: read_id_png(instance_path(rendered_buildings, "shadows", i))}
+        anns = [a for a in doc["annotations"] if a["image_id"] == im["id"]]
+        # One object and one shadow annotation per instance, and their RLEs are exactly the PNGs' pixels.
+        assert sorted((a["instance_id"], a["category_id"]) for a in anns) == [(k, c) for k in (1, 2, 3) for c in (1, 2)]
+        for a in anns:
+            decoded = coco_mask.decode(dict(a["segmentation"], counts=a["segmentation"]["counts"].encode()))
+            assert (decoded.astype(bool) == (ids[a["category_id"]] == a["instance_id"])).all()
+            assert a["area"] == int(decoded.sum())
+        assert sorted(p["instance_id"] for p in doc["associations"] if p["image_id"] == im["id"]) == [1, 2, 3]
+
+
+def test_instance_ids_are_bounded_by_16_bits():
+    """65,536 instances (13 buildings objects of 5,000 features and 536 boxes) are refused, naming the field."""
+    from pydantic import ValidationError
+
+    from shadowgt import settings as limits
+    from shadowgt.models import format_validation_errors
+
+    feature = {"type": "Feature", "geometry": {"type": "Polygon",
+                                               "coordinates": [[[0, 0], [1e-4, 0], [0, 1e-4], [0, 0]]]}}
+    buildings = {"type": "buildings", "default_height_m": 3.0,
+                 "geojson": {"type": "FeatureCollection", "features": [feature] * limits.MAX_BUILDING_FEATURES}}
+    box = {"type": "box", "center_m": [0, 0, 0.5], "size_m": [1, 1, 1]}
+    over = limits.MAX_INSTANCE_IDS + 1 - 13 * limits.MAX_BUILDING_FEATURES
+    req = make_request(scene={"objects": [buildings] * 13 + [box] * over},
+                       output={"mask_method": "exact", "instances": True})
+    with pytest.raises(ValidationError) as e:
+        JobRequest.model_validate(req)
+    (line,) = format_validation_errors(e.value)
+    assert line.startswith("output.instances:") and "65536 instances" in line and "65535" in line
+    # One fewer is within the limit (the check fires before the footprints are placed: far from the location here).
+    req["scene"]["objects"].pop()
+    with pytest.raises(ValidationError) as e:
+        JobRequest.model_validate(req)
+    assert all(not ln.startswith("output.instances") for ln in format_validation_errors(e.value))
+
+
+def test_a_city_block_traces_each_feature_only_in_its_own_shadow_region(tmp_path):
+    """40 features, one frame: 40 one-caster passes, each traced in its feature's shadow region (a small
+    part of the image, not the whole), and every feature's id right against the analytic reference."""
+    import re
+    from dataclasses import dataclass, field
+
+    from shadowgt.povray import PovrayRunner
+    from tests.test_buildings import ring
+
+    @dataclass
+    class RecordingRunner(PovrayRunner):
+        """The real POV-Ray, recording the region of each one-caster (Pass 11) process."""
+
+        caster_regions: list = field(default_factory=list)
+
+        def render_batch(self, scene_text, frame_count, width_px, height_px, *, antialias=False, region=None):
+            if re.search(r"#declare Passes = array\[FrameCount\] \{ 11\b", scene_text):
+                self.caster_regions.append(region)
+            return super().render_batch(scene_text, frame_count, width_px, height_px, antialias=antialias,
+                                        region=region)
+
+    camera = {"position_m": [0.0, -7.0, 5.0], "look_at_m": [0.3, 0.3, 0.0], "hfov_deg": 36, "width_px": 160,
+              "height_px": 120}
+    squares = [[[x, y], [x + 0.3, y], [x + 0.3, y + 0.3], [x, y + 0.3]]
+               for y in np.arange(-1.25, 1.25, 0.5) for x in np.arange(-2.0, 2.0, 0.5)]
+    heights = [0.3 + 0.1 * (k % 7) for k in range(len(squares))]
+    assert len(squares) == 40
+    features = [{"type": "Feature", "properties": {"height": h}, "geometry": {"type": "Polygon", "coordinates": [ring(sq)]}}
+                for sq, h in zip(squares, heights)]
+    request = JobRequest.model_validate(make_request(
+        camera=camera, scene={"objects": [{"type": "buildings", "geojson": {"type": "FeatureCollection",
+                                                                            "features": features}}]},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    sun = (240.0, 25.0)
+    runner = RecordingRunner()
+    store = FrameStore(tmp_path)
+    [result] = FrameRenderer(request, FramePlan.for_known_suns([sun]), store, runner=runner).render([0])
+    assert result.status is FrameStatus.done, result.error
+    whole = camera["width_px"] * camera["height_px"]
+    traced = [r.pixels for r in runner.caster_regions]
+    assert len(traced) == 40 and max(traced) < whole / 8, (len(traced), max(traced))
+    assert sum(traced) < 4 * whole, f"the 40 one-caster passes traced {sum(traced)} pixels ({sum(traced) / whole:.2f} images)"
+    shadows = read_id_png(instance_path(store, "shadows", 0))
+    reference = [{"type": "prism", "footprint_m": sq, "height_m": h} for sq, h in zip(squares, heights)]
+    _, ref = reference_instances(camera, reference, *sun)
+    scored = 0
+    for k in range(1, 41):
+        if (ref == k).sum() >= 20:
+            scored += 1
+            assert iou(shadows == k, ref == k) >= 0.99, (k, iou(shadows == k, ref == k))
+    # Every id right but for edge ties (this run: none).
+    assert scored >= 30 and int((shadows != ref).sum()) <= 3, (scored, int((shadows != ref).sum()))
