@@ -9,7 +9,7 @@
 #declare SunIntensities = array[FrameCount] { ${sun_intensities} };
 #declare SkyAmbients = array[FrameCount] { ${sky_ambients} };
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
-// Pass 10: object ids (red = id / 65535). Pass 11: the exact-mask pass with only object CasterId casting shadows.
+// Pass 10: instance ids (red = id / 65535). Pass 11: the exact-mask pass with only instance CasterId casting shadows.
 // Passes 3-5: the sun-independent buffers of deferred shading (shadowgt.shading).
 #declare K = frame_number;
 #declare Pass = Passes[K];
@@ -17,7 +17,8 @@
 #declare CasterId = Casters[K];
 #declare SunIntensity = SunIntensities[K];
 #declare SkyAmbient = SkyAmbients[K];
-// Each object is preceded by its ObjId (1-based index in scene.objects); the ground is 0.
+// Each object (each feature of a buildings object) is preceded by its ObjId, the 1-based instance id
+// (shadowgt.instances: dense, scene.objects in order); the ground is 0.
 #declare ObjId = 0;
 
 global_settings {

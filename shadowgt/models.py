@@ -967,8 +967,9 @@ class Output(_Strict):
     )
     instances: Flag = Field(
         default=False,
-        description="also store objects/ and shadows/ (16-bit ids: the object seen, and the nearest object "
-                    "blocking the sun), instances.csv and COCO/SOBA-style annotations.json (exact method only)",
+        description="also store objects/ and shadows/ (16-bit instance ids: the instance seen, and the nearest "
+                    "one blocking the sun; one id an object, a buildings object one a GeoJSON feature, at most "
+                    "65535), instances.csv and COCO/SOBA-style annotations.json (exact method only)",
     )
     penumbra: Flag = Field(
         default=False,

@@ -49,9 +49,9 @@ class Pass(IntEnum):
     shadowless = 2
     """The same image with a shadowless sun."""
     objects = 10
-    """Object ids: red = the 1-based index in ``scene.objects`` of the object seen, / 65535 (0: ground, sky)."""
+    """Instance ids: red = the 1-based instance id (:mod:`shadowgt.instances`) of what is seen, / 65535 (0: ground, sky)."""
     caster = 11
-    """The exact-mask pass with one object alone casting shadows (``casters`` gives its id a frame)."""
+    """The exact-mask pass with one instance alone casting shadows (``casters`` gives its id a frame)."""
     normals_pos = 3
     """Deferred shading: max(0, n · +x), max(0, n · +y), max(0, n · +z) (POV-Ray axes), shadowless."""
     normals_neg = 4
@@ -431,7 +431,7 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
                      casters: list[int] | None = None, *, sun_intensities=None, sky_ambients=None) -> str:
     """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
     ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector);
-    ``casters[k]`` is the one object (1-based) casting shadows in a ``Pass.caster`` frame;
+    ``casters[k]`` is the one instance (its 1-based id) casting shadows in a ``Pass.caster`` frame;
     ``sun_intensities[k]`` and ``sky_ambients[k]`` light the images (default: ``SUN_INTENSITY``, ``SKY_AMBIENT``)."""
     if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
         raise ValueError("one sun direction per pass")
