@@ -279,12 +279,9 @@ def test_buildings_instances_csv_and_annotations(rendered_buildings):
         assert sorted(p["instance_id"] for p in doc["associations"] if p["image_id"] == im["id"]) == [1, 2, 3]
 
 
-def test_instance_ids_are_bounded_by_16_bits():
-    """65,536 instances (13 buildings objects of 5,000 features and 536 boxes) are refused, naming the field."""
-    from pydantic import ValidationError
-
+def _over_the_id_limit() -> dict:
+    """65,536 instances: 13 buildings objects of 5,000 features and 536 boxes (about 6 MB of JSON)."""
     from shadowgt import settings as limits
-    from shadowgt.models import format_validation_errors
 
     feature = {"type": "Feature", "geometry": {"type": "Polygon",
                                                "coordinates": [[[0, 0], [1e-4, 0], [0, 1e-4], [0, 0]]]}}
@@ -292,8 +289,17 @@ def test_instance_ids_are_bounded_by_16_bits():
                  "geojson": {"type": "FeatureCollection", "features": [feature] * limits.MAX_BUILDING_FEATURES}}
     box = {"type": "box", "center_m": [0, 0, 0.5], "size_m": [1, 1, 1]}
     over = limits.MAX_INSTANCE_IDS + 1 - 13 * limits.MAX_BUILDING_FEATURES
-    req = make_request(scene={"objects": [buildings] * 13 + [box] * over},
-                       output={"mask_method": "exact", "instances": True})
+    return make_request(scene={"objects": [buildings] * 13 + [box] * over},
+                        output={"mask_method": "exact", "images": False, "instances": True})
+
+
+def test_instance_ids_are_bounded_by_16_bits():
+    """65,536 instances are refused, naming the field; one fewer passes that check."""
+    from pydantic import ValidationError
+
+    from shadowgt.models import format_validation_errors
+
+    req = _over_the_id_limit()
     with pytest.raises(ValidationError) as e:
         JobRequest.model_validate(req)
     (line,) = format_validation_errors(e.value)
@@ -303,6 +309,15 @@ def test_instance_ids_are_bounded_by_16_bits():
     with pytest.raises(ValidationError) as e:
         JobRequest.model_validate(req)
     assert all(not ln.startswith("output.instances") for ln in format_validation_errors(e.value))
+
+
+def test_too_many_instance_ids_are_a_422_naming_output_instances(stack):
+    client, _worker, _data, _tmp = stack
+    body = json.dumps(_over_the_id_limit(), separators=(",", ":"))
+    r = client.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text[:300]
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "output", "instances"] and "65535" in d["msg"], d
 
 
 def test_a_city_block_traces_each_feature_only_in_its_own_shadow_region(tmp_path):
