@@ -165,6 +165,20 @@ MUTANTS = [
            "    keep = np.ones(t.shape, bool)",
            ("tests/test_penumbra.py::test_ignore_penumbra_counts_on_a_hand_made_4x4",),
            "evaluate(ignore_penumbra=True) still counts the half-lit pixels"),
+    Mutant("http-evaluate-drops-ignore-penumbra", "service/routes/evaluate.py",
+           '"ignore_penumbra": ignore_penumbra}', '"ignore_penumbra": False}',
+           ("tests/test_evaluate.py::test_api_ignore_penumbra_gives_the_python_api_s_counts",),
+           "POST evaluate takes ignore_penumbra but the worker never gets it"),
+    Mutant("building-features-share-one-hull", "shadowgt/instances.py",
+           "        out.append((inst, _footprint_points(obj, polys), bounds))",
+           "        out.append((inst, hull_points(obj), bounds))",
+           ("tests/test_instances.py::test_each_building_feature_is_its_own_instance",),
+           "the nearest occluder orders a building feature by the whole buildings object's hull"),
+    Mutant("building-feature-traced-in-the-block-s-region", "shadowgt/instances.py",
+           "                  for _, shell, _, height in polys]\n",
+           "                  for _, shell, _, height in obj.footprints()]\n",
+           ("tests/test_instances.py::test_a_city_block_traces_each_feature_only_in_its_own_shadow_region",),
+           "each feature's one-caster pass traced over the whole block's shadow region (40 features: 40 times)"),
 ]
 
 
