@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -372,3 +373,63 @@ def test_a_city_block_traces_each_feature_only_in_its_own_shadow_region(tmp_path
             assert iou(shadows == k, ref == k) >= 0.99, (k, iou(shadows == k, ref == k))
     # Every id right but for edge ties (this run: none).
     assert scored >= 30 and int((shadows != ref).sum()) <= 3, (scored, int((shadows != ref).sum()))
+
+
+def test_instance_ids_are_dense_over_features_multipolygons_and_empty_buildings():
+    """A MultiPolygon feature is one instance (both its polygons carry its id); a buildings object without
+    features gives no id; the objects after them take the next ids."""
+    import re
+
+    from shadowgt.instances import instance_solids, instance_table
+    from shadowgt.scene import prepare_scene
+    from tests.test_buildings import ring
+
+    sq = lambda x, y, s=0.4: [[x, y], [x + s, y], [x + s, y + s], [x, y + s]]  # noqa: E731
+    geojson = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "id": 17, "properties": {"height": 1.0}, "geometry": {"type": "Polygon",
+                                                                                "coordinates": [ring(sq(-2, 0))]}},
+        {"type": "Feature", "properties": {"height": 2.0}, "geometry": {
+            "type": "MultiPolygon", "coordinates": [[ring(sq(0, 0))], [ring(sq(1, 1))]]}},
+    ]}
+    empty = {"type": "buildings", "geojson": {"type": "FeatureCollection", "features": []}}
+    request = JobRequest.model_validate(make_request(
+        scene={"objects": [{"type": "buildings", "geojson": geojson}, empty, BOX]},
+        output={"mask_method": "exact", "instances": True}))
+    table = instance_table(request)
+    assert [(i.id, i.object_index, i.type, i.feature, i.feature_id) for i in table] == [
+        (1, 0, "buildings", 0, "17"), (2, 0, "buildings", 1, None), (3, 2, "box", None, None)]
+    # The scene text: each feature's prisms follow its id; the box follows id 3.
+    text = prepare_scene(request).objects_text
+    ids = [int(i) for i in re.findall(r"#declare ObjId = (\d+);", text)]
+    blocks = re.split(r"#declare ObjId = \d+;", text)[1:]
+    assert ids == [1, 2, 3, 0] and [b.count("prism {") for b in blocks] == [1, 2, 0, 0]
+    solids = instance_solids(request)
+    assert [len(bounds) for _, _, bounds in solids] == [1, 2, 1]
+    np.testing.assert_allclose(solids[1][2][1][0][:2], [1.0, 1.0], atol=1e-6)
+
+
+def test_instance_ids_beyond_8_bits_come_back_exactly():
+    """300 features seen from above: the object-id pass gives each its own id, 1 … 300, at its footprint."""
+    from tests.test_buildings import ring
+
+    centres = [(-2.85 + 0.3 * (k % 20), -2.1 + 0.3 * (k // 20)) for k in range(300)]
+    features = [{"type": "Feature", "properties": {"height": 0.1},
+                 "geometry": {"type": "Polygon", "coordinates": [ring([[x - 0.1, y - 0.1], [x + 0.1, y - 0.1],
+                                                                       [x + 0.1, y + 0.1], [x - 0.1, y + 0.1]])]}}
+                for x, y in centres]
+    camera = {"position_m": [0.0, 0.0, 20.0], "look_at_m": [0.0, 0.0, 0.0], "hfov_deg": 18, "width_px": 160,
+              "height_px": 120}
+    request = JobRequest.model_validate(make_request(
+        camera=camera, scene={"objects": [{"type": "buildings", "geojson": {"type": "FeatureCollection",
+                                                                            "features": features}}]},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    renderer = FrameRenderer(request, FramePlan.for_known_suns([(180.0, 60.0)]), FrameStore(Path("/nonexistent")))
+    ids = renderer.object_ids()
+    assert set(np.unique(ids).tolist()) == set(range(301))
+    # Each id where its feature is: the pixel under its centre (looking down, north up, east right).
+    from shadowgt.camera import camera_frame
+
+    cam = camera_frame(request.camera)
+    col, row, _ = cam.project(np.array([[x, y, 0.1] for x, y in centres]))
+    got = ids[np.floor(row).astype(int), np.floor(col).astype(int)]
+    assert got.tolist() == list(range(1, 301))
