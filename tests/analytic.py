@@ -394,12 +394,17 @@ def assert_exact_mask(mask: np.ndarray, ref: np.ndarray, silhouette: np.ndarray,
 
 
 def reference_instances(camera: dict, objects: list[dict], sun_az_deg: float, sun_el_deg: float,
-                        ground_z: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """(object seen, nearest occluder) ids, shape (H, W), 1-based (0: none), for cylinders and boxes.
+                        ground_z: float = 0.0, ids: list[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(object seen, nearest occluder) ids, shape (H, W), 1-based (0: none), for cylinders, boxes and
+    convex-footprint prisms.
 
     The nearest occluder of a cast-shadowed pixel is the object with the
     smallest ray parameter along the ray from its surface point towards the sun.
+    ``ids`` gives each object's instance id (default 1, 2, …): several solids
+    with one id are one instance (a courtyard building as its four walls), and
+    one shadows another of the same instance as it shadows any other.
     """
+    ids = np.arange(1, len(objects) + 1) if ids is None else np.asarray(ids)
     o, d = camera_rays(camera["position_m"], camera["look_at_m"], camera["hfov_deg"], camera["width_px"],
                        camera["height_px"], camera.get("up_m") or (0.0, 0.0, 1.0))
     sun = sun_vector(sun_az_deg, sun_el_deg)
@@ -410,7 +415,7 @@ def reference_instances(camera: dict, objects: list[dict], sun_az_deg: float, su
         t_ground = np.where(d[..., 2] < 0, (ground_z - o[2]) / d[..., 2], INF)
     sees_ground = np.isfinite(t_ground) & (t_ground < t_obj)
     silhouette = np.isfinite(t_obj) & ~sees_ground
-    seen = np.where(silhouette, which + 1, 0).astype(np.uint16)
+    seen = np.where(silhouette, ids[which], 0).astype(np.uint16)
     t = np.where(sees_ground, t_ground, np.where(silhouette, t_obj, 0.0))
     p = o + t[..., None] * d
     p[sees_ground] = p[sees_ground] * [1, 1, 0] + [0, 0, ground_z]
@@ -423,7 +428,7 @@ def reference_instances(camera: dict, objects: list[dict], sun_az_deg: float, su
     along = np.stack([np.where(silhouette & (which == k), INF, _hit(ob, p, s)) for k, ob in enumerate(objects)])
     nearest = np.argmin(along, axis=0)
     blocked = np.isfinite(np.min(along, axis=0))
-    shadow = np.where((sees_ground | silhouette) & facing & blocked, nearest + 1, 0).astype(np.uint16)
+    shadow = np.where((sees_ground | silhouette) & facing & blocked, ids[nearest], 0).astype(np.uint16)
     return seen, shadow
 
 

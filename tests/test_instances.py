@@ -433,3 +433,40 @@ def test_instance_ids_beyond_8_bits_come_back_exactly():
     col, row, _ = cam.project(np.array([[x, y, 0.1] for x, y in centres]))
     got = ids[np.floor(row).astype(int), np.floor(col).astype(int)]
     assert got.tolist() == list(range(1, 301))
+
+
+def test_a_courtyard_feature_against_its_four_walls(tmp_path):
+    """A courtyard building, a tower west of it and a box east, all three shadowing each other: ids against
+    the analytic nearest occluder with the courtyard feature as its four walls (boxes), IoU ≥ 0.999."""
+    from tests.test_buildings import COURT, FOUR_BOXES, HEIGHT, SHELL, ring
+
+    tower = [[-16.0, -1.5], [-13.0, -1.5], [-13.0, 1.5], [-16.0, 1.5]]
+    box = {"type": "box", "center_m": [11.0, 0.0, 2.0], "size_m": [3.0, 3.0, 4.0]}
+    geojson = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"height": 14.0}, "geometry": {"type": "Polygon", "coordinates": [ring(tower)]}},
+        {"type": "Feature", "properties": {"height": HEIGHT},
+         "geometry": {"type": "Polygon", "coordinates": [ring(SHELL), ring(COURT)]}},
+    ]}
+    camera = {"position_m": [0.0, -30.0, 24.0], "look_at_m": [-2.0, 0.0, 0.0], "hfov_deg": 60, "width_px": 160,
+              "height_px": 120}
+    suns = [(260.0, 35.0), (245.0, 28.0), (280.0, 45.0)]
+    request = JobRequest.model_validate(make_request(
+        camera=camera, scene={"objects": [{"type": "buildings", "geojson": geojson}, box]},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    store = FrameStore(tmp_path)
+    results = FrameRenderer(request, FramePlan.for_known_suns(suns), store).render(range(len(suns)))
+    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+    solids = [{"type": "prism", "footprint_m": tower, "height_m": 14.0}, *FOUR_BOXES, box]
+    ids = [1, 2, 2, 2, 2, 3]
+    multi = 0
+    for i, sun in enumerate(suns):
+        shadows = read_id_png(instance_path(store, "shadows", i))
+        objects = read_id_png(instance_path(store, "objects", i))
+        seen, ref = reference_instances(camera, solids, *sun, ids=ids)
+        for k in (1, 2, 3):
+            assert (ref == k).sum() > 100, (sun, k)
+            assert iou(shadows == k, ref == k) >= 0.999, (sun, k, iou(shadows == k, ref == k))
+            assert iou(objects == k, seen == k) >= 0.999, (sun, k, iou(objects == k, seen == k))
+            alone, _ = reference_masks(camera, [s for s, j in zip(solids, ids) if j == k], *sun)
+            multi += int((alone & (ref > 0) & (ref != k)).sum())
+    assert multi > 150, f"only {multi} pixels are blocked by two instances: the shadows must overlap"
