@@ -142,7 +142,7 @@ MUTANTS = [
            ("tests/test_faults.py::test_worker_killed_mid_chunk_the_job_still_finishes",),
            "the old SIGKILL test (issue 16): the work horse survives; the test must notice"),
     Mutant("nearest-occluder-reversed", "shadowgt/instances.py",
-           "            far = b if which == 0 else a", "            far = a if which == 0 else b",
+           "        far = b if which == 0 else a", "        far = a if which == 0 else b",
            ("tests/test_instances.py::test_shadow_ids_are_the_nearest_occluder",
             "tests/test_instances.py::test_shadow_ids_need_the_order_where_shadows_overlap"),
            "where two objects block the sun, the one further from the receiver gets the pixel"),

@@ -212,17 +212,24 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
     ids = [k for k, b in blocked.items() if b.any()]
     out = np.zeros(mask.shape, np.uint16)
     beaten = {k: np.zeros(mask.shape, bool) for k in ids}
-    for i, a in enumerate(ids):
-        for b in ids[i + 1:]:
-            both = blocked[a] & blocked[b]
-            if not both.any():
-                continue
-            which = nearer_to_receiver(hulls[a], hulls[b], sun_enu)
-            if which is None:
-                # Both block some pixel, so some line meets both: hulls too thin to tell; keep a stable choice.
-                which = 0 if a < b else 1
-            far = b if which == 0 else a
-            beaten[far] |= both
+    # Only instances whose blocked pixels' boxes meet can share a pixel: a city map's thousands of
+    # features would otherwise cost a whole-image AND per pair.
+    box = np.array([[r[0], r[-1], c[0], c[-1]] for r, c in
+                    ((np.flatnonzero(blocked[k].any(axis=1)), np.flatnonzero(blocked[k].any(axis=0))) for k in ids)]
+                   ).reshape(-1, 4)
+    meet = ((box[:, None, 0] <= box[None, :, 1]) & (box[None, :, 0] <= box[:, None, 1])
+            & (box[:, None, 2] <= box[None, :, 3]) & (box[None, :, 2] <= box[:, None, 3]))
+    for i, j in np.argwhere(np.triu(meet, 1)):
+        a, b = ids[i], ids[j]
+        both = blocked[a] & blocked[b]
+        if not both.any():
+            continue
+        which = nearer_to_receiver(hulls[a], hulls[b], sun_enu)
+        if which is None:
+            # Both block some pixel, so some line meets both: hulls too thin to tell; keep a stable choice.
+            which = 0 if a < b else 1
+        far = b if which == 0 else a
+        beaten[far] |= both
     for k in ids:
         out[blocked[k] & ~beaten[k] & (out == 0)] = k
     out[~mask] = 0
