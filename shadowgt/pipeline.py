@@ -23,7 +23,7 @@ import numpy as np
 from shadowgt import settings as cfg
 from shadowgt.errors import RenderCanceled, RenderError, StorageError
 from shadowgt.daylight import sequence_exposure
-from shadowgt.models import DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
+from shadowgt.models import Buildings, DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
 from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.distortion import DistortionWarp, build_warp
@@ -40,7 +40,8 @@ from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, reuse_keyframes, shadow_tip_pixels
-from shadowgt.scene import Pass, PreparedScene, batch_scene_text, prepare_scene, shadow_casters
+from shadowgt.scene import (Pass, PreparedScene, batch_scene_text, building_bounds, object_bounds, prepare_scene,
+                            shadow_casters)
 from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
 
 
