@@ -336,11 +336,10 @@ def test_a_city_block_traces_each_feature_only_in_its_own_shadow_region(tmp_path
 
         caster_regions: list = field(default_factory=list)
 
-        def render_batch(self, scene_text, frame_count, width_px, height_px, *, antialias=False, region=None):
+        def render_batch(self, scene_text, *args, region=None, **kwargs):
             if re.search(r"#declare Passes = array\[FrameCount\] \{ 11\b", scene_text):
                 self.caster_regions.append(region)
-            return super().render_batch(scene_text, frame_count, width_px, height_px, antialias=antialias,
-                                        region=region)
+            return super().render_batch(scene_text, *args, region=region, **kwargs)
 
     camera = {"position_m": [0.0, -7.0, 5.0], "look_at_m": [0.3, 0.3, 0.0], "hfov_deg": 36, "width_px": 160,
               "height_px": 120}
