@@ -269,11 +269,6 @@ class Instance:
     feature_id: str | None = None
 
 
-def instance_count(request: JobRequest) -> int:
-    """How many instance ids the scene has (one an object, one a feature of a ``buildings`` object)."""
-    return sum(o.feature_count if isinstance(o, Buildings) else 1 for o in request.scene.objects)
-
-
 def instance_table(request: JobRequest) -> list[Instance]:
     """The scene's instances: dense 1-based ids, objects in order, a ``buildings`` object one id a feature."""
     out: list[Instance] = []
