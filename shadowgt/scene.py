@@ -52,9 +52,9 @@ class Pass(IntEnum):
     shadowless = 2
     """The same image with a shadowless sun."""
     objects = 10
-    """Object ids: red = the 1-based index in ``scene.objects`` of the object seen, / 65535 (0: ground, sky)."""
+    """Instance ids: red = the 1-based instance id (:mod:`shadowgt.instances`) of what is seen, / 65535 (0: ground, sky)."""
     caster = 11
-    """The exact-mask pass with one object alone casting shadows (``casters`` gives its id a frame)."""
+    """The exact-mask pass with one instance alone casting shadows (``casters`` gives its id a frame)."""
     normals_pos = 3
     """Deferred shading: max(0, n · +x), max(0, n · +y), max(0, n · +z) (POV-Ray axes), shadowless."""
     normals_neg = 4
@@ -464,10 +464,20 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     ground_material = (_material(ground.color) if ground.texture is None
                        else _plan_paint(textures[ground.texture.asset], ground.texture.size_m, tf))
     parts: list[_Num] = []
-    for k, obj in enumerate(request.scene.objects, start=1):
-        # The object-id and one-caster passes read ObjId while the object is parsed.
-        parts.append(_Num(f"#declare ObjId = {k};"))
+    k = 1
+    for obj in request.scene.objects:
+        # The object-id and one-caster passes read ObjId (the instance id, shadowgt.instances) while
+        # the object is parsed: a buildings object's features one id each, others one id.
+        if isinstance(obj, Buildings):
+            for feature in obj.feature_footprints():
+                parts.append(_Num(f"#declare ObjId = {int(k)};"))
+                parts += [_prism_pov(shell, holes, obj.base_z_m, height, _material(obj.color), tf, ground_z, span)
+                          for _, shell, holes, height in feature]
+                k += 1
+            continue
+        parts.append(_Num(f"#declare ObjId = {int(k)};"))
         parts += _object_pov(obj, tf, ground_z, span, textures)
+        k += 1
     # Terrain is ground: id 0 in the object-id pass.
     parts.append(_Num("#declare ObjId = 0;"))
     hf = request.scene.ground.heightfield
@@ -500,7 +510,7 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
                      casters: list[int] | None = None, *, sun_intensities=None, sky_ambients=None) -> str:
     """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
     ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector);
-    ``casters[k]`` is the one object (1-based) casting shadows in a ``Pass.caster`` frame;
+    ``casters[k]`` is the one instance (its 1-based id) casting shadows in a ``Pass.caster`` frame;
     ``sun_intensities[k]`` and ``sky_ambients[k]`` light the images (default: ``SUN_INTENSITY``, ``SKY_AMBIENT``)."""
     if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
         raise ValueError("one sun direction per pass")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,7 +115,7 @@ def test_annotations_decode_to_exactly_the_pngs(rendered):
         both = {a["instance_id"] for a in anns if a["category_id"] == 1} & {a["instance_id"] for a in anns if a["category_id"] == 2}
         assert {p["instance_id"] for p in pairs} == both and len(both) == 3
     csv = (rendered.root / "instances.csv").read_text().splitlines()
-    assert csv == ["id,object_index,type,feature", "1,0,box,", "2,1,cylinder,", "3,2,cylinder,"]
+    assert csv == ["id,object_index,type,feature,feature_id", "1,0,box,,", "2,1,cylinder,,", "3,2,cylinder,,"]
 
 
 def test_instances_need_the_exact_method():
@@ -188,7 +189,283 @@ def test_instances_of_a_real_scene_mesh_buildings_and_terrain(tmp_path):
     shadows = read_id_png(tmp_path / "out" / "shadows" / "000000.png")
     objects = read_id_png(tmp_path / "out" / "objects" / "000000.png")
     mask = np.asarray(Image.open(result.mask_path(0))) > 127
-    n = len(req["scene"]["objects"])
+    # Instance ids: the buildings object's features one each (instances.csv lists them).
+    n = len((tmp_path / "out" / "instances.csv").read_text().splitlines()) - 1
+    assert n > len(req["scene"]["objects"])
     assert ((shadows > 0) == mask).all() and mask.any()
     assert set(np.unique(shadows).tolist()) - {0} <= set(range(1, n + 1))
     assert set(np.unique(objects).tolist()) - {0} <= set(range(1, n + 1)) and objects.max() > 0
+
+
+# --- a buildings object: one instance a GeoJSON feature ------------------------------------------
+
+# The tower and the post above as two features of one buildings object (the tower an L, concave),
+# then the box: ids 1 and 2 are the features, 3 the box (the object after the buildings).
+L_TOWER_M = [[-1.45, -0.15], [-0.95, -0.15], [-0.95, 0.05], [-1.15, 0.05], [-1.15, 0.35], [-1.45, 0.35]]
+POST_M = [[0.78, -0.32], [1.02, -0.32], [1.02, -0.08], [0.78, -0.08]]
+BOX = OBJECTS[0]
+
+
+def _buildings_scene():
+    from tests.test_buildings import ring
+
+    geojson = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "id": "tower-A", "properties": {"height": 2.0},
+         "geometry": {"type": "Polygon", "coordinates": [ring(L_TOWER_M)]}},
+        {"type": "Feature", "properties": {"height": 0.9, "name": "post, east"},
+         "geometry": {"type": "Polygon", "coordinates": [ring(POST_M)]}},
+    ]}
+    objects = [{"type": "buildings", "geojson": geojson, "color": [0.7, 0.7, 0.7]}, BOX]
+    # The same solids for the analytic reference, one a feature, in instance order.
+    reference = [{"type": "prism", "footprint_m": L_TOWER_M, "height_m": 2.0},
+                 {"type": "prism", "footprint_m": POST_M, "height_m": 0.9}, BOX]
+    return objects, reference
+
+
+@pytest.fixture(scope="module")
+def rendered_buildings(tmp_path_factory):
+    out = tmp_path_factory.mktemp("instances-buildings")
+    objects, _ = _buildings_scene()
+    request = JobRequest.model_validate(make_request(
+        camera=CAMERA, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": objects},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    plan = FramePlan.for_known_suns(SUNS)
+    store = FrameStore(out)
+    results = FrameRenderer(request, plan, store).render(range(len(SUNS)))
+    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+    write_instance_files(store, request, plan, [r.index for r in results])
+    return store
+
+
+def test_each_building_feature_is_its_own_instance(rendered_buildings):
+    """Shadow and object ids per feature against the analytic nearest occluder: IoU ≥ 0.999 per id and frame."""
+    _, reference = _buildings_scene()
+    multi = 0
+    for i, sun in enumerate(SUNS):
+        shadows = read_id_png(instance_path(rendered_buildings, "shadows", i))
+        objects = read_id_png(instance_path(rendered_buildings, "objects", i))
+        mask = np.asarray(Image.open(rendered_buildings.frame_path(FileKind.mask, i))) > 127
+        assert ((shadows > 0) == mask).all()
+        seen, ref = reference_instances(CAMERA, reference, *sun)
+        assert set(np.unique(shadows).tolist()) == set(np.unique(ref).tolist()) == {0, 1, 2, 3}
+        for k in (1, 2, 3):
+            assert (ref == k).sum() > 100, f"sun {sun}: instance {k} casts too small a shadow to score"
+            assert iou(shadows == k, ref == k) >= 0.999, (sun, k, iou(shadows == k, ref == k))
+            assert iou(objects == k, seen == k) >= 0.999, (sun, k, iou(objects == k, seen == k))
+        # The order matters: pixels another instance, further along the ray, also shadows.
+        for k, solid in enumerate(reference, start=1):
+            alone, _ = reference_masks(CAMERA, [solid], *sun)
+            multi += int((alone & (ref > 0) & (ref != k)).sum())
+    assert multi > 200, f"only {multi} pixels are blocked by two instances: the shadows must overlap"
+
+
+def test_buildings_instances_csv_and_annotations(rendered_buildings):
+    rows = (rendered_buildings.root / "instances.csv").read_text().splitlines()
+    assert rows == ["id,object_index,type,feature,feature_id", "1,0,buildings,0,tower-A",
+                    '2,0,buildings,1,"post, east"', "3,1,box,,"]
+    doc = json.loads((rendered_buildings.root / "annotations.json").read_text())
+    assert [(d["id"], d["object_index"], d["feature"], d["feature_id"]) for d in doc["instances"]] == \
+        [(1, 0, 0, "tower-A"), (2, 0, 1, "post, east"), (3, 1, None, None)]
+    for im in doc["images"]:
+        i = im["frame_index"]
+        ids = {1: read_id_png(instance_path(rendered_buildings, "objects", i)),
+               2: read_id_png(instance_path(rendered_buildings, "shadows", i))}
+        anns = [a for a in doc["annotations"] if a["image_id"] == im["id"]]
+        # One object and one shadow annotation per instance, and their RLEs are exactly the PNGs' pixels.
+        assert sorted((a["instance_id"], a["category_id"]) for a in anns) == [(k, c) for k in (1, 2, 3) for c in (1, 2)]
+        for a in anns:
+            decoded = coco_mask.decode(dict(a["segmentation"], counts=a["segmentation"]["counts"].encode()))
+            assert (decoded.astype(bool) == (ids[a["category_id"]] == a["instance_id"])).all()
+            assert a["area"] == int(decoded.sum())
+        assert sorted(p["instance_id"] for p in doc["associations"] if p["image_id"] == im["id"]) == [1, 2, 3]
+
+
+def _over_the_id_limit() -> dict:
+    """65,536 instances: 13 buildings objects of 5,000 features and 536 boxes (about 6 MB of JSON)."""
+    from shadowgt import settings as limits
+
+    feature = {"type": "Feature", "geometry": {"type": "Polygon",
+                                               "coordinates": [[[0, 0], [1e-4, 0], [0, 1e-4], [0, 0]]]}}
+    buildings = {"type": "buildings", "default_height_m": 3.0,
+                 "geojson": {"type": "FeatureCollection", "features": [feature] * limits.MAX_BUILDING_FEATURES}}
+    box = {"type": "box", "center_m": [0, 0, 0.5], "size_m": [1, 1, 1]}
+    over = limits.MAX_INSTANCE_IDS + 1 - 13 * limits.MAX_BUILDING_FEATURES
+    return make_request(scene={"objects": [buildings] * 13 + [box] * over},
+                        output={"mask_method": "exact", "images": False, "instances": True})
+
+
+def test_instance_ids_are_bounded_by_16_bits():
+    """65,536 instances are refused, naming the field; one fewer passes that check."""
+    from pydantic import ValidationError
+
+    from shadowgt.models import format_validation_errors
+
+    req = _over_the_id_limit()
+    with pytest.raises(ValidationError) as e:
+        JobRequest.model_validate(req)
+    (line,) = format_validation_errors(e.value)
+    assert line.startswith("output.instances:") and "65536 instances" in line and "65535" in line
+    # One fewer is within the limit (the check fires before the footprints are placed: far from the location here).
+    req["scene"]["objects"].pop()
+    with pytest.raises(ValidationError) as e:
+        JobRequest.model_validate(req)
+    assert all(not ln.startswith("output.instances") for ln in format_validation_errors(e.value))
+
+
+def test_too_many_instance_ids_are_a_422_naming_output_instances(stack):
+    client, _worker, _data, _tmp = stack
+    body = json.dumps(_over_the_id_limit(), separators=(",", ":"))
+    r = client.post("/v1/jobs", content=body, headers={"content-type": "application/json"})
+    assert r.status_code == 422, r.text[:300]
+    d = r.json()["detail"][0]
+    assert d["loc"] == ["body", "output", "instances"] and "65535" in d["msg"], d
+
+
+def test_a_city_block_traces_each_feature_only_in_its_own_shadow_region(tmp_path):
+    """40 features, one frame: 40 one-caster passes, each traced in its feature's shadow region (a small
+    part of the image, not the whole), and every feature's id right against the analytic reference."""
+    import re
+    from dataclasses import dataclass, field
+
+    from shadowgt.povray import PovrayRunner
+    from tests.test_buildings import ring
+
+    @dataclass
+    class RecordingRunner(PovrayRunner):
+        """The real POV-Ray, recording the region of each one-caster (Pass 11) process."""
+
+        caster_regions: list = field(default_factory=list)
+
+        def render_batch(self, scene_text, *args, region=None, **kwargs):
+            if re.search(r"#declare Passes = array\[FrameCount\] \{ 11\b", scene_text):
+                self.caster_regions.append(region)
+            return super().render_batch(scene_text, *args, region=region, **kwargs)
+
+    camera = {"position_m": [0.0, -7.0, 5.0], "look_at_m": [0.3, 0.3, 0.0], "hfov_deg": 36, "width_px": 160,
+              "height_px": 120}
+    squares = [[[x, y], [x + 0.3, y], [x + 0.3, y + 0.3], [x, y + 0.3]]
+               for y in np.arange(-1.25, 1.25, 0.5) for x in np.arange(-2.0, 2.0, 0.5)]
+    heights = [0.3 + 0.1 * (k % 7) for k in range(len(squares))]
+    assert len(squares) == 40
+    features = [{"type": "Feature", "properties": {"height": h}, "geometry": {"type": "Polygon", "coordinates": [ring(sq)]}}
+                for sq, h in zip(squares, heights)]
+    request = JobRequest.model_validate(make_request(
+        camera=camera, scene={"objects": [{"type": "buildings", "geojson": {"type": "FeatureCollection",
+                                                                            "features": features}}]},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    sun = (240.0, 25.0)
+    runner = RecordingRunner()
+    store = FrameStore(tmp_path)
+    [result] = FrameRenderer(request, FramePlan.for_known_suns([sun]), store, runner=runner).render([0])
+    assert result.status is FrameStatus.done, result.error
+    whole = camera["width_px"] * camera["height_px"]
+    traced = [r.pixels for r in runner.caster_regions]
+    assert len(traced) == 40 and max(traced) < whole / 8, (len(traced), max(traced))
+    assert sum(traced) < 4 * whole, f"the 40 one-caster passes traced {sum(traced)} pixels ({sum(traced) / whole:.2f} images)"
+    shadows = read_id_png(instance_path(store, "shadows", 0))
+    reference = [{"type": "prism", "footprint_m": sq, "height_m": h} for sq, h in zip(squares, heights)]
+    _, ref = reference_instances(camera, reference, *sun)
+    scored = 0
+    for k in range(1, 41):
+        if (ref == k).sum() >= 20:
+            scored += 1
+            assert iou(shadows == k, ref == k) >= 0.99, (k, iou(shadows == k, ref == k))
+    # Every id right but for edge ties (this run: none).
+    assert scored >= 30 and int((shadows != ref).sum()) <= 3, (scored, int((shadows != ref).sum()))
+
+
+def test_instance_ids_are_dense_over_features_multipolygons_and_empty_buildings():
+    """A MultiPolygon feature is one instance (both its polygons carry its id); a buildings object without
+    features gives no id; the objects after them take the next ids."""
+    import re
+
+    from shadowgt.instances import instance_solids, instance_table
+    from shadowgt.scene import prepare_scene
+    from tests.test_buildings import ring
+
+    sq = lambda x, y, s=0.4: [[x, y], [x + s, y], [x + s, y + s], [x, y + s]]  # noqa: E731
+    geojson = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "id": 17, "properties": {"height": 1.0}, "geometry": {"type": "Polygon",
+                                                                                "coordinates": [ring(sq(-2, 0))]}},
+        {"type": "Feature", "properties": {"height": 2.0}, "geometry": {
+            "type": "MultiPolygon", "coordinates": [[ring(sq(0, 0))], [ring(sq(1, 1))]]}},
+    ]}
+    empty = {"type": "buildings", "geojson": {"type": "FeatureCollection", "features": []}}
+    request = JobRequest.model_validate(make_request(
+        scene={"objects": [{"type": "buildings", "geojson": geojson}, empty, BOX]},
+        output={"mask_method": "exact", "instances": True}))
+    table = instance_table(request)
+    assert [(i.id, i.object_index, i.type, i.feature, i.feature_id) for i in table] == [
+        (1, 0, "buildings", 0, "17"), (2, 0, "buildings", 1, None), (3, 2, "box", None, None)]
+    # The scene text: each feature's prisms follow its id; the box follows id 3.
+    text = prepare_scene(request).objects_text
+    ids = [int(i) for i in re.findall(r"#declare ObjId = (\d+);", text)]
+    blocks = re.split(r"#declare ObjId = \d+;", text)[1:]
+    assert ids == [1, 2, 3, 0] and [b.count("prism {") for b in blocks] == [1, 2, 0, 0]
+    solids = instance_solids(request)
+    assert [len(bounds) for _, _, bounds in solids] == [1, 2, 1]
+    np.testing.assert_allclose(solids[1][2][1][0][:2], [1.0, 1.0], atol=1e-6)
+
+
+def test_instance_ids_beyond_8_bits_come_back_exactly():
+    """300 features seen from above: the object-id pass gives each its own id, 1 … 300, at its footprint."""
+    from tests.test_buildings import ring
+
+    centres = [(-2.85 + 0.3 * (k % 20), -2.1 + 0.3 * (k // 20)) for k in range(300)]
+    features = [{"type": "Feature", "properties": {"height": 0.1},
+                 "geometry": {"type": "Polygon", "coordinates": [ring([[x - 0.1, y - 0.1], [x + 0.1, y - 0.1],
+                                                                       [x + 0.1, y + 0.1], [x - 0.1, y + 0.1]])]}}
+                for x, y in centres]
+    camera = {"position_m": [0.0, 0.0, 20.0], "look_at_m": [0.0, 0.0, 0.0], "hfov_deg": 18, "width_px": 160,
+              "height_px": 120}
+    request = JobRequest.model_validate(make_request(
+        camera=camera, scene={"objects": [{"type": "buildings", "geojson": {"type": "FeatureCollection",
+                                                                            "features": features}}]},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    renderer = FrameRenderer(request, FramePlan.for_known_suns([(180.0, 60.0)]), FrameStore(Path("/nonexistent")))
+    ids = renderer.object_ids()
+    assert set(np.unique(ids).tolist()) == set(range(301))
+    # Each id where its feature is: the pixel under its centre (looking down, north up, east right).
+    from shadowgt.camera import camera_frame
+
+    cam = camera_frame(request.camera)
+    col, row, _ = cam.project(np.array([[x, y, 0.1] for x, y in centres]))
+    got = ids[np.floor(row).astype(int), np.floor(col).astype(int)]
+    assert got.tolist() == list(range(1, 301))
+
+
+def test_a_courtyard_feature_against_its_four_walls(tmp_path):
+    """A courtyard building, a tower west of it and a box east, all three shadowing each other: ids against
+    the analytic nearest occluder with the courtyard feature as its four walls (boxes), IoU ≥ 0.999."""
+    from tests.test_buildings import COURT, FOUR_BOXES, HEIGHT, SHELL, ring
+
+    tower = [[-16.0, -1.5], [-13.0, -1.5], [-13.0, 1.5], [-16.0, 1.5]]
+    box = {"type": "box", "center_m": [11.0, 0.0, 2.0], "size_m": [3.0, 3.0, 4.0]}
+    geojson = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"height": 14.0}, "geometry": {"type": "Polygon", "coordinates": [ring(tower)]}},
+        {"type": "Feature", "properties": {"height": HEIGHT},
+         "geometry": {"type": "Polygon", "coordinates": [ring(SHELL), ring(COURT)]}},
+    ]}
+    camera = {"position_m": [0.0, -30.0, 24.0], "look_at_m": [-2.0, 0.0, 0.0], "hfov_deg": 60, "width_px": 160,
+              "height_px": 120}
+    suns = [(260.0, 35.0), (245.0, 28.0), (280.0, 45.0)]
+    request = JobRequest.model_validate(make_request(
+        camera=camera, scene={"objects": [{"type": "buildings", "geojson": geojson}, box]},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    store = FrameStore(tmp_path)
+    results = FrameRenderer(request, FramePlan.for_known_suns(suns), store).render(range(len(suns)))
+    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+    solids = [{"type": "prism", "footprint_m": tower, "height_m": 14.0}, *FOUR_BOXES, box]
+    ids = [1, 2, 2, 2, 2, 3]
+    multi = 0
+    for i, sun in enumerate(suns):
+        shadows = read_id_png(instance_path(store, "shadows", i))
+        objects = read_id_png(instance_path(store, "objects", i))
+        seen, ref = reference_instances(camera, solids, *sun, ids=ids)
+        for k in (1, 2, 3):
+            assert (ref == k).sum() > 100, (sun, k)
+            assert iou(shadows == k, ref == k) >= 0.999, (sun, k, iou(shadows == k, ref == k))
+            assert iou(objects == k, seen == k) >= 0.999, (sun, k, iou(objects == k, seen == k))
+            alone, _ = reference_masks(camera, [s for s, j in zip(solids, ids) if j == k], *sun)
+            multi += int((alone & (ref > 0) & (ref != k)).sum())
+    assert multi > 150, f"only {multi} pixels are blocked by two instances: the shadows must overlap"
