@@ -53,7 +53,8 @@ def _renderer(job_id: str, request: JobRequest, plan, cancel=None) -> FrameRende
     exposure = None
     if request.scene.lighting.model is LightingModel.clear_sky:
         exposure = _sequence_exposure(job_id, store, request)
-    return FrameRenderer(request, plan, store, runner=runner, processes=s.render_processes, exposure=exposure)
+    return FrameRenderer(request, plan, store, runner=runner, processes=s.render_processes,
+                         frames_per_process=s.frames_per_process, exposure=exposure)
 
 
 @functools.lru_cache(maxsize=16)
