@@ -611,8 +611,8 @@ def test_new_job_from_a_calibrated_request_round_trips_every_field(page, api):
     expect(field(page, "camera.rotation_deg.yaw")).to_have_value("33.25")
     expect(field(page, "output.distortion")).to_have_value("apply")
     expect(field(page, "output.reuse_tolerance_px")).to_have_value("0.5")
-    assert page.locator("input[name=orient-mode][value=rotation]").is_checked()
-    assert page.locator("input[name=lens-mode][value=intrinsics]").is_checked()
+    expect(page.locator("input[name=orient-mode][value=rotation]")).to_be_checked()
+    expect(page.locator("input[name=lens-mode][value=intrinsics]")).to_be_checked()
     exported = export_from_form(page)
     assert "look_at_m" not in exported["camera"] and "hfov_deg" not in exported["camera"]
     assert normalised(exported) == normalised(stored) == normalised(req)
@@ -631,7 +631,9 @@ def test_new_job_from_a_calibrated_request_round_trips_every_field(page, api):
     page.click("#json-io summary")
     page.fill("#request-json", json.dumps(req2))
     page.click("#import-json")
-    assert page.locator("input[name=orient-mode][value=matrix]").is_checked()
+    # Wait until the import has run (on a loaded machine the check once came too early).
+    expect(page.locator("#request-json-status")).to_have_text("the form now holds this request")
+    expect(page.locator("input[name=orient-mode][value=matrix]")).to_be_checked()
     assert normalised(export_from_form(page)) == normalised(req2)
 
 
