@@ -254,6 +254,25 @@ MUTANTS = [
            "                  for _, shell, _, height in obj.footprints()]\n",
            ("tests/test_instances.py::test_a_city_block_traces_each_feature_only_in_its_own_shadow_region",),
            "each feature's one-caster pass traced over the whole block's shadow region (40 features: 40 times)"),
+    # The traced region, tighter (issue 15)
+    Mutant("region-convex-drops-receivers", "shadowgt/region.py", "        meets[k] = False", "        meets[:] = False",
+           ("tests/test_region.py::test_convex_region_masks_equal_whole_frame_traces",),
+           "a convex caster's shadow on another object is left out of the region (only its ground shadow kept)"),
+    Mutant("region-tree-taken-for-convex", "shadowgt/scene.py",
+           "            out.append(isinstance(obj, (Box, Cylinder, Sphere, Cone)))",
+           "            out.append(isinstance(obj, (Box, Cylinder, Sphere, Cone, Tree)))",
+           ("tests/test_region.py::test_convex_flags_name_the_solids_that_cannot_shadow_themselves",
+            "tests/test_region.py::test_region_keeps_the_shadows_a_tree_or_a_concave_prism_casts_on_itself"),
+           "a tree's crown shadowing its trunk falls outside the traced region"),
+    Mutant("region-a-window-left-out", "shadowgt/pipeline.py",
+           "                        for fut in [pool.submit(one, win) for win in windows]:",
+           "                        for fut in [pool.submit(one, win) for win in windows[:-1]]:",
+           ("tests/test_region.py::test_several_windows_trace_the_same_masks_as_one",),
+           "one of a batch's windows is never traced"),
+    Mutant("skip-night-band-too-narrow", "shadowgt/timeline.py",
+           "BAND_LOW_DEG, BAND_HIGH_DEG = -1.25, 0.4", "BAND_LOW_DEG, BAND_HIGH_DEG = -0.6, 0.4",
+           ("tests/test_plan.py::test_skip_night_instants_are_the_frames_the_full_plan_keeps[place1-2012-12-01]",),
+           "frames under SPA's refraction cut-off are sorted by the interpolated sun alone"),
 ]
 
 
