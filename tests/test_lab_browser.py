@@ -582,8 +582,11 @@ def calibrated_request() -> dict:
 
 
 def export_from_form(page) -> dict:
+    from playwright.sync_api import expect
+
     if not page.locator("#json-io").evaluate("d => d.open"):
         page.click("#json-io summary")
+        expect(page.locator("#request-json-status")).to_have_text(re.compile("^the form as a job request"))
     page.click("#export-json")
     return json.loads(page.locator("#request-json").input_value())
 
@@ -629,9 +632,11 @@ def test_new_job_from_a_calibrated_request_round_trips_every_field(page, api):
     del req2["camera"]["rotation_deg"]
     req2["camera"]["rotation_matrix"] = [[0.8, -0.6, 0.0], [0.0, 0.0, -1.0], [0.6, 0.8, 0.0]]
     page.click("#json-io summary")
+    # Opening the panel exports the form into the box from the details' toggle event, a task that runs
+    # after the click returns: wait for it, or it overwrites (or splices into) what is filled next.
+    expect(page.locator("#request-json-status")).to_have_text(re.compile("^the form as a job request"))
     page.fill("#request-json", json.dumps(req2))
     page.click("#import-json")
-    # Wait until the import has run (on a loaded machine the check once came too early).
     expect(page.locator("#request-json-status")).to_have_text("the form now holds this request")
     expect(page.locator("input[name=orient-mode][value=matrix]")).to_be_checked()
     assert normalised(export_from_form(page)) == normalised(req2)
