@@ -98,6 +98,17 @@ class TreeCpu:
             return None
 
 
+def write_section(page: Path, begin: str, end: str, md: str) -> None:
+    """Put ``md`` (which starts with ``begin`` and ends with ``end``) into ``page`` in place of the
+    section between those markers, or at its end; a missing page starts as "# Benchmarks"."""
+    text = page.read_text() if page.exists() else "# Benchmarks\n"
+    if begin in text and end in text:
+        text = text[: text.index(begin)] + md + text[text.index(end) + len(end):]
+    else:
+        text = text.rstrip() + "\n\n" + md + "\n"
+    page.write_text(text)
+
+
 class Timer:
     def __enter__(self):
         self.t0 = time.perf_counter()

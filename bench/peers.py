@@ -345,7 +345,7 @@ def main() -> int:
         worker(a.worker, job["request"], [tuple(s) for s in job["suns"]], Path(job["out"]), job["spawned_at"])
         return 0
 
-    from bench.common import log, machine_info, md_table, reference_shadows
+    from bench.common import log, machine_info, md_table, reference_shadows, write_section
     from bench.metrics import frame_error, pooled
 
     req = scene(a.quick)
@@ -387,13 +387,7 @@ def main() -> int:
     (out_dir / "peers.json").write_text(json.dumps(result, indent=2, default=float))
     md = markdown(result)
     plot(result, out_dir / "peers.png")
-    bench_md = out_dir / "BENCHMARKS.md"
-    text = bench_md.read_text() if bench_md.exists() else "# Benchmarks\n"
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + md + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip() + "\n\n" + md + "\n"
-    bench_md.write_text(text)
+    write_section(out_dir / "BENCHMARKS.md", BEGIN, END, md)
     print(md)
     return 0
 

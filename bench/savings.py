@@ -31,6 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.common import write_section  # noqa: E402
 from shadowgt.models import JobRequest  # noqa: E402
 from shadowgt.store import FileKind, FrameStore  # noqa: E402
 from shadowgt.mask import read_mask_png  # noqa: E402
@@ -150,13 +151,7 @@ def main() -> int:
                   f"{r_['wall_s']} | {r_['frames_per_s']} | {r_['speedup']}× | {r_['mean_iou']} | {r_['worst_iou']} | "
                   f"{r_['max_wrong_px']} |")
     md += ["", END]
-    bench_md = out_dir / "BENCHMARKS.md"
-    text = bench_md.read_text() if bench_md.exists() else "# Benchmarks\n"
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + "\n".join(md) + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip() + "\n\n" + "\n".join(md) + "\n"
-    bench_md.write_text(text)
+    write_section(out_dir / "BENCHMARKS.md", BEGIN, END, "\n".join(md))
     print("\n".join(md))
     return 0
 

@@ -34,7 +34,7 @@ from PIL import Image
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import TreeCpu, known_sun_plan, log, md_table  # noqa: E402
+from bench.common import TreeCpu, known_sun_plan, log, md_table, write_section  # noqa: E402
 from bench.scenes import sweep_request, sweep_suns  # noqa: E402
 from shadowgt.models import JobRequest  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
@@ -174,13 +174,7 @@ def main() -> int:
     out_dir = ROOT / a.out
     (out_dir / "speed2.json").write_text(json.dumps(result, indent=2))
     md = markdown(result)
-    bench_md = out_dir / "BENCHMARKS.md"
-    text = bench_md.read_text() if bench_md.exists() else "# Benchmarks\n"
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + md + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip() + "\n\n" + md + "\n"
-    bench_md.write_text(text)
+    write_section(out_dir / "BENCHMARKS.md", BEGIN, END, md)
     print(md)
     return 0
 

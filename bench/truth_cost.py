@@ -27,7 +27,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import TreeCpu, load_example, log, machine_info, md_table  # noqa: E402
+from bench.common import TreeCpu, load_example, log, machine_info, md_table, write_section  # noqa: E402
 from shadowgt.models import JobRequest  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
 from shadowgt.plan import plan_frames  # noqa: E402
@@ -101,13 +101,7 @@ def main() -> int:
     out = ROOT / a.out
     (out / "truth_cost.json").write_text(json.dumps(res, indent=2))
     md = markdown(res)
-    page = out / "BENCHMARKS.md"
-    text = page.read_text() if page.exists() else "# Benchmarks\n"
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + md + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip() + "\n\n" + md + "\n"
-    page.write_text(text)
+    write_section(out / "BENCHMARKS.md", BEGIN, END, md)
     print(md)
     return 0
 

@@ -25,7 +25,7 @@ import psutil
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import hms, load_example, log, machine_info, md_table, scratch  # noqa: E402
+from bench.common import hms, load_example, log, machine_info, md_table, scratch, write_section  # noqa: E402
 from bench.stack import Stack, run_job  # noqa: E402
 
 BEGIN, END = "<!-- urban:begin -->", "<!-- urban:end -->"
@@ -139,13 +139,7 @@ def main() -> int:
     out = ROOT / a.out
     (out / "urban_week.json").write_text(json.dumps(res, indent=2))
     md = markdown(res)
-    bench_md = out / "BENCHMARKS.md"
-    text = bench_md.read_text()
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + md + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip() + "\n\n" + md + "\n"
-    bench_md.write_text(text)
+    write_section(out / "BENCHMARKS.md", BEGIN, END, md)
     print(md)
     return 0 if job["status"] == "finished" else 1
 

@@ -23,7 +23,7 @@ import numpy as np
 from shadowgt import settings as cfg
 from shadowgt.errors import RenderCanceled, RenderError, StorageError
 from shadowgt.daylight import sequence_exposure
-from shadowgt.models import Buildings, DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
+from shadowgt.models import DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
 from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.distortion import DistortionWarp, build_warp
@@ -40,8 +40,7 @@ from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, cover_rectangles, reuse_keyframes, shadow_tip_pixels
-from shadowgt.scene import (Pass, PreparedScene, batch_scene_text, building_bounds, object_bounds, prepare_scene,
-                            shadow_casters, shadow_casters_convex)
+from shadowgt.scene import Pass, PreparedScene, batch_scene_text, prepare_scene, shadow_casters, shadow_casters_convex
 from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
 
 
@@ -333,15 +332,15 @@ class FrameRenderer:
 
     # -- one batch -------------------------------------------------------
 
-    def _shadow_region(self, index: int) -> PixelRegion | None:
-        return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
-                                  self.request.scene.ground.z_m, self._convex if self.convex_region else None)
+    @property
+    def _region_convex(self) -> list[bool] | None:
+        """Which casters :func:`shadowgt.region.cast_shadow_region` may treat as convex (None: none)."""
+        return self._convex if self.convex_region else None
 
     def _shadow_parts(self, index: int) -> np.ndarray | None:
         """The boxes (rows and columns, inclusive) whose union holds frame ``index``'s cast shadows."""
         return cast_shadow_region(self.scene.camera, self._bounds, self.plan.sun_direction_enu[index],
-                                  self.request.scene.ground.z_m, self._convex if self.convex_region else None,
-                                  boxes_only=True)
+                                  self.request.scene.ground.z_m, self._region_convex, boxes_only=True)
 
     def _windows(self, indices: list[int], parts: dict[int, np.ndarray | None], scale: int) -> list[PixelRegion]:
         """Rectangles of the ``scale``× canvas that cover every frame's shadow boxes, each traced as a window
@@ -382,9 +381,7 @@ class FrameRenderer:
         parts: dict[int, np.ndarray | None] = {}
         if any(crop for crop, _, _ in groups):
             parts = {i: self._shadow_parts(i) for i in indices}
-            regions = {i: None if p is None else PixelRegion(int(p[:, 0].min()), int(p[:, 1].max()),
-                                                             int(p[:, 2].min()), int(p[:, 3].max()))
-                       for i, p in parts.items()}
+            regions = {i: None if p is None else PixelRegion.bounding(p) for i, p in parts.items()}
 
         def render_group(way: tuple[bool, bool, int], group: list[Pass]) -> None:
             crop, antialias, scale = way
@@ -589,8 +586,8 @@ class FrameRenderer:
         if self.trace_only_shadow_region:
             todo = []
             for i in indices:
-                convex = self._convex if self.convex_region else None
-                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z, convex) for d in dirs[i]]
+                rs = [cast_shadow_region(self.scene.camera, self._bounds, d, ground_z, self._region_convex)
+                      for d in dirs[i]]
                 rs = [r for r in rs if r is not None]
                 if rs:
                     todo.append(i)

@@ -42,6 +42,11 @@ class PixelRegion:
     def pixels(self) -> int:
         return (self.row1 - self.row0 + 1) * (self.col1 - self.col0 + 1)
 
+    @classmethod
+    def bounding(cls, parts: np.ndarray) -> "PixelRegion":
+        """The box around ``parts``, shape ``(M, 4)``: rows ``row0, row1, col0, col1`` of each (inclusive)."""
+        return cls(int(parts[:, 0].min()), int(parts[:, 1].max()), int(parts[:, 2].min()), int(parts[:, 3].max()))
+
     def union(self, other: "PixelRegion | None") -> "PixelRegion":
         if other is None:
             return self
@@ -147,8 +152,7 @@ def cast_shadow_region(
         return None
     parts = np.column_stack([np.maximum(r0[seen], 0), np.minimum(r1[seen], h - 1),
                              np.maximum(c0[seen], 0), np.minimum(c1[seen], w - 1)]).astype(np.int64)
-    return parts if boxes_only else PixelRegion(int(parts[:, 0].min()), int(parts[:, 1].max()),
-                                                int(parts[:, 2].min()), int(parts[:, 3].max()))
+    return parts if boxes_only else PixelRegion.bounding(parts)
 
 
 def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, sun_enu: np.ndarray,
