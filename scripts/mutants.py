@@ -273,6 +273,10 @@ MUTANTS = [
            "BAND_LOW_DEG, BAND_HIGH_DEG = -1.25, 0.4", "BAND_LOW_DEG, BAND_HIGH_DEG = -0.6, 0.4",
            ("tests/test_plan.py::test_skip_night_instants_are_the_frames_the_full_plan_keeps[place1-2012-12-01]",),
            "frames under SPA's refraction cut-off are sorted by the interpolated sun alone"),
+    Mutant("lab-late-401-wipes-typed-key", "service/static/app.js",
+           "  if (f.hidden) $(\"#api-key\").value = apiKey();\n", "  $(\"#api-key\").value = apiKey();\n",
+           ("tests/test_lab_browser.py::test_with_api_keys_the_page_asks_for_one_and_previews_are_per_key",),
+           "a 401 that lands after the user typed a key empties the field, and the page submits no key"),
 ]
 
 

@@ -524,7 +524,12 @@ def test_with_api_keys_the_page_asks_for_one_and_previews_are_per_key(browser, t
         expect(page.locator("#key-form")).to_be_visible()
         expect(page.locator("#key-msg")).to_contain_text("needs an API key")
         page.fill("#api-key", "alpha-key")
-        page.click("#key-form button")
+        # The page's first calls run at once: a 401 that lands after the user typed must
+        # leave the typed key alone (CI once submitted an empty key that way).
+        assert page.evaluate("api('GET', '/v1/timezones').then((r) => r.status)") == 401
+        expect(page.locator("#api-key")).to_have_value("alpha-key")
+        with page.expect_navigation():
+            page.click("#key-form button")
         page.wait_for_selector("body[data-ready='1']")
         expect(page.locator("#key-form")).to_be_hidden()
         expect(page.locator("#frame-count")).to_have_text("301")

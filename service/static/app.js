@@ -62,9 +62,11 @@ async function fileSrc(url) {
 
 function showKeyForm(msg) {
   const f = $("#key-form");
+  // Several calls start at once and each 401 lands here: only the first may fill the
+  // field, or a late one wipes the key the user is typing.
+  if (f.hidden) $("#api-key").value = apiKey();
   f.hidden = false;
   $("#key-msg").textContent = msg || "";
-  $("#api-key").value = apiKey();
 }
 
 function el(tag, attrs = {}, ...children) {
