@@ -8,8 +8,14 @@
 #declare Casters = array[FrameCount] { ${casters} };
 #declare SunIntensities = array[FrameCount] { ${sun_intensities} };
 #declare SkyAmbients = array[FrameCount] { ${sky_ambients} };
+// Passes 12 and 13 (packed exact masks): frame K holds the passes of PackCounts[K] suns at once.
+#declare PackWidth = ${pack_width};
+#declare PackCounts = array[FrameCount] { ${pack_counts} };
+#declare PackSuns = array[FrameCount][PackWidth] { ${pack_suns} };
+#declare PackMax = ${pack_max};
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
 // Pass 10: instance ids (red = id / 65535). Pass 11: the exact-mask pass with only instance CasterId casting shadows.
+// Passes 12 and 13: passes 0 and 11 of several suns in one frame (shadowgt.mask.unpack_exact_mask_passes).
 // Passes 3-5: the sun-independent buffers of deferred shading (shadowgt.shading).
 #declare K = frame_number;
 #declare Pass = Passes[K];
@@ -46,6 +52,23 @@ camera {
     pigment { rgb 1 }
     finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
     #if (Pass = 11)
+      #if (ObjId != CasterId) no_shadow #end
+    #end
+  #end
+#elseif (Pass = 12 | Pass = 13)
+  // Pass 0 (or 11) of PackCounts[K] suns at once. Sun J's two lights weigh 2^J / PackMax, the
+  // output's largest value: brilliance 0 makes each light add its whole colour or nothing, so red
+  // and green are integers in the output whose bit J is sun J's pass-0 red and green, exactly.
+  background { rgb 0 }
+  #for (J, 0, PackCounts[K] - 1)
+    #declare PackWeight = pow(2, J) / PackMax;
+    light_source { PackSuns[K][J] * ${light_distance} color rgb <PackWeight, 0, 0> parallel point_at <0, 0, 0> }
+    light_source { PackSuns[K][J] * ${light_distance} color rgb <0, PackWeight, 0> parallel point_at <0, 0, 0> shadowless }
+  #end
+  #macro Surface(Paint)
+    pigment { rgb 1 }
+    finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
+    #if (Pass = 13)
       #if (ObjId != CasterId) no_shadow #end
     #end
   #end

@@ -8,6 +8,7 @@ Two methods (CONTRACT.md ``output.mask_method``):
   red) is in a cast shadow. A surface facing away (no green) is in its own,
   attached shadow, which is not a cast shadow. No threshold, no material, no
   sun brightness enters.
+  :func:`unpack_exact_mask_passes` reads several suns' passes from one render.
 * :func:`difference_cast_shadow_mask` is the paper's method: the shadowless
   render minus the render with shadows, in linear light, thresholded.
 """
@@ -50,6 +51,64 @@ def exact_cast_shadow_mask(mask_pass: np.ndarray) -> np.ndarray:
     """
     r, g, b = mask_pass[..., 0], mask_pass[..., 1], mask_pass[..., 2]
     return (g > 0.5) & (r < 0.5) & (b > 0.5)
+
+
+def unpack_exact_mask_passes(packed: np.ndarray, count: int) -> np.ndarray:
+    """Exact-mask passes of ``count`` suns from one packed render.
+
+    A packed frame (:attr:`shadowgt.scene.Pass.mask_packed`) lights the scene
+    with two parallel lights a sun, as the exact-mask pass does, but sun
+    ``j``'s lights weigh ``2**j`` steps of the output. With brilliance 0 a light
+    adds its whole colour or nothing, so the output's red and green are
+    integers whose bit ``j`` is sun ``j``'s red and green: one camera ray a
+    pixel serves ``count`` suns, each exactly as its own pass would.
+
+    Parameters
+    ----------
+    packed : ndarray of uint8 or uint16, shape (H, W, 3)
+        The render's output values, unscaled: red = the suns with shadows,
+        green = the suns shadowless, blue = 0 (no surface) or the largest value.
+    count : int
+        Suns in the frame, 1 to the bits of ``packed``'s type.
+
+    Returns
+    -------
+    ndarray of uint8, shape (count, H, W, 3)
+        Each sun's exact-mask pass, every channel 0 or 1, as
+        :func:`exact_cast_shadow_mask` and :func:`attached_shadow_mask` read it.
+
+    Raises
+    ------
+    ValueError
+        When a bit above ``count`` is set, or a sun's red is set where its
+        green is not (lit without facing the sun): not a packed render of ``count`` suns.
+
+    Examples
+    --------
+    Sun 0 faces the first pixel but is blocked; sun 1 lights it. Nothing is hit at the second.
+
+    >>> px = np.array([[[0b10, 0b11, 255], [0, 0, 0]]], dtype=np.uint8)
+    >>> passes = unpack_exact_mask_passes(px, 2)
+    >>> exact_cast_shadow_mask(passes[0]), exact_cast_shadow_mask(passes[1])
+    (array([[ True, False]]), array([[False, False]]))
+    """
+    packed = np.asarray(packed)
+    bits = packed.dtype.itemsize * 8
+    if packed.dtype.kind != "u" or packed.ndim != 3 or packed.shape[2] != 3:
+        raise ValueError("packed must be an unsigned integer array of shape (H, W, 3)")
+    if not 1 <= count <= bits:
+        raise ValueError(f"a {bits}-bit packed render holds 1 to {bits} suns, not {count}")
+    red, green = packed[..., 0], packed[..., 1]
+    if count < bits and ((red | green) >> count).any():
+        raise ValueError(f"bits above the {count} suns are set")
+    if (red & ~green).any():
+        raise ValueError("a sun lights a surface that does not face it")
+    shifts = np.arange(count, dtype=packed.dtype)[:, None, None]
+    out = np.empty((count, *packed.shape), dtype=np.uint8)
+    out[..., 0] = (red[None] >> shifts) & 1
+    out[..., 1] = (green[None] >> shifts) & 1
+    out[..., 2] = packed[None, ..., 2] > 0
+    return out
 
 
 def attached_shadow_mask(mask_pass: np.ndarray) -> np.ndarray:

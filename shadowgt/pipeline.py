@@ -21,7 +21,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from shadowgt import settings as cfg
-from shadowgt.errors import RenderCanceled, RenderError, StorageError
+from shadowgt.errors import PovrayOutputInvalid, RenderCanceled, RenderError, StorageError
 from shadowgt.daylight import sequence_exposure
 from shadowgt.models import DistortionOutput, JobRequest, LightingModel, MaskMethod, Tree
 from shadowgt.store import FRAME_FILE_FORMAT, FileKind, FrameStore, atomic_write
@@ -34,6 +34,7 @@ from shadowgt.mask import (
     encode_png,
     exact_cast_shadow_mask,
     linear_to_srgb8,
+    unpack_exact_mask_passes,
 )
 from shadowgt import instances as inst
 from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png_values, solar_disc_radius_deg
@@ -182,6 +183,52 @@ GBUFFER_CACHE_MAX_PIXELS = 4096 * 3072
 """Buffers of canvases larger than this are rendered again by each chunk rather than stored."""
 
 
+def render_mask_passes(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu: np.ndarray, width_px: int,
+                       height_px: int, *, region: PixelRegion | None = None, caster: int | None = None,
+                       suns_per_frame: int = cfg.MASK_SUNS_PER_POVRAY_FRAME) -> list[np.ndarray]:
+    """Exact-mask passes of the scene under each sun, packed ``suns_per_frame`` suns to a POV-Ray frame.
+
+    Parameters
+    ----------
+    sun_dirs_enu : ndarray, shape (n, 3)
+        Unit vectors towards each sun (ENU).
+    region : PixelRegion, optional
+        Trace only these pixels (the rest reads as nothing hit).
+    caster : int, optional
+        Only this instance (1-based id) casts shadows (:attr:`Pass.caster`).
+    suns_per_frame : int
+        1 renders a frame a sun (:attr:`Pass.mask`); up to 16 packs that many suns into one frame
+        (:attr:`Pass.mask_packed`, 8-bit output up to 8 suns, else 16-bit), which traces each
+        camera ray once for all of them.
+
+    Returns
+    -------
+    list of ndarray
+        One uint8 array a sun, shape ``(height_px, width_px, 3)``, every channel 0 or 1: red lit by
+        the sun, green facing it, blue any surface.
+    """
+    sun = np.asarray(sun_dirs_enu, dtype=float).reshape(-1, 3)
+    n = len(sun)
+    k = max(1, min(int(suns_per_frame), 16, n))
+    common = dict(antialias=False, region=region, extra_files=scene.files, raw=True)
+    if k == 1:
+        text = batch_scene_text(scene, sun, [Pass.mask if caster is None else Pass.caster] * n,
+                                None if caster is None else [caster] * n)
+        return [img // 255 for img in runner.render_batch(text, n, width_px, height_px, bits=8, **common)]
+    bits = 8 if k <= 8 else 16
+    groups = [sun[j : j + k] for j in range(0, n, k)]
+    text = batch_scene_text(scene, np.array([g[0] for g in groups]),
+                            [Pass.mask_packed if caster is None else Pass.caster_packed] * len(groups),
+                            None if caster is None else [caster] * len(groups), packed_suns=groups, packed_bits=bits)
+    out: list[np.ndarray] = []
+    for g, img in zip(groups, runner.render_batch(text, len(groups), width_px, height_px, bits=bits, **common)):
+        try:
+            out.extend(unpack_exact_mask_passes(img, len(g)))
+        except ValueError as e:
+            raise PovrayOutputInvalid(f"packed mask frame: {e}") from None
+    return out
+
+
 def _read_gbuffer_cache(path, shape: tuple[int, ...]) -> list[np.ndarray] | None:
     """The cached buffer renders (16-bit values as POV-Ray wrote them), or None when absent or unusable."""
     try:
@@ -223,6 +270,7 @@ class FrameRenderer:
         region_as_window: bool = True,
         max_windows: int = cfg.REGION_MAX_WINDOWS,
         convex_region: bool = True,
+        suns_per_frame: int = cfg.MASK_SUNS_PER_POVRAY_FRAME,
     ):
         self.exposure = exposure
         """Clear-sky images: the whole sequence's exposure (:func:`shadowgt.daylight.sequence_exposure`);
@@ -231,6 +279,8 @@ class FrameRenderer:
         self.max_windows = max(1, int(max_windows))
         """Most windows (POV-Ray processes) a batch's shadow region is traced in (1: its bounding box)."""
         self.convex_region = convex_region
+        self.suns_per_frame = max(1, min(16, int(suns_per_frame)))
+        """Suns whose exact-mask passes share one POV-Ray frame (:func:`render_mask_passes`; 1: a frame a sun)."""
         """False keeps every caster's whole shadow volume in the region, convex or not (the benchmark's knob)."""
         self.region_as_window = region_as_window
         """True renders a shadow region as an image of its own size through a camera narrowed to it
@@ -404,27 +454,30 @@ class FrameRenderer:
                 return
             frames = [(i, p) for i in todo for p in group]
             sun_i, sky_a = self.lighting
+            masks_only = group == [Pass.mask]
 
-            def text_of(scene: PreparedScene) -> str:
-                return batch_scene_text(scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
+            def render(scene: PreparedScene, width_px: int, height_px: int,
+                       region: PixelRegion | None) -> list[np.ndarray]:
+                if masks_only:
+                    return render_mask_passes(self.runner, scene, sun[todo], width_px, height_px, region=region,
+                                              suns_per_frame=self.suns_per_frame)
+                text = batch_scene_text(scene, np.array([sun[i] for i, _ in frames]), [p for _, p in frames],
                                         sun_intensities=[sun_i[i] for i, _ in frames],
                                         sky_ambients=[sky_a[i] for i, _ in frames])
+                return self.runner.render_batch(text, len(frames), width_px, height_px, antialias=antialias,
+                                                region=region, bits=16, extra_files=self.scene.files)
 
-            # The exact-mask pass is binary (every channel 0 or 1): 8 bits hold it exactly.
-            bits = 8 if group == [Pass.mask] else 16
             if region is not None and self.region_as_window and not antialias:
                 # A few windows, each through a camera narrowed to it (the same rays), one POV-Ray
                 # process each, all at once: together they trace fewer pixels than the batch's bounding
                 # box. POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples
                 # the same view finer.
                 windows = self._windows(todo, parts, scale)
-                full = {f: np.zeros((h, w, 3), dtype=np.float32) for f in frames}
+                full = {f: np.zeros((h, w, 3), dtype=np.uint8 if masks_only else np.float32) for f in frames}
 
                 def one(win: PixelRegion) -> None:
                     rows, cols = win.row1 - win.row0 + 1, win.col1 - win.col0 + 1
-                    images = self.runner.render_batch(text_of(window_scene(self.scene, win, w, h)), len(frames),
-                                                      cols, rows, antialias=False, bits=bits,
-                                                      extra_files=self.scene.files)
+                    images = render(window_scene(self.scene, win, w, h), cols, rows, None)
                     for f, img in zip(frames, images):
                         full[f][win.row0 : win.row1 + 1, win.col0 : win.col1 + 1] = img
 
@@ -437,8 +490,7 @@ class FrameRenderer:
                 for (i, p), img in full.items():
                     out[i][p] = img
                 return
-            images = self.runner.render_batch(text_of(self.scene), len(frames), w, h, antialias=antialias,
-                                              region=region, bits=bits, extra_files=self.scene.files)
+            images = render(self.scene, w, h, region)
             for (i, p), img in zip(frames, images):
                 out[i][p] = img
 
@@ -521,10 +573,8 @@ class FrameRenderer:
             if region is not None and scale > 1:
                 region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
                                      region.col0 * scale, (region.col1 + 1) * scale - 1)
-            text = batch_scene_text(self.scene, np.array([sun[i] for i in frames]), [Pass.caster] * len(frames),
-                                    casters=[k] * len(frames))
-            images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8,
-                                              extra_files=self.scene.files)
+            images = render_mask_passes(self.runner, self.scene, sun[frames], w, h, region=region, caster=k,
+                                        suns_per_frame=self.suns_per_frame)
             for i, img in zip(frames, images):
                 out[i][k] = exact_cast_shadow_mask(img)
 
@@ -599,9 +649,8 @@ class FrameRenderer:
         if not todo:
             return counts
         frames = [(i, k) for i in todo for k in range(n)]
-        text = batch_scene_text(self.scene, np.array([dirs[i][k] for i, k in frames]), [Pass.mask] * len(frames))
-        images = self.runner.render_batch(text, len(frames), w, h, antialias=False, region=region, bits=8,
-                                          extra_files=self.scene.files)
+        images = render_mask_passes(self.runner, self.scene, np.array([dirs[i][k] for i, k in frames]), w, h,
+                                    region=region, suns_per_frame=self.suns_per_frame)
         for (i, k), img in zip(frames, images):
             hit = exact_cast_shadow_mask(img)
             counts[i][0][hit] += weights[k]

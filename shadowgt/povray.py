@@ -162,6 +162,7 @@ class PovrayRunner:
         region: PixelRegion | None = None,
         bits: int = 16,
         extra_files: dict[str, bytes] | None = None,
+        raw: bool = False,
     ) -> list[np.ndarray]:
         """Render ``frame_count`` animation frames of ``scene_text``.
 
@@ -178,6 +179,10 @@ class PovrayRunner:
             :mod:`shadowgt.texture` makes (``tex0.png`` …). The scene filter accepts exactly these
             names as string literals (after ``png``), and no other literal.
 
+        raw : bool
+            Hand back POV-Ray's output values unscaled (uint8 or uint16, by ``bits``): the packed
+            mask passes are integers (:func:`shadowgt.mask.unpack_exact_mask_passes`).
+
         Returns
         -------
         list of ndarray
@@ -191,11 +196,12 @@ class PovrayRunner:
         if foreign:
             raise SceneRejected(f"scene text uses words no template has: {', '.join(foreign[:10])}")
         return self.run_unfiltered(scene_text, frame_count, width_px, height_px, antialias=antialias, region=region,
-                                   bits=bits, extra_files=files)
+                                   bits=bits, extra_files=files, raw=raw)
 
     def run_unfiltered(self, scene_text: str, frame_count: int, width_px: int, height_px: int, *,
                        antialias: bool = False, region: PixelRegion | None = None,
-                       bits: int = 16, extra_files: dict[str, bytes] | None = None) -> list[np.ndarray]:
+                       bits: int = 16, extra_files: dict[str, bytes] | None = None,
+                       raw: bool = False) -> list[np.ndarray]:
         """:meth:`render_batch` without the scene filter: the sandbox alone stands between the
         scene and the machine. For tests of the sandbox; everything else goes through the filter."""
         if bits not in (8, 16):
@@ -267,7 +273,7 @@ class PovrayRunner:
             if proc.returncode != 0:
                 raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
             files = _frame_files(work_dir, frame_count)
-            return [_read_frame(p, width_px, height_px, region) for p in files]
+            return [_read_frame(p, width_px, height_px, region, raw) for p in files]
 
     def _raise_if_canceled(self) -> None:
         if self.cancel is not None and self.cancel.is_set():
@@ -333,8 +339,9 @@ def _frame_files(work_dir: Path, frame_count: int) -> list[Path]:
     return [found[i] for i in range(frame_count)]
 
 
-def read_ppm(path: Path) -> np.ndarray:
-    """A binary PPM (P6, 8 or 16 bit) as float32 in [0, 1], shape ``(H, W, 3)``."""
+def read_ppm(path: Path, *, raw: bool = False) -> np.ndarray:
+    """A binary PPM (P6, 8 or 16 bit) as float32 in [0, 1], shape ``(H, W, 3)``; with ``raw``, its
+    values unscaled (uint8 or uint16)."""
     data = path.read_bytes()
     tokens: list[bytes] = []
     i = 0
@@ -364,14 +371,16 @@ def read_ppm(path: Path) -> np.ndarray:
     if len(data) - i < need:
         raise PovrayOutputInvalid(f"{path.name}: PPM holds {len(data) - i} bytes of pixels, needs {need}")
     arr = np.frombuffer(data, dtype=dtype, count=w * h * 3, offset=i).reshape(h, w, 3)
+    if raw:
+        return arr.astype(dtype.newbyteorder("=") if dtype.itemsize > 1 else dtype)
     return arr.astype(np.float32) * np.float32(1.0 / maxval)
 
 
-def _read_frame(path: Path, width_px: int, height_px: int, region: PixelRegion | None) -> np.ndarray:
-    img = read_ppm(path)
+def _read_frame(path: Path, width_px: int, height_px: int, region: PixelRegion | None, raw: bool = False) -> np.ndarray:
+    img = read_ppm(path, raw=raw)
     if img.shape != (height_px, width_px, 3):
         raise PovrayOutputInvalid(f"{path.name}: {img.shape[1]}×{img.shape[0]}, expected {width_px}×{height_px}")
     if region is not None:
         # POV-Ray writes the whole frame; what it did not trace must read as nothing.
-        img = img * region.mask(height_px, width_px)[..., None]
+        img = img * region.mask(height_px, width_px)[..., None].astype(img.dtype)
     return img

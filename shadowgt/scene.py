@@ -61,6 +61,11 @@ class Pass(IntEnum):
     """Deferred shading: the same along −x, −y, −z."""
     albedo = 5
     """Deferred shading: the pigment alone; black where no surface is hit."""
+    mask_packed = 12
+    """Exact-mask passes of several suns in one frame (``packed_suns``): bit ``j`` of red and green is
+    sun ``j``'s :attr:`mask` red and green; blue = any surface (:func:`shadowgt.mask.unpack_exact_mask_passes`)."""
+    caster_packed = 13
+    """:attr:`caster` passes of several suns in one frame, packed as :attr:`mask_packed`."""
 
 
 class _Num(str):
@@ -506,14 +511,31 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     )
 
 
+PACKED_BITS = (8, 16)
+"""Output bits a channel a packed mask frame may be rendered at: it holds that many suns."""
+
+
 def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass],
-                     casters: list[int] | None = None, *, sun_intensities=None, sky_ambients=None) -> str:
+                     casters: list[int] | None = None, *, sun_intensities=None, sky_ambients=None,
+                     packed_suns: list[np.ndarray] | None = None, packed_bits: int = 8) -> str:
     """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
     ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector);
     ``casters[k]`` is the one instance (its 1-based id) casting shadows in a ``Pass.caster`` frame;
-    ``sun_intensities[k]`` and ``sky_ambients[k]`` light the images (default: ``SUN_INTENSITY``, ``SKY_AMBIENT``)."""
+    ``sun_intensities[k]`` and ``sky_ambients[k]`` light the images (default: ``SUN_INTENSITY``, ``SKY_AMBIENT``).
+
+    A :attr:`Pass.mask_packed` or :attr:`Pass.caster_packed` frame ``k`` is lit by the suns
+    ``packed_suns[k]`` (shape ``(m, 3)``, ENU unit vectors, ``1 <= m <= packed_bits``) instead, and
+    must be rendered with ``packed_bits`` output bits a channel (``sun_dirs_enu[k]`` is not used).
+    """
     if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
         raise ValueError("one sun direction per pass")
+    if packed_bits not in PACKED_BITS:
+        raise ValueError(f"packed_bits must be one of {PACKED_BITS}")
+    packed = [np.asarray(p, dtype=float).reshape(-1, 3) for p in packed_suns] if packed_suns is not None else None
+    if packed is not None and len(packed) != len(passes):
+        raise ValueError("one set of packed suns per pass")
+    if packed is not None and any(not 1 <= len(p) <= packed_bits for p in packed):
+        raise ValueError(f"a packed frame holds 1 to {packed_bits} suns")
     casters = [0] * len(passes) if casters is None else [int(c) for c in casters]
     if len(casters) != len(passes):
         raise ValueError("one caster per pass")
@@ -523,11 +545,19 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
     if sun_i.shape != (n,) or sky_a.shape != (n,):
         raise ValueError("one sun intensity and one sky ambient per pass")
     sun = scene.transform.direction(np.asarray(sun_dirs_enu, dtype=float))
+    # Frames that pack no suns keep a row of their own sun, never read (POV-Ray arrays are rectangular).
+    rows = [scene.transform.direction(p) for p in packed] if packed is not None else [s[None] for s in sun]
+    width = max(len(r) for r in rows)
+    pack_rows = ", ".join("{" + ", ".join(_vec(r[min(j, len(r) - 1)]) for j in range(width)) + "}" for r in rows)
     # Only images trace more than one bounce; masks need camera rays and shadow rays.
     return _fill(
         "batch",
         frame_count=len(passes),
         sun_dirs=_Num(", ".join(_vec(s) for s in sun)),
+        pack_width=width,
+        pack_counts=_Num(", ".join(str(len(r)) for r in rows)),
+        pack_suns=_Num(pack_rows),
+        pack_max=(1 << packed_bits) - 1,
         passes=_Num(", ".join(str(int(Pass(p))) for p in passes)),
         casters=_Num(", ".join(str(c) for c in casters)),
         max_trace_level=1,
