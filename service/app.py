@@ -7,7 +7,7 @@ import math
 import re
 
 import redis
-from fastapi import FastAPI, HTTPException, Request
+from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -16,7 +16,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.auth import BodyGuard, parse_keys
 from service.body import BODY_MODELS, add_body_schemas
-from service.deps import make_redis
+from service.deps import make_redis, single_query_values
 from shadowgt.assets import AssetError
 from shadowgt.errors import JobNotFound, StorageError
 from shadowgt.models import RequestFieldError
@@ -98,6 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         description="Ground-truth data sets of shadows cast by static objects outdoors: jobs, frames, downloads.",
         docs_url=None,  # /docs and /redoc are served from vendored files (service/routes/lab.py): no CDN
         redoc_url=None,
+        dependencies=[Depends(single_query_values)],
     )
     app.state.settings = settings
     app.state.queue = JobQueue(make_redis(settings.redis_url), chunks_ahead=settings.chunks_ahead)

@@ -6,6 +6,7 @@ from typing import Annotated
 
 import redis
 from fastapi import Depends, Request
+from fastapi.exceptions import RequestValidationError
 
 from shadowgt.queue import JobQueue
 from shadowgt.settings import Settings
@@ -32,3 +33,19 @@ DataDirDep = Annotated[DataDir, Depends(get_data_dir)]
 def make_redis(url: str) -> redis.Redis:
     # Short timeouts: an unreachable Redis must become a 503 quickly, not a hung request.
     return redis.Redis.from_url(url, socket_connect_timeout=2, socket_timeout=10, health_check_interval=30)
+
+
+def single_query_values(request: Request) -> None:
+    """Refuse a query parameter the route declares given more than once (``?limit=1&limit=2``).
+
+    Every declared query parameter takes one value; FastAPI would quietly keep the last, and the
+    caller would not learn that the others were dropped.
+    """
+    route = request.scope.get("route")
+    declared = {p.alias for p in getattr(getattr(route, "dependant", None), "query_params", [])}
+    twice = sorted({k for k, _ in request.query_params.multi_items()
+                    if k in declared and len(request.query_params.getlist(k)) > 1})
+    if twice:
+        raise RequestValidationError([{"type": "value_error", "loc": ("query", k),
+                                       "msg": "given more than once: this parameter takes a single value",
+                                       "input": request.query_params.getlist(k)} for k in twice])

@@ -266,3 +266,17 @@ def test_mask_names_take_ascii_digits_only(name):
         zf.writestr(name, b"png")
     with zipfile.ZipFile(buf) as zf, pytest.raises(EvaluationError, match="not a mask name"):
         prediction_members(zf, [0])
+
+
+@pytest.mark.parametrize("path, query, name", [
+    ("/v1/jobs", "limit=1&limit=2", "limit"),
+    ("/v1/timezone", "longitude_deg=2&latitude_deg=1&latitude_deg=3", "latitude_deg"),
+])
+def test_a_query_parameter_given_twice_is_422_naming_it(client, path, query, name):
+    """FastAPI keeps the last of repeated values: the caller would not learn the first was dropped."""
+    r = client.get(f"{path}?{query}")
+    assert r.status_code == 422, r.text
+    assert [e["loc"] for e in r.json()["detail"]] == [["query", name]] and "more than once" in r.text
+    # Each once, and a parameter the route does not take repeated, is as before.
+    once = query.rsplit("&", 1)[0]
+    assert client.get(f"{path}?{once}&x=1&x=2").status_code == 200
