@@ -749,10 +749,15 @@ class FrameRenderer:
         up = self.plan.sun_up
         night = [i for i in indices if not up[i]]
         day = [i for i in indices if up[i]]
-        n = self.frames_per_process
-        # Enough batches to keep every process busy, each at most n frames.
-        per = max(1, min(n, -(-len(day) // self.processes))) if day else n
-        return night, [day[k : k + per] for k in range(0, len(day), per)]
+        # When every pass is an exact-mask pass (images deferred or off), k suns share a POV-Ray frame:
+        # a batch then holds whole packed frames, and frames_per_process counts POV-Ray frames.
+        k = self.suns_per_frame if self.passes == [Pass.mask] else 1
+        n = self.frames_per_process * k
+        # Enough batches to keep every process busy, each at most n frames; at least one packed frame
+        # each, since a POV-Ray process costs about as much CPU to start as a packed frame to trace.
+        per = max(k, -(-len(day) // self.processes))
+        per = max(1, min(n, -(-per // k) * k))
+        return night, [day[j : j + per] for j in range(0, len(day), per)]
 
     def render(
         self,

@@ -160,7 +160,7 @@ FRAMES_PER_POVRAY_PROCESS = 24
 spread over the processes first, so this bounds long sequences only. 24 rather than 8: each process
 then starts once in a 301-frame sequence at 16 processes, 1.36× less CPU a mask frame
 (docs/BENCHMARKS.md, section H)."""
-MASK_SUNS_PER_POVRAY_FRAME = 8
+MASK_SUNS_PER_POVRAY_FRAME = 16
 """Suns whose exact-mask passes one POV-Ray frame holds (shadowgt.pipeline.render_mask_passes): each
 camera ray is traced once for all of them, each sun adds only its shadow rays. 1 renders a frame a sun."""
 REGION_MAX_WINDOWS = 4

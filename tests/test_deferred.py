@@ -76,8 +76,9 @@ def test_deferred_images_equal_direct_renders_within_one_level(tmp_path):
     deferred, f_store, f_runner = render(scene_request(), tmp_path / "deferred", "deferred")
     assert direct.images_method is ImagesMethod.direct
     assert deferred.images_method is ImagesMethod.deferred and deferred.images_direct_reason is None
-    # Deferred renders the mask pass a frame plus three buffers once; direct three passes a frame.
-    assert sum(f_runner.frames) == len(SUNS) + 3
+    # Deferred renders the mask passes (all five suns packed in one POV-Ray frame) plus three buffers
+    # once; direct three passes a frame.
+    assert sum(f_runner.frames) == 1 + 3
     assert sum(d_runner.frames) == 3 * len(SUNS)
     shadowed = sky = 0
     for i, sun in enumerate(SUNS):
@@ -236,7 +237,7 @@ def test_later_chunks_read_the_buffers_instead_of_rendering_them(tmp_path):
     FrameRenderer(req, plan, store, runner=first).render([0, 1])
     assert 3 in first.frames and len(list((tmp_path / GBUFFER_CACHE_DIR).glob("*.npy"))) == 1
     FrameRenderer(req, plan, store, runner=second).render([2, 3])
-    assert sum(second.frames) == 2, second.frames  # the mask passes only
+    assert second.frames == [1], second.frames  # the two mask passes only, packed in one frame
     # Same images as a renderer that made its own buffers.
     alone = FrameStore(tmp_path / "alone")
     FrameRenderer(req, plan, alone).render([2, 3])
