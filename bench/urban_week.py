@@ -165,8 +165,8 @@ def markdown(res: dict) -> str:
     ]
     lines = [BEGIN, "## J. The urban week, really run", "",
              f"Written by `python3 bench/urban_week.py` on {res['date_utc']} UTC, code at {res['machine']['git']} (load "
-             f"average {res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end: other engineers' work shared "
-             "the 2 cores). examples/urban_block.json as it is (7 days × 10:00–17:00 every 10 s, 37 objects, 512×384), "
+             f"average {res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end, the stack's own POV-Ray "
+             "processes included). examples/urban_block.json as it is (7 days × 10:00–17:00 every 10 s, 37 objects, 512×384), "
              f"mask method **{res['method']}** with images on"
              + (" (deferred shading)" if res["method"] == "exact" else " (the paper's pair, rendered directly)")
              + ", submitted once to a real stack (redis-server, 2 workers with the default POV-Ray processes each, the "
