@@ -53,18 +53,21 @@ IMAGE_SETTINGS = [
      {"images_method": "direct", "region_as_window": False, "convex_region": False, "max_windows": 1}),
     ("img_deferred_crop", "deferred shading, region by +SR/+ER", True,
      {"images_method": "deferred", "region_as_window": False, "convex_region": False, "max_windows": 1}),
-    ("img_deferred", "deferred shading, region as a window (the defaults)", True, {"images_method": "deferred"}),
+    ("img_deferred_1sun", "deferred shading, region as a window, a POV-Ray frame a sun", True,
+     {"images_method": "deferred", "suns_per_frame": 1}),
+    ("img_deferred", "the same, 16 suns a POV-Ray frame (the defaults)", True, {"images_method": "deferred"}),
 ]
 MASK_SETTINGS = [
     ("mask_crop", "16 processes × 8 frames, region by +SR/+ER, whole shadow volumes — round 1", False,
      {"region_as_window": False, "processes": 16, "frames_per_process": 8, "convex_region": False, "max_windows": 1}),
     ("mask_window_24f", "16 processes × up to 24 frames, region as a window, whole volumes — last round's best", False,
-     {"processes": 16, "frames_per_process": 24, "convex_region": False, "max_windows": 1}),
+     {"processes": 16, "frames_per_process": 24, "convex_region": False, "max_windows": 1, "suns_per_frame": 1}),
     ("mask_convex", "the same, convex casters' own pixels left out", False,
-     {"processes": 16, "frames_per_process": 24, "max_windows": 1}),
-    ("mask_default", "the same, up to 4 windows (the defaults)", False, {"processes": 16, "frames_per_process": 24}),
-    ("mask_32p", "32 processes × up to 10 frames, the defaults otherwise", False,
-     {"processes": 32, "frames_per_process": 10}),
+     {"processes": 16, "frames_per_process": 24, "max_windows": 1, "suns_per_frame": 1}),
+    ("mask_windows", "the same, up to 4 windows", False, {"processes": 16, "frames_per_process": 24, "suns_per_frame": 1}),
+    ("mask_default", "the same, 16 suns a POV-Ray frame (the defaults)", False, {}),
+    ("mask_4p", "the defaults with 4 processes", False, {"processes": 4}),
+    ("mask_32p", "the defaults with 32 processes", False, {"processes": 32}),
 ]
 
 
@@ -204,8 +207,7 @@ def markdown(res: dict) -> str:
     lines = [
         BEGIN, "## H. Speed, round 2: images by deferred shading, and the knobs", "",
         f"Written by `python3 bench/speed2.py` on {res['date_utc']} UTC in {res['minutes']:.1f} min (load average "
-        f"{res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end: **other engineers' work shared the 2 cores "
-        f"throughout**; code at {res.get('git', '?')}). The paper's cylinder, exact masks, 512×384" + (" (quick: smaller)" if res["quick"] else "") +
+        f"{res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end; code at {res.get('git', '?')}). The paper's cylinder, exact masks, 512×384" + (" (quick: smaller)" if res["quick"] else "") +
         f"; {res['rounds']} interleaved rounds (each setting once a round, the order rotated), medians, ratios against "
         "the first row of each table, measured in the same run. CPU = the renderer's process plus its POV-Ray "
         "children, per frame; the last column is what that CPU alone would allow on two idle cores (2000 ms ÷ CPU ms), "
