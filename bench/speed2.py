@@ -47,19 +47,21 @@ TREE = TreeCpu()
 TARGET_MASK_FPS = 40.0
 
 # (key, label, images, renderer keyword arguments). The first of each group is its baseline: the code
-# as it was before this round (the region traced as a cropped whole frame, images rendered directly).
+# as it was before (the region traced as a cropped whole frame, images rendered directly, a frame a sun).
 IMAGE_SETTINGS = [
     ("img_direct", "images rendered directly (2 more passes a frame), region by +SR/+ER — before", True,
-     {"images_method": "direct", "region_as_window": False, "convex_region": False, "max_windows": 1}),
+     {"images_method": "direct", "region_as_window": False, "convex_region": False, "max_windows": 1, "suns_per_frame": 1}),
     ("img_deferred_crop", "deferred shading, region by +SR/+ER", True,
-     {"images_method": "deferred", "region_as_window": False, "convex_region": False, "max_windows": 1}),
+     {"images_method": "deferred", "region_as_window": False, "convex_region": False, "max_windows": 1,
+      "suns_per_frame": 1}),
     ("img_deferred_1sun", "deferred shading, region as a window, a POV-Ray frame a sun", True,
      {"images_method": "deferred", "suns_per_frame": 1}),
     ("img_deferred", "the same, 16 suns a POV-Ray frame (the defaults)", True, {"images_method": "deferred"}),
 ]
 MASK_SETTINGS = [
     ("mask_crop", "16 processes × 8 frames, region by +SR/+ER, whole shadow volumes — round 1", False,
-     {"region_as_window": False, "processes": 16, "frames_per_process": 8, "convex_region": False, "max_windows": 1}),
+     {"region_as_window": False, "processes": 16, "frames_per_process": 8, "convex_region": False, "max_windows": 1,
+      "suns_per_frame": 1}),
     ("mask_window_24f", "16 processes × up to 24 frames, region as a window, whole volumes — last round's best", False,
      {"processes": 16, "frames_per_process": 24, "convex_region": False, "max_windows": 1, "suns_per_frame": 1}),
     ("mask_convex", "the same, convex casters' own pixels left out", False,
