@@ -159,10 +159,13 @@ FRAMES_PER_POVRAY_PROCESS = 24
 """Most frames one POV-Ray process renders (animation mode amortises its start-up); a sequence is
 spread over the processes first, so this bounds long sequences only. 24 rather than 8: each process
 then starts once in a 301-frame sequence at 16 processes, 1.36× less CPU a mask frame
-(docs/BENCHMARKS.md, section H)."""
+(docs/BENCHMARKS.md, section H). When every pass is a mask pass, these are packed frames of
+MASK_SUNS_PER_POVRAY_FRAME suns each."""
 MASK_SUNS_PER_POVRAY_FRAME = 16
 """Suns whose exact-mask passes one POV-Ray frame holds (shadowgt.pipeline.render_mask_passes): each
-camera ray is traced once for all of them, each sun adds only its shadow rays. 1 renders a frame a sun."""
+camera ray is traced once for all of them, each sun adds only its shadow rays. 1 renders a frame a sun.
+16 (the most a 16-bit channel holds): masks alone 2.76× the frames/s of 1 on the paper's cylinder
+(docs/BENCHMARKS.md, section H), the urban week 7.4 min through the stack (section J)."""
 REGION_MAX_WINDOWS = 4
 """Most rectangles a batch's shadow region is cut into, each traced by a POV-Ray process of its own
 (``shadowgt.region.cover_rectangles``): on the urban block 4 trace 37 % fewer pixels than one box."""
