@@ -208,6 +208,7 @@ class Settings(BaseSettings):
     povray: str = Field(default="povray", alias="SHADOWGT_POVRAY")
     render_processes: int = Field(default_factory=default_render_processes, alias="SHADOWGT_RENDER_PROCESSES", ge=1, le=256)
     frames_per_process: int = Field(default=FRAMES_PER_POVRAY_PROCESS, alias="SHADOWGT_FRAMES_PER_PROCESS", ge=1, le=1000)
+    mask_suns_per_frame: int = Field(default=MASK_SUNS_PER_POVRAY_FRAME, alias="SHADOWGT_MASK_SUNS_PER_FRAME", ge=1, le=16)
     images_method: str = Field(default=IMAGES_METHOD, alias="SHADOWGT_IMAGES_METHOD", pattern="^(deferred|direct)$")
     povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")

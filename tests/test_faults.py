@@ -92,9 +92,10 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
     client, worker, data, tmp = stack
     conn = redis_server.client()
     job = client.post("/v1/jobs", json=MASK_JOB).json()
-    # One POV-Ray process at a time, two frames each: a chunk's frames end two by two, so the kill
-    # lands inside a chunk (with 16 processes at once a whole chunk ends within a poll or two).
-    victim = worker(SHADOWGT_RENDER_PROCESSES="1", SHADOWGT_FRAMES_PER_PROCESS="2")
+    # One POV-Ray process at a time, two frames each, a sun a frame: a chunk's frames end two by two,
+    # so the kill lands inside a chunk (with 16 processes at once, or 16 suns a frame, a whole chunk
+    # ends within a poll or two).
+    victim = worker(SHADOWGT_RENDER_PROCESSES="1", SHADOWGT_FRAMES_PER_PROCESS="2", SHADOWGT_MASK_SUNS_PER_FRAME="1")
     wait_for(lambda: client.get(job["status_url"]).json()["frames_done"] >= 3, 120, interval_s=0.05,
              what="the first frames")
     (rq_worker,) = Worker.all(connection=conn)

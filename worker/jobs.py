@@ -54,7 +54,8 @@ def _renderer(job_id: str, request: JobRequest, plan, cancel=None) -> FrameRende
     if request.scene.lighting.model is LightingModel.clear_sky:
         exposure = _sequence_exposure(job_id, store, request)
     return FrameRenderer(request, plan, store, runner=runner, processes=s.render_processes,
-                         frames_per_process=s.frames_per_process, exposure=exposure)
+                         frames_per_process=s.frames_per_process, suns_per_frame=s.mask_suns_per_frame,
+                         exposure=exposure)
 
 
 @functools.lru_cache(maxsize=16)
