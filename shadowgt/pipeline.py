@@ -57,6 +57,8 @@ PENUMBRA_DIR = "penumbra"
 """Folder of the penumbra fractions, beside ``masks/`` (``output.penumbra``)."""
 PENUMBRA = "penumbra"
 """Key of a frame's disc-sample counts among its renders."""
+PENUMBRA_PACKED_FRAMES_PER_PROCESS = 4
+"""Packed frames of disc samples a POV-Ray process renders (96 samples a frame are 6 packed frames)."""
 CASTERS = "casters"
 """Key of a frame's one-caster masks ({object id: blocked}) among its renders."""
 
@@ -649,10 +651,21 @@ class FrameRenderer:
         if not todo:
             return counts
         frames = [(i, k) for i in todo for k in range(n)]
-        images = render_mask_passes(self.runner, self.scene, np.array([dirs[i][k] for i, k in frames]), w, h,
-                                    region=region, suns_per_frame=self.suns_per_frame)
-        for (i, k), img in zip(frames, images):
-            hit = exact_cast_shadow_mask(img)
+        suns = np.array([dirs[i][k] for i, k in frames])
+        # POV-Ray waits about a quarter of a second between animation frames whatever their work: the
+        # samples go to several processes at once, each with a few packed frames.
+        per = self.suns_per_frame * PENUMBRA_PACKED_FRAMES_PER_PROCESS
+        parts = [slice(j, j + per) for j in range(0, len(suns), per)]
+
+        def one(part: slice) -> list[np.ndarray]:
+            images = render_mask_passes(self.runner, self.scene, suns[part], w, h, region=region,
+                                        suns_per_frame=self.suns_per_frame)
+            return [exact_cast_shadow_mask(img) for img in images]
+
+        with ThreadPoolExecutor(max_workers=max(1, min(len(parts), self.processes))) as pool:
+            hits = [h for f in [pool.submit(one, part) for part in parts] for h in f.result()]
+        # Summed in sample order, whatever order the processes end in: the same fractions every run.
+        for (i, k), hit in zip(frames, hits):
             counts[i][0][hit] += weights[k]
             counts[i][1][hit] += 1
         return counts
