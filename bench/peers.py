@@ -425,8 +425,8 @@ def markdown(res: dict) -> str:
     lines = [
         BEGIN, "## I. Peers, same scene, one run", "",
         f"Written by `python3 bench/peers.py` on {res['date_utc']} UTC in {res['minutes']:.1f} min, code at {m['git']} "
-        f"(load average {res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end: other engineers' work "
-        f"shared the 2 cores). The paper's cylinder at {res['size']}, {len(res['suns'])} suns of its afternoon "
+        f"(load average {res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end). "
+        f"The paper's cylinder at {res['size']}, {len(res['suns'])} suns of its afternoon "
         f"(elevation {min(e for _, e in res['suns']):.1f}°–{max(e for _, e in res['suns']):.1f}°); {res['rounds']} "
         "interleaved rounds, each system in a process of its own once a round (order rotated); frames/s = frames ÷ "
         "(scene ready → last mask in memory), median of the rounds; start-up = process spawn → scene ready (imports, "
