@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import os
 import sys
 import time
@@ -156,7 +157,15 @@ def write_docs(res: dict, out: Path, rerendered: str | None = None) -> None:
         "The code is in `bench/`; the raw figures of this run are in `benchmarks.json` beside this file.",
         "",
     ]
-    (out / "BENCHMARKS.md").write_text("\n".join(lines), encoding="utf-8")
+    page = out / "BENCHMARKS.md"
+    # The sections the other benchmarks write between their own markers (savings, speed2, peers, …)
+    # follow this part: keep them as they are.
+    kept = ""
+    if page.is_file():
+        old = page.read_text(encoding="utf-8")
+        at = re.search(r"^<!-- ?[a-z_0-9]+: ?begin -->", old, flags=re.M)
+        kept = old[at.start():] if at else ""
+    page.write_text("\n".join(lines) + kept, encoding="utf-8")
 
 
 def main() -> int:
