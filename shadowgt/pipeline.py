@@ -550,8 +550,9 @@ class FrameRenderer:
     def _render_casters(self, indices: list[int]) -> dict[int, dict[int, np.ndarray]]:
         """Per frame and instance, where that instance alone casts a shadow (canvas pixels).
 
-        One POV-Ray process an instance, for all the batch's frames, traced only
-        in the union of that instance's shadow regions over them.
+        One POV-Ray process an instance, for all the batch's frames (packed
+        ``suns_per_frame`` to a POV-Ray frame), traced only in the union of that
+        instance's shadow regions over them.
         """
         cam = self.render_camera
         scale = self.canvas_scale
@@ -621,8 +622,9 @@ class FrameRenderer:
         shadow, and how many samples (rim ones too) do.
 
         Each sample is an exact-mask pass under a parallel sun along that
-        direction; one POV-Ray process renders all samples of the batch,
-        traced only in the union of the samples' shadow regions.
+        direction, traced only in the union of the samples' shadow regions;
+        the samples are packed ``suns_per_frame`` to a POV-Ray frame and spread
+        over processes of ``PENUMBRA_PACKED_FRAMES_PER_PROCESS`` frames each.
         """
         cam = self.render_camera
         scale = self.canvas_scale
