@@ -41,34 +41,28 @@ camera {
   up <${up_x}, ${up_y}, ${up_z}>
 }
 
-#if (Pass = 0 | Pass = 11)
+#if (Pass = 0 | Pass = 11 | Pass = 12 | Pass = 13)
   // Flat finish with brilliance 0: a channel is exactly 1 where its light
   // reaches a surface facing it and 0 elsewhere, whatever the sun's angle.
   // Red: the sun with shadows. Green: the same sun, shadowless. Blue: any surface.
   background { rgb 0 }
-  light_source { SunDir * ${light_distance} color rgb <1, 0, 0> parallel point_at <0, 0, 0> }
-  light_source { SunDir * ${light_distance} color rgb <0, 1, 0> parallel point_at <0, 0, 0> shadowless }
-  #macro Surface(Paint)
-    pigment { rgb 1 }
-    finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
-    #if (Pass = 11)
-      #if (ObjId != CasterId) no_shadow #end
+  #if (Pass = 0 | Pass = 11)
+    light_source { SunDir * ${light_distance} color rgb <1, 0, 0> parallel point_at <0, 0, 0> }
+    light_source { SunDir * ${light_distance} color rgb <0, 1, 0> parallel point_at <0, 0, 0> shadowless }
+  #else
+    // PackCounts[K] suns at once. Sun J's two lights weigh 2^J / PackMax, the output's largest
+    // value: each light adds its whole colour or nothing, so red and green are integers in the
+    // output whose bit J is sun J's pass-0 red and green, exactly.
+    #for (J, 0, PackCounts[K] - 1)
+      #declare PackWeight = pow(2, J) / PackMax;
+      light_source { PackSuns[K][J] * ${light_distance} color rgb <PackWeight, 0, 0> parallel point_at <0, 0, 0> }
+      light_source { PackSuns[K][J] * ${light_distance} color rgb <0, PackWeight, 0> parallel point_at <0, 0, 0> shadowless }
     #end
   #end
-#elseif (Pass = 12 | Pass = 13)
-  // Pass 0 (or 11) of PackCounts[K] suns at once. Sun J's two lights weigh 2^J / PackMax, the
-  // output's largest value: brilliance 0 makes each light add its whole colour or nothing, so red
-  // and green are integers in the output whose bit J is sun J's pass-0 red and green, exactly.
-  background { rgb 0 }
-  #for (J, 0, PackCounts[K] - 1)
-    #declare PackWeight = pow(2, J) / PackMax;
-    light_source { PackSuns[K][J] * ${light_distance} color rgb <PackWeight, 0, 0> parallel point_at <0, 0, 0> }
-    light_source { PackSuns[K][J] * ${light_distance} color rgb <0, PackWeight, 0> parallel point_at <0, 0, 0> shadowless }
-  #end
   #macro Surface(Paint)
     pigment { rgb 1 }
     finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
-    #if (Pass = 13)
+    #if (Pass = 11 | Pass = 13)
       #if (ObjId != CasterId) no_shadow #end
     #end
   #end

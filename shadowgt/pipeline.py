@@ -278,17 +278,17 @@ class FrameRenderer:
         """Clear-sky images: the whole sequence's exposure (:func:`shadowgt.daylight.sequence_exposure`);
         None computes it from ``plan``, right when ``plan`` is the whole sequence, not a chunk's slice."""
         self.trace_only_shadow_region = trace_only_shadow_region
+        """False traces every pixel of every pass (the benchmark measures what the region saves)."""
         self.max_windows = max(1, int(max_windows))
         """Most windows (POV-Ray processes) a batch's shadow region is traced in (1: its bounding box)."""
         self.convex_region = convex_region
+        """False keeps every caster's whole shadow volume in the region, convex or not (the benchmark's knob)."""
         self.suns_per_frame = max(1, min(16, int(suns_per_frame)))
         """Suns whose exact-mask passes share one POV-Ray frame (:func:`render_mask_passes`; 1: a frame a sun)."""
-        """False keeps every caster's whole shadow volume in the region, convex or not (the benchmark's knob)."""
         self.region_as_window = region_as_window
         """True renders a shadow region as an image of its own size through a camera narrowed to it
         (same rays); False renders the whole frame size with POV-Ray's ``+SR/+ER/+SC/+EC`` (which still
         allocates, writes and hands back every pixel: about a third of a mask frame's CPU)."""
-        """False traces every pixel of every pass (the benchmark measures what the region saves)."""
         self.request = request
         self.plan = plan
         self.store = store
@@ -449,9 +449,8 @@ class FrameRenderer:
                         out[i].update({p: blank for p in group})
                 for i in todo:
                     region = regions[i].union(region)
-                if region is not None and scale > 1:
-                    region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
-                                         region.col0 * scale, (region.col1 + 1) * scale - 1)
+                if region is not None:
+                    region = region.scaled(scale)
             if not todo:
                 return
             frames = [(i, p) for i in todo for p in group]
@@ -467,7 +466,7 @@ class FrameRenderer:
                                         sun_intensities=[sun_i[i] for i, _ in frames],
                                         sky_ambients=[sky_a[i] for i, _ in frames])
                 return self.runner.render_batch(text, len(frames), width_px, height_px, antialias=antialias,
-                                                region=region, bits=16, extra_files=self.scene.files)
+                                                region=region, bits=16, extra_files=scene.files)
 
             if region is not None and self.region_as_window and not antialias:
                 # A few windows, each through a camera narrowed to it (the same rays), one POV-Ray
@@ -573,9 +572,8 @@ class FrameRenderer:
                     region = None if not self.trace_only_shadow_region else r.union(region)
             if not frames:
                 return
-            if region is not None and scale > 1:
-                region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
-                                     region.col0 * scale, (region.col1 + 1) * scale - 1)
+            if region is not None:
+                region = region.scaled(scale)
             images = render_mask_passes(self.runner, self.scene, sun[frames], w, h, region=region, caster=k,
                                         suns_per_frame=self.suns_per_frame)
             for i, img in zip(frames, images):
@@ -647,9 +645,8 @@ class FrameRenderer:
                     todo.append(i)
                     for r in rs:
                         region = r.union(region)
-            if region is not None and scale > 1:
-                region = PixelRegion(region.row0 * scale, (region.row1 + 1) * scale - 1,
-                                     region.col0 * scale, (region.col1 + 1) * scale - 1)
+            if region is not None:
+                region = region.scaled(scale)
         if not todo:
             return counts
         frames = [(i, k) for i in todo for k in range(n)]

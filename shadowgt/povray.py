@@ -188,10 +188,8 @@ class PovrayRunner:
         list of ndarray
             One float32 array a frame, shape ``(height_px, width_px, 3)``, linear light in [0, 1].
         """
+        # run_unfiltered refuses any other file name before it writes a file or starts POV-Ray.
         files = dict(extra_files or {})
-        bad_names = [n for n in files if not TEXTURE_FILE_NAME.fullmatch(n)]
-        if bad_names:
-            raise SceneRejected(f"extra files must be named tex<N>.png, not {bad_names[0]!r}")
         foreign = povtemplates.foreign_words(scene_text, allowed_files=frozenset(files))
         if foreign:
             raise SceneRejected(f"scene text uses words no template has: {', '.join(foreign[:10])}")
@@ -372,7 +370,7 @@ def read_ppm(path: Path, *, raw: bool = False) -> np.ndarray:
         raise PovrayOutputInvalid(f"{path.name}: PPM holds {len(data) - i} bytes of pixels, needs {need}")
     arr = np.frombuffer(data, dtype=dtype, count=w * h * 3, offset=i).reshape(h, w, 3)
     if raw:
-        return arr.astype(dtype.newbyteorder("=") if dtype.itemsize > 1 else dtype)
+        return arr.astype(dtype.newbyteorder("="))  # native order, and a writable copy
     return arr.astype(np.float32) * np.float32(1.0 / maxval)
 
 

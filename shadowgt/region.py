@@ -47,6 +47,13 @@ class PixelRegion:
         """The box around ``parts``, shape ``(M, 4)``: rows ``row0, row1, col0, col1`` of each (inclusive)."""
         return cls(int(parts[:, 0].min()), int(parts[:, 1].max()), int(parts[:, 2].min()), int(parts[:, 3].max()))
 
+    def scaled(self, scale: int) -> "PixelRegion":
+        """The same pixels on a canvas ``scale`` times finer a side (each pixel becomes ``scale × scale``)."""
+        if scale == 1:
+            return self
+        return PixelRegion(self.row0 * scale, (self.row1 + 1) * scale - 1,
+                           self.col0 * scale, (self.col1 + 1) * scale - 1)
+
     def union(self, other: "PixelRegion | None") -> "PixelRegion":
         if other is None:
             return self

@@ -44,6 +44,18 @@ def make_request(**overrides) -> dict:
     return req
 
 
+@pytest.fixture()
+def asset_store(tmp_path, monkeypatch):
+    """An asset store in a fresh data dir, which the renderer and workers read too (meshes, textures)."""
+    from shadowgt.assets import AssetStore
+    from shadowgt.settings import get_settings
+
+    monkeypatch.setenv("SHADOWGT_DATA_DIR", str(tmp_path / "data"))
+    get_settings.cache_clear()
+    yield AssetStore.in_data_dir(tmp_path / "data")
+    get_settings.cache_clear()
+
+
 def known_sun_plan(suns: list[tuple[float, float]]) -> FramePlan:
     """A FramePlan whose frames have the given (azimuth, elevation) suns, degrees."""
     return FramePlan.for_known_suns(suns)

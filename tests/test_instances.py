@@ -32,11 +32,10 @@ CAMERA = {"position_m": [1.5, -5.0, 3.0], "look_at_m": [0.8, 0.0, 0.2], "hfov_de
 SUNS = [(265.0, 18.0), (280.0, 30.0), (250.0, 12.0)]
 
 
-@pytest.fixture(scope="module")
-def rendered(tmp_path_factory):
-    out = tmp_path_factory.mktemp("instances")
+def render_instances(out, objects: list[dict]) -> FrameStore:
+    """``objects`` on a grey ground under SUNS, with ``output.instances``: the store, instance files written."""
     request = JobRequest.model_validate(make_request(
-        camera=CAMERA, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": OBJECTS},
+        camera=CAMERA, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": objects},
         output={"mask_method": "exact", "images": False, "instances": True}))
     plan = FramePlan.for_known_suns(SUNS)
     store = FrameStore(out)
@@ -44,6 +43,11 @@ def rendered(tmp_path_factory):
     assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
     write_instance_files(store, request, plan, [r.index for r in results])
     return store
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    return render_instances(tmp_path_factory.mktemp("instances"), OBJECTS)
 
 
 def test_shadow_ids_are_the_nearest_occluder(rendered):
@@ -224,17 +228,7 @@ def _buildings_scene():
 
 @pytest.fixture(scope="module")
 def rendered_buildings(tmp_path_factory):
-    out = tmp_path_factory.mktemp("instances-buildings")
-    objects, _ = _buildings_scene()
-    request = JobRequest.model_validate(make_request(
-        camera=CAMERA, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": objects},
-        output={"mask_method": "exact", "images": False, "instances": True}))
-    plan = FramePlan.for_known_suns(SUNS)
-    store = FrameStore(out)
-    results = FrameRenderer(request, plan, store).render(range(len(SUNS)))
-    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
-    write_instance_files(store, request, plan, [r.index for r in results])
-    return store
+    return render_instances(tmp_path_factory.mktemp("instances-buildings"), _buildings_scene()[0])
 
 
 def test_each_building_feature_is_its_own_instance(rendered_buildings):

@@ -18,7 +18,6 @@ from shadowgt.models import JobRequest, format_validation_errors
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.region import cast_shadow_region
 from shadowgt.scene import object_bounds, prepare_scene, shadow_casters
-from shadowgt.settings import get_settings
 from shadowgt.store import FileKind, FrameStore
 from tests.analytic import boundary_band, iou, reference_masks, sun_vector
 from tests.conftest import known_sun_plan, make_request, render_known_suns
@@ -29,12 +28,8 @@ CAMERA = {"position_m": [3.0, -4.0, 2.5], "look_at_m": [0.0, 0.0, 0.3], "hfov_de
 
 
 @pytest.fixture()
-def store(tmp_path, monkeypatch) -> AssetStore:
-    """An asset store in a fresh data dir, which workers (Mesh.geometry) read too."""
-    monkeypatch.setenv("SHADOWGT_DATA_DIR", str(tmp_path / "data"))
-    get_settings.cache_clear()
-    yield AssetStore.in_data_dir(tmp_path / "data")
-    get_settings.cache_clear()
+def store(asset_store) -> AssetStore:
+    return asset_store
 
 
 def put(store: AssetStore, mesh: trimesh.Trimesh, name: str = "m.ply") -> str:

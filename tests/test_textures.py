@@ -49,12 +49,8 @@ NEAR_CAMERA = {"position_m": [3.0, -3.0, 2.4], "look_at_m": [0.2, 0.1, 0.5], "hf
 
 
 @pytest.fixture()
-def store(tmp_path, monkeypatch) -> AssetStore:
-    """An asset store in a fresh data dir, which the renderer (shadowgt.texture.load) reads too."""
-    monkeypatch.setenv("SHADOWGT_DATA_DIR", str(tmp_path / "data"))
-    get_settings.cache_clear()
-    yield AssetStore.in_data_dir(tmp_path / "data")
-    get_settings.cache_clear()
+def store(asset_store) -> AssetStore:
+    return asset_store
 
 
 def put_image(store: AssetStore, pixels: np.ndarray, fmt: str = "PNG") -> str:
