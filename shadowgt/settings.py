@@ -164,7 +164,7 @@ MASK_SUNS_PER_POVRAY_FRAME suns each."""
 MASK_SUNS_PER_POVRAY_FRAME = 16
 """Suns whose exact-mask passes one POV-Ray frame holds (shadowgt.pipeline.render_mask_passes): each
 camera ray is traced once for all of them, each sun adds only its shadow rays. 1 renders a frame a sun.
-16 (the most a 16-bit channel holds): masks alone 2.76× the frames/s of 1 on the paper's cylinder
+16 (the most a 16-bit channel holds): masks alone 2.98× the frames/s of 1 on the paper's cylinder
 (docs/BENCHMARKS.md, section H), the urban week 7.4 min through the stack (section J)."""
 REGION_MAX_WINDOWS = 4
 """Most rectangles a batch's shadow region is cut into, each traced by a POV-Ray process of its own
