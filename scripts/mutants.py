@@ -296,7 +296,7 @@ MUTANTS = [
            "        dependencies=[Depends(single_query_values)],\n", "",
            ("tests/test_hostile_inputs.py::test_a_query_parameter_given_twice_is_422_naming_it[/v1/jobs-limit=1&limit=2-limit]",),
            "?limit=1&limit=2 answers 200 with the last value, dropping the first without a word"),
-    Mutant("lab-late-401-wipes-typed-key", "service/static/app.js",
+    Mutant("lab-late-401-wipes-typed-key", "service/static/js/api.js",
            "  if (f.hidden) $(\"#api-key\").value = apiKey();\n", "  $(\"#api-key\").value = apiKey();\n",
            ("tests/test_lab_browser.py::test_with_api_keys_the_page_asks_for_one_and_previews_are_per_key",),
            "a 401 that lands after the user typed a key empties the field, and the page submits no key"),

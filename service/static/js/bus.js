@@ -1,0 +1,22 @@
+/* The page's events: how a part tells the others that something changed, without importing them.
+ *
+ * A module imports the parts below it and calls them; it tells the parts above it (or beside it)
+ * by emitting an event they subscribed to with `on`. Handlers run synchronously, in the order
+ * they subscribed (main.js wires the parts in a fixed order).
+ *
+ *   form:filled       the form was filled from a request (preset, job, import, draft)
+ *   form:edited       the request changed (typed, a mode switched, the pose solver filled the camera)
+ *   frame:picked      the preview frame (its index) changed, or the sun rows it points into did
+ *   backdrop:changed  a new backdrop frame was uploaded (state.backdrop)
+ */
+
+const handlers = new Map();  // event name -> [handler]
+
+export function on(name, fn) {
+  if (!handlers.has(name)) handlers.set(name, []);
+  handlers.get(name).push(fn);
+}
+
+export function emit(name, ...args) {
+  for (const fn of handlers.get(name) || []) fn(...args);
+}

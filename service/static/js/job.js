@@ -1,0 +1,261 @@
+/* The job page: GET /v1/jobs/<id> polled until the job ends (status, progress, time left,
+ * warnings), its frame table a page at a time, the frame slider and thumbnails, cancel,
+ * the downloads, and "new job from this request". */
+import {api, apiKey, authHeaders} from "./api.js";
+import {$, badge, el} from "./dom.js";
+import {saveDraft} from "./draft.js";
+import {fillForm} from "./form.js";
+import {refreshRecent} from "./recent.js";
+import {navigate} from "./router.js";
+import {state} from "./state.js";
+import {fmtDuration, fmtWhen, localClock} from "./util.js";
+import {frameInfo, openLightbox, paint} from "./viewer.js";
+
+const TERMINAL = new Set(["finished", "failed", "canceled"]);
+const FRAME_PAGE = 1000;
+
+async function downloadArchive(ev) {
+  if (!apiKey()) return;  // a plain link: the browser streams the zip to disk
+  // With a key the archive is fetched into memory first (a header cannot ride on a link).
+  ev.preventDefault();
+  const a = ev.currentTarget, label = a.textContent;
+  a.textContent = "Downloading…";
+  try {
+    const r = await fetch(a.href, {headers: authHeaders()});
+    if (!r.ok) throw new Error(`HTTP ${r.status}`);
+    const url = URL.createObjectURL(await r.blob());
+    const tmp = el("a", {href: url, download: `shadowgt-${state.job.id}.zip`});
+    document.body.append(tmp);
+    tmp.click();
+    tmp.remove();
+    setTimeout(() => URL.revokeObjectURL(url), 60000);
+  } catch (e) {
+    $("#job-error").hidden = false;
+    $("#job-error").textContent = `download failed: ${e.message}`;
+  } finally {
+    a.textContent = label;
+  }
+}
+
+function stopJobPolling() {
+  if (state.job?.timer) clearTimeout(state.job.timer);
+}
+
+/** Leave the job page: stop following the job. */
+export function closeJob() {
+  stopJobPolling();
+  state.job = null;
+  delete document.body.dataset.jobStatus;
+}
+
+/** Show job `id` and follow it until it ends. */
+export function showJob(id) {
+  stopJobPolling();
+  delete document.body.dataset.jobStatus;
+  state.job = {id, status: null, frames: [], samples: [], follow: true, timer: null, lastFramesAt: 0, thumbsKey: ""};
+  $("#job-id").textContent = id;
+  $("#job-status").replaceWith(Object.assign(badge("…"), {id: "job-status"}));
+  $("#job-error").hidden = true;
+  $("#job-meta").textContent = "";
+  $("#thumbs").replaceChildren(el("p", {class: "muted", text: "no frame rendered yet"}));
+  $("#frame-slider").value = 0;
+  $("#frame-slider").max = 0;
+  $("#download-link").href = `/v1/jobs/${id}/archive.zip`;
+  $("#download-istd").href = `/v1/jobs/${id}/archive.zip?layout=istd`;
+  $("#download-istd-test").href = `/v1/jobs/${id}/archive.zip?layout=istd&split=test`;
+  $("#job-warnings").hidden = true;
+  $("#failed-frames").hidden = true;
+  setProgress(0, 0, 0);
+  pollJob();
+}
+
+function setProgress(done, failed, total) {
+  const pct = total ? Math.floor((100 * (done + failed)) / total) : 0;
+  const bar = $("#progress-bar");
+  bar.style.width = `${pct}%`;
+  bar.classList.toggle("has-failed", failed > 0);
+  $("#job-progress").setAttribute("aria-valuenow", pct);
+  $("#progress-label").textContent = `${pct}%`;
+  $("#frames-done").textContent = done.toLocaleString();
+  $("#frames-failed").textContent = failed.toLocaleString();
+  $("#frames-total").textContent = total.toLocaleString();
+}
+
+function timeLeft(job) {
+  const j = state.job, now = Date.now();
+  const ended = job.frames_done + job.frames_failed, left = job.frames_total - ended;
+  if (job.status === "finished") return "done";
+  if (TERMINAL.has(job.status)) return "–";
+  if (ended === 0) return job.status === "queued" ? "waiting for a worker" : "starting…";
+  j.samples.push([now, ended]);
+  while (j.samples.length > 2 && now - j.samples[0][0] > 60000) j.samples.shift();
+  const [t0, n0] = j.samples[0];
+  let rate = null;
+  if (ended > n0 && now - t0 > 1500) rate = (ended - n0) / ((now - t0) / 1000);
+  else {
+    const el = (now - Date.parse(job.created_at)) / 1000;
+    if (el > 0) rate = ended / el;
+  }
+  return rate ? `≈ ${fmtDuration(left / rate)}` : "estimating…";
+}
+
+function describeRequest(req) {
+  const loc = req.location || {}, t = req.time || {}, cam = req.camera || {}, n = (req.scene?.objects || []).length;
+  return `${loc.latitude_deg}°, ${loc.longitude_deg}° (${loc.timezone}) · ${t.start} → ${t.end} every ${t.step_s} s` +
+    `${t.daily_window ? `, ${t.daily_window[0]}–${t.daily_window[1]}` : ""} · ${cam.width_px}×${cam.height_px} px · ` +
+    `${n} object${n === 1 ? "" : "s"} · ${req.output?.mask_method || "exact"} mask`;
+}
+
+async function pollJob() {
+  const j = state.job;
+  if (!j) return;
+  const id = j.id;
+  const r = await api("GET", `/v1/jobs/${id}`);
+  if (state.job !== j) return;
+  if (!r.ok) {
+    $("#job-error").hidden = false;
+    $("#job-error").textContent = r.status === 404 ? "No job with this id (it may have been removed)." : `The API answered HTTP ${r.status}; retrying.`;
+    if (r.status !== 404) j.timer = setTimeout(pollJob, 3000);
+    return;
+  }
+  const job = r.data;
+  const statusChanged = j.status !== job.status;
+  j.status = job.status;
+  j.request = job.request;
+  if (statusChanged) {
+    const b = Object.assign(badge(job.status), {id: "job-status"});
+    b.setAttribute("role", "status");
+    b.setAttribute("aria-live", "polite");
+    $("#job-status").replaceWith(b);
+    refreshRecent();  // the recent-jobs table below shows this job's new status too
+  }
+  const warnings = job.warnings || [];
+  $("#job-warnings").hidden = !warnings.length;
+  $("#job-warnings").textContent = warnings.map((w) => `warning (${(w.loc || []).join(".")}): ${w.msg}`).join(" ");
+  $("#job-meta").textContent = `${describeRequest(job.request)} · created ${fmtWhen(job.created_at)}${job.finished_at ? ` · ended ${fmtWhen(job.finished_at)}` : ""}`;
+  setProgress(job.frames_done, job.frames_failed, job.frames_total);
+  $("#time-left").textContent = timeLeft(job);
+  const end = job.finished_at ? Date.parse(job.finished_at) : Date.now();
+  $("#elapsed").textContent = fmtDuration((end - Date.parse(job.created_at)) / 1000);
+  $("#job-error").hidden = !job.error;
+  $("#job-error").textContent = job.error || "";
+  $("#cancel-btn").hidden = TERMINAL.has(job.status);
+  const terminal = TERMINAL.has(job.status);
+  // The frame table grows with the job: fetch it less often for big jobs.
+  const framesEvery = Math.min(10000, Math.max(1000, job.frames_total));
+  const changed = job.frames_done + job.frames_failed !== j.lastCount;
+  j.framesDone = job.frames_done;
+  if (terminal || (changed && Date.now() - j.lastFramesAt >= framesEvery) || !j.loaded) {
+    // One page of the table around the frames that have ended, never the whole table (a job may
+    // have a million frames); the slider loads the page of a frame it reaches.
+    const ended = Math.min(job.frames_done + job.frames_failed, job.frames_total);
+    if (await loadFrames(j, job.frames_total, Math.max(0, ended - FRAME_PAGE + 100))) {
+      j.lastFramesAt = Date.now();
+      j.lastCount = job.frames_done + job.frames_failed;
+      updateFrames();
+    }
+    if (state.job !== j) return;
+  }
+  document.body.dataset.jobStatus = job.status;
+  if (!terminal) j.timer = setTimeout(pollJob, job.frames_total > 5000 ? 2000 : 1000);
+  else refreshRecent();
+}
+
+/** Load frames offset… (one page, GET …/frames?offset=&limit=) into the job's sparse frame list. */
+async function loadFrames(j, total, offset) {
+  const f = await api("GET", `/v1/jobs/${j.id}/frames?offset=${offset}&limit=${FRAME_PAGE}`);
+  if (state.job !== j || !f.ok) return false;
+  if (j.frames.length !== total) j.frames.length = total;
+  for (const fr of f.data) j.frames[fr.index] = fr;
+  j.loaded = true;
+  return true;
+}
+
+function updateFrames() {
+  const j = state.job, frames = j.frames;
+  const done = frames.filter((f) => f.status === "done");
+  const slider = $("#frame-slider");
+  slider.max = Math.max(0, frames.length - 1);
+  if (j.follow && done.length) slider.value = done[done.length - 1].index;
+  showSliderFrame();
+  // Thumbnails: the latest frames rendered.
+  const latest = done.slice(-8);
+  const key = latest.map((f) => f.index).join(",");
+  if (key !== j.thumbsKey) {
+    j.thumbsKey = key;
+    if (!latest.length) $("#thumbs").replaceChildren(el("p", {class: "muted", text: "no frame rendered yet"}));
+    else {
+      $("#thumbs").replaceChildren(...latest.map((f) => {
+        const c = el("canvas", {width: 4, height: 3});
+        const b = el("button", {type: "button", class: "thumb", "data-index": f.index, title: `frame ${f.index}: open a larger view`,
+                                onclick: () => openLightbox(f.index)},
+          c, el("span", {class: "cap", text: `frame ${f.index} · ${localClock(f.time_local).slice(6)}`}));
+        paint(c, f, "overlay").then(() => b.classList.add("loaded")).catch(() => {});
+        return b;
+      }));
+    }
+  }
+  const failed = frames.filter((f) => f.status === "failed");
+  $("#failed-frames").hidden = !failed.length;
+  $("#failed-list").replaceChildren(...failed.slice(0, 50).map((f) => el("li", {text: `frame ${f.index} (${f.time_local}): ${f.error}`})));
+  const nDone = j.framesDone ?? done.length;
+  $("#download-link").textContent = `Download archive (.zip, ${nDone.toLocaleString()} frame${nDone === 1 ? "" : "s"})`;
+}
+
+async function showSliderFrame() {
+  const j = state.job;
+  if (!j || !j.frames.length) return;
+  const i = Number($("#frame-slider").value);
+  const f = j.frames[i];
+  if (!f) {
+    if (i < j.frames.length && j.loadingAt !== i) {
+      j.loadingAt = i;
+      if (await loadFrames(j, j.frames.length, Math.max(0, i - FRAME_PAGE / 2)) && j.frames[i]) showSliderFrame();
+    }
+    return;
+  }
+  $("#frame-slider-label").textContent = `frame ${i} of 0–${j.frames.length - 1}`;
+  $("#frame-info").textContent = frameInfo(f);
+  const canvas = $("#frame-canvas"), ph = $("#frame-placeholder");
+  if (f.status !== "done") {
+    canvas.hidden = true; ph.hidden = false;
+    ph.textContent = f.status === "failed" ? `frame ${i} failed: ${f.error}` : "not rendered yet";
+    return;
+  }
+  try {
+    await paint(canvas, f, $("#view-mode").value);
+    if (Number($("#frame-slider").value) === i) { canvas.hidden = false; ph.hidden = true; }
+  } catch (e) {
+    canvas.hidden = true; ph.hidden = false; ph.textContent = e.message;
+  }
+}
+
+async function cancelJob() {
+  const j = state.job;
+  if (!j || !confirm("Cancel this job? No further frames are rendered; what is done stays downloadable.")) return;
+  $("#cancel-btn").disabled = true;
+  const r = await api("DELETE", `/v1/jobs/${j.id}`);
+  $("#cancel-btn").disabled = false;
+  if (!r.ok) { $("#job-error").hidden = false; $("#job-error").textContent = `cancel failed: HTTP ${r.status}`; return; }
+  stopJobPolling();
+  pollJob();
+}
+
+function reuseRequest() {
+  const req = state.job?.request;
+  if (!req) return;
+  navigate("/");
+  fillForm(req);
+  saveDraft();
+}
+
+export function wireJob() {
+  $("#download-istd").addEventListener("click", downloadArchive);
+  $("#download-istd-test").addEventListener("click", downloadArchive);
+  $("#frame-slider").addEventListener("input", () => { if (state.job) state.job.follow = false; showSliderFrame(); });
+  $("#view-mode").addEventListener("change", showSliderFrame);
+  $("#cancel-btn").addEventListener("click", cancelJob);
+  $("#download-link").addEventListener("click", downloadArchive);
+  $("#reuse-btn").addEventListener("click", reuseRequest);
+  $("#frame-canvas").addEventListener("click", () => openLightbox(Number($("#frame-slider").value)));
+}
