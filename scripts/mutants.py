@@ -300,6 +300,14 @@ MUTANTS = [
            "  if (f.hidden) $(\"#api-key\").value = apiKey();\n", "  $(\"#api-key\").value = apiKey();\n",
            ("tests/test_lab_browser.py::test_with_api_keys_the_page_asks_for_one_and_previews_are_per_key",),
            "a 401 that lands after the user typed a key empties the field, and the page submits no key"),
+    Mutant("lab-guide-link-wrong-anchor", "service/static/index.html",
+           'href="/guide/lab/#pose-points"', 'href="/guide/lab/#pose"',
+           ("tests/test_lab_browser.py::test_the_modules_load_cleanly_and_each_section_links_its_guide",),
+           "a section's guide link points at an anchor docs/lab.md does not have"),
+    Mutant("lab-fill-skips-objects-check", "service/static/js/errors.js",
+           "  if (prefixes === null) for (const recheck of ownChecks.values()) recheck();\n", "",
+           ("tests/test_scenes_lab.py::test_campus_preset_upload_mesh_and_render",),
+           "filling the form (a preset) leaves the objects editor's check as it was: a mesh named by its file is not flagged"),
 ]
 
 

@@ -858,3 +858,49 @@ def test_backdrop_points_solve_the_pose_and_the_preview_shows_the_real_frame(pag
     field(page, "camera.width_px").fill("130")
     page.click("#preview-btn")
     expect(error_for(page, "backdrop")).to_contain_text("128×96")
+
+
+GUIDE_LINKS = {  # the anchor in /guide/lab/ -> where the page puts its link
+    "location": "#fs-location legend", "time": "#fs-time legend", "camera": "#fs-camera legend",
+    "footage": "#fs-footage legend", "pose-points": "#backdrop-box", "scene": "#fs-scene legend",
+    "output": "#fs-output legend", "preview": ".preview h3", "job-page": "#job-view .job-head h1",
+    "api-key": "#key-form",
+}
+
+
+def test_the_modules_load_cleanly_and_each_section_links_its_guide(page, stack):
+    """Every ES module under service/static/js/ loads, as JavaScript, from the API alone and with no
+    console error; each section's "?" opens its part of the user guide (/guide/lab/#<anchor>) in a new tab."""
+    from playwright.sync_api import expect
+
+    console_errors: list[str] = []
+    outside: list[str] = []
+    scripts: dict[str, str] = {}
+    page.on("console", lambda m: console_errors.append(m.text) if m.type == "error" else None)
+    page.on("response", lambda r: scripts.__setitem__(r.url, r.headers.get("content-type", ""))
+            if r.request.resource_type == "script" else None)
+
+    def only_local(route):
+        if route.request.url.startswith(stack.url) or route.request.url.startswith(("data:", "blob:")):
+            route.continue_()
+        else:
+            outside.append(route.request.url)
+            route.abort()
+
+    page.route("**/*", only_local)
+    open_form(page)
+    expect(page.locator("#frame-count")).to_have_text("301")
+    static = ROOT / "service" / "static"
+    modules = sorted(p.relative_to(static).as_posix() for p in (static / "js").glob("*.js"))
+    assert len(modules) > 10
+    loaded = {url.removeprefix(f"{stack.url}/static/"): ctype for url, ctype in scripts.items()}
+    assert sorted(loaded) == ["app.js", *modules]
+    assert all(c.split(";")[0].strip() in ("text/javascript", "application/javascript") for c in loaded.values()), loaded
+    assert outside == [], outside
+    assert console_errors == [], console_errors
+    assert page.locator("a[href^='/guide/']").count() == len(GUIDE_LINKS)
+    for anchor, where in GUIDE_LINKS.items():
+        link = page.locator(f"{where} a.guide-link")
+        expect(link).to_have_count(1)
+        assert link.get_attribute("href") == f"/guide/lab/#{anchor}", where
+        assert link.get_attribute("target") == "_blank" and "noopener" in link.get_attribute("rel").split(), where
