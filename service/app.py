@@ -24,6 +24,7 @@ from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
 from service.routes import camera_poses, footage, timezone
+from service.routes import guide
 from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED, Settings, get_settings
 from shadowgt.task import TaskLimitReached
 from shadowgt.store import DataDir
@@ -156,6 +157,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(lab.router)
     app.include_router(camera_poses.router)
     app.include_router(timezone.router)
+    app.include_router(guide.router)
     app.mount("/static", StaticFiles(directory=lab.STATIC_DIR), name="static")
 
     default_openapi = app.openapi

@@ -234,6 +234,9 @@ class Settings(BaseSettings):
     sweep_interval_s: float = Field(default=SWEEP_INTERVAL_S, alias="SHADOWGT_SWEEP_INTERVAL_S", gt=0,
                                     allow_inf_nan=False)
     chunks_ahead: int = Field(default=CHUNKS_AHEAD, alias="SHADOWGT_CHUNKS_AHEAD", ge=1, le=10_000)
+    guide_dir: Path | None = Field(default=None, alias="SHADOWGT_GUIDE_DIR",
+                                   description="the built guide served at /guide/; unset: the checkout's site/, "
+                                               "else <prefix>/share/shadowgt/guide")
 
     @model_validator(mode="before")
     @classmethod
