@@ -1,7 +1,7 @@
 # shadowgt: the API (default command) and the render worker (`shadowgt worker`) share this image.
 #
 # Online:  docker build -t shadowgt .
-# Offline (no registry, no package index; see README "Containers on a closed network"):
+# Offline (no registry, no package index; see docs/containers.md, "Building offline"):
 #   podman build --build-arg BASE_IMAGE=localhost/shadowgt-base:bookworm --build-arg WHEELS=wheels -t shadowgt .
 # where BASE_IMAGE is any Debian 12 image with python3 and python3-venv (mmdebstrap + podman
 # import makes one) and wheels/ in the build context holds every wheel `pip install .` needs,
@@ -35,6 +35,21 @@ RUN if [ -n "$WHEELS" ]; then \
         /opt/shadowgt/bin/pip install --no-deps /src; \
     fi \
     && /opt/shadowgt/bin/pip check
+# The guide, served by the API at /guide/ (docs/, mkdocs.yml): built here by MkDocs from a venv of its
+# own (pyproject.toml's docs extra), which stays in this stage, so no documentation tool reaches the
+# runtime image. The build hooks import shadowgt and service from /opt/shadowgt; the site goes to
+# <prefix>/share/shadowgt/guide, where service/routes/guide.py looks in an installed package.
+RUN python3 -m venv /opt/docs \
+    && python3 -c 'import tomllib; print("\n".join(tomllib.load(open("/src/pyproject.toml", "rb"))["project"]["optional-dependencies"]["docs"]))' \
+        >/tmp/docs.txt \
+    && if [ -n "$WHEELS" ]; then \
+        /opt/docs/bin/pip install --no-index --find-links /wheels -c /src/constraints.txt -r /tmp/docs.txt; \
+    else \
+        /opt/docs/bin/pip install -c /src/constraints.txt -r /tmp/docs.txt; \
+    fi \
+    && cd /src \
+    && PYTHONPATH="$(/opt/shadowgt/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" \
+        /opt/docs/bin/mkdocs build --quiet --site-dir /opt/shadowgt/share/shadowgt/guide
 
 # --- runtime --------------------------------------------------------------------------------
 FROM ${BASE_IMAGE}

@@ -121,9 +121,9 @@ if [ ! -f "$wheels/.complete" ]; then
     apt-get install -y -q --no-install-recommends python3-venv >/dev/null
     /usr/bin/python3 -m venv "$cache/venv-$image_python"; }
   # shadowgt's own wheel is left out (the image builds it from the context); setuptools and wheel
-  # are what its build backend needs inside an offline build.
+  # are what its build backend needs inside an offline build, the docs extra what builds the guide.
   "$cache/venv-$image_python/bin/python" -m pip wheel --quiet --disable-pip-version-check -c constraints.txt \
-    --wheel-dir "$wheels" . setuptools wheel >"$scratch/wheel.log" 2>&1 || { tail -30 "$scratch/wheel.log" >&2; exit 1; }
+    --wheel-dir "$wheels" ".[docs]" setuptools wheel >"$scratch/wheel.log" 2>&1 || { tail -30 "$scratch/wheel.log" >&2; exit 1; }
   rm -f "$wheels"/shadowgt-*.whl
   touch "$wheels/.complete"
 fi
