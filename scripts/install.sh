@@ -4,7 +4,7 @@
 # extras into a virtual environment: the active one when there is one (VIRTUAL_ENV),
 # else .venv/ in the checkout (made here; Debian's python3-venv is installed when
 # `python3 -m venv` cannot make one). Debian's own python3 refuses pip installs
-# (PEP 668), so nothing is installed into it.
+# (PEP 668), so nothing is installed into it. Last, it builds the guide into site/ (served at /guide/).
 #
 # Afterwards: .venv/bin/shadowgt, or `source .venv/bin/activate` and then shadowgt.
 set -euo pipefail
@@ -41,4 +41,9 @@ else
 fi
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip >/dev/null 2>&1 || true
 "$venv/bin/python" -m pip install -q --disable-pip-version-check -c constraints.txt -e ".[test]"
+# The guide (docs/, mkdocs.yml) into site/, which the API serves at /guide/. Not --strict here: a
+# warning in the docs must not stop an install (the test suite builds it strictly).
+if ! NO_MKDOCS_2_WARNING=1 "$venv/bin/python" -m mkdocs build --quiet >"$venv/guide-build.log" 2>&1; then
+  echo "install: the guide did not build (see $venv/guide-build.log); /guide/ will say so" >&2
+fi
 echo "shadowgt is installed in $venv: run $venv/bin/shadowgt (or: source $venv/bin/activate)" >&2
