@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Screenshot the lab's job page for the README: ``python3 scripts/screenshot_lab.py [OUT.png]``.
+"""Screenshot the lab's job page for the guide (docs/lab.md): ``python3 scripts/screenshot_lab.py [OUT.png]``.
 
 Starts the same real stack as ``tests/test_lab_browser.py`` (redis-server, the
 API, one worker) in a temporary folder, composes the paper's cylinder in the

@@ -139,3 +139,11 @@ def test_an_unbuilt_guide_is_a_404_that_says_how_to_build_it(tmp_path):
     r = client(tmp_path, empty).get("/guide/")
     assert r.status_code == 404
     assert "mkdocs build" in r.json()["detail"] and "SHADOWGT_GUIDE_DIR" in r.json()["detail"]
+
+
+def test_the_readme_links_resolve_and_keeps_the_two_commands():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert "bash scripts/run-example.sh" in text and "bash scripts/test.sh" in text
+    targets = [t.split("#")[0] for t in re.findall(r"\]\(([^)\s]+)\)", text) if not re.match(r"[a-z]+://", t)]
+    missing = [t for t in targets if t and not (ROOT / t).exists()]
+    assert targets and not missing, f"README links to missing files: {missing}"
