@@ -109,6 +109,35 @@ def write_section(page: Path, begin: str, end: str, md: str) -> None:
     page.write_text(text)
 
 
+def publish(results: dict, section: str | None = None, *, json_path: Path | str | None = None,
+            page: Path | str | None = None, markers: tuple[str, str] | None = None, printed: str | None = None,
+            indent: int = 2, default=None, newline: bool = False) -> None:
+    """The ending every benchmark shares: its figures as JSON, its section of the page, what it found on stdout.
+
+    Parameters
+    ----------
+    results : dict
+        The figures, written to ``json_path`` (``json.dumps(results, indent=indent, default=default)``,
+        with a final newline when ``newline``); nothing is written without a path.
+    section : str, optional
+        The benchmark's Markdown, from its begin marker to its end marker (``markers``), put into
+        ``page`` in place of the section between them (:func:`write_section`: the rest of the
+        page stays as it is).
+    printed : str, optional
+        What to print instead of ``section``; ``""`` prints nothing.
+    """
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(results, indent=indent, default=default) + ("\n" if newline else ""),
+                                   encoding="utf-8")
+    if section is not None and page is not None:
+        if markers is None:
+            raise ValueError("a section needs its (begin, end) markers")
+        write_section(Path(page), *markers, section)
+    text = section if printed is None else printed
+    if text:
+        print(text)
+
+
 class Timer:
     def __enter__(self):
         self.t0 = time.perf_counter()

@@ -32,7 +32,7 @@ import httpx  # noqa: E402
 import psutil  # noqa: E402
 import redis  # noqa: E402
 
-from bench.common import log, machine_info, md_table, scratch  # noqa: E402
+from bench.common import log, machine_info, md_table, publish, scratch  # noqa: E402
 from bench.stack import Stack  # noqa: E402
 
 BASE = {
@@ -236,8 +236,6 @@ def main(argv=None) -> None:
     full = million_results_recorded()
     log(json.dumps(full))
     result = {"machine": machine_info(), "sizes": rows, "million_recorded": full}
-    if args.json:
-        args.json.write_text(json.dumps(result, indent=2))
     headers = ["job", "frames", "POST ms", "chunks queued", "status ms", "page 1k ms", "page 10k ms", "whole table s (MiB)",
                "cancel ms", "Redis MiB", "API RSS MiB", "worker RSS MiB", "horse RSS MiB", "rendered"]
     table = [[r["job"], f"{r['frames']:,}", f"{r['post_ms']:.0f}", r["chunks_queued_at_post"], f"{r['status_ms']:.1f}",
@@ -245,9 +243,10 @@ def main(argv=None) -> None:
               f"{r['stream_ms'] / 1000:.2f} ({r['stream_mib']:.1f})", f"{r['cancel_ms']:.0f}",
               f"{r['redis_mib']:.2f}", f"{r['api_rss_mib']:.0f}", f"{r['worker_rss_mib']:.0f}",
               f"{r['horse_rss_mib']:.0f}", r["frames_rendered"]] for r in rows]
-    print(md_table(headers, table))
-    print(f"\nA million frames' results all recorded: {full['redis_mib']:.1f} MiB of Redis "
-          f"({full['record_s']:.0f} s to record them through the Lua script, pipelined).")
+    # Section G of docs/BENCHMARKS.md is written by hand from this table.
+    publish(result, json_path=args.json,
+            printed=md_table(headers, table) + f"\n\nA million frames' results all recorded: {full['redis_mib']:.1f} MiB "
+                    f"of Redis ({full['record_s']:.0f} s to record them through the Lua script, pipelined).")
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.common import publish  # noqa: E402
 from shadowgt.stack import free_port, start_local_redis  # noqa: E402
 
 JOB = {
@@ -162,9 +163,7 @@ def main() -> int:
         "jobs_duplicated": duplicated,
         "load_average": os.getloadavg(),
     }
-    print(json.dumps(result, indent=2))
-    if a.json:
-        Path(a.json).write_text(json.dumps(result, indent=2))
+    publish(result, json_path=a.json, printed=json.dumps(result, indent=2))
     return 0 if lost == 0 and duplicated == 0 and counts["errors_5xx"] == 0 else 1
 
 

@@ -345,7 +345,7 @@ def main() -> int:
         worker(a.worker, job["request"], [tuple(s) for s in job["suns"]], Path(job["out"]), job["spawned_at"])
         return 0
 
-    from bench.common import log, machine_info, md_table, reference_shadows, write_section
+    from bench.common import log, machine_info, md_table, publish, reference_shadows
     from bench.metrics import frame_error, pooled
 
     req = scene(a.quick)
@@ -384,11 +384,9 @@ def main() -> int:
               "rounds": rounds, "suns": sun_list, "size": f"{req['camera']['width_px']}×{req['camera']['height_px']}",
               "runs": runs, "errors": errors, "quick": a.quick}
     out_dir = ROOT / a.out
-    (out_dir / "peers.json").write_text(json.dumps(result, indent=2, default=float))
-    md = markdown(result)
     plot(result, out_dir / "peers.png")
-    write_section(out_dir / "BENCHMARKS.md", BEGIN, END, md)
-    print(md)
+    publish(result, markdown(result), json_path=out_dir / "peers.json", page=out_dir / "BENCHMARKS.md",
+            markers=(BEGIN, END), default=float)
     return 0
 
 

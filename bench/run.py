@@ -19,7 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench import speed_error, table1, throughput  # noqa: E402
-from bench.common import ROOT, hms, log, machine_info, md_table  # noqa: E402
+from bench.common import ROOT, hms, log, machine_info, md_table, publish  # noqa: E402
 
 
 def _load(l) -> str:
@@ -201,7 +201,7 @@ def main() -> int:
     res["total_s"] = time.perf_counter() - t0
     res["command"] = "python3 bench/run.py" + (" --quick" if a.quick else "") + ("" if a.out == "docs" else f" --out {a.out}")
     # JSON first: the page and the plots are rendered from exactly what is saved.
-    (out / "benchmarks.json").write_text(json.dumps(res, indent=1, default=_jsonable), encoding="utf-8")
+    publish(res, json_path=out / "benchmarks.json", indent=1, default=_jsonable, printed="")
     res = json.loads((out / "benchmarks.json").read_text(encoding="utf-8"))
     write_docs(res, out)
     log(f"wrote {out / 'BENCHMARKS.md'} ({hms(res['total_s'])}; load {_load(load0)} → {_load(res['load_end'])})")

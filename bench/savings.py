@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import write_section  # noqa: E402
+from bench.common import publish  # noqa: E402
 from shadowgt.models import JobRequest  # noqa: E402
 from shadowgt.store import FileKind, FrameStore  # noqa: E402
 from shadowgt.mask import read_mask_png  # noqa: E402
@@ -132,7 +132,6 @@ def main() -> int:
     result = {"date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "load_start": load0, "load_end": load1,
               "savings": rows, "reuse": reuse_rows, "quick": a.quick}
     out_dir = ROOT / a.out
-    (out_dir / "savings.json").write_text(json.dumps(result, indent=2))
 
     md = [BEGIN, "## E. What each saving is worth", "",
           f"Written by `python3 bench/savings.py` on {result['date_utc']} UTC (load average "
@@ -151,8 +150,8 @@ def main() -> int:
                   f"{r_['wall_s']} | {r_['frames_per_s']} | {r_['speedup']}× | {r_['mean_iou']} | {r_['worst_iou']} | "
                   f"{r_['max_wrong_px']} |")
     md += ["", END]
-    write_section(out_dir / "BENCHMARKS.md", BEGIN, END, "\n".join(md))
-    print("\n".join(md))
+    publish(result, "\n".join(md), json_path=out_dir / "savings.json", page=out_dir / "BENCHMARKS.md",
+            markers=(BEGIN, END))
     return 0
 
 

@@ -13,7 +13,6 @@ writes) divided by the frames.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bench.common import f, known_sun_plan, log, machine_info, md_table, scratch  # noqa: E402
+from bench.common import f, known_sun_plan, log, machine_info, md_table, publish, scratch  # noqa: E402
 
 DOC = ROOT / "docs" / "BENCHMARKS.md"
 JSON_OUT = ROOT / "docs" / "scenes_real.json"
@@ -129,13 +128,8 @@ def write(result: dict) -> None:
         "the triangles).",
         END,
     ])
-    doc = DOC.read_text(encoding="utf-8")
-    if BEGIN in doc:
-        doc = doc[: doc.index(BEGIN)] + text + doc[doc.index(END) + len(END):]
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + text + "\n"
-    DOC.write_text(doc, encoding="utf-8")
-    JSON_OUT.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")
+    # The section is logged, not printed (main says where it went).
+    publish(result, text, json_path=JSON_OUT, page=DOC, markers=(BEGIN, END), printed="", indent=1, newline=True)
 
 
 def main() -> int:

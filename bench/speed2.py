@@ -34,7 +34,7 @@ from PIL import Image
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import TreeCpu, known_sun_plan, log, md_table, write_section  # noqa: E402
+from bench.common import TreeCpu, known_sun_plan, log, md_table, publish  # noqa: E402
 from bench.scenes import sweep_request, sweep_suns  # noqa: E402
 from shadowgt.models import JobRequest  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
@@ -177,10 +177,8 @@ def main() -> int:
               "summary": {k: summary(k) for k, *_ in settings}, "runs": runs, "equal_cylinder": equal_check,
               "equal_sweep": sweep}
     out_dir = ROOT / a.out
-    (out_dir / "speed2.json").write_text(json.dumps(result, indent=2))
-    md = markdown(result)
-    write_section(out_dir / "BENCHMARKS.md", BEGIN, END, md)
-    print(md)
+    publish(result, markdown(result), json_path=out_dir / "speed2.json", page=out_dir / "BENCHMARKS.md",
+            markers=(BEGIN, END))
     return 0
 
 

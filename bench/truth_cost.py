@@ -15,7 +15,6 @@ Writes a section between markers into docs/BENCHMARKS.md and its figures to docs
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import statistics
@@ -27,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import TreeCpu, load_example, log, machine_info, md_table, write_section  # noqa: E402
+from bench.common import TreeCpu, load_example, log, machine_info, md_table, publish  # noqa: E402
 from shadowgt.models import JobRequest  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
 from shadowgt.plan import plan_frames  # noqa: E402
@@ -99,10 +98,7 @@ def main() -> int:
            "load_start": load0, "load_end": os.getloadavg(), "minutes": (time.time() - t_start) / 60,
            "rounds": a.rounds, "summary": summary, "runs": runs}
     out = ROOT / a.out
-    (out / "truth_cost.json").write_text(json.dumps(res, indent=2))
-    md = markdown(res)
-    write_section(out / "BENCHMARKS.md", BEGIN, END, md)
-    print(md)
+    publish(res, markdown(res), json_path=out / "truth_cost.json", page=out / "BENCHMARKS.md", markers=(BEGIN, END))
     return 0
 
 

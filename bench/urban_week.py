@@ -13,7 +13,6 @@ Writes a section between markers into docs/BENCHMARKS.md and docs/urban_week.jso
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import threading
@@ -25,7 +24,7 @@ import psutil
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bench.common import hms, load_example, log, machine_info, md_table, scratch, write_section  # noqa: E402
+from bench.common import hms, load_example, log, machine_info, md_table, publish, scratch  # noqa: E402
 from bench.stack import Stack, run_job  # noqa: E402
 
 BEGIN, END = "<!-- urban:begin -->", "<!-- urban:end -->"
@@ -137,10 +136,7 @@ def main() -> int:
            "data_files": files, "data_bytes_by_folder": sizes, "quick": a.quick,
            "render_processes_per_worker": int(os.environ.get("SHADOWGT_RENDER_PROCESSES", 0)) or None}
     out = ROOT / a.out
-    (out / "urban_week.json").write_text(json.dumps(res, indent=2))
-    md = markdown(res)
-    write_section(out / "BENCHMARKS.md", BEGIN, END, md)
-    print(md)
+    publish(res, markdown(res), json_path=out / "urban_week.json", page=out / "BENCHMARKS.md", markers=(BEGIN, END))
     return 0 if job["status"] == "finished" else 1
 
 
