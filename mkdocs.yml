@@ -18,6 +18,9 @@ theme:
     - content.code.copy
     - search.highlight
 
+extra_css:
+  - css/extra.css
+
 hooks:
   - scripts/mkdocs_hooks.py
 

@@ -32,7 +32,7 @@ def markdown(text: str) -> str:
     text = ROLE.sub(_role, text)
     text = re.sub(r"``([^`]+?)``", r"`\1`", text)
     text = REFERENCE_USE.sub(r"[\1]", text)
-    text = REFERENCE_DEF.sub(r"\1[\2]", text)
+    text = REFERENCE_DEF.sub(r"\n\1[\2]", text)  # each reference a paragraph of its own
     # "Text::" then an indented block: Markdown already reads the block as code; keep one colon.
     text = re.sub(r"(\S)::[ \t]*$", r"\1:", text, flags=re.M)
     text = re.sub(r"^[ \t]*::[ \t]*$", "", text, flags=re.M)

@@ -281,8 +281,42 @@ def operation(method: str, path: str, op: dict, text: SchemaText, schemas: dict)
     return "\n\n".join(parts)
 
 
+def constant_docstrings(module) -> dict[str, str]:
+    """``NAME = value`` then a string: that string, for each module-level constant (how settings.py documents them)."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(module))
+    out = {}
+    for first, second in zip(tree.body, tree.body[1:]):
+        if (isinstance(first, ast.Assign) and len(first.targets) == 1 and isinstance(first.targets[0], ast.Name)
+                and isinstance(second, ast.Expr) and isinstance(second.value, ast.Constant)
+                and isinstance(second.value.value, str)):
+            out[first.targets[0].id] = second.value.value
+    return out
+
+
+def field_defaults(cls) -> dict[str, str]:
+    """The constant (or factory function) each field of ``cls`` takes its default from, by field name."""
+    import ast
+    import inspect
+
+    out = {}
+    for node in ast.parse(inspect.getsource(cls)).body[0].body:
+        if isinstance(node, ast.AnnAssign) and isinstance(node.value, ast.Call):
+            for kw in node.value.keywords:
+                if kw.arg in ("default", "default_factory") and isinstance(kw.value, ast.Name):
+                    out[node.target.id] = kw.value.id
+    return out
+
+
 def settings_table() -> str:
+    import shadowgt.settings as settings_module
     from shadowgt.settings import Settings
+
+    # A field without a description of its own is described by the constant its default comes from.
+    docs = constant_docstrings(settings_module)
+    sources = field_defaults(Settings)
 
     schema = Settings.model_json_schema(by_alias=True)
     rows = ["| variable | type | default | limits | meaning |", "| --- | --- | --- | --- | --- |"]
@@ -295,7 +329,10 @@ def settings_table() -> str:
         else:
             default = code(str(field.default) if field.default is not None and not isinstance(field.default, (int, float, bool, str))
                            else field.default) if field.default is not None else "unset"
-        rows.append(f"| `{alias}` | {text.type_of(node)} | {default} | {text.limits(node)} | {prose(field.description)} |")
+        source = sources.get(name)
+        meaning = field.description or docs.get(source) or (
+            getattr(getattr(settings_module, source, None), "__doc__", None) if source else None)
+        rows.append(f"| `{alias}` | {text.type_of(node)} | {default} | {text.limits(node)} | {prose(meaning)} |")
     return "\n".join(rows)
 
 
