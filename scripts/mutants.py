@@ -300,6 +300,13 @@ MUTANTS = [
            "  if (f.hidden) $(\"#api-key\").value = apiKey();\n", "  $(\"#api-key\").value = apiKey();\n",
            ("tests/test_lab_browser.py::test_with_api_keys_the_page_asks_for_one_and_previews_are_per_key",),
            "a 401 that lands after the user typed a key empties the field, and the page submits no key"),
+    Mutant("guide-serves-outside-its-folder", "service/routes/guide.py",
+           "    return await _files(site).get_response(relative, request.scope)\n",
+           "    from fastapi.responses import FileResponse\n"
+           "    target = site / path\n"
+           "    return FileResponse(target / \"index.html\" if target.is_dir() else target)\n",
+           ("tests/test_docs_site.py::test_the_guide_serves_nothing_outside_its_folder",),
+           "/guide/ joins the URL's path to the site folder itself: %2e%2e walks out of it"),
 ]
 
 
