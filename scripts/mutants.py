@@ -308,6 +308,13 @@ MUTANTS = [
            "  if (prefixes === null) for (const recheck of ownChecks.values()) recheck();\n", "",
            ("tests/test_scenes_lab.py::test_campus_preset_upload_mesh_and_render",),
            "filling the form (a preset) leaves the objects editor's check as it was: a mesh named by its file is not flagged"),
+    Mutant("guide-serves-outside-its-folder", "service/routes/guide.py",
+           "    return await _files(site).get_response(relative, request.scope)\n",
+           "    from fastapi.responses import FileResponse\n"
+           "    target = site / path\n"
+           "    return FileResponse(target / \"index.html\" if target.is_dir() else target)\n",
+           ("tests/test_docs_site.py::test_the_guide_serves_nothing_outside_its_folder",),
+           "/guide/ joins the URL's path to the site folder itself: %2e%2e walks out of it"),
 ]
 
 
