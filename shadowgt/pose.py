@@ -152,15 +152,34 @@ def solve_pose(intrinsics: tuple[float, float, float, float], image_px, world_m,
     image_px = np.asarray(image_px, dtype=float).reshape(-1, 2) if np.size(image_px) else np.zeros((0, 2))
     world_m = np.asarray(world_m, dtype=float).reshape(-1, 3) if np.size(world_m) else np.zeros((0, 3))
     _check_points(image_px, world_m, max_points)
-    n = len(world_m)
     k = opencv_camera_matrix(*intrinsics)
     dist = np.asarray(distortion if distortion is not None else [0.0] * 5, dtype=float)
     # Solve around the points' centroid: a scene 1 km from the origin keeps its precision.
     origin = world_m.mean(axis=0)
     obj = np.ascontiguousarray(world_m - origin)
     img = np.ascontiguousarray(image_px - 0.5)  # OpenCV's pixel centres are at integers
-    inlier = np.ones(n, dtype=bool)
-    use_ransac = n >= limits.POSE_RANSAC_MIN_POINTS
+    use_ransac = len(world_m) >= limits.POSE_RANSAC_MIN_POINTS
+    rvec, tvec, inlier = _fit_pnp(obj, img, k, dist, use_ransac=use_ransac, ransac_threshold_px=ransac_threshold_px)
+    r, _ = cv2.Rodrigues(rvec)
+    t = tvec.ravel()
+    residual, rms = _checked_residuals(obj, img, k, dist, rvec, tvec, r, inlier)
+    position = origin - r.T @ t
+    if not (np.isfinite(position).all() and np.isfinite(r).all()):
+        raise PoseError("OpenCV found no finite pose for these points")
+    sigma = _position_sigma(obj[inlier], img[inlier], k, dist, rvec, tvec)
+    return PoseSolution(position_m=position, rotation_matrix=r, rotation_deg=rotation_deg_from_matrix(r),
+                        residual_px=residual, inlier=inlier, reprojection_error_px=rms, ransac=use_ransac,
+                        position_sigma_m=sigma)
+
+
+def _fit_pnp(obj: np.ndarray, img: np.ndarray, k: np.ndarray, dist: np.ndarray, *, use_ransac: bool,
+             ransac_threshold_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """OpenCV's (rvec, tvec) for centred world points ``obj`` seen at OpenCV pixels ``img``, and the inlier mask.
+
+    RANSAC (when ``use_ransac``) picks the inliers; SQPnP solves on them and
+    Levenberg–Marquardt refines.
+    """
+    inlier = np.ones(len(obj), dtype=bool)
     try:
         if use_ransac:
             ok, rvec, tvec, idx = cv2.solvePnPRansac(obj, img, k, dist, flags=cv2.SOLVEPNP_SQPNP,
@@ -178,9 +197,18 @@ def solve_pose(intrinsics: tuple[float, float, float, float], image_px, world_m,
                                           criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-15))
     except cv2.error as e:
         raise PoseError(f"OpenCV could not solve the pose: {str(e).strip().splitlines()[-1][:200]}") from None
-    r, _ = cv2.Rodrigues(rvec)
-    t = tvec.ravel()
-    depth = obj @ r[2] + t[2]
+    return rvec, tvec, inlier
+
+
+def _checked_residuals(obj, img, k, dist, rvec, tvec, r, inlier) -> tuple[np.ndarray, float]:
+    """Each point's reprojection distance (pixels) and the inliers' RMS, once the pose is known to be usable.
+
+    Raises
+    ------
+    PoseError
+        An inlier behind the camera, or an RMS over :data:`~shadowgt.settings.POSE_MAX_RMS_PX`.
+    """
+    depth = obj @ r[2] + tvec.ravel()[2]
     behind = np.flatnonzero(inlier & (depth <= 0))
     if len(behind):
         raise PoseError(f"the best pose puts point {int(behind[0])} behind the camera: check its world_m and image_px")
@@ -192,13 +220,7 @@ def solve_pose(intrinsics: tuple[float, float, float, float], image_px, world_m,
         raise PoseError(f"no camera in front of the points sees them where they were clicked (RMS reprojection "
                         f"error {rms:.1f} px, point {worst} off by {residual[worst]:.1f} px): are the points behind "
                         f"the camera, a world_m mistyped, or the intrinsics wrong?")
-    position = origin - r.T @ t
-    if not (np.isfinite(position).all() and np.isfinite(r).all()):
-        raise PoseError("OpenCV found no finite pose for these points")
-    sigma = _position_sigma(obj[inlier], img[inlier], k, dist, rvec, tvec)
-    return PoseSolution(position_m=position, rotation_matrix=r, rotation_deg=rotation_deg_from_matrix(r),
-                        residual_px=residual, inlier=inlier, reprojection_error_px=rms, ransac=use_ransac,
-                        position_sigma_m=sigma)
+    return residual, rms
 
 
 def _camera_centre(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
