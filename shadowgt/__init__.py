@@ -48,7 +48,7 @@ from shadowgt.errors import (
     StorageError,
 )
 from shadowgt.evaluation import EvaluationError
-from shadowgt.models import JobRequest, RequestFieldError
+from shadowgt.request import JobRequest, RequestFieldError
 
 __version__ = "0.2.0"
 

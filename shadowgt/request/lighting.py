@@ -1,0 +1,26 @@
+"""How the images are lit: ``scene.lighting`` (masks never depend on it)."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from pydantic import Field
+
+from shadowgt.request.base import Number, _Strict
+
+
+class LightingModel(str, Enum):
+    default = "default"
+    clear_sky = "clear_sky"
+
+
+class Lighting(_Strict):
+    """How the images are lit (masks never depend on it)."""
+
+    model: LightingModel = Field(
+        default=LightingModel.default,
+        description='"default": sun 0.8 and sky 0.2 at every frame; "clear_sky": the sun ∝ DNI and the sky ∝ DHI of '
+                    "pvlib's Ineichen clear sky at each frame's time and place, one exposure for the sequence")
+    linke_turbidity: Number | None = Field(
+        default=None, gt=0.0, le=10.0,
+        description="clear_sky: Linke turbidity; null takes pvlib's monthly climatology at the place")

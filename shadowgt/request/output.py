@@ -1,0 +1,85 @@
+"""What a job delivers: ``output`` (the mask method, images and the other kinds of truth)."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from pydantic import Field, model_validator
+
+from shadowgt import settings as limits
+from shadowgt.request.base import Flag, Number, _field_error, _Strict
+
+
+class MaskMethod(str, Enum):
+    exact = "exact"
+    difference = "difference"
+
+
+class DistortionOutput(str, Enum):
+    none = "none"
+    apply = "apply"
+
+
+DISTORTED_MAX_IMAGE_PIXELS = limits.MAX_IMAGE_PIXELS // 4
+"""``output.distortion: "apply"`` renders an undistorted canvas sampled twice a pixel side
+(``shadowgt.pipeline.CANVAS_SUPERSAMPLE``): the frame may have a quarter of the usual pixels."""
+
+
+class Output(_Strict):
+    mask_method: MaskMethod = MaskMethod.exact
+    threshold: Number | None = Field(
+        default=None,
+        gt=0.0,
+        le=1.0,
+        description="difference method: linear-light drop (largest channel) that marks a cast shadow; default from the sun",
+    )
+    images: Flag = Field(default=True, description="also store the image with shadows and the shadowless one")
+    antialias: Flag = Field(default=False, description="anti-alias the rendered images (the exact mask is always sampled at pixel centres)")
+    distortion: DistortionOutput = Field(
+        default=DistortionOutput.none,
+        description='"none": masks and images are undistorted (the pinhole of camera.intrinsics); '
+                    '"apply": they carry camera.distortion, to overlay the raw frames',
+    )
+    attached_shadow_mask: Flag = Field(
+        default=False,
+        description="also store the self (attached) shadow mask of each frame, attached/000000.png (exact method only)",
+    )
+    reuse_tolerance_px: Number | None = Field(
+        default=None,
+        gt=0.0,
+        le=10.0,
+        description="opt-in: reuse the last rendered frame while no shadow tip has moved by this many pixels since it",
+    )
+    instances: Flag = Field(
+        default=False,
+        description="also store objects/ and shadows/ (16-bit instance ids: the instance seen, and the nearest "
+                    "one blocking the sun; one id an object, a buildings object one a GeoJSON feature, at most "
+                    "65535), instances.csv and COCO/SOBA-style annotations.json (exact method only)",
+    )
+    penumbra: Flag = Field(
+        default=False,
+        description="also store penumbra/000000.png: 255 × the fraction of the solar disc a cast shadow hides "
+                    "at the pixel (0 lit, 255 umbra; exact method only)",
+    )
+    penumbra_samples: int = Field(
+        default=96,
+        ge=8,
+        le=1024,
+        strict=True,
+        description="directions sampled on the solar disc for output.penumbra: two thirds evenly over its area (they give the fraction), one third on its rim (they bound the umbra and the lit set)",
+    )
+
+    @model_validator(mode="after")
+    def _threshold_only_for_difference(self) -> "Output":
+        if self.threshold is not None and self.mask_method is not MaskMethod.difference:
+            raise ValueError('threshold applies only to mask_method "difference"')
+        if self.attached_shadow_mask and self.mask_method is not MaskMethod.exact:
+            raise _field_error(("attached_shadow_mask",), 'needs mask_method "exact" (the attached shadow comes from its mask pass)')
+        if self.instances and self.mask_method is not MaskMethod.exact:
+            raise _field_error(("instances",), 'needs mask_method "exact" (the shadow ids come from mask passes)')
+        if self.penumbra and self.mask_method is not MaskMethod.exact:
+            raise _field_error(("penumbra",), 'needs mask_method "exact" (each disc sample is an exact mask pass)')
+        if self.penumbra and self.reuse_tolerance_px is not None:
+            raise _field_error(("penumbra",), "cannot be combined with reuse_tolerance_px (a reused frame would "
+                                              "copy another sun's penumbra)")
+        return self

@@ -1,0 +1,57 @@
+"""How a surface looks: a flat linear-RGB ``color``, or an image ``texture`` instead."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field, model_serializer, model_validator
+
+from shadowgt import settings as limits
+from shadowgt.request.base import Color, Number, RequestFieldError, _Strict
+
+
+DEFAULT_OBJECT_COLOR = [0.7, 0.7, 0.7]
+
+
+class _Object(_Strict):
+    color: Color = Field(default_factory=lambda: list(DEFAULT_OBJECT_COLOR))
+
+
+TileSide = Annotated[Number, Field(ge=limits.MIN_TEXTURE_TILE_M, le=limits.MAX_TEXTURE_TILE_M)]
+
+
+class Texture(_Strict):
+    """An image asset painted on a surface instead of a flat ``color`` (images only: masks never change).
+
+    The image's 8-bit values are sRGB-encoded albedo: a texel of value v on a fully lit surface
+    facing the sun shows as v, as ``color`` srgb_to_linear(v / 255) does. One tile covers
+    ``size_m``, repeated; README's "Textures" section gives the mapping of each surface.
+    """
+
+    asset: str = Field(pattern=r"^[0-9a-f]{64}$",
+                       description="image asset id (SHA-256 hex from POST /v1/assets, a PNG or JPEG)")
+    size_m: Annotated[list[TileSide], Field(min_length=2, max_length=2,
+                                            description="one tile's [width, height], metres")]
+
+
+def _without_color_when_textured(model, handler):
+    # The default colour is filled in when a texture is given; writing it out would make the stored
+    # request (which workers validate again) hold both.
+    data = handler(model)
+    if getattr(model, "texture", None) is not None and isinstance(data, dict):
+        data.pop("color", None)
+    return data
+
+
+class _Textured(_Object):
+    texture: Texture | None = Field(default=None, description="an image instead of color (images only)")
+
+    @model_serializer(mode="wrap")
+    def _serialize(self, handler):
+        return _without_color_when_textured(self, handler)
+
+    @model_validator(mode="after")
+    def _color_or_texture(self) -> "_Textured":
+        if self.texture is not None and "color" in self.model_fields_set:
+            raise RequestFieldError(("texture",), "give color or texture, not both")
+        return self
