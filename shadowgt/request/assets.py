@@ -12,6 +12,14 @@ def check_mesh_assets(request, store, owner: str = "") -> None:
     """Every mesh object's asset exists for ``owner`` in ``store`` (a :class:`shadowgt.assets.AssetStore`)
     and is a mesh: the API checks before it queues a job or preview.
 
+    Parameters
+    ----------
+    request : JobRequest
+    store : shadowgt.assets.AssetStore
+        Where the caller's assets are (``store.get(id, owner)``).
+    owner : str
+        The caller's key: another key's asset is "no such asset".
+
     Raises
     ------
     RequestFieldError
@@ -69,6 +77,20 @@ def check_texture_assets(request, store, owner: str = "") -> None:
 
 
 def check_assets(request, store, owner: str = "") -> None:
-    """Every asset ``request`` names (mesh objects, textures) exists for ``owner`` and is of the right kind."""
+    """Every asset ``request`` names (mesh objects, textures) exists for ``owner`` and is of the right kind.
+
+    Parameters
+    ----------
+    request : JobRequest
+    store : shadowgt.assets.AssetStore
+        Where the caller's assets are (``store.get(id, owner)``).
+    owner : str
+        The caller's key: another key's asset is "no such asset".
+
+    Raises
+    ------
+    RequestFieldError
+        Naming the field (:func:`check_mesh_assets`, :func:`check_texture_assets`).
+    """
     check_mesh_assets(request, store, owner)
     check_texture_assets(request, store, owner)

@@ -23,6 +23,33 @@ class Buildings(_Object):
     such as ``"12.5"``), else ``default_height_m``. Footprints are converted to
     the scene's east/north metres around the request's ``location`` (see
     :mod:`shadowgt.geo`), every polygon a prism with holes from ``base_z_m``.
+
+    Attributes
+    ----------
+    type : "buildings"
+    geojson : dict
+        A GeoJSON (RFC 7946) FeatureCollection or Feature, positions
+        ``[longitude, latitude]`` (or with a height, ignored) in WGS84 degrees.
+        Each feature's geometry is a Polygon or MultiPolygon: the first ring of
+        a polygon is its outline, the others its holes (courtyards), each
+        closed (the first position repeated last) and simple. At most 5,000
+        features, 10,000 polygons, 200,000 positions, 64 holes a polygon; the
+        footprints must lie within ``MAX_SCENE_EXTENT_M`` of ``location``.
+    height_property : str, default "height"
+        The feature property that holds the height in metres: a number, or a
+        string such as ``"12.5"`` or ``"12.5 m"``, in (1 µm, 1000].
+    default_height_m : float, optional
+        Height in metres of features without a usable height property; none:
+        such a feature is an error that names it.
+    base_z_m : float, default 0
+        Height of the buildings' bottom faces in metres (ENU up).
+    color : list of float, default [0.7, 0.7, 0.7]
+        Linear RGB of every building, each channel in [0, 1].
+
+    Notes
+    -----
+    With ``output.instances`` each feature is one instance id (all its
+    polygons), named by its GeoJSON ``id`` or else ``properties.name``.
     """
 
     type: Literal["buildings"]

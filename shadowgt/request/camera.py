@@ -20,6 +20,25 @@ class Intrinsics(_Strict):
     integers: its ``cx`` is ``cx_px − 0.5`` (``POST /v1/calibrations`` converts).
     ``fx_px ≠ fy_px`` (non-square pixels) and a principal point anywhere, inside
     the image or not, are allowed.
+
+    Attributes
+    ----------
+    fx_px : float
+        Focal length in pixel widths, in (0, 1e7].
+    fy_px : float
+        Focal length in pixel heights, in (0, 1e7].
+    cx_px : float
+        Principal point's column in pixels from the image's left edge (pixel
+        centres at ``i + 0.5``), in [-1e6, 1e6].
+    cy_px : float
+        Principal point's row in pixels from the image's top edge (pixel centres
+        at ``j + 0.5``), in [-1e6, 1e6].
+
+    Notes
+    -----
+    Every pixel's ray must lie within about 89.99994° of the optical axis
+    (``|u − cx| / fx`` and ``|v − cy| / fy`` at most ``MAX_PINHOLE_SLOPE``) for
+    POV-Ray to render it.
     """
 
     model_config = ConfigDict(json_schema_extra={"examples": [{"fx_px": 600.9, "fy_px": 630.9, "cx_px": 329.7, "cy_px": 249.1}]})
@@ -39,6 +58,21 @@ class Distortion(_Strict):
     On normalised image coordinates ``x = (u − cx)/fx``, ``y = (v − cy)/fy`` with
     ``r² = x² + y²``: ``x_d = x (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x y + p2 (r² + 2 x²)``,
     ``y_d = y (1 + k1 r² + k2 r⁴ + k3 r⁶) + p1 (r² + 2 y²) + 2 p2 x y``.
+
+    Attributes
+    ----------
+    k1, k2, k3 : float, default 0
+        Radial coefficients (dimensionless, on normalised coordinates), each in
+        [-1e4, 1e4]; negative ``k1`` is barrel distortion, positive pincushion.
+    p1, p2 : float, default 0
+        Tangential (decentring) coefficients, each in [-1e4, 1e4].
+
+    Notes
+    -----
+    The same numbers OpenCV's ``calibrateCamera`` answers as ``distCoeffs``
+    ``(k1, k2, p1, p2, k3)``. ``output.distortion`` says whether the masks and
+    images carry the lens (``"apply"``) or are the undistorted pinhole
+    (``"none"``).
     """
 
     model_config = ConfigDict(json_schema_extra={"examples": [{"k1": -0.25, "k2": 0.08, "p1": 0.001, "p2": -0.0015, "k3": 0.0}]})
@@ -51,6 +85,7 @@ class Distortion(_Strict):
 
     @property
     def is_zero(self) -> bool:
+        """True when every coefficient is 0 (a pinhole)."""
         return not any((self.k1, self.k2, self.p1, self.p2, self.k3))
 
     def opencv(self) -> list[float]:
@@ -59,7 +94,27 @@ class Distortion(_Strict):
 
 
 class CameraRotation(_Strict):
-    """The camera's orientation as heading, tilt and roll (degrees)."""
+    """The camera's orientation as heading, tilt and roll (degrees).
+
+    Attributes
+    ----------
+    yaw : float
+        Heading of the optical axis in degrees, clockwise from the scene's +y
+        (north) seen from above, as the sun's azimuth: 0 looks north, 90 east.
+        In [-360, 360].
+    pitch : float
+        Angle of the optical axis above the horizontal in degrees, in [-90, 90]:
+        negative looks down, −90 straight down.
+    roll : float, default 0
+        Turn about the optical axis in degrees, clockwise seen from behind the
+        camera (the picture turns counter-clockwise), in [-360, 360]. With roll
+        0 the image's right edge is level.
+
+    Notes
+    -----
+    Looking straight down or up, yaw and roll turn about the same axis.
+    :func:`shadowgt.camera.rotation_forward_right_up` gives the camera's axes.
+    """
 
     model_config = ConfigDict(json_schema_extra={"examples": [{"yaw": 30.0, "pitch": -20.0, "roll": 0.0}]})
 
@@ -86,6 +141,42 @@ class Camera(_Strict):
     ``intrinsics`` (fx, fy, cx, cy in pixels); exactly one. ``distortion``
     (OpenCV's k1, k2, p1, p2, k3) describes the lens; whether the delivered
     masks and images carry it is ``output.distortion``.
+
+    Attributes
+    ----------
+    position_m : list of float
+        The camera centre, ENU metres ``[east, north, up]``; it must be above
+        the ground plane and above the terrain under it.
+    look_at_m : list of float, optional
+        A point the optical axis goes through, ENU metres; not ``position_m``.
+    up_m : list of float, optional
+        With ``look_at_m`` only: the image's top points along it (projected
+        perpendicular to the view); default Up ``[0, 0, 1]``. When the view is
+        parallel to it (looking straight down or up) the image's top points
+        north (+y). Not the zero vector.
+    rotation_deg : CameraRotation, optional
+        Orientation as yaw, pitch and roll in degrees instead of ``look_at_m``.
+    rotation_matrix : list of list of float, optional
+        Orientation as OpenCV's 3 × 3 world (ENU) → camera rotation ``R``
+        instead of ``look_at_m``: its rows are the camera's x (right), y (down)
+        and z (forward) axes in ENU. Orthonormal within 1e-6 and determinant +1
+        (a rotation, not a reflection). The pose solver
+        (``POST /v1/camera-poses``) answers it.
+    hfov_deg : float, optional
+        Horizontal field of view in degrees, in (0, 180): square pixels and a
+        centred principal point.
+    sensor_width_mm, focal_length_mm : float, optional
+        Together instead of ``hfov_deg``: ``hfov = 2·atan(d / 2f)`` (the paper's
+        eq. 1); the sensor width in (0, 1000] mm and the focal length in
+        (0, 10000] mm.
+    intrinsics : Intrinsics, optional
+        A calibrated pinhole (fx, fy, cx, cy in pixels) instead of a field of
+        view.
+    distortion : Distortion, optional
+        OpenCV's lens distortion; default none (a pinhole).
+    width_px, height_px : int
+        Image size in pixels, each 1 to 4096, at most 4096 × 3072 pixels in all
+        (a quarter of that with ``output.distortion: "apply"``).
     """
 
     position_m: Vec3
@@ -100,7 +191,6 @@ class Camera(_Strict):
     distortion: Distortion | None = Field(default=None, description="OpenCV lens distortion; default none")
     width_px: Count = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
     height_px: Count = Field(ge=1, le=limits.MAX_IMAGE_SIDE_PX)
-
 
     @field_validator("up_m")
     @classmethod

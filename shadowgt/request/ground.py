@@ -12,6 +12,7 @@ from shadowgt.request.surface import Texture, _without_color_when_textured
 
 
 Elevation = Annotated[Number, Field(ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M)]
+"""A ground height in metres (ENU up, the scene's z, not above ``ground.z_m``)."""
 
 
 class Heightfield(_Strict):
@@ -23,6 +24,22 @@ class Heightfield(_Strict):
     the grid the ground is the plane at ``ground.z_m``, which must not lie
     above any elevation (it would hide the terrain); the grid's edges are
     closed by vertical walls down to that plane.
+
+    Attributes
+    ----------
+    origin_m : list of float
+        ``[x0, y0]``: the grid's south-west sample, ENU metres.
+    cell_m : float
+        Distance between neighbouring samples in metres, east and north alike.
+    elevations_m : list of list of float
+        Ground heights in metres (ENU up): 2 to 1025 rows going north, each of
+        2 to 1025 columns going east, every row as long as the first; at most
+        262,144 samples. None may lie below ``ground.z_m``.
+
+    Notes
+    -----
+    The camera must be above the terrain at its ``(x, y)``. Terrain casts and
+    receives shadows like any object.
     """
 
     origin_m: Vec2 = Field(description="[x0, y0]: the grid's south-west sample, ENU metres")
@@ -64,14 +81,32 @@ class Heightfield(_Strict):
 
 
 class Ground(_Strict):
+    """The ground: a horizontal plane at ``z_m``, with terrain over part of it.
+
+    Attributes
+    ----------
+    color : list of float, default [0.6, 0.6, 0.6]
+        Linear RGB, each channel in [0, 1] (images only: masks never depend on it).
+    texture : Texture, optional
+        An image in plan view instead of ``color`` (give one, not both); on the
+        terrain too.
+    z_m : float, default 0
+        Height of the ground plane in metres (ENU up). The camera must be above
+        it.
+    heightfield : Heightfield, optional
+        Terrain over part of the ground; the plane at ``z_m`` elsewhere.
+    """
+
+    _schema_summary = False  # the contract's schema has no description for it
+
     color: Color = Field(default_factory=lambda: [0.6, 0.6, 0.6])
     texture: Texture | None = Field(default=None, description="an image instead of color, in plan view (images only)")
+    z_m: Number = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
+    heightfield: Heightfield | None = Field(default=None, description="terrain over part of the ground; the plane at z_m elsewhere")
 
     @model_serializer(mode="wrap")
     def _serialize(self, handler):
         return _without_color_when_textured(self, handler)
-    z_m: Number = Field(default=0.0, ge=-limits.MAX_SCENE_EXTENT_M, le=limits.MAX_SCENE_EXTENT_M, description="height of the ground plane")
-    heightfield: Heightfield | None = Field(default=None, description="terrain over part of the ground; the plane at z_m elsewhere")
 
     @model_validator(mode="after")
     def _color_or_texture(self) -> "Ground":

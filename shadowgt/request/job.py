@@ -28,10 +28,46 @@ EXAMPLE_REQUEST = {
                            "color": [0.9, 0.8, 0.2]}]},
     "output": {"mask_method": "exact", "images": True},
 }
+"""The contract's example request (the JSON schema's and OpenAPI's example): the paper's cylinder."""
 
 
 class JobRequest(_Strict):
-    """A whole job: where, when, seen from where, what, and what to deliver."""
+    """A whole job: where, when, seen from where, what, and what to deliver.
+
+    Attributes
+    ----------
+    location : Location
+        Where the scene stands on Earth (its ENU origin).
+    time : TimeRange
+        The frames' instants.
+    camera : Camera
+        The camera's pose, projection, lens and image size.
+    scene : Scene, default an empty grey ground
+        The ground, the objects and the lighting.
+    output : Output, default exact masks with images
+        What to deliver besides the masks.
+
+    Notes
+    -----
+    Checks across the parts: the time range at the place
+    (:func:`~shadowgt.request.time.check_time_range`); at most 65535 instances
+    with ``output.instances``; the image size with ``output.distortion:
+    "apply"``; the camera above the ground plane and the terrain; ``buildings``
+    placed around ``location``; at most 16 distinct texture images.
+
+    The validation context may hold ``assets`` (an
+    :class:`~shadowgt.assets.AssetStore`) and ``owner`` (the API checks every
+    asset the request names, :func:`~shadowgt.request.assets.check_assets`),
+    or ``mesh_loader`` (``shadowgt render`` and :func:`shadowgt.render`: mesh
+    file paths are loaded).
+
+    Examples
+    --------
+    >>> import shadowgt
+    >>> req = shadowgt.JobRequest.model_validate(EXAMPLE_REQUEST)
+    >>> req.start_utc.isoformat()
+    '2012-06-23T20:00:00+00:00'
+    """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [EXAMPLE_REQUEST]})
 
@@ -88,8 +124,10 @@ class JobRequest(_Strict):
 
     @property
     def start_utc(self) -> datetime:
+        """``time.start`` as an aware UTC datetime (a naive one is local in ``location.timezone``)."""
         return localize(self.time.start, self.location.zone).astimezone(timezone.utc)
 
     @property
     def end_utc(self) -> datetime:
+        """``time.end`` as an aware UTC datetime."""
         return localize(self.time.end, self.location.zone).astimezone(timezone.utc)

@@ -15,7 +15,20 @@ class LightingModel(str, Enum):
 
 
 class Lighting(_Strict):
-    """How the images are lit (masks never depend on it)."""
+    """How the images are lit (masks never depend on it).
+
+    Attributes
+    ----------
+    model : {"default", "clear_sky"}, default "default"
+        ``"default"``: sun 0.8 and sky 0.2 at every frame. ``"clear_sky"``: the
+        sun in proportion to the direct normal irradiance (DNI) and the sky to
+        the diffuse horizontal irradiance (DHI) of pvlib's Ineichen clear sky
+        at each frame's time and place, with one exposure for the whole
+        sequence (a frame at dusk is darker than one at noon).
+    linke_turbidity : float, optional
+        With ``"clear_sky"``: the Linke turbidity, in (0, 10]; null takes
+        pvlib's monthly climatology at the place.
+    """
 
     model: LightingModel = Field(
         default=LightingModel.default,

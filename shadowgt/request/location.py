@@ -22,7 +22,38 @@ def _iana_zones() -> frozenset[str]:
 
 
 class Location(_Strict):
-    """Where the scene stands on Earth."""
+    """Where the scene stands on Earth.
+
+    Attributes
+    ----------
+    latitude_deg : float
+        Geodetic latitude in degrees, north-positive (south is negative), in [-90, 90].
+    longitude_deg : float
+        Longitude in degrees, east-positive (west is negative), in [-180, 180].
+    elevation_m : float, default 0
+        Height above sea level in metres, in [-1000, 10000]; sets the default air pressure.
+    timezone : str
+        IANA time zone name, e.g. ``"America/Mexico_City"``: the zone of the
+        request's times without a UTC offset and of each frame's local time.
+        A zone that does not match the coordinates is a warning, not an error.
+    north_reference : {"true", "magnetic"}, default "true"
+        Where the scene's +y axis points. ``"magnetic"``: to magnetic north, so
+        the sun's azimuth is turned by the magnetic declination at the place and
+        date (World Magnetic Model; the dates must lie in the years it covers).
+    pressure_pa : float, optional
+        Air pressure in pascals, in (10000, 120000), for the refraction of the
+        sun's apparent elevation; default from ``elevation_m``
+        (``pvlib.atmosphere.alt2pres``).
+    temperature_c : float, optional
+        Air temperature in degrees Celsius, in [-90, 60], for the refraction;
+        default 12 °C.
+
+    Notes
+    -----
+    The scene's origin (ENU ``[0, 0, 0]``) is this point; the sun is located
+    there at every frame (NREL's SPA through pvlib) and ``buildings`` footprints
+    are converted to metres around it.
+    """
 
     latitude_deg: Number = Field(ge=-90.0, le=90.0, description="degrees, north-positive")
     longitude_deg: Number = Field(ge=-180.0, le=180.0, description="degrees, east-positive")
@@ -45,4 +76,5 @@ class Location(_Strict):
 
     @property
     def zone(self) -> ZoneInfo:
+        """``timezone`` as a :class:`zoneinfo.ZoneInfo`."""
         return ZoneInfo(self.timezone)

@@ -23,7 +23,25 @@ ASSET_ID = re.compile(r"[0-9a-f]{64}")
 
 
 class Box(_Textured):
-    """An axis-aligned box turned by ``yaw_deg`` about the vertical through its centre."""
+    """An axis-aligned box turned by ``yaw_deg`` about the vertical through its centre.
+
+    Attributes
+    ----------
+    type : "box"
+    center_m : list of float
+        The box's centre (half its height above its base), ENU metres.
+    size_m : list of float
+        Extents ``[east, north, up]`` in metres before the turn, each more than
+        1 µm.
+    yaw_deg : float, default 0
+        Turn about the vertical through ``center_m`` in degrees,
+        counter-clockwise seen from above (east towards north; the opposite
+        sense of the camera's yaw), in [-360, 360].
+    color : list of float, default [0.7, 0.7, 0.7]
+        Linear RGB, each channel in [0, 1] (images only).
+    texture : Texture, optional
+        An image painted on the faces instead of ``color`` (give one, not both).
+    """
 
     type: Literal["box"]
     center_m: Vec3
@@ -32,7 +50,20 @@ class Box(_Textured):
 
 
 class Cylinder(_Object):
-    """A vertical cylinder standing on ``base_m``."""
+    """A vertical cylinder standing on ``base_m``.
+
+    Attributes
+    ----------
+    type : "cylinder"
+    base_m : list of float
+        The centre of its bottom disc, ENU metres.
+    radius_m : float
+        Radius in metres.
+    height_m : float
+        Height in metres, up from ``base_m``.
+    color : list of float, default [0.7, 0.7, 0.7]
+        Linear RGB, each channel in [0, 1] (images only: masks never depend on it).
+    """
 
     type: Literal["cylinder"]
     base_m: Vec3
@@ -41,13 +72,43 @@ class Cylinder(_Object):
 
 
 class Sphere(_Object):
+    """A sphere.
+
+    Attributes
+    ----------
+    type : "sphere"
+    center_m : list of float
+        Its centre, ENU metres.
+    radius_m : float
+        Radius in metres.
+    color : list of float, default [0.7, 0.7, 0.7]
+        Linear RGB, each channel in [0, 1] (images only: masks never depend on it).
+    """
+
+    _schema_summary = False  # the contract's schema has no description for it
+
     type: Literal["sphere"]
     center_m: Vec3
     radius_m: PositiveLength
 
 
 class Cone(_Object):
-    """A vertical (truncated) cone: ``radius_m`` at the base, ``top_radius_m`` at the top."""
+    """A vertical (truncated) cone: ``radius_m`` at the base, ``top_radius_m`` at the top.
+
+    Attributes
+    ----------
+    type : "cone"
+    base_m : list of float
+        The centre of its bottom disc, ENU metres.
+    radius_m : float
+        Radius of the bottom disc in metres.
+    height_m : float
+        Height in metres, up from ``base_m``.
+    top_radius_m : float, default 0
+        Radius of the top disc in metres; 0 is a pointed cone.
+    color : list of float, default [0.7, 0.7, 0.7]
+        Linear RGB, each channel in [0, 1] (images only: masks never depend on it).
+    """
 
     type: Literal["cone"]
     base_m: Vec3
@@ -57,7 +118,28 @@ class Cone(_Object):
 
 
 class Prism(_Textured):
-    """A footprint polygon (ENU east, north) extruded upwards: buildings."""
+    """A footprint polygon (ENU east, north) extruded upwards: buildings.
+
+    Attributes
+    ----------
+    type : "prism"
+    footprint_m : list of list of float
+        The outline's vertices ``[east, north]`` in metres, 3 to 256, in either
+        turning sense; a repeated closing vertex is dropped. A simple polygon
+        with area: no repeated vertex, no edges crossing or touching.
+    base_z_m : float, default 0
+        Height of the bottom face in metres (ENU up).
+    height_m : float
+        Height in metres, up from ``base_z_m``.
+    holes_m : list of list of list of float, default []
+        Interior rings (courtyards), each like ``footprint_m``, at most 64:
+        inside the outline, sharing no area or edge with another ring (a single
+        touching point is allowed).
+    color : list of float, default [0.7, 0.7, 0.7]
+        Linear RGB, each channel in [0, 1] (images only).
+    texture : Texture, optional
+        An image painted on the faces instead of ``color`` (give one, not both).
+    """
 
     type: Literal["prism"]
     footprint_m: Annotated[list[Vec2], Field(min_length=3, max_length=limits.MAX_PRISM_VERTICES)]
@@ -112,6 +194,27 @@ class Mesh(_Object):
     ``up_axis: "y"`` (glTF's convention) reads file (x, y, z) as scene
     (x, −z, y). A file point ``p`` lands at ``position_m + Rz(yaw_deg) · (scale · p)``,
     yaw counter-clockwise seen from above (as ``box``).
+
+    Attributes
+    ----------
+    type : "mesh"
+    asset : str
+        A mesh asset's id (the 64 hex digits ``POST /v1/assets`` answers for an
+        OBJ, PLY, STL, OFF or GLB file of the caller's key). ``shadowgt render``
+        and :func:`shadowgt.render` also take a file path, relative to the
+        request file.
+    position_m : list of float, default [0, 0, 0]
+        Where the file's origin goes, ENU metres.
+    yaw_deg : float, default 0
+        Turn about the vertical through ``position_m`` in degrees,
+        counter-clockwise seen from above, in [-360, 360].
+    scale : float, default 1
+        File units → metres, in (0, 1e6]; the placed mesh must stay within
+        ``MAX_SCENE_EXTENT_M`` of the origin.
+    up_axis : {"z", "y"}, default "z"
+        Which file axis is up: ``"y"`` is glTF's convention.
+    color : list of float, default [0.7, 0.7, 0.7]
+        Linear RGB, each channel in [0, 1] (images only: masks never depend on it).
     """
 
     type: Literal["mesh"]
@@ -160,7 +263,28 @@ class CrownShape(str, Enum):
 
 
 class Tree(_Strict):
-    """A trunk (vertical cylinder) and a crown (ellipsoid or cone) above it."""
+    """A trunk (vertical cylinder) and a crown (ellipsoid or cone) above it.
+
+    Attributes
+    ----------
+    type : "tree"
+    base_m : list of float
+        The centre of the trunk's foot, ENU metres.
+    trunk_radius_m, trunk_height_m : float
+        The trunk's radius and height in metres; the crown starts at the
+        trunk's top.
+    crown_radius_m : float
+        The crown's horizontal radius in metres.
+    crown_height_m : float
+        The crown's height in metres, up from the trunk's top.
+    crown_shape : {"ellipsoid", "cone"}, default "ellipsoid"
+        An ellipsoid (horizontal semi-axes ``crown_radius_m``, vertical
+        ``crown_height_m / 2``) or a pointed cone standing on the trunk.
+    trunk_color : list of float, default [0.35, 0.25, 0.15]
+        Linear RGB of the trunk, each channel in [0, 1].
+    crown_color : list of float, default [0.2, 0.45, 0.15]
+        Linear RGB of the crown.
+    """
 
     type: Literal["tree"]
     base_m: Vec3
@@ -174,3 +298,4 @@ class Tree(_Strict):
 
 
 SceneObject = Annotated[Union[Box, Cylinder, Sphere, Cone, Prism, Tree, Mesh, Buildings], Field(discriminator="type")]
+"""One entry of ``scene.objects``: its ``type`` says which model reads it."""

@@ -26,6 +26,55 @@ DISTORTED_MAX_IMAGE_PIXELS = limits.MAX_IMAGE_PIXELS // 4
 
 
 class Output(_Strict):
+    """What a job delivers besides the cast-shadow masks (``masks/000000.png``, 255 = cast shadow).
+
+    Attributes
+    ----------
+    mask_method : {"exact", "difference"}, default "exact"
+        ``"exact"``: the mask comes from a pass that sees only whether the sun
+        is blocked, with no threshold and no dependence on how bright the sun
+        is. ``"difference"``: the paper's method, the render without shadows
+        minus the render with them, thresholded.
+    threshold : float, optional
+        ``"difference"`` only: the linear-light drop (largest channel), in
+        (0, 1], that marks a cast shadow; default half the weakest direct sun on
+        a horizontal surface of the scene's darkest albedo at each frame.
+    images : bool, default true
+        Also store the image with shadows (``images/``) and the shadowless one
+        (``shadowless/``).
+    antialias : bool, default false
+        Anti-alias the rendered images (the exact mask is always sampled at
+        pixel centres).
+    distortion : {"none", "apply"}, default "none"
+        ``"none"``: masks and images are the undistorted pinhole of
+        ``camera.intrinsics``. ``"apply"``: they carry ``camera.distortion``, to
+        overlay the raw frames; the image may then have at most a quarter of the
+        usual pixels (2048 × 1536).
+    attached_shadow_mask : bool, default false
+        Also store each frame's self (attached) shadow mask,
+        ``attached/000000.png`` (``"exact"`` only).
+    reuse_tolerance_px : float, optional
+        Opt-in, in (0, 10] pixels: reuse the last rendered frame while no
+        shadow tip (the ground shadow of a bounding-box corner) has moved that
+        far in the image since it; the frame table's ``reused_from`` says so.
+    instances : bool, default false
+        Also store ``objects/`` and ``shadows/`` (16-bit PNGs of instance ids:
+        the instance seen at the pixel, and the nearest one blocking the sun
+        there; one id an object, a buildings object one a GeoJSON feature, at
+        most 65535), ``instances.csv`` and COCO/SOBA-style ``annotations.json``
+        (``"exact"`` only).
+    penumbra : bool, default false
+        Also store ``penumbra/000000.png``: 255 × the fraction of the solar disc
+        a cast shadow hides at the pixel, 0 lit, 255 umbra (``"exact"`` only;
+        not with ``reuse_tolerance_px``).
+    penumbra_samples : int, default 96
+        Directions sampled on the solar disc for ``penumbra``, 8 to 1024: two
+        thirds evenly over its area (they give the fraction), one third on its
+        rim (they bound the umbra and the lit set).
+    """
+
+    _schema_summary = False  # the contract's schema has no description for it
+
     mask_method: MaskMethod = MaskMethod.exact
     threshold: Number | None = Field(
         default=None,

@@ -1,4 +1,9 @@
-"""When the frames are: ``time`` (a range stepped in UTC), local wall times, and the checks at a place."""
+"""When the frames are: ``time`` (a range stepped in UTC), local wall times, and the checks at a place.
+
+The request's ``time`` is a :class:`TimeRange`; other ways of giving the
+instants (a list, the footage's own clock) belong here beside it, as the
+members of one ``time`` union.
+"""
 
 from __future__ import annotations
 
@@ -31,8 +36,23 @@ def _parse_clock(v: str) -> dtime:
 def localize(dt: datetime, zone: ZoneInfo) -> datetime:
     """An aware datetime for ``dt``: naive values are local wall time in ``zone``.
 
-    Raises ValueError for wall times that a DST change skips or repeats, since
-    either guess would silently shift the sun by an hour.
+    Parameters
+    ----------
+    dt : datetime.datetime
+        Aware (returned as it is) or naive (a wall-clock time in ``zone``).
+    zone : zoneinfo.ZoneInfo
+        The place's time zone (:attr:`Location.zone`).
+
+    Returns
+    -------
+    datetime.datetime
+        Aware.
+
+    Raises
+    ------
+    ValueError
+        For wall times that a DST change skips or repeats, since either guess
+        would silently shift the sun by an hour.
     """
     if dt.tzinfo is not None:
         return dt
@@ -67,7 +87,30 @@ IsoDatetime = Annotated[datetime, BeforeValidator(_not_a_number), AfterValidator
 
 
 class TimeRange(_Strict):
-    """Frames are stepped in UTC from ``start`` to ``end`` inclusive."""
+    """Frames are stepped in UTC from ``start`` to ``end`` inclusive.
+
+    Attributes
+    ----------
+    start, end : str
+        ISO 8601 date and time, e.g. ``"2012-06-23T15:00:00"``. Without a UTC
+        offset it is local wall time in ``location.timezone``; a wall time that a
+        DST change skips or repeats must then carry an offset. ``end`` must not
+        be before ``start``. Years 1678 to 2261 (frames are planned in
+        nanoseconds); a bare number is refused, not read as seconds since 1970.
+    step_s : float
+        Seconds between frames, at least 0.001 and at most 366 days. Steps are
+        counted in UTC, so a DST change neither drops nor repeats a frame; the
+        last frame is the last step at or before ``end``, and the range may make
+        at most 2,000,000 steps (and a job at most 1,000,000 frames).
+    daily_window : list of str, optional
+        ``["HH:MM", "HH:MM"]`` (or ``HH:MM:SS``): keep only frames whose local
+        wall-clock time of day is in it, start inclusive, end exclusive. A
+        window whose end is before its start wraps past midnight
+        (``["20:00", "04:00"]``). Local times: no UTC offset.
+    skip_night : bool, default false
+        Drop frames whose sun is at or below the horizon (apparent elevation).
+        Kept night frames get an all-zero mask.
+    """
 
     start: IsoDatetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
     end: IsoDatetime = Field(description="ISO 8601; without an offset, local time in location.timezone")
@@ -92,13 +135,33 @@ class TimeRange(_Strict):
         return v
 
     def window_clock(self) -> tuple[dtime, dtime] | None:
+        """``daily_window`` as two :class:`datetime.time` (local), or None."""
         if self.daily_window is None:
             return None
         return _parse_clock(self.daily_window[0]), _parse_clock(self.daily_window[1])
 
 
 def check_time_range(location: Location, time_range: TimeRange) -> tuple[datetime, datetime]:
-    """Cross-checks of a time range at a place; the aware (start, end)."""
+    """Cross-checks of a time range at a place; the aware (start, end).
+
+    Parameters
+    ----------
+    location : Location
+    time_range : TimeRange
+
+    Returns
+    -------
+    start, end : datetime.datetime
+        Aware; naive times are local in ``location.timezone`` (:func:`localize`).
+
+    Raises
+    ------
+    RequestFieldError
+        Naming ``time.start``, ``time.end`` or ``time.step_s``: a wall time a DST
+        change skips or repeats, an end before the start, more than
+        ``MAX_TIME_STEPS`` steps, or (magnetic north) a date outside the World
+        Magnetic Model's years.
+    """
     zone = location.zone
     try:
         start = localize(time_range.start, zone)
