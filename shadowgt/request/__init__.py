@@ -7,24 +7,22 @@ field names (``_m`` metres, ``_deg`` degrees, ``_s`` seconds, ``_px`` pixels).
 
 World frame: ENU metres, x = East, y = North, z = Up.
 
-================================  ==========================================================
-module                            what it holds
-================================  ==========================================================
-:mod:`~shadowgt.request.base`     the strict base model, number and vector types, field errors
-:mod:`~shadowgt.request.location` ``location``: :class:`Location`
-:mod:`~shadowgt.request.time`     ``time``: :class:`TimeRange`, local wall times, the checks at a place
-:mod:`~shadowgt.request.camera`   ``camera``: :class:`Camera`, :class:`Intrinsics`, :class:`Distortion`
-:mod:`~shadowgt.request.surface`  a surface's ``color`` or :class:`Texture`
-:mod:`~shadowgt.request.objects`  ``scene.objects``: :class:`Box` … :class:`Mesh`, the :data:`SceneObject` union
-:mod:`~shadowgt.request.buildings` ``type: "buildings"``: :class:`Buildings` from GeoJSON
-:mod:`~shadowgt.request.polygons` footprint polygon checks (prisms, buildings)
-:mod:`~shadowgt.request.ground`   ``scene.ground``: :class:`Ground`, :class:`Heightfield`
-:mod:`~shadowgt.request.lighting` ``scene.lighting``: :class:`Lighting`
-:mod:`~shadowgt.request.scene`    ``scene``: :class:`Scene`
-:mod:`~shadowgt.request.output`   ``output``: :class:`Output`
-:mod:`~shadowgt.request.job`      the whole request: :class:`JobRequest`
-:mod:`~shadowgt.request.assets`   checks of the assets a request names against an asset store
-================================  ==========================================================
+One module a part, each named after what it holds:
+
+- ``base``: the strict base model, number and vector types, :class:`RequestFieldError`;
+- ``location``: :class:`Location`;
+- ``time``: :class:`TimeRange`, local wall times, :func:`check_time_range`;
+- ``camera``: :class:`Camera`, :class:`CameraRotation`, :class:`Intrinsics`, :class:`Distortion`;
+- ``surface``: a surface's ``color`` or :class:`Texture`;
+- ``objects``: ``scene.objects`` (:class:`Box` … :class:`Mesh`) and the :data:`SceneObject` union;
+- ``buildings``: :class:`Buildings` (footprints from GeoJSON);
+- ``polygons``: the footprint polygon checks (prisms, buildings);
+- ``ground``: :class:`Ground`, :class:`Heightfield`;
+- ``lighting``: :class:`Lighting`;
+- ``scene``: :class:`Scene`;
+- ``output``: :class:`Output`;
+- ``job``: the whole request, :class:`JobRequest`;
+- ``assets``: the checks of the assets a request names against an asset store.
 """
 
 from shadowgt.request.assets import check_assets, check_mesh_assets, check_texture_assets, textured_surfaces
