@@ -50,6 +50,10 @@ MAX_TIME_YEAR = 2261
 MAX_PINHOLE_SLOPE = 1.0e6
 """Largest ``|u − cx| / fx`` (and ``|v − cy| / fy``) at the image's edges: every pixel's ray within
 89.99994° of the optical axis (an hfov of 179.9999°), so POV-Ray's camera vectors stay finite."""
+MIN_PINHOLE_SLOPE = 1.0e-8
+"""Smallest ``max |u − cx| / fx`` (and rows alike) at the image's edges: an hfov of about 1.1e-6°
+(intrinsics, bounded to fx ≤ 1e7 px, stay above it at any image size). A
+narrower view (an hfov of 5e-324°, say) makes POV-Ray's ``right`` vector round to zero, or ``tan`` to 0."""
 MAX_ERROR_INPUT_CHARS = 200
 """A 422 echoes at most this much of the offending input (the body itself may be 8 MiB)."""
 MAX_ERRORS_REPORTED = 20

@@ -214,6 +214,38 @@ def test_the_smallest_focal_length_allowed_renders_and_previews(client, tmp_path
     assert r.status_code == 202, r.text[:300]
 
 
+@pytest.mark.parametrize("camera, loc", [({"hfov_deg": 5e-324}, ["hfov_deg"]), ({"hfov_deg": 1e-9}, ["hfov_deg"]),
+                                         ({"sensor_width_mm": 1e-300, "focal_length_mm": 1e4}, ["focal_length_mm"])])
+def test_a_view_too_narrow_to_render_is_422_not_500(client, camera, loc):
+    """An hfov of 5e-324° made tan() 0 and the camera check divide by it (a 500)."""
+    req = make_request()
+    req["camera"].pop("hfov_deg")
+    req["camera"].update(camera)
+    r = post_raw(client, "/v1/jobs", json.dumps(req))
+    assert r.status_code == 422 and ["body", "camera", *loc] in locs(r), r.text[:300]
+    assert "too narrow" in r.text
+
+
+def test_the_narrowest_view_allowed_renders(tmp_path):
+    import math
+
+    from shadowgt.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.plan import plan_frames
+    from shadowgt.store import FrameStore
+
+    # The rows' slope is the tighter one: 24/32 of the columns'.
+    hfov = 2 * math.degrees(math.atan(limits.MIN_PINHOLE_SLOPE * 32 / 24))
+    req = make_request()
+    req["camera"].update(hfov_deg=hfov * 1.000001, width_px=32, height_px=24)
+    req["time"]["end"] = req["time"]["start"]
+    job = JobRequest.model_validate(req)
+    results = FrameRenderer(job, plan_frames(job), FrameStore(tmp_path / "out")).render([0])
+    assert results[0].status is FrameStatus.done, results[0].error
+    req["camera"]["hfov_deg"] = hfov * 0.999
+    with pytest.raises(ValueError, match="too narrow"):
+        JobRequest.model_validate(req)
+
+
 # --- strict types, ASCII digits --------------------------------------------------
 
 

@@ -265,6 +265,16 @@ class Camera(_Strict):
             raise _field_error(loc, f"the image's edges lie too far from the optical axis to render: every pixel's "
                                     f"ray must be within {angle:.5f}° of it (|u − cx| / fx and |v − cy| / fy at most "
                                     f"{limits.MAX_PINHOLE_SLOPE:g})")
+        low = limits.MIN_PINHOLE_SLOPE * (1.0 - 1e-9)
+        if not (slope_x >= low and slope_y >= low):
+            bad = "fx_px" if not slope_x >= low else "fy_px"
+            if self.intrinsics is not None:
+                loc = ("intrinsics", bad)
+            else:
+                loc = ("hfov_deg",) if self.hfov_deg is not None else ("focal_length_mm",)
+            raise _field_error(loc, f"the field of view is too narrow to render: the image's edges must lie at "
+                                    f"least {limits.MIN_PINHOLE_SLOPE:g} focal lengths from the optical axis "
+                                    f"(an hfov of at least {2 * math.degrees(math.atan(limits.MIN_PINHOLE_SLOPE)):.2g}°)")
 
     @property
     def pinhole_px(self) -> tuple[float, float, float, float]:
@@ -272,7 +282,9 @@ class Camera(_Strict):
         if self.intrinsics is not None:
             k = self.intrinsics
             return k.fx_px, k.fy_px, k.cx_px, k.cy_px
-        f = self.width_px / 2.0 / math.tan(math.radians(self.horizontal_fov_deg) / 2.0)
+        t = math.tan(math.radians(self.horizontal_fov_deg) / 2.0)
+        # An hfov of 5e-324° makes the tangent 0: an infinite focal length, which the renderable check refuses.
+        f = self.width_px / 2.0 / t if t > 0.0 else math.inf
         return f, f, self.width_px / 2.0, self.height_px / 2.0
 
     @property
