@@ -13,7 +13,8 @@
     ├── RenderCanceled              the job was canceled while its frames rendered
     ├── StorageError                a job's files could not be written or read
     ├── SettingsError               an unknown SHADOWGT_* environment variable (a typo)
-    └── JobNotFound                 no job has that id (for this caller)
+    ├── JobNotFound                 no job has that id (for this caller)
+    └── FootageError                footage (a video, stills) or its options cannot be used; names the field
 
 Request validation errors are pydantic's ``ValidationError``; checks that span
 fields raise :class:`shadowgt.models.RequestFieldError`, which names the field.
@@ -79,6 +80,27 @@ class JobNotFound(ShadowgtError):
     """No job (or preview) has that id, or it belongs to another API key."""
 
 
+class FootageError(ShadowgtError, ValueError):
+    """Footage that cannot be used, or a bad option for it; ``field`` names the input at fault.
+
+    ``field`` is one of ``"file"`` (the video, zip or folder: corrupt, truncated, an unknown
+    container, mixed still sizes, ...), ``"start"``, ``"speedup"``, ``"interval_s"`` or
+    ``"timezone"``, as the footage upload's form fields are named; ``msg`` says what is wrong and
+    what to do. A still in a zip or folder is named in ``msg``. ``loc`` is ``(field,)``, the shape
+    of the API's error locations.
+    """
+
+    def __init__(self, field: str, msg: str):
+        super().__init__(f"{field}: {msg}")
+        self.field = field
+        self.msg = msg
+        self.loc = (field,)
+
+    def __reduce__(self):
+        # Raised in a bounded subprocess and re-raised in the API: pickle (field, msg), not args.
+        return (type(self), (self.field, self.msg))
+
+
 __all__ = [
     "ShadowgtError",
     "RenderError",
@@ -92,4 +114,5 @@ __all__ = [
     "StorageError",
     "SettingsError",
     "JobNotFound",
+    "FootageError",
 ]

@@ -146,6 +146,31 @@ FOOTAGE_TINT_ALPHA = 0.45
 FOOTAGE_OUTLINE_RGB = (255, 255, 0)
 """Colour of the objects' outlines drawn over real footage."""
 
+# --- footage as an input (shadowgt.footage: probe, times, decode) ----------
+FOOTAGE_MAX_VIDEO_FRAMES = 1_100_000
+"""Frames (video packets) a probe reads at most: ten hours at 30 frames/s. A longer video is refused
+(``file``) before its frame table grows past ~40 MB; cut it into parts."""
+FOOTAGE_MAX_STILLS = MAX_FOOTAGE_FRAMES
+"""Stills one footage zip or folder may hold."""
+FOOTAGE_MAX_STILL_BYTES = MAX_FOOTAGE_MEMBER_BYTES
+"""Largest still (uncompressed, in a zip) a probe reads."""
+FOOTAGE_MAX_STILLS_BYTES = 8 * 1024**3
+"""Largest sum of a stills zip's uncompressed members (what probing it inflates): 8 GiB, 4,000
+stills of 2 MB."""
+FOOTAGE_MAX_ZIP_RATIO = 200
+"""Largest uncompressed / compressed size of one zip member: JPEG, PNG and compressed TIFF stills
+shrink little in a zip; a zip bomb is about 1000:1 (the evaluation zip's rule)."""
+FOOTAGE_REORDER_WINDOW = 16
+"""Frames a video's presentation order may lie from its decode order (H.264 reorders at most 16):
+pts further out of order are sorted with a warning, and such a video is decoded without seeking."""
+FOOTAGE_MAX_SPEEDUP = 1.0e7
+"""Largest ``speedup`` (real seconds a second of video): a frame a day played at 25 frames/s is 2.16e6."""
+FOOTAGE_DECODE_THREADS = 4
+"""Decoder threads a video is decoded with at most: each holds a picture in flight (a 1080p frame is 3 MB),
+so this bounds a worker's memory as much as its speed."""
+FOOTAGE_MAX_SEEK_RETRIES = 4
+"""Keyframes a seek steps back when the demuxer lands past the wanted frame, before decoding from the start."""
+
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
 """Air temperature for the refraction correction when the request gives none."""
