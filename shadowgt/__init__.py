@@ -12,6 +12,7 @@ The Python API::
     shadowgt.sun_table(req)                       # the planned frames and the sun (a DataFrame)
     result = shadowgt.render(req, "out/")         # masks/, images/, shadowless/, frames.csv
     shadowgt.evaluate("out/", "predicted/")       # precision, recall, IoU, BER
+    shadowgt.footage_times("cam.mp4")             # frame, pts_s, time_utc of a video or stills (shadowgt.footage)
 
 The package is the domain; ``service`` (HTTP) and ``worker`` (RQ) import it and
 never each other.
@@ -26,7 +27,8 @@ Exceptions (:mod:`shadowgt.errors`)::
     │   ├── PovrayOutputInvalid
     │   └── SceneRejected
     ├── StorageError
-    └── JobNotFound
+    ├── JobNotFound
+    └── FootageError
 
 References
 ----------
@@ -37,6 +39,7 @@ References
 
 from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
 from shadowgt.errors import (
+    FootageError,
     JobNotFound,
     PovrayFailed,
     PovrayNotFound,
@@ -48,6 +51,7 @@ from shadowgt.errors import (
     StorageError,
 )
 from shadowgt.evaluation import EvaluationError
+from shadowgt.footage.times import footage_times
 from shadowgt.models import JobRequest, RequestFieldError
 
 __version__ = "0.2.0"
@@ -70,4 +74,6 @@ __all__ = [
     "SceneRejected",
     "StorageError",
     "JobNotFound",
+    "footage_times",
+    "FootageError",
 ]

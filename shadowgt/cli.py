@@ -5,6 +5,7 @@
     shadowgt render REQUEST.json --out DIR   render the whole sequence into DIR (archive layout)
     shadowgt sun REQUEST.json                print the frame table's time and sun columns as CSV
     shadowgt evaluate TRUTH_DIR PREDICTED_DIR   score predicted masks against ground truth
+    shadowgt footage probe FOOTAGE           print a video's or stills' frame table (frame, pts_s, time_utc) as CSV
     shadowgt up [--workers N]                redis-server (when REDIS_URL is unset), workers and the API
     shadowgt api [--host H] [--port P]       the HTTP API and the lab form
     shadowgt worker [--burst]                one render worker on the job queue
@@ -129,6 +130,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_footage_probe(args: argparse.Namespace) -> int:
+    from shadowgt.footage.command import probe_command
+
+    return probe_command(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="shadowgt", description="Ground truth of shadows cast by static objects outdoors.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -157,6 +164,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--ignore-penumbra", action="store_true",
                    help="leave out pixels the sun half-lights (TRUTH_DIR/penumbra/, from output.penumbra)")
     e.set_defaults(func=cmd_evaluate)
+
+    f = sub.add_parser("footage", help="footage (a video, a zip or folder of stills): probe its frames' times")
+    fp = f.add_subparsers(dest="footage_command", required=True).add_parser(
+        "probe", help="print the frame table (frame, pts_s, time_utc) as CSV; the summary and warnings on stderr")
+    fp.add_argument("footage", help="video (MP4, MOV, MKV, AVI, WebM), zip of stills or folder of stills")
+    fp.add_argument("--start", help="the first frame's instant, ISO 8601 with an offset (overrides the metadata)")
+    fp.add_argument("--speedup", type=float, default=1.0, help="video: real seconds a second of video (default 1)")
+    fp.add_argument("--interval-s", type=float, help="stills: seconds between stills, in name order from --start")
+    fp.add_argument("--timezone", help="IANA zone of EXIF times without an offset (e.g. Europe/Paris)")
+    fp.set_defaults(func=cmd_footage_probe)
 
     from shadowgt.stack import add_commands
 
