@@ -51,7 +51,7 @@ from shadowgt.errors import (
     StorageError,
 )
 from shadowgt.evaluation import EvaluationError
-from shadowgt.footage.times import footage_times
+from shadowgt.footage.probe import footage_times
 from shadowgt.models import JobRequest, RequestFieldError
 
 __version__ = "0.2.0"

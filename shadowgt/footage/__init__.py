@@ -9,8 +9,8 @@
         ...                                      # one (h, w, 3) uint8 frame at a time
     write_mp4("overlay.mp4", frames, fps=10)     # H.264, yuv420p
 
-Modules, one a noun: :mod:`~shadowgt.footage.probe` (what footage holds), :mod:`~shadowgt.footage.times`
-(its clock; ``footage_times``), :mod:`~shadowgt.footage.stills` (time-lapse stills),
+Modules, one a noun: :mod:`~shadowgt.footage.probe` (what footage holds; ``footage_times``),
+:mod:`~shadowgt.footage.times` (its clock), :mod:`~shadowgt.footage.stills` (time-lapse stills),
 :mod:`~shadowgt.footage.decode` (frames by index), :mod:`~shadowgt.footage.video` (writing a video),
 :mod:`~shadowgt.footage.archive` (a stills zip within bounds), :mod:`~shadowgt.footage.info` (the
 probe's answer). PyAV is imported only when a video is opened. The rules are in
@@ -20,8 +20,7 @@ probe's answer). PyAV is imported only when a video is opened. The rules are in
 from shadowgt.errors import FootageError
 from shadowgt.footage.decode import frame_png, iter_frames
 from shadowgt.footage.info import TABLE_COLUMNS, FootageInfo, FootageKind, StillsIndex, TimeSource, VideoIndex
-from shadowgt.footage.probe import probe
-from shadowgt.footage.times import footage_times
+from shadowgt.footage.probe import footage_times, probe
 from shadowgt.footage.video import write_mp4
 
 __all__ = [

@@ -34,10 +34,13 @@ def open_zip(path: str | PathLike) -> zipfile.ZipFile:
                                    "upload it again, whole") from None
 
 
-def zip_members(zf: zipfile.ZipFile, archive_bytes: int, *, max_members: int = cfg.FOOTAGE_MAX_STILLS,
-                max_member_bytes: int = cfg.FOOTAGE_MAX_STILL_BYTES, max_ratio: float = cfg.FOOTAGE_MAX_ZIP_RATIO,
-                max_total_bytes: int = cfg.FOOTAGE_MAX_STILLS_BYTES) -> list[zipfile.ZipInfo]:
+def zip_members(zf: zipfile.ZipFile, archive_bytes: int, *, max_members: int | None = None,
+                max_member_bytes: int | None = None, max_ratio: float | None = None,
+                max_total_bytes: int | None = None) -> list[zipfile.ZipInfo]:
     """The zip's members worth reading (junk skipped), checked from its directory alone.
+
+    The limits default to the settings ``FOOTAGE_MAX_STILLS``, ``FOOTAGE_MAX_STILL_BYTES``,
+    ``FOOTAGE_MAX_ZIP_RATIO`` and ``FOOTAGE_MAX_STILLS_BYTES``.
 
     Raises
     ------
@@ -46,6 +49,10 @@ def zip_members(zf: zipfile.ZipFile, archive_bytes: int, *, max_members: int = c
         ``max_ratio`` : 1, one running past the archive's end, encrypted, an unreadable method, or
         all of them together more than ``max_total_bytes`` uncompressed.
     """
+    max_members = cfg.FOOTAGE_MAX_STILLS if max_members is None else max_members
+    max_member_bytes = cfg.FOOTAGE_MAX_STILL_BYTES if max_member_bytes is None else max_member_bytes
+    max_ratio = cfg.FOOTAGE_MAX_ZIP_RATIO if max_ratio is None else max_ratio
+    max_total_bytes = cfg.FOOTAGE_MAX_STILLS_BYTES if max_total_bytes is None else max_total_bytes
     infos = [i for i in zf.infolist() if not i.is_dir() and not _JUNK.search(i.filename)]
     if len(infos) > max_members:
         raise FootageError("file", f"the zip holds {len(infos)} files; at most {max_members} stills")

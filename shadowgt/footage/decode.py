@@ -160,7 +160,9 @@ class _VideoDecoder:
             self.stream.thread_type = "AUTO"
             self.stream.codec_context.thread_count = min(cfg.FOOTAGE_DECODE_THREADS, os.cpu_count() or 1)
         if target != 0:
-            self.container.seek(int(self.index.seek_ts[target]), stream=self.stream, backward=True, any_frame=False)
+            # By pts: MP4 (ctts applied) and Matroska (cues) seek by presentation time; a demuxer that
+            # lands past the frame anyway is caught by the caller, which steps back a keyframe.
+            self.container.seek(int(self.index.pts[target]), stream=self.stream, backward=True, any_frame=False)
         self._packets = self.container.demux(self.stream)
         self._pending.clear()
         self.packet_pos, self.last = -1, -1

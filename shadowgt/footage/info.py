@@ -56,8 +56,6 @@ class VideoIndex:
         Each frame's presentation timestamp, in ticks, ascending (frame ``k`` is ``pts[k]``).
     keyframe : ndarray of bool
         Whether frame ``k`` is a keyframe (decoding may start there).
-    seek_ts : ndarray of int64
-        A keyframe's seek target, ticks: the smaller of its pts and dts, so a seek lands on it or before.
     decode_pos : ndarray of int64
         Frame ``k``'s position in the file's decode (packet) order.
     reordered : bool
@@ -74,7 +72,6 @@ class VideoIndex:
     time_base: tuple[int, int]
     pts: np.ndarray
     keyframe: np.ndarray
-    seek_ts: np.ndarray
     decode_pos: np.ndarray
     reordered: bool
     rotation_deg: int

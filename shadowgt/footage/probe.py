@@ -3,7 +3,8 @@
 A video is demuxed, never decoded, but for its first frame (which carries the display matrix and
 shows the codec can be decoded here): probing an hour of 30 frames/s reads 108,000 packet headers
 and their data from disk, bounded by ``FOOTAGE_MAX_VIDEO_FRAMES``. :func:`probe` is a plain function
-of a path returning picklable data, so the API can run it in a bounded subprocess.
+of a path returning picklable data, so the API can run it in a bounded subprocess;
+:func:`footage_times` is its frame table.
 
 Rules (``docs/footage-input.md``):
 
@@ -105,6 +106,43 @@ def probe(path: str | PathLike, *, start=None, speedup: float = 1.0, interval_s:
         raise FootageError("interval_s", "interval_s times stills; for a time-lapse video give speedup (real "
                                          "seconds a second of video)")
     return _video_info(p, start_ns, speedup, zone, options)
+
+
+def footage_times(path: str | PathLike, start=None, speedup: float = 1.0, interval_s: float | None = None,
+                  timezone: str | None = None) -> pd.DataFrame:
+    """The instant of every frame of a video or of a set of stills, at the footage's own clock.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A video (MP4, MOV, MKV, AVI, WebM), a zip of stills (JPEG, PNG, TIFF) or a folder of stills.
+    start : str, datetime or pandas.Timestamp, optional
+        The first frame's instant (ISO 8601 with an offset), overriding the container's
+        ``creation_time`` or the stills' EXIF times (whose spacing is kept).
+    speedup : float, default 1
+        Real seconds a second of video spans (a time-lapse video shot a frame every 2 s and played
+        at 25 frames/s has speedup 50). Videos only.
+    interval_s : float, optional
+        Stills only: seconds between stills, taken in file-name order from ``start`` (EXIF ignored).
+    timezone : str, optional
+        IANA zone of EXIF (or AVI) times that carry no UTC offset; a warning says it was used.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``frame`` (0, 1, ...), ``pts_s`` (s of video time from the first frame; for stills, real
+        seconds from the first) and ``time_utc`` (datetime64[ns, UTC]), in frame order.
+
+    Raises
+    ------
+    shadowgt.errors.FootageError
+        Naming the field at fault (``file``, ``start``, ``speedup``, ``interval_s``, ``timezone``).
+
+    See Also
+    --------
+    shadowgt.footage.probe : the same, with the footage's size, rate, rotation and warnings.
+    """
+    return probe(path, start=start, speedup=speedup, interval_s=interval_s, timezone=timezone).table()
 
 
 def sniff(path: Path) -> str:
@@ -209,7 +247,7 @@ def scan_video(path: str | PathLike) -> tuple[VideoIndex, str | None, list[dict]
         codec = stream.codec_context.codec
         window = 0 if codec.intra_only or not codec.reorder else cfg.FOOTAGE_REORDER_WINDOW
         try:
-            pts, dts, key, corrupt, discarded = _read_packets(container, stream)
+            pts, key, corrupt, discarded = _read_packets(container, stream)
         except av.FFmpegError as e:
             raise FootageError("file", f"the video is corrupt ({_ffmpeg_reason(e)})") from None
         _check_complete(container, stream, pts, len(pts) + discarded)
@@ -220,13 +258,14 @@ def scan_video(path: str | PathLike) -> tuple[VideoIndex, str | None, list[dict]
         warnings.append(warning("file", f"{corrupt} frame(s) are flagged corrupt by the container"))
     rotation = first_frame_rotation(path, stream_index)
     check_frame_size(*(coded[::-1] if rotation in (90, 270) else coded), "the video")
-    index, order_warnings = _index(pts, dts, key, window, time_base, stream_index, format_name, rotation, coded)
+    index, order_warnings = _index(pts, key, window, time_base, stream_index, format_name, rotation, coded)
     return index, created, warnings + order_warnings
 
 
 def _read_packets(container, stream):
-    """Decode-order pts, dts and keyframe flags of every shown packet; how many are corrupt, and discarded."""
-    pts, dts, key = array("q"), array("q"), array("b")
+    """Decode-order pts (dts where a packet has none) and keyframe flags of every shown packet; how many
+    are flagged corrupt, and how many are discarded (never shown)."""
+    pts, key = array("q"), array("b")
     corrupt = discarded = 0
     for packet in container.demux(stream):
         p, d = packet.pts, packet.dts
@@ -242,13 +281,11 @@ def _read_packets(container, stream):
             discarded += 1  # edit-list pre-roll: decoded, never shown
             continue
         pts.append(p if p is not None else d)
-        dts.append(d if d is not None else pts[-1])
         key.append(packet.is_keyframe)
         corrupt += packet.is_corrupt
     if not pts:
         raise FootageError("file", "the video holds no frames (truncated or empty): upload it again, whole")
-    return (np.frombuffer(pts, np.int64).copy(), np.frombuffer(dts, np.int64).copy(),
-            np.frombuffer(key, np.int8).astype(bool), corrupt, discarded)
+    return np.frombuffer(pts, np.int64).copy(), np.frombuffer(key, np.int8).astype(bool), corrupt, discarded
 
 
 def _check_complete(container, stream, pts: np.ndarray, packets: int) -> None:
@@ -257,27 +294,30 @@ def _check_complete(container, stream, pts: np.ndarray, packets: int) -> None:
     if stream.frames and packets < stream.frames:
         raise FootageError("file", f"the video holds {packets} of the {stream.frames} frames its header lists: it is "
                                    "truncated; upload it again, whole")
-    declared_s = _declared_duration_s(container, stream)
-    if declared_s is None or len(pts) < 2:
+    declared = _declared_end_s(container, stream)
+    if declared is None or len(pts) < 2:
         return
     tb = float(stream.time_base)
     step = float(np.median(np.diff(np.sort(pts)))) * tb
-    shown_s = (int(pts.max()) - int(pts.min())) * tb + step
+    declared_s, from_zero = declared
+    shown_s = int(pts.max()) * tb + step if from_zero else (int(pts.max()) - int(pts.min())) * tb + step
     if declared_s - shown_s > max(2 * step, 0.05):
         raise FootageError("file", f"the video's frames end at {shown_s:.3f} s but it declares {declared_s:.3f} s: it "
                                    "is truncated; upload it again, whole")
 
 
-def _declared_duration_s(container, stream) -> float | None:
+def _declared_end_s(container, stream) -> tuple[float, bool] | None:
+    """Where the video says it ends, s, and whether from time 0 (a Matroska track's DURATION tag) rather
+    than from its first frame (the container's duration, used for a file with this stream alone)."""
     tag = stream.metadata.get("DURATION") or stream.metadata.get("duration")
     if tag:
         try:
             h, m, s = tag.split(":")
-            return int(h) * 3600 + int(m) * 60 + float(s)
+            return int(h) * 3600 + int(m) * 60 + float(s), True
         except ValueError:
             return None
     if stream.frames == 0 and len(container.streams) == 1 and container.duration:
-        return container.duration / 1e6
+        return container.duration / 1e6, False
     return None
 
 
@@ -330,7 +370,7 @@ def matrix_rotation(m: np.ndarray) -> int:
     return int(quarter % 360)
 
 
-def _index(pts, dts, key, window, time_base, stream_index, format_name, rotation, coded):
+def _index(pts, key, window, time_base, stream_index, format_name, rotation, coded):
     """Presentation-order :class:`VideoIndex` from decode-order packets, and the ordering warnings."""
     warnings = []
     order = np.argsort(pts, kind="stable")
@@ -348,6 +388,6 @@ def _index(pts, dts, key, window, time_base, stream_index, format_name, rotation
                                         "order)"))
     tb = Fraction(time_base)
     return VideoIndex(format_name=format_name, stream_index=stream_index, time_base=(tb.numerator, tb.denominator),
-                      pts=sorted_pts, keyframe=key[order], seek_ts=np.minimum(pts, dts)[order], decode_pos=order,
+                      pts=sorted_pts, keyframe=key[order], decode_pos=order,
                       reordered=bool(reordered), rotation_deg=rotation, coded_width_px=int(coded[0]),
                       coded_height_px=int(coded[1])), warnings

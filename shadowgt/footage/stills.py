@@ -151,6 +151,8 @@ def inspect_still(name: str, data: bytes) -> _Still:
         raise
     except (UnidentifiedImageError, Image.DecompressionBombError, OSError, ValueError, SyntaxError, KeyError,
             TypeError, IndexError, struct.error) as e:
+        if "truncated" in str(e).lower():
+            raise FootageError("file", f"{name} is truncated ({str(e)[:80]}): copy it again, whole") from None
         raise FootageError("file", f"{name} is not a readable JPEG, PNG or TIFF ({type(e).__name__}: "
                                    f"{str(e)[:120]})") from None
     if truncated:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import re
 from datetime import datetime, timedelta, timezone as dt_timezone
-from os import PathLike
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import pandas as pd
@@ -231,42 +230,3 @@ def container_instant(text: str, zone: ZoneInfo | None) -> tuple[int, bool] | No
         return check_year(to_ns(localize(t, zone, f"creation time {t.isoformat()}", "start")),
                           "the creation time", "start"), True
     return check_year(to_ns(t), f"the video's creation time {t.isoformat()}", "start"), False
-
-
-def footage_times(path: str | PathLike, start=None, speedup: float = 1.0, interval_s: float | None = None,
-                  timezone: str | None = None) -> pd.DataFrame:
-    """The instant of every frame of a video or of a set of stills, at the footage's own clock.
-
-    Parameters
-    ----------
-    path : str or path-like
-        A video (MP4, MOV, MKV, AVI, WebM), a zip of stills (JPEG, PNG, TIFF) or a folder of stills.
-    start : str, datetime or pandas.Timestamp, optional
-        The first frame's instant (ISO 8601 with an offset), overriding the container's
-        ``creation_time`` or the stills' EXIF times (whose spacing is kept).
-    speedup : float, default 1
-        Real seconds a second of video spans (a time-lapse video shot a frame every 2 s and played
-        at 25 frames/s has speedup 50). Videos only.
-    interval_s : float, optional
-        Stills only: seconds between stills, taken in file-name order from ``start`` (EXIF ignored).
-    timezone : str, optional
-        IANA zone of EXIF (or AVI) times that carry no UTC offset; a warning says it was used.
-
-    Returns
-    -------
-    pandas.DataFrame
-        ``frame`` (0, 1, ...), ``pts_s`` (s of video time from the first frame; for stills, real
-        seconds from the first) and ``time_utc`` (datetime64[ns, UTC]), in frame order.
-
-    Raises
-    ------
-    shadowgt.errors.FootageError
-        Naming the field at fault (``file``, ``start``, ``speedup``, ``interval_s``, ``timezone``).
-
-    See Also
-    --------
-    shadowgt.footage.probe : the same, with the footage's size, rate, rotation and warnings.
-    """
-    from shadowgt.footage.probe import probe
-
-    return probe(path, start=start, speedup=speedup, interval_s=interval_s, timezone=timezone).table()
