@@ -245,8 +245,8 @@ def markdown(res: dict) -> str:
         "decodes from there):", "",
         table, "",
         f"A sample costs its keyframe plus the pictures between: on a keyframe one picture, mid-GOP "
-        f"{GOP_S * FPS // 2 + 1} (the average over phases), at a GOP's end {GOP_S * FPS}; the "
-        f"{SAMPLE_EVERY_S * FPS - 1} frames between samples that lie before the sample's keyframe are never "
+        f"{GOP_S * FPS // 2 + 1} (the average over phases), at a GOP's end {GOP_S * FPS}; of the "
+        f"{SAMPLE_EVERY_S * FPS - 1} frames between two samples, those before the later sample's keyframe are never "
         "decoded. Memory stays flat over the samples (one frame handed out at a time, at most "
         "FOOTAGE_DECODE_THREADS decoder threads): the worker's bound is 600 MB.", "", END])
 
