@@ -100,6 +100,13 @@ def test_out_of_order_pts_decode_by_presentation_order(tmp_path):
     assert numbers(path, [7, 2]) == [(2, shown[2]), (7, shown[7])]
 
 
+def test_frames_sharing_a_pts_decode_in_order(tmp_path):
+    shown = [0, 1, 2, 2, 3]
+    path = write_video(tmp_path / "dup.mkv", 5, codec="mjpeg", pix_fmt="yuvj420p",
+                       packet_pts=lambda i, p: shown[i] + 5)
+    assert numbers(path, range(5)) == [(i, i) for i in range(5)]
+
+
 def test_the_display_rotation_is_applied(tmp_path):
     # Frame 1 has block 0 (rows 0–15, columns 0–7) white. Turned a quarter counter-clockwise, the
     # picture's left column becomes its bottom row: the block lies at rows W−8..W−1, columns 0–15.
