@@ -48,14 +48,15 @@ def write_video(path: Path, frames: int, *, codec: str = "libx264", fmt: str | N
                 pix_fmt: str = "yuv420p", rate: int = 25, creation_time: str | None = "2012-06-23T20:00:03Z",
                 pts: list[int] | None = None, time_base: Fraction | None = None, rotation: float | None = None,
                 hflip: bool = False, audio: bool = False, options: dict | None = None, size=(W, H),
-                packet_pts=None) -> Path:
+                packet_pts=None, container_options: dict | None = None) -> Path:
     """Encode ``frames`` pattern frames into ``path``.
 
     ``pts``/``time_base`` give each frame's presentation time (a variable rate); ``rotation``
     (counter-clockwise degrees) writes a display matrix; ``audio`` adds a sine on a second stream;
-    ``packet_pts`` rewrites the muxed packets' pts (``packet_pts(i, packet)`` → pts).
+    ``packet_pts`` rewrites the muxed packets' pts (``packet_pts(i, packet)`` → pts); ``options`` go to
+    the encoder, ``container_options`` to the muxer (``{"movflags": "+faststart"}``).
     """
-    out = av.open(str(path), "w", format=fmt)
+    out = av.open(str(path), "w", format=fmt, options=container_options or {})
     if creation_time:
         out.metadata["creation_time"] = creation_time
     stream = out.add_stream(codec, rate=rate, options=options or {})

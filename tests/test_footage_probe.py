@@ -152,19 +152,18 @@ def test_duplicate_pts_are_kept_with_a_warning(tmp_path):
 
 
 @pytest.mark.parametrize("name, kw", [
-    ("cut.mp4", {"options": {"movflags": "+faststart"}}),  # moov first: the frames end early
+    ("cut.mp4", {"container_options": {"movflags": "+faststart"}}),  # moov first: it opens, its frames end early
     ("cut.mkv", {}),
     ("cut.avi", {"codec": "mjpeg", "pix_fmt": "yuvj420p"}),
 ])
 def test_truncated_videos_are_refused(tmp_path, name, kw):
-    opts = kw.pop("options", None)
-    full = write_video(tmp_path / ("full" + name[3:]), 60, options=opts, **kw)
+    full = write_video(tmp_path / ("full" + name[3:]), 60, **kw)
     data = full.read_bytes()
     cut = tmp_path / name
     cut.write_bytes(data[: int(len(data) * 0.6)])
     start = "2012-06-23T20:00:03Z"  # the AVI has no creation time: the cut is refused before that is asked
     assert probe(full, start=start).frames == 60
-    with refused("file", "truncated"):
+    with refused("file", "truncated; upload it again"):
         probe(cut)
 
 
