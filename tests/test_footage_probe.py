@@ -78,10 +78,14 @@ def test_speedup_and_start_override(tmp_path):
     np.testing.assert_allclose(info.pts_s, np.arange(10) * 0.04, atol=1e-12)  # video time, not real time
 
 
-def test_start_as_timestamp_keeps_nanoseconds(tmp_path):
+def test_start_keeps_nanoseconds_and_the_options_probe_again(tmp_path):
     path = write_video(tmp_path / "cam.mp4", 3)
     t = pd.Timestamp("2012-06-23T20:00:03.123456789Z")
-    assert probe(path, start=t).time_utc_ns[0] == t.value
+    info = probe(path, start=t, speedup=2)
+    assert info.time_utc_ns[0] == t.value
+    assert probe(path, start="2012-06-23T15:00:03.123456789-05:00").time_utc_ns[0] == t.value
+    assert info.options["start"] == "2012-06-23T20:00:03.123456789Z"
+    assert probe(path, **info.options).time_utc_ns.tolist() == info.time_utc_ns.tolist()
 
 
 def test_naive_start_is_read_in_the_timezone(tmp_path):

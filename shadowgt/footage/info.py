@@ -127,8 +127,8 @@ class FootageInfo:
     speedup : float
         Real seconds a second of video (1 for stills).
     options : dict
-        The probe's options as given (``start``, ``speedup``, ``interval_s``, ``timezone``), to probe
-        the same footage the same way again.
+        The probe's options (``start`` as the UTC instant it named, to the nanosecond; ``speedup``,
+        ``interval_s``, ``timezone``): ``probe(path, **info.options)`` probes the footage the same way.
     index : VideoIndex or StillsIndex
         What decoding needs.
     """
@@ -178,6 +178,11 @@ class FootageInfo:
 def iso_utc(t: pd.Timestamp) -> str:
     """``2012-06-23T20:00:03.250000Z``: the frame table's way of writing an instant."""
     return pd.Timestamp(t).tz_convert("UTC").isoformat().replace("+00:00", "Z")
+
+
+def iso_ns(ns: int) -> str:
+    """``2012-06-23T20:00:03.250000001Z``: an instant to the nanosecond (nanoseconds since 1970 UTC)."""
+    return str(np.datetime64(int(ns), "ns")) + "Z"
 
 
 def warning(field_name: str, msg: str) -> dict:

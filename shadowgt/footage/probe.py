@@ -40,6 +40,7 @@ from shadowgt.footage.info import (
     VideoIndex,
     check_frame_size,
     is_variable,
+    iso_ns,
     warning,
 )
 from shadowgt.footage.times import check_interval, check_speedup, check_timezone, container_instant, parse_start
@@ -85,12 +86,12 @@ def probe(path: str | PathLike, *, start=None, speedup: float = 1.0, interval_s:
         no ``start``, mixed still sizes, a rotation that is no quarter turn, footage over the camera
         limit, a zip bomb, an ambiguous local time.
     """
-    options = {"start": None if start is None else str(start), "speedup": speedup, "interval_s": interval_s,
-               "timezone": timezone}
     zone = check_timezone(timezone)
     start_ns = parse_start(start, zone)
     speedup = check_speedup(speedup)
     interval = check_interval(interval_s)
+    options = {"start": None if start_ns is None else iso_ns(start_ns), "speedup": speedup, "interval_s": interval,
+               "timezone": timezone}
     p = Path(path)
     kind = sniff(p)
     if kind == "image":

@@ -22,6 +22,7 @@ _EPOCH = datetime(1970, 1, 1, tzinfo=dt_timezone.utc)
 _EXIF_DATETIME = re.compile(r"\s*(\d{4})[:\-](\d{2})[:\-](\d{2})[ T](\d{2}):(\d{2}):(\d{2})")
 _EXIF_OFFSET = re.compile(r"\s*(?:([+\-])(\d{2}):?(\d{2})|Z)\s*")
 _SUBSEC = re.compile(r"\s*(\d{1,9})")
+_FRACTION = re.compile(r"[T ]\d{2}:\d{2}:\d{2}[.,](\d{7,})")
 
 
 def check_timezone(timezone: str | None) -> ZoneInfo | None:
@@ -138,7 +139,8 @@ def parse_start(start, zone: ZoneInfo | None) -> int | None:
         except ValueError:
             raise FootageError("start", f"{start[:80]!r} is not an ISO 8601 time: give e.g. "
                                         "2012-06-23T15:00:03.250-05:00") from None
-        nanos = 0
+        digits = _FRACTION.search(text)  # fromisoformat keeps microseconds: the 7th to 9th digits are ours
+        nanos = int(digits.group(1)[6:9].ljust(3, "0")) if digits else 0
     elif isinstance(start, pd.Timestamp):
         t, nanos = start.to_pydatetime(warn=False), start.nanosecond
     elif isinstance(start, datetime):
