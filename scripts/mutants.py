@@ -461,6 +461,15 @@ MUTANTS = [
            '{}',
            ('tests/test_footage_cli.py::test_probe_errors_name_the_option',),
            'the CLI names --interval_s, an option it does not have'),
+    Mutant("footage-quicktime-date-last", "shadowgt/footage/probe.py",
+           '_CREATION_KEYS = ("com.apple.quicktime.creationdate", "creation_time")',
+           '_CREATION_KEYS = ("creation_time", "com.apple.quicktime.creationdate")',
+           ("tests/test_footage_probe.py::test_quicktime_creationdate_comes_first_and_keeps_its_offset",),
+           "a phone's creation_time (the file's clock) wins over its creationdate (the recording's, with offset)"),
+    Mutant("footage-loaded-by-import-shadowgt", "shadowgt/__init__.py",
+           '__version__ = "0.2.0"\n', 'from shadowgt.footage.probe import footage_times  # noqa: E402\n__version__ = "0.2.0"\n',
+           ("tests/test_footage_cli.py::test_the_command_line_does_not_load_the_footage_package",),
+           "import shadowgt (every command line start) loads the footage package"),
 ]
 
 

@@ -51,10 +51,20 @@ from shadowgt.errors import (
     StorageError,
 )
 from shadowgt.evaluation import EvaluationError
-from shadowgt.footage.probe import footage_times
 from shadowgt.models import JobRequest, RequestFieldError
 
 __version__ = "0.2.0"
+
+
+def __getattr__(name: str):
+    # shadowgt.footage_times loads the footage package on first use: `import shadowgt` (and so
+    # every command line start) stays as it was.
+    if name == "footage_times":
+        from shadowgt.footage.probe import footage_times
+
+        return footage_times
+    raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
+
 
 __all__ = [
     "JobRequest",

@@ -33,8 +33,10 @@ def test_probe_errors_name_the_option(tmp_path):
     assert r.returncode == 2 and "--interval-s: " in r.stderr
 
 
-def test_the_command_line_does_not_load_pyav():
-    # `shadowgt --help` and every other command stay as fast as before: PyAV loads with a video.
-    code = "import sys, shadowgt.cli; shadowgt.cli.build_parser(); print('av' in sys.modules)"
+def test_the_command_line_does_not_load_the_footage_package():
+    # `shadowgt --help` and every other command start as fast as before: the footage package loads
+    # with `footage probe` (or shadowgt.footage_times), PyAV with a video.
+    code = ("import sys, shadowgt.cli; shadowgt.cli.build_parser(); before = 'shadowgt.footage' in sys.modules; "
+            "from shadowgt import footage_times; print(before, 'av' in sys.modules, footage_times.__module__)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert r.stdout.strip() == "False", r.stderr
+    assert r.stdout.split() == ["False", "False", "shadowgt.footage.probe"], r.stderr

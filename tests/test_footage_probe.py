@@ -96,6 +96,37 @@ def test_naive_start_is_read_in_the_timezone(tmp_path):
         probe(path, start="2012-06-23T15:00:03")
 
 
+def test_quicktime_creationdate_comes_first_and_keeps_its_offset(tmp_path):
+    # Phones write com.apple.quicktime.creationdate (local time with its offset) beside creation_time.
+    import av
+
+    path = tmp_path / "phone.mov"
+    with av.open(str(path), "w", options={"movflags": "use_metadata_tags"}) as out:
+        out.metadata["com.apple.quicktime.creationdate"] = "2012-06-23T15:00:03-0500"
+        out.metadata["creation_time"] = "2012-06-23T21:00:00Z"  # a clock an hour off: not used
+        s = out.add_stream("mjpeg", rate=25)
+        s.width, s.height, s.pix_fmt = 64, 48, "yuvj420p"
+        for i in range(3):
+            for p in s.encode(av.VideoFrame.from_ndarray(np.zeros((48, 64, 3), np.uint8), format="rgb24")):
+                out.mux(p)
+        for p in s.encode():
+            out.mux(p)
+    assert probe(path).time_utc_ns.tolist() == [T0_NS + k * 40_000_000 for k in range(3)]
+
+
+def test_creation_times_without_an_offset_are_read_in_the_timezone():
+    # An AVI's IDIT date is a camera's local time; FFmpeg hands it over without an offset.
+    from zoneinfo import ZoneInfo
+
+    from shadowgt.footage.times import container_instant
+
+    assert container_instant("2012-06-23 15:00:03", ZoneInfo("America/Mexico_City")) == (T0_NS, True)
+    assert container_instant("2012-06-23T20:00:03.000000Z", None) == (T0_NS, False)
+    assert container_instant("1904-01-01T00:00:00Z", None) is None, "an unset clock"
+    with refused("timezone", "no UTC offset"):
+        container_instant("2012-06-23 15:00:03", None)
+
+
 def test_avi_mjpeg_without_creation_time_needs_start(tmp_path):
     path = write_video(tmp_path / "cam.avi", 12, codec="mjpeg", pix_fmt="yuvj420p", creation_time=None)
     with refused("start", "give start"):
