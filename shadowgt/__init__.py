@@ -12,6 +12,7 @@ The Python API::
     shadowgt.sun_table(req)                       # the planned frames and the sun (a DataFrame)
     result = shadowgt.render(req, "out/")         # masks/, images/, shadowless/, frames.csv
     shadowgt.evaluate("out/", "predicted/")       # precision, recall, IoU, BER
+    shadowgt.footage_times("cam.mp4")             # frame, pts_s, time_utc of a video or stills (shadowgt.footage)
 
 The package is the domain; ``service`` (HTTP) and ``worker`` (RQ) import it and
 never each other.
@@ -26,7 +27,8 @@ Exceptions (:mod:`shadowgt.errors`)::
     │   ├── PovrayOutputInvalid
     │   └── SceneRejected
     ├── StorageError
-    └── JobNotFound
+    ├── JobNotFound
+    └── FootageError
 
 References
 ----------
@@ -37,6 +39,7 @@ References
 
 from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
 from shadowgt.errors import (
+    FootageError,
     JobNotFound,
     PovrayFailed,
     PovrayNotFound,
@@ -51,6 +54,17 @@ from shadowgt.evaluation import EvaluationError
 from shadowgt.request import JobRequest, RequestFieldError
 
 __version__ = "0.2.0"
+
+
+def __getattr__(name: str):
+    # shadowgt.footage_times loads the footage package on first use: `import shadowgt` (and so
+    # every command line start) stays as it was.
+    if name == "footage_times":
+        from shadowgt.footage.probe import footage_times
+
+        return footage_times
+    raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
+
 
 __all__ = [
     "JobRequest",
@@ -70,4 +84,6 @@ __all__ = [
     "SceneRejected",
     "StorageError",
     "JobNotFound",
+    "footage_times",
+    "FootageError",
 ]
