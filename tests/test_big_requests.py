@@ -60,6 +60,7 @@ def test_listing_and_frames_never_parse_the_stored_request(redis_server, tmp_pat
     assert c.post("/v1/jobs", json=make_request()).status_code == 202  # the active-job count reads no request
 
 
+@pytest.mark.timeout(600)  # its own bounds: 120 + 300 s
 def test_a_big_request_leaves_healthz_answering(redis_server, tmp_path):
     """600 prisms × 256 vertices (2.4 MB) through a real uvicorn while /healthz is timed."""
     redis_server.client().flushall()

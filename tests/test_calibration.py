@@ -213,6 +213,7 @@ def test_pixels_that_do_not_decode_fail_in_the_worker_naming_the_file(client):
     assert d["loc"] == ["body", "files", 1] and "cut.png" in d["msg"] and "cannot be decoded" in d["msg"]
 
 
+@pytest.mark.timeout(600)  # two calibrations of up to 180 s each, after the chessboard renders
 def test_the_api_only_queues_and_each_key_is_bounded(stack, views):
     """No worker: the API answers 202 and never calibrates itself; over the key's limit it answers 429
     naming the setting; a worker then runs what was queued, and the key may queue again."""

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import psutil
+import pytest
 from PIL import Image
 from rq import Queue, Worker
 from rq.job import Job
@@ -88,6 +89,7 @@ def mask_of(client, frame) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(client.get(frame["mask_url"]).content))) > 127
 
 
+@pytest.mark.timeout(600)  # its own bounds: 120 s, then the abandoned-chunk bound + 120 s, then the job
 def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
     client, worker, data, tmp = stack
     conn = redis_server.client()
@@ -228,6 +230,7 @@ def test_unwritable_data_directory_fails_the_job_with_the_reason(stack):
     assert not list((data / "jobs" / job["id"]).rglob(".tmp-*"))
 
 
+@pytest.mark.timeout(600)  # its own bounds: 120 s of progress, then the job
 def test_api_restart_loses_nothing(redis_server, tmp_path):
     import httpx
 
@@ -259,6 +262,7 @@ def test_api_restart_loses_nothing(redis_server, tmp_path):
         stop_process(w)
 
 
+@pytest.mark.timeout(600)  # its own bounds: 120 + 300 s
 def test_redis_restart_loses_no_accepted_job(tmp_path):
     import httpx
 

@@ -36,6 +36,8 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networki
 EXAMPLES = ROOT / "examples"
 PRESETS = ROOT / "service" / "static" / "presets"
 STARTUP_TIMEOUT_S = 60
+# The first test also waits for the stack and Chromium to start; each renders real jobs and previews.
+pytestmark = pytest.mark.timeout(600)
 JOB_TIMEOUT_MS = 90_000
 
 

@@ -7,9 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.timeout(600)  # the script's own bound is 300 s (a 120 s run, then the wait for its jobs)
 def test_load_script_small_run(tmp_path):
     out = tmp_path / "load.json"
     r = subprocess.run([sys.executable, str(ROOT / "bench" / "load.py"), "--clients", "4", "--time-limit-s", "120",

@@ -199,6 +199,7 @@ def test_frame_pages_are_slices_of_the_streamed_table(redis_server, tmp_path):
         assert r.status_code == 422 and ["query", field] in [e["loc"] for e in r.json()["detail"]], (bad, r.text)
 
 
+@pytest.mark.timeout(600)  # its own bound: 240 s for 120 frames
 def test_lazy_feeding_renders_every_frame_once_with_a_bounded_queue(stack, monkeypatch):
     client, worker, data, tmp = stack
     # The stack's app feeds 32 chunks ahead; this job has 5 chunks of 24: see it fed 1 at a time.

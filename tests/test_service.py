@@ -33,6 +33,7 @@ def wait_job(client, job_id, timeout_s=240, until=("finished", "failed", "cancel
                     timeout_s, what=f"job {job_id} to reach {until}")
 
 
+@pytest.mark.timeout(600)  # its own bounds: 240 s for the job, then downloads
 def test_cylinder_sequence_end_to_end(stack):
     client, worker, data, tmp = stack
     r = client.post("/v1/jobs", json=CYLINDER_JOB)
@@ -91,6 +92,7 @@ def chunks_of(conn, job_id: str, frames_total: int) -> list:
     return [Job.fetch(f"{job_id}-{a:06d}", connection=conn) for a in range(0, frames_total, chunk_frames_for(frames_total))]
 
 
+@pytest.mark.timeout(600)  # its own bounds: 120 + 240 + 120 s
 def test_cancel_a_running_job_keeps_what_is_done(stack, redis_server):
     from rq.job import JobStatus as RqStatus
 
