@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, field_validator, model_validator
 
-from shadowgt.models import (EXAMPLE_REQUEST, Count, Distortion, Intrinsics, IsoDatetime, JobRequest, Location, TimeRange,
-                             check_time_range)
+from shadowgt.models import (EXAMPLE_REQUEST, Count, Distortion, Intrinsics, IsoDatetime, JobRequest, Location, Number,
+                             TimeRange, check_time_range)
 from shadowgt.settings import MAX_IMAGE_SIDE_PX, POSE_MAX_POINTS
 from shadowgt.queue import JobStatus
 from shadowgt.pipeline import FrameStatus
@@ -72,6 +72,9 @@ class FramePublic(BaseModel):
     ghi_w_m2: float | None = Field(default=None, description="clear-sky global horizontal irradiance, W/m²")
 
 
+_INSTANT = TypeAdapter(IsoDatetime)
+
+
 class SunRequest(BaseModel):
     """``POST /v1/sun``: a location and a time, one instant or a range like a job's."""
 
@@ -81,6 +84,15 @@ class SunRequest(BaseModel):
          "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 3600}}]})
     location: Location
     time: IsoDatetime | TimeRange = Field(description="an ISO 8601 instant, or {start, end, step_s, daily_window, skip_night}")
+
+    @field_validator("time", mode="wrap")
+    @classmethod
+    def _instant_or_range(cls, value, handler):
+        # One branch by the input's shape, so an error names time.step_s, not pydantic's union
+        # members (``time.TimeRange.step_s`` beside a "not a datetime" for the same input).
+        if isinstance(value, dict):
+            return TimeRange.model_validate(value)
+        return _INSTANT.validate_python(value)
 
     @model_validator(mode="after")
     def _check(self) -> "SunRequest":
@@ -359,9 +371,9 @@ _PIXEL = 1.0e6
 
 class PosePoint(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    image_px: list[float] = Field(min_length=2, max_length=2,
+    image_px: list[Number] = Field(min_length=2, max_length=2,
                                   description="[u, v] in the frame, pixels (column, row from the top; pixel centres at i + 0.5)")
-    world_m: list[float] = Field(min_length=3, max_length=3, description="[x, y, z] ENU metres")
+    world_m: list[Number] = Field(min_length=3, max_length=3, description="[x, y, z] ENU metres")
 
     @model_validator(mode="after")
     def _bounded(self) -> "PosePoint":
@@ -380,13 +392,14 @@ class PoseRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [{
         "intrinsics": {"fx_px": 600.0, "fy_px": 600.0, "cx_px": 320.0, "cy_px": 240.0},
         "width_px": 640, "height_px": 480,
-        "points": [{"image_px": [102.5, 377.0], "world_m": [0, 0, 0]}, {"image_px": [530.0, 380.5], "world_m": [4, 0, 0]},
-                   {"image_px": [500.5, 160.0], "world_m": [4, 6, 0]}, {"image_px": [140.0, 150.5], "world_m": [0, 6, 0]},
-                   {"image_px": [318.0, 120.0], "world_m": [2, 3, 2.5]}]}]})
+        # Seen by a camera at [2, -6, 4] m looking at [2, 3, 0] m: the example solves.
+        "points": [{"image_px": [151.2, 342.9], "world_m": [0, 0, 0]}, {"image_px": [488.8, 342.9], "world_m": [4, 0, 0]},
+                   {"image_px": [415.3, 181.9], "world_m": [4, 6, 0]}, {"image_px": [224.7, 181.9], "world_m": [0, 6, 0]},
+                   {"image_px": [320.0, 84.8], "world_m": [2, 3, 2.5]}]}]})
     intrinsics: Intrinsics
     distortion: Distortion | None = Field(default=None, description="OpenCV lens distortion; image_px are then raw-frame pixels")
-    width_px: int = Field(ge=1, le=MAX_IMAGE_SIDE_PX)
-    height_px: int = Field(ge=1, le=MAX_IMAGE_SIDE_PX)
+    width_px: Count = Field(ge=1, le=MAX_IMAGE_SIDE_PX)
+    height_px: Count = Field(ge=1, le=MAX_IMAGE_SIDE_PX)
     points: list[PosePoint] = Field(max_length=POSE_MAX_POINTS,
                                     description=f"at least 4 (RANSAC from 8 on), at most {POSE_MAX_POINTS}")
 
