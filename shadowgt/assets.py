@@ -165,7 +165,10 @@ def _parse_image(data: bytes, fmt: str, digest: str, max_pixels: int) -> AssetIn
                 mode = im.mode
     except AssetError:
         raise
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
+    except (Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
+        # Pillow refuses the size before our own check sees it: the same 413 (a size limit).
+        raise AssetError(f"the image is over the limit of {max_pixels} pixels ({e})"[:300], status=413) from None
+    except (OSError, ValueError, SyntaxError) as e:
         raise AssetError(f"the {fmt.upper()} image cannot be decoded ({type(e).__name__}: {e})"[:300]) from None
     return AssetInfo(id=digest, kind="image", format=fmt, size_bytes=len(data), width_px=w, height_px=h, mode=mode)
 

@@ -303,3 +303,14 @@ def test_the_issues_examples(client):
     bad = copy.deepcopy(pose)
     bad["points"][0]["image_px"][0] = "151.2"
     assert_names(client.post("/v1/camera-poses", json=bad), ["body", "points", 0, "image_px", 0], ours=False)
+
+
+def test_a_caller_without_a_key_gets_401_before_a_word_about_its_parameters(redis_server, tmp_path):
+    from service.app import create_app
+
+    c = TestClient(create_app(Settings(REDIS_URL=redis_server.url, SHADOWGT_DATA_DIR=tmp_path, SHADOWGT_API_KEYS="key-a")))
+    for url in ("/v1/timezone?latitude_deg=4_5&longitude_deg=0", f"/v1/jobs/{SOME_ID}/frames/1.0/mask.png"):
+        assert c.get(url).status_code == 401, url
+        assert_names(c.get(url, headers={"X-API-Key": "key-a"}), ["query", "latitude_deg"] if "timezone" in url
+                     else ["path", "index"])
+    assert c.delete(f"/v1/jobs/{SOME_ID}?purge=yes").status_code == 401

@@ -1,0 +1,68 @@
+"""Answers every route can give, documented on every route that can give them.
+
+Some answers do not come from a route's own code: the API key check (401), the body guard
+(service/auth.py: 400, 408, 413, 429 and 503 before the body is read), Redis or the data
+directory being unavailable (503, service/errors.py). :func:`document_common_answers` adds
+them to each operation of the OpenAPI document that can give them, found from what the route
+depends on, so the document and the answers agree (tests/test_openapi_answers.py walks both).
+A route's own description of a status code is kept.
+"""
+
+from __future__ import annotations
+
+import fastapi.routing
+
+from service.auth import caller
+from service.deps import get_data_dir, get_queue
+
+KEY = {401: "an API key is required (when the service has keys): X-API-Key or Authorization: Bearer"}
+BODY = {
+    400: "the body could not be read (not UTF-8 JSON, or a Content-Length that is not a number)",
+    408: "the body did not arrive within body_timeout_s",
+    413: "the body is over its limit (max_body_bytes; max_asset_bytes for POST /v1/assets)",
+    429: "this key has max_uploads_per_key requests with a body in flight",
+    503: "the API is reading max_concurrent_uploads bodies; retry after Retry-After",
+}
+REDIS = {503: "Redis (the job store) is unreachable; the reason is in the body"}
+DATA_DIR = {503: "the data directory is unavailable; the reason is in the body"}
+
+
+def _calls(dependant):
+    yield dependant.call
+    for sub in dependant.dependencies:
+        yield from _calls(sub)
+
+
+def api_routes(routes):
+    """Every route of an app, with the path it has there (FastAPI 0.16x keeps included routers
+    nested in ``app.routes``; older versions copy their routes, prefixed, into it)."""
+    iterate = getattr(fastapi.routing, "iter_route_contexts", None)
+    return list(iterate(routes)) if iterate is not None else list(routes)
+
+
+def common_answers(route, has_body: bool) -> dict[int, str]:
+    """Status code → description of the answers ``route`` can give whatever its own code says."""
+    calls = set(_calls(route.dependant))
+    out: dict[int, str] = {}
+    for applies, answers in ((caller in calls, KEY), (has_body, BODY), (get_queue in calls, REDIS),
+                             (get_data_dir in calls, DATA_DIR)):
+        if applies:
+            for code, text in answers.items():
+                out[code] = f"{out[code]}; or {text}" if code in out else text
+    return out
+
+
+def document_common_answers(doc: dict, routes) -> dict:
+    """Add :func:`common_answers` to each operation of ``doc`` (an OpenAPI document) that lacks them."""
+    for route in api_routes(routes):
+        if getattr(route, "dependant", None) is None or not getattr(route, "include_in_schema", False):
+            continue
+        ops = doc.get("paths", {}).get(route.path_format, {})
+        for method in route.methods or ():
+            op = ops.get(method.lower())
+            if op is None:
+                continue
+            responses = op.setdefault("responses", {})
+            for code, text in common_answers(route, "requestBody" in op).items():
+                responses.setdefault(str(code), {"description": text})
+    return doc
