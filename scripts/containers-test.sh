@@ -179,6 +179,17 @@ podman exec "$w1" python3 -c 'import redis; assert redis.Redis(host="redis").pin
 # The POV-Ray sandbox's namespaces (user, PID with its own /proc, network) work in the container.
 podman exec "$w1" bwrap --ro-bind / / --dev /dev --proc /proc --unshare-user --unshare-pid --unshare-net \
   --die-with-parent --new-session true || { echo "containers-test: bubblewrap cannot run in the worker container" >&2; exit 1; }
+# The sandbox as a worker builds it for POV-Ray (shadowgt.sandbox: an unprivileged uid in its own user
+# namespace, --cap-drop ALL, --disable-userns, the seccomp filter): no capability inside.
+podman exec "$w1" python3 -c '
+import pathlib, subprocess, tempfile
+from shadowgt.sandbox import sandboxed
+with tempfile.TemporaryDirectory() as d:
+    with sandboxed(["/usr/bin/grep", "^Cap[EPB]", "/proc/self/status"], pathlib.Path(d), "/usr/bin/grep") as (a, fds):
+        out = subprocess.run(a, capture_output=True, text=True, pass_fds=fds, check=True).stdout
+caps = [line.split()[1] for line in out.splitlines()]
+assert len(caps) == 3 and set(caps) == {16 * "0"}, out
+' || { echo "containers-test: the POV-Ray sandbox keeps a capability (or cannot run) in the worker container" >&2; exit 1; }
 phase_done stack-up
 
 field() {  # field JSON EXPR: EXPR evaluated over the JSON object's keys

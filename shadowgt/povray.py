@@ -38,6 +38,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -54,7 +55,7 @@ from shadowgt.errors import (
     SandboxUnavailable,
     SceneRejected,
 )
-from shadowgt.sandbox import SANDBOX_MODES, sandbox_command
+from shadowgt.sandbox import SANDBOX_MODES, sandboxed
 from shadowgt.settings import CANCEL_POLL_S, POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
 from shadowgt.region import PixelRegion
 
@@ -254,18 +255,18 @@ class PovrayRunner:
                 "LANG": "C",
             }
             timeout = self.timeout_s + self.per_frame_timeout_s * frame_count
-            if self.sandbox == "bwrap":
-                args = sandbox_command(args, work_dir, binary)
-            proc = subprocess.Popen(
-                args,
-                cwd=work_dir,
-                env=env,
-                stdin=subprocess.DEVNULL,
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.PIPE,
-                start_new_session=True,
-                preexec_fn=_die_with_parent,
-            )
+            with (sandboxed(args, work_dir, binary) if self.sandbox == "bwrap" else nullcontext((args, ()))) as (args, fds):
+                proc = subprocess.Popen(
+                    args,
+                    cwd=work_dir,
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.PIPE,
+                    start_new_session=True,
+                    preexec_fn=_die_with_parent,
+                    pass_fds=fds,  # the seccomp filter, read by bubblewrap
+                )
             stderr = self._wait(proc, timeout)
             err_text = stderr.decode("utf-8", "replace")[-_STDERR_TAIL_CHARS:]
             if proc.returncode != 0:

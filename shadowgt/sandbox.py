@@ -10,7 +10,16 @@ request text out, and this is the second wall: with ``SHADOWGT_SANDBOX=bwrap``
   ``/etc`` (hostname, passwd, keys), not ``/home``, ``/root``, ``/tmp`` or the data directory;
 * its own scratch folder the only writable place;
 * no network (``--unshare-net``), its own PID, IPC and UTS namespaces, a new
-  session (no terminal injection), and death with its parent (``--die-with-parent``).
+  session (no terminal injection), and death with its parent (``--die-with-parent``);
+* its own user namespace as an unprivileged uid and gid (:data:`SANDBOX_UID`, nobody) with
+  every capability dropped (``--cap-drop ALL``: effective, permitted and bounding sets empty
+  even when the worker runs as root), and no further user namespaces (``--disable-userns``);
+  files it writes in its folder belong to the worker's own uid outside;
+* a seccomp filter (:mod:`shadowgt.seccomp`) refusing the system calls no renderer makes
+  (mounts, mknod, ptrace, modules, bpf, namespaces, ...), on x86-64 and AArch64.
+
+As a non-root worker (the container image's), bubblewrap makes the user namespace without any
+capability, as it did before these options; as root it used to keep every capability inside.
 
 A worker runs :func:`check_sandbox` once at start and refuses to start when it
 fails, unless ``SHADOWGT_SANDBOX=off``; each worker also records its mode in
@@ -24,9 +33,12 @@ import shutil
 import subprocess
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 from shadowgt.errors import SandboxUnavailable
+from shadowgt.seccomp import filter_fd
 from shadowgt.settings import SANDBOX_CHECK_TIMEOUT_S
 
 SANDBOX_MODES = ("bwrap", "off")
@@ -34,6 +46,8 @@ WORKER_SANDBOX_KEY = "shadowgt:workers:sandbox:{mode}"
 """Sorted set a mode: worker name → when its registration lapses (Unix seconds)."""
 WORKER_REGISTRATION_S = 60
 """A worker's registration lasts this long; its heartbeat renews it."""
+SANDBOX_UID = 65534
+"""The uid and gid inside the sandbox (nobody): no capability, no file of the system's own."""
 
 
 def _system_mounts() -> list[str]:
@@ -51,14 +65,21 @@ def _system_mounts() -> list[str]:
     return args
 
 
-def sandbox_command(argv: list[str], work_dir: Path, binary: str) -> list[str]:
-    """``argv`` wrapped in bubblewrap: read-only system, ``work_dir`` writable, no network, own PID namespace."""
+def sandbox_command(argv: list[str], work_dir: Path, binary: str, seccomp_fd: int | None = None) -> list[str]:
+    """``argv`` wrapped in bubblewrap: read-only system, ``work_dir`` writable, no network, own PID
+    namespace, an unprivileged uid without capabilities; the seccomp filter read from ``seccomp_fd``
+    (which the child must inherit: use :func:`sandboxed`)."""
     bwrap = shutil.which("bwrap")
     if bwrap is None:
         raise SandboxUnavailable("bubblewrap (bwrap) is not installed: apt-get install bubblewrap, "
                                  "or set SHADOWGT_SANDBOX=off")
     args = [bwrap, "--die-with-parent", "--new-session", "--unshare-pid", "--unshare-net", "--unshare-ipc",
-            "--unshare-uts", "--unshare-cgroup-try", *_system_mounts(), "--dev", "/dev", "--proc", "/proc"]
+            "--unshare-uts", "--unshare-cgroup-try",
+            "--unshare-user", "--uid", str(SANDBOX_UID), "--gid", str(SANDBOX_UID), "--disable-userns",
+            "--cap-drop", "ALL",
+            *_system_mounts(), "--dev", "/dev", "--proc", "/proc"]
+    if seccomp_fd is not None:
+        args += ["--seccomp", str(seccomp_fd)]
     real = os.path.realpath(binary)
     if not real.startswith("/usr/"):
         # A POV-Ray (or a stand-in) outside /usr: its folder, read-only.
@@ -70,6 +91,18 @@ def sandbox_command(argv: list[str], work_dir: Path, binary: str) -> list[str]:
     return args
 
 
+@contextmanager
+def sandboxed(argv: list[str], work_dir: Path, binary: str) -> Iterator[tuple[list[str], tuple[int, ...]]]:
+    """``(args, pass_fds)`` for ``subprocess.Popen``: :func:`sandbox_command` with the seccomp
+    filter in a file descriptor the child inherits, closed here once the child has started."""
+    fd = filter_fd()
+    try:
+        yield sandbox_command(argv, work_dir, binary, seccomp_fd=fd), (() if fd is None else (fd,))
+    finally:
+        if fd is not None:
+            os.close(fd)
+
+
 def check_sandbox(mode: str, timeout_s: float = SANDBOX_CHECK_TIMEOUT_S) -> str | None:
     """Run a trivial command in the sandbox ``mode``; None when it works, else why not."""
     if mode == "off":
@@ -78,8 +111,8 @@ def check_sandbox(mode: str, timeout_s: float = SANDBOX_CHECK_TIMEOUT_S) -> str 
         return f"unknown sandbox {mode!r}; use one of {', '.join(SANDBOX_MODES)}"
     with tempfile.TemporaryDirectory(prefix="shadowgt-sandbox-check-") as work:
         try:
-            cmd = sandbox_command(["/bin/sh", "-c", "echo ok > probe"], Path(work), "/bin/sh")
-            out = subprocess.run(cmd, capture_output=True, timeout=timeout_s, stdin=subprocess.DEVNULL)
+            with sandboxed(["/bin/sh", "-c", "echo ok > probe"], Path(work), "/bin/sh") as (cmd, fds):
+                out = subprocess.run(cmd, capture_output=True, timeout=timeout_s, stdin=subprocess.DEVNULL, pass_fds=fds)
         except SandboxUnavailable as e:
             return str(e)
         except (OSError, subprocess.TimeoutExpired) as e:
