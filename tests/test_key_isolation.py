@@ -1,0 +1,287 @@
+"""A key sees only its own objects, on every route (issue 24, item 1): a walk over the OpenAPI document.
+
+Key A makes one of each object for real (a rendered job with every kind of frame file, its footage
+and overlays, an evaluation, a preview with a backdrop, a calibration, image and mesh assets);
+then every operation that takes an id, in its path, its query or its body, is called by key B
+with A's ids. B gets the documented not-found answer (404; a 422 naming the field for an asset
+referred to from a body) and never A's data, while A gets its object from the same call. The
+walk reads the document, so a route added tomorrow is covered: an id parameter it cannot make an
+object for fails the test, naming the maker to add.
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import re
+import zipfile
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from PIL import Image
+
+from shadowgt.settings import Settings
+from tests.conftest import make_request
+from tests.stack import stack_env, start_worker, stop_process, wait_for
+from tests.test_strict_params import operations, resolve
+
+pytestmark = pytest.mark.timeout(600)  # the module's fixture renders, overlays, scores and previews for real
+
+A, B = {"X-API-Key": "key-a"}, {"X-API-Key": "key-b"}
+W, H = 32, 24
+
+PATH_OBJECTS = {"job_id": "job", "evaluation_id": "evaluation", "preview_id": "preview",
+                "calibration_id": "calibration", "asset_id": "image", "index": "frame"}
+"""Path parameter → which of A's objects fills it (a maker below makes each)."""
+FILE_NAMES = {
+    "/v1/jobs/{job_id}/frames/{index}/{name}": ["mask.png", "image.png", "shadowless.png", "attached.png",
+                                                "penumbra.png", "objects.png", "shadows.png"],
+    "/v1/previews/{preview_id}/{name}": ["image.png", "mask.png", "shadowless.png", "overlay.png",
+                                         "backdrop-overlay.png"],
+}
+"""Every file a ``{name}`` route serves: A's objects have them all."""
+REFERENCE = re.compile(r"POST (/v1/[a-z-]+)")
+"""A body or query field whose description says where its id comes from refers to an object."""
+
+
+def png(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(a).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def zip_of(members: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+BOX_OBJ = b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n" \
+          b"f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n"
+
+
+def small_request(**output) -> dict:
+    return make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:01:00", "step_s": 60},
+                        camera={"width_px": W, "height_px": H},
+                        output={"mask_method": "exact", "images": True, **output})
+
+
+def multipart_bodies(ids: dict) -> dict[tuple[str, str], dict]:
+    """(method, path) → the multipart body of an operation that takes one: A's own, valid."""
+    frames = zip_of({f"{i:06d}.png": png(np.full((H, W, 3), 90 + i, np.uint8)) for i in range(2)})
+    predictions = zip_of({f"masks/{i:06d}.png": png(np.zeros((H, W), np.uint8)) for i in range(2)})
+    return {("post", "/v1/jobs/{job_id}/footage"): {"files": {"frames": ("f.zip", frames, "application/zip")}},
+            ("post", "/v1/jobs/{job_id}/evaluate"): {"files": {"predictions": ("p.zip", predictions, "application/zip")}}}
+
+
+def ended(client, url: str, what: str, done=("finished",)) -> dict:
+    st = wait_for(lambda: (lambda s: s if s["status"] in (*done, "failed", "canceled") else None)(
+        client.get(url, headers=A).json()), 240, what=what)
+    assert st["status"] in done, (what, st)
+    return st
+
+
+@pytest.fixture(scope="module")
+def world(redis_server, tmp_path_factory):
+    """The app with keys A and B, a worker, and one of each of A's objects: their ids."""
+    from service.app import create_app
+
+    redis_server.client().flushall()
+    tmp = tmp_path_factory.mktemp("keys")
+    data = tmp / "data"
+    client = TestClient(create_app(Settings(REDIS_URL=redis_server.url, SHADOWGT_DATA_DIR=data,
+                                            SHADOWGT_API_KEYS="key-a,key-b")))
+    worker = start_worker(stack_env(redis_server.url, data), log=tmp / "worker.log")
+    try:
+        ids = {"frame": "0"}
+        for kind, (name, blob) in {"image": ("b.png", png(np.full((H, W, 3), 120, np.uint8))),
+                                   "mesh": ("box.obj", BOX_OBJ)}.items():
+            r = client.post("/v1/assets", files={"file": (name, blob)}, headers=A)
+            assert r.status_code == 201, r.text
+            ids[kind] = r.json()["id"]
+        r = client.post("/v1/jobs", json=small_request(attached_shadow_mask=True, penumbra=True, penumbra_samples=8,
+                                                       instances=True), headers=A)
+        assert r.status_code == 202, r.text
+        ids["job"] = r.json()["id"]
+        r = client.post("/v1/previews", json={"request": small_request(), "frame_index": 0, "backdrop": ids["image"]},
+                        headers=A)
+        assert r.status_code == 202, r.text
+        ids["preview"] = r.json()["id"]
+        views = [("files", (f"v{k}.png", png(np.full((48, 64), 40 * k, np.uint8)))) for k in range(3)]
+        r = client.post("/v1/calibrations", files=views, headers=A,
+                        data={"pattern_cols": "7", "pattern_rows": "5", "square_size_m": "0.03"})
+        assert r.status_code == 202, r.text
+        ids["calibration"] = r.json()["id"]
+        ended(client, f"/v1/jobs/{ids['job']}", "A's job")
+        bodies = multipart_bodies(ids)
+        r = client.post(f"/v1/jobs/{ids['job']}/footage", headers=A, **bodies[("post", "/v1/jobs/{job_id}/footage")])
+        assert r.status_code == 202, r.text
+        r = client.post(f"/v1/jobs/{ids['job']}/evaluate", headers=A, **bodies[("post", "/v1/jobs/{job_id}/evaluate")])
+        assert r.status_code == 202, r.text
+        ids["evaluation"] = r.json()["id"]
+        ended(client, f"/v1/jobs/{ids['job']}/footage", "A's overlays")
+        ended(client, f"/v1/jobs/{ids['job']}/evaluations/{ids['evaluation']}", "A's evaluation")
+        ended(client, f"/v1/previews/{ids['preview']}", "A's preview")
+        ended(client, f"/v1/calibrations/{ids['calibration']}", "A's calibration", done=("finished", "failed"))
+        yield client, ids
+    finally:
+        stop_process(worker)
+
+
+@pytest.fixture(scope="module")
+def doc(world) -> dict:
+    client, _ = world
+    return client.get("/openapi.json").json()
+
+
+def urls(path: str, ids: dict) -> list[str]:
+    """``path`` filled with A's ids (every file name for a ``{name}`` route); fails for an unknown parameter."""
+    out = path
+    for name in re.findall(r"\{([^}]+)\}", path):
+        if name == "name":
+            continue
+        if name not in PATH_OBJECTS:
+            pytest.fail(f"{path}: no maker for the path parameter {{{name}}}: add the object it names to "
+                        "PATH_OBJECTS (and make one in the world fixture)")
+        out = out.replace("{" + name + "}", ids[PATH_OBJECTS[name]])
+    if "{name}" not in out:
+        return [out]
+    if path not in FILE_NAMES:
+        pytest.fail(f"{path}: add the file names it serves to FILE_NAMES")
+    return [out.replace("{name}", n) for n in FILE_NAMES[path]]
+
+
+def id_query_parameters(op: dict) -> list[str]:
+    return [p["name"] for p in op.get("parameters", []) if p["in"] == "query"
+            and (p["name"] == "id" or p["name"].endswith("_id") or REFERENCE.search(p.get("description", "")))]
+
+
+def body_references(doc: dict, schema: dict, seen=None, component=None):
+    """(component, field, where its id comes from) for each field of a request body that refers to an object."""
+    seen = set() if seen is None else seen
+    if "$ref" in schema:
+        name = schema["$ref"].rsplit("/", 1)[-1]
+        if name not in seen:
+            seen.add(name)
+            yield from body_references(doc, doc["components"]["schemas"][name], seen, name)
+        return
+    for key in ("anyOf", "oneOf", "allOf"):
+        for sub in schema.get(key, []):
+            yield from body_references(doc, sub, seen, component)
+    for sub in (schema.get("items"), schema.get("additionalProperties")):
+        if isinstance(sub, dict):
+            yield from body_references(doc, sub, seen, component)
+    for name, prop in schema.get("properties", {}).items():
+        types = {s.get("type") for s in resolve(doc, prop)}
+        m = REFERENCE.search(prop.get("description", "") or "")
+        if "string" in types and (m or name.endswith("_id")):
+            yield component, name, m.group(1) if m else name
+        yield from body_references(doc, prop, seen, component)
+
+
+def body_with_reference(path: str, component: str, field: str, ids: dict) -> dict:
+    """A valid body for ``path`` whose ``component.field`` holds A's object; fails when none is known."""
+    req, extra = small_request(), {}
+    if (component, field) == ("Mesh", "asset"):
+        req["scene"]["objects"].append({"type": "mesh", "asset": ids["mesh"], "position_m": [0.5, 0.5, 0], "scale": 0.2})
+    elif (component, field) == ("Texture", "asset"):
+        req["scene"]["ground"] = {"texture": {"asset": ids["image"], "size_m": [1.0, 1.0]}}
+    elif (component, field) == ("PreviewCreate", "backdrop"):
+        extra["backdrop"] = ids["image"]
+    else:
+        pytest.fail(f"{path}: no maker for {component}.{field} (an id in the body): add one to body_with_reference")
+    if path == "/v1/jobs" and not extra:
+        return req
+    if path == "/v1/previews":
+        return {"request": req, "frame_index": 0, **extra}
+    pytest.fail(f"{path}: body_with_reference does not know how to wrap {component}.{field} for this route")
+
+
+def assert_not_found(r, what) -> None:
+    assert r.status_code == 404, (what, r.status_code, r.text[:300])
+    assert r.headers["content-type"].startswith("application/json") and set(r.json()) == {"detail"}, (what, r.text[:300])
+
+
+def leaks(text: str, ids: dict) -> list[str]:
+    return [k for k, v in ids.items() if k != "frame" and v in text]
+
+
+def test_another_key_gets_404_for_every_route_that_takes_an_id(world, doc):
+    client, ids = world
+    bodies = multipart_bodies(ids)
+    changing, reading, tried = [], [], set()
+    for path, method, op in operations(doc):
+        if not path.startswith("/v1/"):
+            continue
+        assert not id_query_parameters(op), f"{method} {path}: an id in the query: add a maker for it"
+        if "{" in path:
+            (reading if method == "get" else changing).append((path, method, op))
+    # Changes first: B's tries must leave A's objects as they were, which the reads then show.
+    for path, method, op in changing:
+        kwargs = {}
+        if "requestBody" in op:
+            if (method, path) not in bodies:
+                pytest.fail(f"{method} {path}: add its body to multipart_bodies")
+            kwargs = bodies[(method, path)]
+        for url in urls(path, ids):
+            params = {"purge": "true"} if method == "delete" else None
+            assert_not_found(client.request(method.upper(), url, headers=B, params=params, **kwargs), (method, url))
+            assert 404 in {int(c) for c in op["responses"]}, (method, path, "404 is not documented")
+            tried.add((method, path))
+    for path, method, op in reading:
+        for url in urls(path, ids):
+            mine = client.get(url, headers=A)
+            assert mine.status_code == 200, (url, "A cannot read its own object", mine.status_code, mine.text[:300])
+            theirs = client.get(url, headers=B)
+            assert_not_found(theirs, url)
+            assert theirs.content != mine.content
+            tried.add((method, path))
+    assert client.get(f"/v1/jobs/{ids['job']}", headers=A).json()["status"] == "finished"  # B's DELETE did nothing
+    assert {("get", "/v1/jobs/{job_id}/frames/{index}/footage-overlay.png"), ("post", "/v1/jobs/{job_id}/evaluate"),
+            ("get", "/v1/jobs/{job_id}/evaluations/{evaluation_id}"), ("get", "/v1/assets/{asset_id}"),
+            ("get", "/v1/calibrations/{calibration_id}"), ("get", "/v1/previews/{preview_id}/{name}"),
+            ("delete", "/v1/jobs/{job_id}")} <= tried, tried
+
+
+def test_another_key_cannot_use_an_object_from_a_body(world, doc):
+    client, ids = world
+    found = []
+    for path, method, op in operations(doc):
+        content = op.get("requestBody", {}).get("content", {})
+        for kind, body in content.items():
+            for component, field, source in body_references(doc, body["schema"]):
+                assert source == "/v1/assets", f"{component}.{field} refers to {source}: add a maker for it"
+                payload = body_with_reference(path, component, field, ids)
+                r = client.request(method.upper(), path, json=payload, headers=B)
+                assert r.status_code == 422, (path, component, field, r.status_code, r.text[:300])
+                [err] = r.json()["detail"]
+                assert err["loc"][0] == "body" and err["loc"][-1] == field and "no such asset" in err["msg"], err
+                mine = client.request(method.upper(), path, json=payload, headers=A)
+                assert mine.status_code == 202, (path, component, field, "A cannot use its own asset", mine.text[:300])
+                found.append((path, component, field))
+    assert {("/v1/jobs", "Mesh", "asset"), ("/v1/jobs", "Texture", "asset"), ("/v1/previews", "PreviewCreate", "backdrop"),
+            ("/v1/previews", "Mesh", "asset")} <= set(found), found
+
+
+def test_another_key_sees_none_of_a_keys_ids_in_any_listing(world, doc):
+    client, ids = world
+    for path, method, op in operations(doc):
+        if method == "get" and "{" not in path and not any(p.get("required") for p in op.get("parameters", [])):
+            r = client.get(path, headers=B)
+            assert r.status_code == 200, (path, r.status_code)
+            assert not leaks(r.text, ids), (path, leaks(r.text, ids))
+    assert ids["job"] in client.get("/v1/jobs", headers=A).text
+
+
+def test_a_route_the_walk_cannot_make_an_object_for_fails_it():
+    """Tomorrow's ``/v1/fits/{fit_id}`` or a new id in a body must fail the walk, naming what to add."""
+    with pytest.raises(pytest.fail.Exception, match="PATH_OBJECTS"):
+        urls("/v1/fits/{fit_id}", {})
+    with pytest.raises(pytest.fail.Exception, match="FILE_NAMES"):
+        urls("/v1/fits/{job_id}/{name}", {"job": "x"})
+    with pytest.raises(pytest.fail.Exception, match="body_with_reference"):
+        body_with_reference("/v1/fits", "FitCreate", "labels", {})
+    assert id_query_parameters({"parameters": [{"in": "query", "name": "fit_id"}]}) == ["fit_id"]
