@@ -9,7 +9,7 @@ from service.auth import BodyGuard, parse_keys
 from service.body import BODY_MODELS, add_body_schemas
 from service.deps import make_redis, single_query_values
 from service.errors import add_exception_handlers
-from service.openapi import document_common_answers
+from service.openapi import add_links, document_common_answers
 from service.params import strict_parameters
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
@@ -58,9 +58,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def openapi() -> dict:
         # The JSON bodies are validated in the threadpool (service/body.py), so FastAPI does not
         # see them as body parameters: their schemas are added here, once; so are the answers
-        # no route's own code gives (the key, the body guard, Redis: service/openapi.py).
+        # no route's own code gives (the key, the body guard, Redis), and the links from an
+        # answer to where its id is used next (service/openapi.py).
         if app.openapi_schema is None:
-            app.openapi_schema = document_common_answers(add_body_schemas(default_openapi(), BODY_MODELS), app.routes)
+            doc = document_common_answers(add_body_schemas(default_openapi(), BODY_MODELS), app.routes)
+            app.openapi_schema = add_links(doc)
         return app.openapi_schema
 
     app.openapi = openapi

@@ -66,3 +66,51 @@ def document_common_answers(doc: dict, routes) -> dict:
             for code, text in common_answers(route, "requestBody" in op).items():
                 responses.setdefault(str(code), {"description": text})
     return doc
+
+
+_JOB = {"job_id": "$response.body#/id"}
+LINKS = {
+    ("post", "/v1/jobs", "202"): {
+        "GetJob": ("get", "/v1/jobs/{job_id}", _JOB),
+        "ListFrames": ("get", "/v1/jobs/{job_id}/frames", _JOB),
+        "GetFrameFile": ("get", "/v1/jobs/{job_id}/frames/{index}/{name}", _JOB),
+        "GetArchive": ("get", "/v1/jobs/{job_id}/archive.zip", _JOB),
+        "UploadFootage": ("post", "/v1/jobs/{job_id}/footage", _JOB),
+        "GetFootage": ("get", "/v1/jobs/{job_id}/footage", _JOB),
+        "GetFootageOverlay": ("get", "/v1/jobs/{job_id}/frames/{index}/footage-overlay.png", _JOB),
+        "GetObjects": ("get", "/v1/jobs/{job_id}/objects.png", _JOB),
+        "Evaluate": ("post", "/v1/jobs/{job_id}/evaluate", _JOB),
+        "CancelJob": ("delete", "/v1/jobs/{job_id}", _JOB),
+    },
+    ("post", "/v1/jobs/{job_id}/footage", "202"): {
+        "GetFootage": ("get", "/v1/jobs/{job_id}/footage", {"job_id": "$response.body#/job_id"}),
+        "GetFootageOverlay": ("get", "/v1/jobs/{job_id}/frames/{index}/footage-overlay.png",
+                              {"job_id": "$response.body#/job_id"}),
+        "GetObjects": ("get", "/v1/jobs/{job_id}/objects.png", {"job_id": "$response.body#/job_id"}),
+    },
+    ("post", "/v1/jobs/{job_id}/evaluate", "202"): {
+        "GetEvaluation": ("get", "/v1/jobs/{job_id}/evaluations/{evaluation_id}",
+                          {"job_id": "$request.path.job_id", "evaluation_id": "$response.body#/id"}),
+    },
+    ("post", "/v1/previews", "202"): {
+        "GetPreview": ("get", "/v1/previews/{preview_id}", {"preview_id": "$response.body#/id"}),
+        "GetPreviewFile": ("get", "/v1/previews/{preview_id}/{name}", {"preview_id": "$response.body#/id"}),
+    },
+    ("post", "/v1/assets", "201"): {"GetAsset": ("get", "/v1/assets/{asset_id}", {"asset_id": "$response.body#/id"})},
+    ("post", "/v1/assets", "200"): {"GetAsset": ("get", "/v1/assets/{asset_id}", {"asset_id": "$response.body#/id"})},
+    ("post", "/v1/calibrations", "202"): {
+        "GetCalibration": ("get", "/v1/calibrations/{calibration_id}", {"calibration_id": "$response.body#/id"}),
+    },
+}
+"""OpenAPI links: where the id an answer carries can be used next (clients, and schemathesis's
+stateful runs, follow them from a new job to its frames, footage, overlays and evaluations)."""
+
+
+def add_links(doc: dict, links: dict = LINKS) -> dict:
+    """Put :data:`LINKS` into ``doc``'s responses, naming each target by its operationId."""
+    paths = doc.get("paths", {})
+    for (method, path, status), named in links.items():
+        response = paths[path][method]["responses"][status]
+        response["links"] = {name: {"operationId": paths[target][verb]["operationId"], "parameters": dict(params)}
+                             for name, (verb, target, params) in named.items()}
+    return doc

@@ -11,25 +11,19 @@ object for fails the test, naming the maker to add.
 
 from __future__ import annotations
 
-import copy
-import io
 import re
-import zipfile
 
-import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from PIL import Image
 
 from shadowgt.settings import Settings
-from tests.conftest import make_request
-from tests.stack import stack_env, start_worker, stop_process, wait_for
+from tests.objects import make_objects, multipart_bodies, small_request
+from tests.stack import stack_env, start_worker, stop_process
 from tests.test_strict_params import operations, resolve
 
 pytestmark = pytest.mark.timeout(600)  # the module's fixture renders, overlays, scores and previews for real
 
 A, B = {"X-API-Key": "key-a"}, {"X-API-Key": "key-b"}
-W, H = 32, 24
 
 PATH_OBJECTS = {"job_id": "job", "evaluation_id": "evaluation", "preview_id": "preview",
                 "calibration_id": "calibration", "asset_id": "image", "index": "frame"}
@@ -45,48 +39,9 @@ REFERENCE = re.compile(r"POST (/v1/[a-z-]+)")
 """A body or query field whose description says where its id comes from refers to an object."""
 
 
-def png(a: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    Image.fromarray(a).save(buf, format="PNG")
-    return buf.getvalue()
-
-
-def zip_of(members: dict[str, bytes]) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as zf:
-        for name, data in members.items():
-            zf.writestr(name, data)
-    return buf.getvalue()
-
-
-BOX_OBJ = b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n" \
-          b"f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n"
-
-
-def small_request(**output) -> dict:
-    return make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:01:00", "step_s": 60},
-                        camera={"width_px": W, "height_px": H},
-                        output={"mask_method": "exact", "images": True, **output})
-
-
-def multipart_bodies(ids: dict) -> dict[tuple[str, str], dict]:
-    """(method, path) → the multipart body of an operation that takes one: A's own, valid."""
-    frames = zip_of({f"{i:06d}.png": png(np.full((H, W, 3), 90 + i, np.uint8)) for i in range(2)})
-    predictions = zip_of({f"masks/{i:06d}.png": png(np.zeros((H, W), np.uint8)) for i in range(2)})
-    return {("post", "/v1/jobs/{job_id}/footage"): {"files": {"frames": ("f.zip", frames, "application/zip")}},
-            ("post", "/v1/jobs/{job_id}/evaluate"): {"files": {"predictions": ("p.zip", predictions, "application/zip")}}}
-
-
-def ended(client, url: str, what: str, done=("finished",)) -> dict:
-    st = wait_for(lambda: (lambda s: s if s["status"] in (*done, "failed", "canceled") else None)(
-        client.get(url, headers=A).json()), 240, what=what)
-    assert st["status"] in done, (what, st)
-    return st
-
-
 @pytest.fixture(scope="module")
 def world(redis_server, tmp_path_factory):
-    """The app with keys A and B, a worker, and one of each of A's objects: their ids."""
+    """The app with keys A and B, and one of each of A's objects (made with a worker): their ids."""
     from service.app import create_app
 
     redis_server.client().flushall()
@@ -96,39 +51,10 @@ def world(redis_server, tmp_path_factory):
                                             SHADOWGT_API_KEYS="key-a,key-b")))
     worker = start_worker(stack_env(redis_server.url, data), log=tmp / "worker.log")
     try:
-        ids = {"frame": "0"}
-        for kind, (name, blob) in {"image": ("b.png", png(np.full((H, W, 3), 120, np.uint8))),
-                                   "mesh": ("box.obj", BOX_OBJ)}.items():
-            r = client.post("/v1/assets", files={"file": (name, blob)}, headers=A)
-            assert r.status_code == 201, r.text
-            ids[kind] = r.json()["id"]
-        r = client.post("/v1/jobs", json=small_request(attached_shadow_mask=True, penumbra=True, penumbra_samples=8,
-                                                       instances=True), headers=A)
-        assert r.status_code == 202, r.text
-        ids["job"] = r.json()["id"]
-        r = client.post("/v1/previews", json={"request": small_request(), "frame_index": 0, "backdrop": ids["image"]},
-                        headers=A)
-        assert r.status_code == 202, r.text
-        ids["preview"] = r.json()["id"]
-        views = [("files", (f"v{k}.png", png(np.full((48, 64), 40 * k, np.uint8)))) for k in range(3)]
-        r = client.post("/v1/calibrations", files=views, headers=A,
-                        data={"pattern_cols": "7", "pattern_rows": "5", "square_size_m": "0.03"})
-        assert r.status_code == 202, r.text
-        ids["calibration"] = r.json()["id"]
-        ended(client, f"/v1/jobs/{ids['job']}", "A's job")
-        bodies = multipart_bodies(ids)
-        r = client.post(f"/v1/jobs/{ids['job']}/footage", headers=A, **bodies[("post", "/v1/jobs/{job_id}/footage")])
-        assert r.status_code == 202, r.text
-        r = client.post(f"/v1/jobs/{ids['job']}/evaluate", headers=A, **bodies[("post", "/v1/jobs/{job_id}/evaluate")])
-        assert r.status_code == 202, r.text
-        ids["evaluation"] = r.json()["id"]
-        ended(client, f"/v1/jobs/{ids['job']}/footage", "A's overlays")
-        ended(client, f"/v1/jobs/{ids['job']}/evaluations/{ids['evaluation']}", "A's evaluation")
-        ended(client, f"/v1/previews/{ids['preview']}", "A's preview")
-        ended(client, f"/v1/calibrations/{ids['calibration']}", "A's calibration", done=("finished", "failed"))
-        yield client, ids
+        ids = make_objects(client, A)
     finally:
         stop_process(worker)
+    return client, ids
 
 
 @pytest.fixture(scope="module")
@@ -211,7 +137,7 @@ def leaks(text: str, ids: dict) -> list[str]:
 
 def test_another_key_gets_404_for_every_route_that_takes_an_id(world, doc):
     client, ids = world
-    bodies = multipart_bodies(ids)
+    bodies = multipart_bodies()
     changing, reading, tried = [], [], set()
     for path, method, op in operations(doc):
         if not path.startswith("/v1/"):
