@@ -19,7 +19,7 @@ from fastapi.testclient import TestClient
 from shadowgt.settings import Settings
 from tests.objects import make_objects, multipart_bodies, small_request
 from tests.stack import stack_env, start_worker, stop_process
-from tests.test_strict_params import operations, resolve
+from tests.openapi_walk import operations, resolve
 
 pytestmark = pytest.mark.timeout(600)  # the module's fixture renders, overlays, scores and previews for real
 

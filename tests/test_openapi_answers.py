@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 
 from shadowgt.settings import Settings
 from tests.stack import free_port
-from tests.test_strict_params import SOME_ID, json_bodies, operations, resolve
+from tests.openapi_walk import SOME_ID, json_bodies, operations, resolve
 
 FILE_PARTS = {"files": 3, "file": 1, "frames": 1, "predictions": 1}
 """How many files each multipart field gets."""

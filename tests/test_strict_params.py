@@ -17,8 +17,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from shadowgt.settings import Settings
+from tests.openapi_walk import SOME_ID, json_bodies, operations, resolve, scalar_type
 
-SOME_ID = "0123456789abcdef0123456789abcdef"
 PATH_TEXT = {"name": "mask.png"}
 """Text path parameters that are not ids: a value the route knows."""
 
@@ -45,35 +45,6 @@ def client(redis_server, tmp_path_factory):
 @pytest.fixture(scope="module")
 def doc(client) -> dict:
     return client.get("/openapi.json").json()
-
-
-def resolve(doc: dict, schema: dict) -> list[dict]:
-    """``schema`` with $ref followed and anyOf/oneOf/allOf spread: the alternatives a value may match."""
-    if "$ref" in schema:
-        name = schema["$ref"].rsplit("/", 1)[-1]
-        return resolve(doc, doc["components"]["schemas"][name])
-    for key in ("anyOf", "oneOf", "allOf"):
-        if key in schema:
-            return [s for sub in schema[key] for s in resolve(doc, sub)]
-    return [schema]
-
-
-def scalar_type(doc: dict, schema: dict) -> str | None:
-    """integer, number or boolean when every non-null alternative is that type; else None."""
-    types = {s.get("type") for s in resolve(doc, schema)} - {"null"}
-    if types == {"integer"}:
-        return "integer"
-    if types in ({"number"}, {"number", "integer"}):
-        return "number"
-    if types == {"boolean"}:
-        return "boolean"
-    return None
-
-
-def operations(doc: dict):
-    for path, ops in doc["paths"].items():
-        for method, op in ops.items():
-            yield path, method, op
 
 
 def typed_parameters(doc: dict) -> list[tuple[str, str, str, str]]:
@@ -241,17 +212,6 @@ def set_at(doc_value, path, value):
     for k in path[:-1]:
         node = node[k]
     node[path[-1]] = value
-
-
-def json_bodies(doc: dict) -> list[tuple[str, str, str, list[dict]]]:
-    """(path, method, schema name, documented examples) of every JSON request body."""
-    out = []
-    for path, method, op in operations(doc):
-        body = op.get("requestBody", {}).get("content", {}).get("application/json")
-        if body:
-            name = body["schema"]["$ref"].rsplit("/", 1)[-1]
-            out.append((path, method, name, doc["components"]["schemas"][name].get("examples", [])))
-    return out
 
 
 def test_every_typed_field_of_every_json_body_takes_only_json_numbers_and_booleans(client, doc):
