@@ -19,7 +19,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PUBLIC = {
     "JobRequest", "RequestFieldError", "sun_table", "render", "RenderResult", "evaluate", "Evaluation",
     "EvaluationError", "ShadowgtError", "RenderError", "PovrayNotFound", "PovrayFailed", "PovrayTimeout",
-    "PovrayOutputInvalid", "SceneRejected", "StorageError", "JobNotFound",
+    "PovrayOutputInvalid", "SceneRejected", "StorageError", "JobNotFound", "footage_times", "FootageError",
 }
 
 
