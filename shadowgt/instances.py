@@ -29,7 +29,9 @@ shadow the terrain casts on itself takes the id of the nearest shadow beside it.
 ``annotations.json`` (SOBA's COCO style): ``images`` are frames, ``categories``
 1 = Object and 2 = Shadow, one object and one shadow annotation per (frame,
 instance) with a pycocotools RLE ``segmentation``, ``bbox`` and ``area``, each
-with ``association`` (the pair's id), and ``associations`` listing the pairs.
+with ``association`` (the id of its pair in ``associations``, 0 when the instance has no pair in
+that frame: its object or its shadow is out of view), and ``associations`` listing the pairs:
+``object_annotation_id``, ``shadow_annotation_id`` and the ``bbox`` (COCO ``[x, y, w, h]``) of both.
 
 References
 ----------
@@ -354,7 +356,7 @@ def frame_annotations(image_id: int, objects: np.ndarray, shadows: np.ndarray, n
             r = rle(m)
             enc = dict(r, counts=r["counts"].encode("ascii"))
             anns.append({"id": next_id, "image_id": image_id, "category_id": cat, "instance_id": int(inst),
-                         "association": int(inst), "segmentation": r, "area": int(coco_mask.area(enc)),
+                         "association": 0, "segmentation": r, "area": int(coco_mask.area(enc)),
                          "bbox": [float(x) for x in coco_mask.toBbox(enc)], "iscrowd": 0})
             pair.append(next_id)
             next_id += 1
@@ -378,8 +380,11 @@ def annotations_json(request: JobRequest, frames: list[tuple[int, str, str]], re
         images.append({"id": index + 1, "file_name": name, "width": cam.width_px, "height": cam.height_px,
                        "frame_index": index, "time_utc": time_utc})
         anns, assoc, next_id = frame_annotations(index + 1, read_objects(index), read_shadows(index), next_id)
+        by_id = {a["id"]: a for a in anns}
         for a in assoc:
             a["id"] = len(associations) + 1
+            # The pair's own annotations name it by this id (unique in the file, not a frame's instance id).
+            by_id[a["object_annotation_id"]]["association"] = by_id[a["shadow_annotation_id"]]["association"] = a["id"]
             associations.append(a)
         annotations += anns
     doc = {"info": {"description": "shadowgt instance ground truth (SOBA style: Object and Shadow pairs)",
