@@ -147,16 +147,20 @@ def wmm_declination_deg(
     lo, hi = magnetic_model_years()
     if years.size and (years.min() < lo or years.max() >= hi):
         raise ValueError(f"the World Magnetic Model covers {lo:.0f}–{hi:.0f}; dates outside it have no declination")
-    days = np.clip(np.round(years * 365.25) / 365.25, lo, np.nextafter(hi, lo))
-    uniq, inverse = np.unique(days, return_inverse=True)
-    out = np.empty(uniq.shape)
-    for i, y in enumerate(uniq):
-        epoch = max(e for e in _WMM_FILES if e <= y)
-        res = _geomag(epoch).calculate(
+    # The model is the one whose epoch covers the date itself; the date is then snapped to a day
+    # within that model's five years (a day grid in decimal years does not start on 1 January:
+    # 2025.0 snapped alone would be 2024.9993, WMM2020's).
+    epochs = np.array(sorted(_WMM_FILES), dtype=float)
+    epoch = epochs[np.searchsorted(epochs, years, side="right") - 1] if years.size else years
+    days = np.clip(np.round(years * 365.25) / 365.25, epoch, np.nextafter(epoch + 5.0, epoch))
+    uniq, inverse = np.unique(np.stack([epoch, days], axis=-1).reshape(-1, 2), axis=0, return_inverse=True)
+    out = np.empty(len(uniq))
+    for i, (e, y) in enumerate(uniq):
+        res = _geomag(int(e)).calculate(
             glat=latitude_deg, glon=longitude_deg, alt=elevation_m / 1000.0, time=float(y), allow_date_outside_lifespan=False
         )
         out[i] = res.d
-    return out[inverse]
+    return out[inverse.ravel()].reshape(years.shape)
 
 
 def decimal_year(times_utc: pd.DatetimeIndex) -> np.ndarray:
