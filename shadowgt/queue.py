@@ -331,20 +331,166 @@ class FrameResults:
         return STATUS_NAMES.get(int(self.status[i - self.first]), "pending")
 
 
-class JobQueue:
-    """Job state in Redis and chunks on RQ: what the API and the workers share."""
+class JobStateReader:
+    """Reading job state: one job's status and frame results, an owner's jobs and totals.
 
-    def __init__(self, connection: redis.Redis, *, chunks_ahead: int = cfg.CHUNKS_AHEAD):
-        self.redis = connection
-        self.chunks_ahead = chunks_ahead
-        self.render_queue = Queue(RENDER_QUEUE, connection=connection)
-        self.preview_queue = Queue(PREVIEW_QUEUE, connection=connection)
-        self._record = connection.register_script(_RECORD_FRAME)
-        self._status = connection.register_script(_SET_STATUS)
-        self._purge = connection.register_script(_PURGE)
-        self._chunk_ended = connection.register_script(_CHUNK_ENDED)
+    Needs ``self.redis`` (the connection).
+    """
 
-    # -- creating ---------------------------------------------------------
+    def get(self, job_id: str, *, with_request: bool = True) -> JobState:
+        """The job's state; ``with_request=False`` is :meth:`summary` (the request stays in Redis)."""
+        if not with_request:
+            return self.summary(job_id)
+        h = self.redis.hgetall(job_key(job_id)) if is_job_id(job_id) else {}
+        if not h:
+            raise JobNotFound(job_id)
+        d = {k.decode(): v.decode() for k, v in h.items()}
+        return _state(job_id, d, json.loads(d["request"]))
+
+    def summary(self, job_id: str) -> JobState:
+        """The job without its request (no request is read or parsed)."""
+        vals = self.redis.hmget(job_key(job_id), _SUMMARY_FIELDS) if is_job_id(job_id) else [None]
+        if vals[0] is None:
+            raise JobNotFound(job_id)
+        return _state(job_id, {k: (v.decode() if v is not None else None) for k, v in zip(_SUMMARY_FIELDS, vals)},
+                      None)
+
+    def meta(self, job_id: str) -> dict:
+        """The request's ``location``, ``time`` and ``output`` sections (small, unlike the scene)."""
+        raw = self.redis.hget(job_key(job_id), "meta")
+        if raw is None:
+            return {k: self.get(job_id).request.get(k) for k in ("location", "time", "output")}
+        return json.loads(raw)
+
+    def status(self, job_id: str) -> JobStatus | None:
+        """The job's status alone (None when there is no such job): cheap enough to poll."""
+        s = self.redis.hget(job_key(job_id), "status")
+        return JobStatus(s.decode()) if s else None
+
+    def frame_arrays(self, job_id: str, first: int = 0, stop: int | None = None) -> FrameResults:
+        """Results of frames ``first…stop - 1`` (to the job's last frame when ``stop`` is None),
+        read with one GETRANGE: a page costs its own size, not the job's."""
+        if stop is None:
+            stop = int(self.redis.hget(job_key(job_id), "frames_total") or 0)
+        n = max(0, stop - first)
+        raw = self.redis.getrange(results_key(job_id), first * RECORD.size, stop * RECORD.size - 1) if n else b""
+        recs = np.zeros(n, dtype=RECORD_DTYPE)
+        got = len(raw) // RECORD.size
+        if got:
+            recs[:got] = np.frombuffer(raw[: got * RECORD.size], dtype=RECORD_DTYPE)
+        failed = np.flatnonzero(recs["status"] == STATUS_CODES["failed"]) + first
+        errors: dict[int, str] = {}
+        if failed.size:
+            vals = self.redis.hmget(errors_key(job_id), [int(i) for i in failed])
+            errors = {int(i): (v.decode() if v else "") for i, v in zip(failed, vals)}
+        return FrameResults(first, recs["status"].astype(np.uint8), recs["pixels"].astype(np.int64),
+                            recs["reused"].astype(np.int64) - 1, recs["bytes"].astype(np.int64), errors)
+
+    def frame_results(self, job_id: str, first: int = 0, stop: int | None = None
+                      ) -> dict[int, tuple[str, int, str, int | None]]:
+        """{index: (status, shadow_pixels, error, reused_from)} of the frames in the range that have a result."""
+        fr = self.frame_arrays(job_id, first, stop)
+        out = {}
+        for k in np.flatnonzero(fr.status):
+            i = first + int(k)
+            reused = int(fr.reused_from[k])
+            out[i] = (STATUS_NAMES[int(fr.status[k])], int(fr.shadow_pixels[k]), fr.errors.get(i, ""),
+                      None if reused < 0 else reused)
+        return out
+
+    def recent(self, limit: int = 50, owner: str | None = None) -> list[JobState]:
+        """The owner's newest jobs, newest first, from the owner's own index (exact at any number
+        of jobs of other keys); every job's when ``owner`` is None. Requests are not read."""
+        index = JOBS_INDEX_KEY if owner is None else owner_jobs_key(owner)
+        out: list[JobState] = []
+        start = 0
+        while len(out) < limit:
+            ids = [i.decode() for i in self.redis.zrevrange(index, start, start + limit - 1)]
+            if not ids:
+                break
+            start += len(ids)
+            pipe = self.redis.pipeline(transaction=False)
+            for i in ids:
+                pipe.hmget(job_key(i), _SUMMARY_FIELDS)
+            gone = []
+            for i, vals in zip(ids, pipe.execute()):
+                if vals[0] is None:  # expired or purged: drop it from the index
+                    gone.append(i)
+                    continue
+                out.append(_state(i, {k: (v.decode() if v is not None else None)
+                                      for k, v in zip(_SUMMARY_FIELDS, vals)}, None))
+                if len(out) >= limit:
+                    break
+            if gone:
+                self.redis.zrem(index, *gone)
+                start -= len(gone)
+        return out
+
+    def active_jobs(self, owner: str) -> int:
+        """Queued or running jobs of ``owner``: exact, kept by the status script."""
+        return int(self.redis.scard(owner_active_key(owner)))
+
+    def bytes_used(self, owner: str) -> int:
+        """Bytes of files the owner's jobs have written and not purged."""
+        return int(self.redis.get(owner_bytes_key(owner)) or 0)
+
+    def ended_before(self, before_ts: float, limit: int = 1000) -> list[str]:
+        """Ids of jobs created before ``before_ts`` (s since the epoch), oldest first: the sweep's candidates."""
+        return [i.decode() for i in self.redis.zrangebyscore(JOBS_INDEX_KEY, "-inf", before_ts, start=0, num=limit)]
+
+
+class JobStateWriter:
+    """Changing job state through the Lua scripts: status, frame results and their counters,
+    ended chunks, cancel and purge.
+
+    Needs ``self.redis`` and the registered scripts ``_status``, ``_record``, ``_chunk_ended`` and
+    ``_purge`` (:class:`JobQueue` sets them up); ``cancel`` answers through ``get``.
+    """
+
+    def set_status(self, job_id: str, status: JobStatus, error: str = "") -> bool:
+        """Move the job to ``status`` unless it has already ended; True when it moved."""
+        ttl = 0
+        if status in TERMINAL:
+            retention = float(self.redis.hget(job_key(job_id), "retention_s") or 0)
+            ttl = int(retention + RETENTION_SLACK_S) if retention > 0 else 0
+        return self._status(keys=[job_key(job_id), results_key(job_id), errors_key(job_id), feed_key(job_id)],
+                            args=[status.value, utc_now_iso(), error, repr(time.time()), ttl, job_id]) == 1
+
+    def record_frame(self, job_id: str, index: int, status: str, shadow_pixels: int, error: str = "",
+                     reused_from: int | None = None, nbytes: int = 0) -> bool:
+        """Record one frame's result and the bytes of its files; False when the job is gone."""
+        return self._record(keys=[job_key(job_id), results_key(job_id), errors_key(job_id)],
+                            args=[index, STATUS_CODES[status], encode_frame_result(status, shadow_pixels, reused_from,
+                                                                                 nbytes),
+                                  error, int(nbytes)]) != -1
+
+    def chunk_ended(self, job_id: str, chunk_id: int) -> bool:
+        """Count chunk ``chunk_id`` (its first frame index) as ended, once; True for the
+        report that ends the job's last chunk, False for any repeat."""
+        return self._chunk_ended(keys=[job_key(job_id), chunks_key(job_id)], args=[int(chunk_id)]) == 1
+
+    def cancel(self, job_id: str) -> JobState:
+        """Cancel: no further frames are rendered; what is done stays.
+
+        Nothing is scanned: the job's chunks still on the queue see the status and skip, and
+        the chunks not yet fed are never fed.
+        """
+        self.set_status(job_id, JobStatus.canceled)
+        return self.get(job_id)
+
+    def purge_state(self, job_id: str) -> bool:
+        """Remove the job's Redis state (cancel it first) and give its bytes back to its owner."""
+        gone = self._purge(keys=[job_key(job_id), results_key(job_id), errors_key(job_id), feed_key(job_id),
+                                 JOBS_INDEX_KEY], args=[job_id]) > 0
+        self.redis.delete(chunks_key(job_id))
+        return gone
+
+
+class ChunkFeeder:
+    """Creating jobs and feeding their chunks to RQ (and the sweep and file removal on the same queue).
+
+    Needs ``self.redis``, ``self.render_queue``, ``self.chunks_ahead`` and ``set_status``.
+    """
 
     def create(self, job_id: str, request_json: dict, frames_total: int, *, owner: str = "",
                chunk_frames: int | None = None, max_active: int | None = None, quota_bytes: int = 0,
@@ -474,148 +620,24 @@ class JobQueue:
         """How many of the job's chunks have been put on the queue so far."""
         return int(self.redis.get(feed_key(job_id)) or 0)
 
-    # -- reading ----------------------------------------------------------
 
-    def get(self, job_id: str, *, with_request: bool = True) -> JobState:
-        """The job's state; ``with_request=False`` is :meth:`summary` (the request stays in Redis)."""
-        if not with_request:
-            return self.summary(job_id)
-        h = self.redis.hgetall(job_key(job_id)) if is_job_id(job_id) else {}
-        if not h:
-            raise JobNotFound(job_id)
-        d = {k.decode(): v.decode() for k, v in h.items()}
-        return _state(job_id, d, json.loads(d["request"]))
+class JobQueue(ChunkFeeder, JobStateWriter, JobStateReader):
+    """Job state in Redis and chunks on RQ: what the API and the workers share.
 
-    def summary(self, job_id: str) -> JobState:
-        """The job without its request (no request is read or parsed)."""
-        vals = self.redis.hmget(job_key(job_id), _SUMMARY_FIELDS) if is_job_id(job_id) else [None]
-        if vals[0] is None:
-            raise JobNotFound(job_id)
-        return _state(job_id, {k: (v.decode() if v is not None else None) for k, v in zip(_SUMMARY_FIELDS, vals)},
-                      None)
+    One connection, the render and preview queues and the registered scripts; the methods come
+    from :class:`ChunkFeeder` (creating, feeding), :class:`JobStateWriter` (status, frames,
+    counters) and :class:`JobStateReader` (state, results, listings).
+    """
 
-    def meta(self, job_id: str) -> dict:
-        """The request's ``location``, ``time`` and ``output`` sections (small, unlike the scene)."""
-        raw = self.redis.hget(job_key(job_id), "meta")
-        if raw is None:
-            return {k: self.get(job_id).request.get(k) for k in ("location", "time", "output")}
-        return json.loads(raw)
-
-    def status(self, job_id: str) -> JobStatus | None:
-        """The job's status alone (None when there is no such job): cheap enough to poll."""
-        s = self.redis.hget(job_key(job_id), "status")
-        return JobStatus(s.decode()) if s else None
-
-    def frame_arrays(self, job_id: str, first: int = 0, stop: int | None = None) -> FrameResults:
-        """Results of frames ``first…stop - 1`` (to the job's last frame when ``stop`` is None),
-        read with one GETRANGE: a page costs its own size, not the job's."""
-        if stop is None:
-            stop = int(self.redis.hget(job_key(job_id), "frames_total") or 0)
-        n = max(0, stop - first)
-        raw = self.redis.getrange(results_key(job_id), first * RECORD.size, stop * RECORD.size - 1) if n else b""
-        recs = np.zeros(n, dtype=RECORD_DTYPE)
-        got = len(raw) // RECORD.size
-        if got:
-            recs[:got] = np.frombuffer(raw[: got * RECORD.size], dtype=RECORD_DTYPE)
-        failed = np.flatnonzero(recs["status"] == STATUS_CODES["failed"]) + first
-        errors: dict[int, str] = {}
-        if failed.size:
-            vals = self.redis.hmget(errors_key(job_id), [int(i) for i in failed])
-            errors = {int(i): (v.decode() if v else "") for i, v in zip(failed, vals)}
-        return FrameResults(first, recs["status"].astype(np.uint8), recs["pixels"].astype(np.int64),
-                            recs["reused"].astype(np.int64) - 1, recs["bytes"].astype(np.int64), errors)
-
-    def frame_results(self, job_id: str, first: int = 0, stop: int | None = None
-                      ) -> dict[int, tuple[str, int, str, int | None]]:
-        """{index: (status, shadow_pixels, error, reused_from)} of the frames in the range that have a result."""
-        fr = self.frame_arrays(job_id, first, stop)
-        out = {}
-        for k in np.flatnonzero(fr.status):
-            i = first + int(k)
-            reused = int(fr.reused_from[k])
-            out[i] = (STATUS_NAMES[int(fr.status[k])], int(fr.shadow_pixels[k]), fr.errors.get(i, ""),
-                      None if reused < 0 else reused)
-        return out
-
-    def recent(self, limit: int = 50, owner: str | None = None) -> list[JobState]:
-        """The owner's newest jobs, newest first, from the owner's own index (exact at any number
-        of jobs of other keys); every job's when ``owner`` is None. Requests are not read."""
-        index = JOBS_INDEX_KEY if owner is None else owner_jobs_key(owner)
-        out: list[JobState] = []
-        start = 0
-        while len(out) < limit:
-            ids = [i.decode() for i in self.redis.zrevrange(index, start, start + limit - 1)]
-            if not ids:
-                break
-            start += len(ids)
-            pipe = self.redis.pipeline(transaction=False)
-            for i in ids:
-                pipe.hmget(job_key(i), _SUMMARY_FIELDS)
-            gone = []
-            for i, vals in zip(ids, pipe.execute()):
-                if vals[0] is None:  # expired or purged: drop it from the index
-                    gone.append(i)
-                    continue
-                out.append(_state(i, {k: (v.decode() if v is not None else None)
-                                      for k, v in zip(_SUMMARY_FIELDS, vals)}, None))
-                if len(out) >= limit:
-                    break
-            if gone:
-                self.redis.zrem(index, *gone)
-                start -= len(gone)
-        return out
-
-    def active_jobs(self, owner: str) -> int:
-        """Queued or running jobs of ``owner``: exact, kept by the status script."""
-        return int(self.redis.scard(owner_active_key(owner)))
-
-    def bytes_used(self, owner: str) -> int:
-        """Bytes of files the owner's jobs have written and not purged."""
-        return int(self.redis.get(owner_bytes_key(owner)) or 0)
-
-    def ended_before(self, before_ts: float, limit: int = 1000) -> list[str]:
-        """Ids of jobs created before ``before_ts`` (s since the epoch), oldest first: the sweep's candidates."""
-        return [i.decode() for i in self.redis.zrangebyscore(JOBS_INDEX_KEY, "-inf", before_ts, start=0, num=limit)]
-
-    # -- changing ---------------------------------------------------------
-
-    def set_status(self, job_id: str, status: JobStatus, error: str = "") -> bool:
-        """Move the job to ``status`` unless it has already ended; True when it moved."""
-        ttl = 0
-        if status in TERMINAL:
-            retention = float(self.redis.hget(job_key(job_id), "retention_s") or 0)
-            ttl = int(retention + RETENTION_SLACK_S) if retention > 0 else 0
-        return self._status(keys=[job_key(job_id), results_key(job_id), errors_key(job_id), feed_key(job_id)],
-                            args=[status.value, utc_now_iso(), error, repr(time.time()), ttl, job_id]) == 1
-
-    def record_frame(self, job_id: str, index: int, status: str, shadow_pixels: int, error: str = "",
-                     reused_from: int | None = None, nbytes: int = 0) -> bool:
-        """Record one frame's result and the bytes of its files; False when the job is gone."""
-        return self._record(keys=[job_key(job_id), results_key(job_id), errors_key(job_id)],
-                            args=[index, STATUS_CODES[status], encode_frame_result(status, shadow_pixels, reused_from,
-                                                                                 nbytes),
-                                  error, int(nbytes)]) != -1
-
-    def chunk_ended(self, job_id: str, chunk_id: int) -> bool:
-        """Count chunk ``chunk_id`` (its first frame index) as ended, once; True for the
-        report that ends the job's last chunk, False for any repeat."""
-        return self._chunk_ended(keys=[job_key(job_id), chunks_key(job_id)], args=[int(chunk_id)]) == 1
-
-    def cancel(self, job_id: str) -> JobState:
-        """Cancel: no further frames are rendered; what is done stays.
-
-        Nothing is scanned: the job's chunks still on the queue see the status and skip, and
-        the chunks not yet fed are never fed.
-        """
-        self.set_status(job_id, JobStatus.canceled)
-        return self.get(job_id)
-
-    def purge_state(self, job_id: str) -> bool:
-        """Remove the job's Redis state (cancel it first) and give its bytes back to its owner."""
-        gone = self._purge(keys=[job_key(job_id), results_key(job_id), errors_key(job_id), feed_key(job_id),
-                                 JOBS_INDEX_KEY], args=[job_id]) > 0
-        self.redis.delete(chunks_key(job_id))
-        return gone
+    def __init__(self, connection: redis.Redis, *, chunks_ahead: int = cfg.CHUNKS_AHEAD):
+        self.redis = connection
+        self.chunks_ahead = chunks_ahead
+        self.render_queue = Queue(RENDER_QUEUE, connection=connection)
+        self.preview_queue = Queue(PREVIEW_QUEUE, connection=connection)
+        self._record = connection.register_script(_RECORD_FRAME)
+        self._status = connection.register_script(_SET_STATUS)
+        self._purge = connection.register_script(_PURGE)
+        self._chunk_ended = connection.register_script(_CHUNK_ENDED)
 
     def ping(self) -> bool:
         try:
