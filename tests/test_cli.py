@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import os
 import subprocess
 import sys
 
@@ -98,3 +99,17 @@ def test_bad_request_prints_the_field_and_exits_non_zero(tmp_path):
         r = run_cli(*cmd)
         assert r.returncode == 2
         assert "camera.hfov_deg" in r.stderr and "heigth_m" in r.stderr
+
+
+def test_api_and_worker_are_modules_of_their_own(tmp_path):
+    """``shadowgt api`` and ``shadowgt worker`` become ``python -m service`` and ``python -m worker``
+    (issue 20.3): same options, same exit statuses; ``shadowgt up`` starts those modules."""
+    for module, option in (("service", "--port"), ("worker", "--queues")):
+        r = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0 and option in r.stdout, r.stderr
+    env = {k: v for k, v in os.environ.items() if k != "REDIS_URL"}
+    r = subprocess.run([sys.executable, "-m", "shadowgt.cli", "worker"], capture_output=True, text=True, env=env,
+                       timeout=120)
+    assert r.returncode == 2 and "REDIS_URL is not set" in r.stderr, (r.returncode, r.stderr[-500:])
+    r = run_cli("worker", "--queues", "render,renders")
+    assert r.returncode == 2 and "preview, analysis, render" in r.stderr and "not renders" in r.stderr

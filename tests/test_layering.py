@@ -3,9 +3,9 @@
 Every module under ``shadowgt/``, ``service/`` and ``worker/`` is parsed (not
 imported), and each import is checked against the allowed directions:
 
-- ``shadowgt`` imports neither ``service`` nor ``worker``; only the console
-  script (``shadowgt.cli``, ``shadowgt.stack``) may, and only inside a function,
-  so ``import shadowgt`` never loads the other halves;
+- ``shadowgt`` imports neither ``service`` nor ``worker``, not even inside a
+  function: the console script (``shadowgt up``, ``api``, ``worker``) starts them
+  as processes (``python -m service``, ``python -m worker``);
 - ``service`` and ``worker`` never import each other;
 - no module imports itself back through others (no import circles).
 """
@@ -19,7 +19,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 ROOMS = ("shadowgt", "service", "worker")
-CONSOLE_SCRIPT = {"shadowgt.cli", "shadowgt.stack"}
 FORBIDDEN = {"shadowgt": {"service", "worker"}, "service": {"worker"}, "worker": {"service"}}
 
 
@@ -74,8 +73,6 @@ def test_imports_point_one_way():
             target = mod.split(".")[0]
             if target not in FORBIDDEN[room]:
                 continue
-            if name in CONSOLE_SCRIPT and not at_top:
-                continue  # the console script loads a subcommand's half when that subcommand runs
             bad.append(f"{path.relative_to(ROOT)}:{line} imports {mod}")
     assert not bad, "imports across the forbidden directions:\n" + "\n".join(bad)
 
@@ -85,7 +82,7 @@ def _graph(*, lazy: bool) -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {m: set() for m in mods}
     for name, path in mods.items():
         for mod, _line, at_top in imports_of(path, name):
-            if not (at_top or lazy) or (name in CONSOLE_SCRIPT and not at_top):
+            if not (at_top or lazy):
                 continue
             # the module itself, or the nearest enclosing package that is a project module
             target = mod
