@@ -113,3 +113,40 @@ def wait_for(predicate, timeout_s: float, interval_s: float = 0.2, what: str = "
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
         time.sleep(interval_s)
+
+
+def kill_worker_tree(proc) -> list[tuple[int, str]]:
+    """SIGKILL a worker, its RQ work horse and the horse's POV-Rays; (pid, name) of each.
+
+    RQ 3's horse calls ``os.setpgrp()``: killing the worker's process group leaves it
+    running as an orphan that finishes the chunk. The tree is found by parent links
+    instead, frozen first so nothing forks while it is collected.
+    """
+    import psutil
+
+    def each(procs, action):
+        done = []
+        for p in procs:
+            try:
+                action(p)
+                done.append(p)
+            except psutil.NoSuchProcess:  # a POV-Ray that ended on its own meanwhile
+                pass
+        return done
+
+    root = psutil.Process(proc.pid)
+    each([root] + root.children(recursive=True), psutil.Process.suspend)
+    tree = [root] + root.children(recursive=True)  # the forking parents are frozen: complete
+    names = {p.pid: p.name() for p in each(tree, psutil.Process.name)}
+    tree = each(tree, psutil.Process.kill)
+    names = [(p.pid, names.get(p.pid, "?")) for p in tree]
+    proc.wait(timeout=10)
+
+    def dead(p):
+        try:
+            return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return True
+
+    wait_for(lambda: all(dead(p) for p in tree), 10, what="the killed processes to go")
+    return names

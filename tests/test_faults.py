@@ -11,17 +11,16 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-import psutil
 from PIL import Image
-from rq import Queue, Worker
+from rq import Worker
 from rq.job import Job
 
 from shadowgt.pipeline import FRAME_ATTEMPTS
-from shadowgt.queue import CHUNK_RETRIES, RENDER_QUEUE, chunk_frames_for
+from shadowgt.queue import CHUNK_RETRIES, chunk_frames_for
 from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request
-from tests.stack import stop_process, wait_for
-from worker.worker import ABANDONED_CHUNK_BOUND_S, ShadowgtWorker
+from tests.stack import kill_worker_tree, stop_process, wait_for
+from worker.worker import ABANDONED_CHUNK_BOUND_S
 
 def write_fault_report(report: dict) -> None:
     """Keep a fault run's figures as JSON where SHADOWGT_FAULT_REPORT_DIR says (docs/reliability/)."""
@@ -47,41 +46,6 @@ def assert_every_frame_exactly_once(client, job):
     names = zipfile.ZipFile(io.BytesIO(client.get(f"{job['status_url']}/archive.zip").content)).namelist()
     assert len(names) == len(set(names))
     assert sorted(n for n in names if n.startswith("masks/")) == [f"masks/{i:06d}.png" for i in range(st["frames_total"])]
-
-
-def kill_worker_tree(proc) -> list[tuple[int, str]]:
-    """SIGKILL a worker, its RQ work horse and the horse's POV-Rays; (pid, name) of each.
-
-    RQ 3's horse calls ``os.setpgrp()``: killing the worker's process group leaves it
-    running as an orphan that finishes the chunk. The tree is found by parent links
-    instead, frozen first so nothing forks while it is collected.
-    """
-    def each(procs, action):
-        done = []
-        for p in procs:
-            try:
-                action(p)
-                done.append(p)
-            except psutil.NoSuchProcess:  # a POV-Ray that ended on its own meanwhile
-                pass
-        return done
-
-    root = psutil.Process(proc.pid)
-    each([root] + root.children(recursive=True), psutil.Process.suspend)
-    tree = [root] + root.children(recursive=True)  # the forking parents are frozen: complete
-    names = {p.pid: p.name() for p in each(tree, psutil.Process.name)}
-    tree = each(tree, psutil.Process.kill)
-    names = [(p.pid, names.get(p.pid, "?")) for p in tree]
-    proc.wait(timeout=10)
-
-    def dead(p):
-        try:
-            return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
-        except psutil.NoSuchProcess:
-            return True
-
-    wait_for(lambda: all(dead(p) for p in tree), 10, what="the killed processes to go")
-    return names
 
 
 def mask_of(client, frame) -> np.ndarray:
@@ -118,7 +82,7 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
     assert Job.fetch(chunk_id, connection=conn).retries_left == CHUNK_RETRIES
     worker()
     # The abandoned chunk is retried (RQ counts a retry) within ABANDONED_CHUNK_BOUND_S of the
-    # kill, plus the chunk the live worker is busy with (RQ's maintenance runs between chunks).
+    # kill, however busy the new worker is with the job's other chunks: it cleans while busy too.
     wait_for(lambda: Job.fetch(chunk_id, connection=conn).retries_left < CHUNK_RETRIES,
              ABANDONED_CHUNK_BOUND_S + 120, interval_s=0.1, what="the killed chunk to be retried")
     retried_s = time.monotonic() - killed_at
@@ -131,17 +95,15 @@ def test_worker_killed_mid_chunk_the_job_still_finishes(stack, redis_server):
         [Job.fetch(f"{job['id']}-{a:06d}", connection=conn) for a in range(0, 120, chunk_frames_for(120))]),
         30, what="RQ to record every chunk's end")
     busy_s = max((c.ended_at - c.started_at).total_seconds() for c in chunks if c.id != chunk_id)
-    # RQ looks for abandoned chunks only between chunks and when an idle worker's blocking
-    # dequeue times out: a worker that went idle just before a cleaning was due waits one
-    # dequeue timeout more than ABANDONED_CHUNK_BOUND_S allows for.
-    idle_poll_s = ShadowgtWorker([Queue(RENDER_QUEUE, connection=conn)], connection=conn).dequeue_timeout
-    bound_s = ABANDONED_CHUNK_BOUND_S + idle_poll_s + busy_s + WORKER_START_S
+    # The bound holds busy or idle (the worker cleans from its horse-watching loop and its dequeue
+    # times out every POLL_S); the new worker's start-up is the only slack.
+    bound_s = ABANDONED_CHUNK_BOUND_S + WORKER_START_S
     report = {
         "test": "test_worker_killed_mid_chunk_the_job_still_finishes",
         "frames_total": 120, "frames_done_at_kill": done_at_kill, "killed_chunk_first_frame": first,
         "killed_processes": [name for _, name in killed],
         "kill_to_retry_s": round(retried_s, 2), "retry_bound_s": round(bound_s, 2),
-        "abandoned_chunk_bound_s": ABANDONED_CHUNK_BOUND_S, "idle_dequeue_timeout_s": idle_poll_s,
+        "abandoned_chunk_bound_s": ABANDONED_CHUNK_BOUND_S,
         "longest_other_chunk_s": round(busy_s, 2), "worker_start_s": WORKER_START_S,
         "kill_to_finished_s": round(finished_s, 2),
         "chunks": [{"id": c.id, "retries_left": c.retries_left,
