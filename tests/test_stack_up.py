@@ -30,6 +30,9 @@ from worker.worker import ABANDONED_CHUNK_BOUND_S
 SLOW = {"SHADOWGT_RENDER_PROCESSES": "1", "SHADOWGT_FRAMES_PER_PROCESS": "2", "SHADOWGT_MASK_SUNS_PER_FRAME": "1"}
 JOB = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:47:00", "step_s": 60},
                    output={"mask_method": "exact", "images": True})  # 48 frames: two chunks
+LONG = make_request(time={"start": "2012-06-23T10:00:00", "end": "2012-06-23T18:31:40", "step_s": 20},
+                    camera={"width_px": 320, "height_px": 240}, output={"mask_method": "exact", "images": True})
+"""1,536 frames, chunks of 96: a chunk renders well past STOP_GRACE_S, so stopping cannot wait for it."""
 
 
 def _start_time(pid: int) -> str | None:
@@ -124,7 +127,7 @@ def test_up_restarts_a_killed_worker_and_stops_without_leftovers(tmp_path):
         report.update(restart_s=round(restart_s, 2), kill_to_job_finished_s=round(time.monotonic() - killed_at, 2))
 
         # Stopped while a chunk renders: the work horse (a group of its own) and its POV-Rays go too.
-        job2 = httpx.post(f"{base}/v1/jobs", json=JOB, timeout=30).json()
+        job2 = httpx.post(f"{base}/v1/jobs", json=LONG, timeout=30).json()
         wait_for(lambda: httpx.get(base + job2["status_url"]).json()["frames_done"] >= 1, 120, interval_s=0.05,
                  what="the second job's first frames")
         wait_for(lambda: any(workers_of(up.pid).values()), 30, interval_s=0.05, what="a busy work horse")
@@ -133,6 +136,7 @@ def test_up_restarts_a_killed_worker_and_stops_without_leftovers(tmp_path):
         up.send_signal(signal.SIGINT)
         assert up.wait(timeout=STOP_GRACE_S + 30) == 0, log()
         report["stop_s"] = round(time.monotonic() - stop_at, 2)
+        assert "stopping" in log()
         time.sleep(0.5)
         seen = list(watch.seen.values())
         assert any(c.startswith(sys.executable + " -m worker") for c in seen)
