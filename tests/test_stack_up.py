@@ -31,8 +31,10 @@ SLOW = {"SHADOWGT_RENDER_PROCESSES": "1", "SHADOWGT_FRAMES_PER_PROCESS": "2", "S
 JOB = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:47:00", "step_s": 60},
                    output={"mask_method": "exact", "images": True})  # 48 frames: two chunks
 LONG = make_request(time={"start": "2012-06-23T10:00:00", "end": "2012-06-23T18:31:40", "step_s": 20},
-                    camera={"width_px": 320, "height_px": 240}, output={"mask_method": "exact", "images": True})
-"""1,536 frames, chunks of 96: a chunk renders well past STOP_GRACE_S, so stopping cannot wait for it."""
+                    camera={"width_px": 1280, "height_px": 960}, output={"mask_method": "exact", "images": True})
+"""1,536 frames, chunks of 96: a chunk renders well past STOP_GRACE_S, so stopping cannot wait for it, and
+each POV-Ray run lasts seconds (a horse waiting on POV-Ray touches no Redis, so Redis stopping would
+not end it either)."""
 
 
 def _start_time(pid: int) -> str | None:
@@ -137,7 +139,6 @@ def test_up_restarts_a_killed_worker_and_stops_without_leftovers(tmp_path):
         assert up.wait(timeout=STOP_GRACE_S + 30) == 0, log()
         report["stop_s"] = round(time.monotonic() - stop_at, 2)
         assert "stopping" in log()
-        time.sleep(0.5)
         seen = list(watch.seen.values())
         assert any(c.startswith(sys.executable + " -m worker") for c in seen)
         assert any("redis-server" in c for c in seen) and any("-m service" in c for c in seen)
