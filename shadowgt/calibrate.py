@@ -4,7 +4,11 @@
 image (``cv2.findChessboardCornersSB``, falling back to
 ``cv2.findChessboardCorners`` with ``cv2.cornerSubPix``), then estimates the
 intrinsics and OpenCV's five distortion coefficients (k1, k2, p1, p2, k3) with
-``cv2.calibrateCamera``. The result is a job's ``camera.intrinsics`` and
+``cv2.calibrateCamera``. An image over ``DETECT_MAX_SIDE_PX`` a side is searched
+in a downscaled copy, and the corners found there are refined at full resolution
+(``cv2.cornerSubPix``): the finders' cost grows with the pixels, their accuracy
+comes from the refinement. A calibration spends at most
+``CALIBRATION_TIME_BUDGET_S`` finding chessboards. The result is a job's ``camera.intrinsics`` and
 ``camera.distortion``: OpenCV puts pixel centres at integers, the contract at
 ``i + 0.5``, so ``cx_px = cx_opencv + 0.5`` and ``cy_px = cy_opencv + 0.5``.
 
@@ -16,6 +20,7 @@ not depend on it).
 from __future__ import annotations
 
 import io
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,6 +40,13 @@ MAX_PATTERN_SIDE = 60
 MIN_SQUARE_SIZE_M = 1e-4
 MAX_SQUARE_SIZE_M = 10.0
 IMAGE_FORMATS = {"PNG", "JPEG", "TIFF", "BMP", "PPM", "WEBP"}
+DETECT_MAX_SIDE_PX = 1024
+"""Chessboards are looked for in a copy at most this many pixels a side (``cv2.INTER_AREA``), then refined
+at full resolution. A blank 4096 × 3072 image took 64 s in ``findChessboardCornersSB`` (load 14), the same
+image at 1024 × 768 1.8 s; the classic finder took 26 s on a 1024 × 768 image of noise without its fast check."""
+CALIBRATION_TIME_BUDGET_S = 120.0
+"""Longest a calibration may spend finding chessboards, all its images together (checked after each image;
+one image at ``DETECT_MAX_SIDE_PX`` takes a few seconds at most): a worker is not held for minutes."""
 
 
 class CalibrationInputError(ValueError):
@@ -141,24 +153,58 @@ def decode_gray(data, name: str, index: int) -> np.ndarray:
 
 
 def find_corners(gray: np.ndarray, cols: int, rows: int) -> np.ndarray | None:
-    """The ``cols × rows`` inner corners, ``(N, 1, 2)`` float32 in OpenCV pixel coordinates, or None."""
+    """The ``cols × rows`` inner corners, ``(N, 1, 2)`` float32 in OpenCV pixel coordinates, or None.
+
+    An image over ``DETECT_MAX_SIDE_PX`` a side is searched in a downscaled copy; the corners found
+    there are mapped back (OpenCV puts pixel centres at integers: ``x = (x' + 0.5) / s - 0.5``) and
+    refined on the full image.
+    """
+    import cv2
+
+    h, w = gray.shape[:2]
+    scale = DETECT_MAX_SIDE_PX / max(h, w)
+    if scale >= 1.0:
+        found = _detect(gray, cols, rows)
+        if found is None:
+            return None
+        corners, refined = found
+        return corners if refined else refine_corners(gray, corners, cols, rows)
+    small = cv2.resize(gray, (max(1, round(w * scale)), max(1, round(h * scale))), interpolation=cv2.INTER_AREA)
+    found = _detect(small, cols, rows)
+    if found is None:
+        return None
+    pts = found[0].astype(np.float64)
+    pts[..., 0] = (pts[..., 0] + 0.5) * (w / small.shape[1]) - 0.5
+    pts[..., 1] = (pts[..., 1] + 0.5) * (h / small.shape[0]) - 0.5
+    return refine_corners(gray, pts.astype(np.float32), cols, rows)
+
+
+def _detect(gray: np.ndarray, cols: int, rows: int) -> tuple[np.ndarray, bool] | None:
+    """(corners, already refined) from OpenCV's finders, sector-based first; None when neither finds the board."""
     import cv2
 
     size = (cols, rows)
     ok, corners = cv2.findChessboardCornersSB(gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY)
     if ok and corners is not None and len(corners) == cols * rows:
-        return corners.reshape(-1, 1, 2).astype(np.float32)
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        return corners.reshape(-1, 1, 2).astype(np.float32), True
+    # The fast check gives up at once on an image with no chessboard-like corners (26 s → 0.6 s on noise).
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
     ok, corners = cv2.findChessboardCorners(gray, size, flags=flags)
     if not ok or corners is None or len(corners) != cols * rows:
         return None
-    # A refinement window well inside one square: a quarter of the smallest corner spacing.
+    return corners.reshape(-1, 1, 2).astype(np.float32), False
+
+
+def refine_corners(gray: np.ndarray, corners: np.ndarray, cols: int, rows: int) -> np.ndarray:
+    """``cv2.cornerSubPix`` with a window well inside one square: a quarter of the smallest corner spacing."""
+    import cv2
+
     pts = corners.reshape(rows, cols, 2)
     spacing = min(np.linalg.norm(np.diff(pts, axis=1), axis=-1).min(initial=1e9),
                   np.linalg.norm(np.diff(pts, axis=0), axis=-1).min(initial=1e9))
     half = int(max(2, min(11, spacing / 4)))
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
-    return cv2.cornerSubPix(gray, corners, (half, half), (-1, -1), criteria)
+    return cv2.cornerSubPix(gray, corners.reshape(-1, 1, 2).copy(), (half, half), (-1, -1), criteria)
 
 
 def board_points(cols: int, rows: int, square_size_m: float) -> np.ndarray:
@@ -167,15 +213,49 @@ def board_points(cols: int, rows: int, square_size_m: float) -> np.ndarray:
     return np.hstack([grid * square_size_m, np.zeros((len(grid), 1))]).astype(np.float32)
 
 
+def find_all_corners(images: list[tuple[str, np.ndarray]], cols: int, rows: int,
+                     time_budget_s: float = CALIBRATION_TIME_BUDGET_S) -> tuple[list[np.ndarray], list[str], list[str]]:
+    """(corners of each image with a chessboard, their names, names of those without one).
+
+    Raises
+    ------
+    CalibrationInputError
+        When the images are not all searched within ``time_budget_s`` (s).
+    """
+    import cv2
+
+    t0 = time.monotonic()
+    image_points, used, missing = [], [], []
+    for k, (name, g) in enumerate(images):
+        try:
+            corners = find_corners(g, cols, rows)
+        except cv2.error:  # OpenCV refuses some degenerate images outright: no chessboard there
+            corners = None
+        if corners is None:
+            missing.append(name)
+        else:
+            image_points.append(corners)
+            used.append(name)
+        spent_s = time.monotonic() - t0
+        if spent_s > time_budget_s and k + 1 < len(images):
+            raise CalibrationInputError(
+                "files", f"looking for the chessboard took {spent_s:.0f} s for {k + 1} of the {len(images)} images, "
+                         f"over the {time_budget_s:.0f} s a calibration may take: give fewer images, or smaller ones")
+    return image_points, used, missing
+
+
 def calibrate_chessboard(images: list[tuple[str, np.ndarray]], pattern_cols: int, pattern_rows: int,
-                         square_size_m: float) -> CalibrationResult:
+                         square_size_m: float, time_budget_s: float = CALIBRATION_TIME_BUDGET_S) -> CalibrationResult:
     """Zhang's calibration from named grey images of one chessboard.
+
+    ``time_budget_s`` bounds the time spent finding chessboards (s, all images together).
 
     Raises
     ------
     CalibrationInputError
         Too many or too few images, images of different sizes, no chessboard
-        in any image, or too few views with one.
+        in any image, too few views with one, or the images not searched within
+        ``time_budget_s``.
     """
     import cv2
 
@@ -194,18 +274,8 @@ def calibrate_chessboard(images: list[tuple[str, np.ndarray]], pattern_cols: int
             raise CalibrationInputError("files", f"{name!r} is {g.shape[1]}×{g.shape[0]} px; every image must be "
                                                  f"{w}×{h} px like the first (one camera, one resolution)", k)
     obj = board_points(pattern_cols, pattern_rows, square_size_m)
-    object_points, image_points, used, missing = [], [], [], []
-    for name, g in images:
-        try:
-            corners = find_corners(g, pattern_cols, pattern_rows)
-        except cv2.error:  # OpenCV refuses some degenerate images outright: no chessboard there
-            corners = None
-        if corners is None:
-            missing.append(name)
-            continue
-        object_points.append(obj)
-        image_points.append(corners)
-        used.append(name)
+    image_points, used, missing = find_all_corners(images, pattern_cols, pattern_rows, time_budget_s)
+    object_points = [obj] * len(used)
     if not used:
         raise CalibrationInputError(
             "files", f"no chessboard of {pattern_cols}×{pattern_rows} inner corners found in any of the "

@@ -20,6 +20,7 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
+from shadowgt.calibrate import DETECT_MAX_SIDE_PX, CalibrationInputError, calibrate_chessboard
 from shadowgt.models import JobRequest
 from tests.conftest import make_request, render_known_suns
 from tests.stack import wait_for
@@ -52,9 +53,11 @@ def pose(k: int) -> dict:
     return {"position_m": pos, "look_at_m": look, "up_m": (up * math.cos(roll) + right * math.sin(roll)).tolist()}
 
 
-def render_views(out_dir, distortion: dict | None) -> list[bytes]:
+def render_views(out_dir, distortion: dict | None, scale: float = 1.0, count: int = 10) -> list[bytes]:
+    """``count`` views, rendered ``scale`` times the size (the intrinsics scaled with it)."""
     def one(k):
-        cam = {**pose(k), "intrinsics": TRUE_INTRINSICS, "width_px": WIDTH, "height_px": HEIGHT}
+        cam = {**pose(k), "intrinsics": {key: v * scale for key, v in TRUE_INTRINSICS.items()},
+               "width_px": round(WIDTH * scale), "height_px": round(HEIGHT * scale)}
         if distortion:
             cam["distortion"] = distortion
         req = make_request(scene={"ground": {"color": [0.9, 0.9, 0.9]}, "objects": board()},
@@ -65,13 +68,23 @@ def render_views(out_dir, distortion: dict | None) -> list[bytes]:
         return (out_dir / f"v{k}" / "images" / "000000.png").read_bytes()
 
     with ThreadPoolExecutor(max_workers=4) as pool:
-        return list(pool.map(one, range(10)))
+        return list(pool.map(one, range(count)))
 
 
 @pytest.fixture(scope="module")
 def views(tmp_path_factory) -> dict[str, list[bytes]]:
     root = tmp_path_factory.mktemp("chessboards")
     return {"pinhole": render_views(root / "pinhole", None), "distorted": render_views(root / "distorted", TRUE_DISTORTION)}
+
+
+BIG = 2.5
+"""Big views: 1200 × 900, over DETECT_MAX_SIDE_PX, so the chessboards are found in a downscaled copy."""
+
+
+@pytest.fixture(scope="module")
+def big_views(tmp_path_factory) -> list[np.ndarray]:
+    raw = render_views(tmp_path_factory.mktemp("big-chessboards"), None, scale=BIG, count=6)
+    return [np.asarray(Image.open(io.BytesIO(b)).convert("L")) for b in raw]
 
 
 @pytest.fixture()
@@ -239,3 +252,32 @@ def test_the_api_only_queues_and_each_key_is_bounded(stack, views):
     # Another key's calibration, or an unknown id, is a 404.
     assert client.get("/v1/calibrations/" + "0" * 32).status_code == 404
     assert client.get("/v1/calibrations/not-an-id").status_code == 404
+
+
+def test_big_images_are_searched_downscaled_and_refined_at_full_resolution(big_views, monkeypatch):
+    """Issue 26.7: OpenCV's finders cost grows with the pixels (a blank 4096 × 3072 image held a worker
+    for a minute); the board is found on a copy at most DETECT_MAX_SIDE_PX a side and its corners
+    refined on the full image, as accurate as the small views' calibration above."""
+    assert max(big_views[0].shape) > DETECT_MAX_SIDE_PX
+    searched = []
+    real = cv2.findChessboardCornersSB
+    monkeypatch.setattr(cv2, "findChessboardCornersSB", lambda img, *a, **k: searched.append(img.shape) or real(img, *a, **k))
+    res = calibrate_chessboard([(f"v{k}", g) for k, g in enumerate(big_views)], COLS, ROWS, SQUARE_M)
+    assert searched and max(max(shape) for shape in searched) <= DETECT_MAX_SIDE_PX, searched
+    assert len(res.used) == 6
+    assert (res.width_px, res.height_px) == (round(WIDTH * BIG), round(HEIGHT * BIG))
+    # Refined at full resolution: sub-pixel corners (0.09 px measured; 0.24 px without the refinement).
+    assert res.rms_px < 0.15 and max(res.per_view_rms_px) < 0.25, (res.rms_px, res.per_view_rms_px)
+    got = res.intrinsics
+    for key, side in (("fx_px", TRUE_INTRINSICS["fx_px"]), ("fy_px", TRUE_INTRINSICS["fy_px"]), ("cx_px", WIDTH),
+                      ("cy_px", HEIGHT)):
+        # Within 0.5 % (of the value, or of the side for the centre): 0.2 % measured, 1.5 % unrefined.
+        assert abs(got[key] - BIG * TRUE_INTRINSICS[key]) <= 0.005 * BIG * side, (key, got[key])
+
+
+def test_a_calibration_stops_at_its_time_budget(views):
+    images = [(f"v{k}", np.asarray(Image.open(io.BytesIO(b)).convert("L"))) for k, b in enumerate(views["pinhole"][:3])]
+    with pytest.raises(CalibrationInputError) as e:
+        calibrate_chessboard(images, COLS, ROWS, SQUARE_M, time_budget_s=0.0)
+    assert e.value.field == "files" and "for 1 of the 3 images" in e.value.msg and "over the 0 s" in e.value.msg
+    assert len(calibrate_chessboard(images, COLS, ROWS, SQUARE_M).used) == 3  # the default budget is ample
