@@ -67,8 +67,10 @@ def stack_env(redis_url: str, data_dir: Path, **extra: str) -> dict:
     return env
 
 
-def start_worker(env: dict, *, burst: bool = False, log: Path | None = None) -> subprocess.Popen:
+def start_worker(env: dict, *, burst: bool = False, log: Path | None = None,
+                 queues: tuple[str, ...] | None = None) -> subprocess.Popen:
     args = [sys.executable, "-m", "shadowgt.cli", "worker"] + (["--burst"] if burst else [])
+    args += ["--queues", ",".join(queues)] if queues else []
     out = open(log, "ab") if log else subprocess.DEVNULL
     return subprocess.Popen(args, env=env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 

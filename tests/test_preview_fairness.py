@@ -1,17 +1,24 @@
 """Previews cannot starve jobs (issue 14, item 8): previews are bounded per key (429 naming
 ``max_active_previews_per_key``), and a worker takes its queues in turn, so a job's chunks keep
-moving while previews wait. Real redis-server, API app, one worker process, POV-Ray."""
+moving while previews wait. Nor can calibrations and evaluations (issue 26, item 7): with two or
+more workers one takes renders and previews only (``shadowgt.stack.worker_queues``, what
+``shadowgt up`` starts). Real redis-server, API app, worker processes, POV-Ray."""
 
 from __future__ import annotations
 
+import io
 import time
+import zipfile
 
+import numpy as np
 from fastapi.testclient import TestClient
+from PIL import Image
 
 from service.app import create_app
 from shadowgt.settings import Settings
+from shadowgt.stack import worker_queues
 from tests.conftest import make_request
-from tests.stack import wait_for
+from tests.stack import stack_env, start_worker, stop_process, wait_for
 
 KEYS = [f"key-{k:02d}" for k in range(10)]
 PREVIEW = {"request": make_request(output={"mask_method": "exact", "images": True}), "frame_index": 0}
@@ -75,3 +82,59 @@ def test_a_job_does_not_wait_behind_forty_previews(stack):
     assert wait_s < 30, wait_s
     wait_for(lambda: all(c.get(u, headers={"X-API-Key": k}).json()["status"] == "finished" for k, u in previews),
              300, interval_s=1, what="the previews")
+
+
+def blank_png(width: int, height: int) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(np.full((height, width), 255, np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+CALIBRATION_IMAGES = 24
+"""Blank 4096 × 3072 images a calibration: a couple of seconds each (no chessboard to find), so the two
+calibrations hold a worker for a minute or more."""
+
+
+def test_a_job_does_not_wait_behind_calibrations_and_evaluations_of_another_key(stack, redis_server):
+    client, worker, data, tmp = stack
+    c = keyed_client(stack)
+    a, b = {"X-API-Key": KEYS[0]}, {"X-API-Key": KEYS[1]}
+    procs = [start_worker(stack_env(redis_server.url, data), log=tmp / "workers.log", queues=q)
+             for q in worker_queues(2)]
+    try:
+        wait_for(lambda: client.get("/healthz").json()["workers_by_sandbox"]["bwrap"] == 2, 60, what="the workers")
+        # Key A: a small job to evaluate, then as many calibrations and evaluations as it may have.
+        mine = c.post("/v1/jobs", json=JOB, headers=a).json()
+        wait_for(lambda: c.get(mine["status_url"], headers=a).json()["status"] == "finished", 120, what="A's job")
+        blank = blank_png(4096, 3072)
+        form = {"pattern_cols": "9", "pattern_rows": "6", "square_size_m": "0.1"}
+        tasks = []
+        for _ in range(2):
+            r = c.post("/v1/calibrations", data=form, headers=a,
+                       files=[("files", (f"b{k}.png", blank, "image/png")) for k in range(CALIBRATION_IMAGES)])
+            assert r.status_code == 202, r.text
+            tasks.append(r.json()["status_url"])
+        masks = {f"{i:06d}.png": c.get(f"{mine['status_url']}/frames/{i}/mask.png", headers=a).content for i in range(3)}
+        buf = io.BytesIO()
+        with zipfile.ZipFile(buf, "w") as zf:
+            for name, png in masks.items():
+                zf.writestr(name, png)
+        for _ in range(2):
+            r = c.post(f"/v1/jobs/{mine['id']}/evaluate", headers=a,
+                       files={"predictions": ("pred.zip", buf.getvalue(), "application/zip")})
+            assert r.status_code == 202, r.text
+            tasks.append(r.json()["status_url"])
+        wait_for(lambda: c.get(tasks[0], headers=a).json()["status"] == "running", 60, what="a calibration to run")
+        # Key B: a 3-frame job, posted while A's tasks hold (or wait for) the analysis queue.
+        t0 = time.monotonic()
+        job = c.post("/v1/jobs", json=JOB, headers=b).json()
+        wait_for(lambda: c.get(job["status_url"], headers=b).json()["status"] == "finished", 300, interval_s=0.1,
+                 what="B's job")
+        wait_s = time.monotonic() - t0
+        states = [c.get(u, headers=a).json()["status"] for u in tasks]
+        print(f"\nB's 3-frame job finished {wait_s:.1f} s after it was posted; A's tasks then: {states}")
+        assert "finished" not in states[:2], f"the calibrations ended first: nothing was in the way ({states})"
+        assert wait_s < 30, wait_s
+    finally:
+        for p in procs:
+            stop_process(p)
