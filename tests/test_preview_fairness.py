@@ -90,9 +90,11 @@ def blank_png(width: int, height: int) -> bytes:
     return buf.getvalue()
 
 
-CALIBRATION_IMAGES = 24
-"""Blank 4096 × 3072 images a calibration: a couple of seconds each (no chessboard to find), so the two
-calibrations hold a worker for a minute or more."""
+CALIBRATION_IMAGES = 40
+"""Blank 4096 × 3072 images a calibration, the most it may have: a second or two each (no chessboard to
+find), so each calibration holds a worker for about a minute."""
+JOB_BOUND_S = 15
+"""B's 3-frame job renders in 1.6 s with a worker free for it; behind a calibration it waits ~a minute."""
 
 
 def test_a_job_does_not_wait_behind_calibrations_and_evaluations_of_another_key(stack, redis_server):
@@ -133,8 +135,9 @@ def test_a_job_does_not_wait_behind_calibrations_and_evaluations_of_another_key(
         wait_s = time.monotonic() - t0
         states = [c.get(u, headers=a).json()["status"] for u in tasks]
         print(f"\nB's 3-frame job finished {wait_s:.1f} s after it was posted; A's tasks then: {states}")
-        assert "finished" not in states[:2], f"the calibrations ended first: nothing was in the way ({states})"
-        assert wait_s < 30, wait_s
+        assert wait_s < JOB_BOUND_S, (wait_s, states)
+        # A's calibrations were in the way all along: one running, the other waiting for the same worker.
+        assert set(states[:2]) <= {"queued", "running"}, states
     finally:
         for p in procs:
             stop_process(p)
