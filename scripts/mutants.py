@@ -190,7 +190,13 @@ MUTANTS = [
            "    killed = kill_worker_tree(victim)\n",
            "    os.killpg(victim.pid, 9); victim.wait(); killed = [(victim.pid, 'python3'), (0, 'python3 (spared)')]\n",
            ("tests/test_faults.py::test_worker_killed_mid_chunk_the_job_still_finishes",),
-           "the old SIGKILL test (issue 16): the work horse survives; the test must notice"),
+           "the old SIGKILL test (issue 16): the work horse survives; the test must notice (the horse now dies "
+           "with its worker, so its death signal goes too)",
+           also=(("worker/worker.py", "        die_with_parent()\n", ""),)),
+    Mutant("horse-outlives-its-worker", "worker/worker.py", "        die_with_parent()\n", "",
+           ("tests/test_abandoned.py::test_an_abandoned_chunk_is_requeued_within_the_bound_while_the_only_worker_is_busy",),
+           "a SIGKILLed worker's horse (a process group of its own) renders its chunk on, unseen, while the retry "
+           "renders it again"),
     Mutant("nearest-occluder-reversed", "shadowgt/instances.py",
            "        far = b if which == 0 else a", "        far = a if which == 0 else b",
            ("tests/test_instances.py::test_shadow_ids_are_the_nearest_occluder",

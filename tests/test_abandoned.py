@@ -2,9 +2,10 @@
 
 Real redis-server, real workers and POV-Ray, on a machine made busy on purpose: one CPU hog a
 core for the whole test (the run that went wrong had a load of 15–40). Worker A renders the
-victim job's only chunk; worker B is busy with a long chunk of another job. A, its work horse
-and the horse's POV-Rays are killed mid-chunk: B, still busy with its own chunk, must find the
-abandoned one and put it back on the queue within ``ABANDONED_CHUNK_BOUND_S``, and log it.
+victim job's only chunk; worker B is busy with a long chunk of another job. A is killed with
+SIGKILL mid-chunk, and its work horse and the horse's POV-Rays die with it: B, still busy with
+its own chunk, must find the abandoned one and put it back on the queue within
+``ABANDONED_CHUNK_BOUND_S``, and log it.
 Also: a chunk a worker took off the queue but died before starting is retried within the bound.
 """
 
@@ -13,17 +14,19 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
 
+import psutil
 import pytest
 from rq import Queue, Worker
 from rq.job import Job
 
 from shadowgt.queue import CHUNK_RETRIES, RENDER_QUEUE, chunk_id
 from tests.conftest import make_request
-from tests.stack import kill_worker_tree, wait_for
+from tests.stack import wait_for
 from worker.worker import ABANDONED_CHUNK_BOUND_S, INTERMEDIATE_GRACE_S, MAINTENANCE_INTERVAL_S, POLL_S
 
 SLOW = {"SHADOWGT_RENDER_PROCESSES": "1", "SHADOWGT_FRAMES_PER_PROCESS": "2", "SHADOWGT_MASK_SUNS_PER_FRAME": "1"}
@@ -43,6 +46,13 @@ def busy_machine():
     for h in hogs:
         h.kill()
         h.wait()
+
+
+def gone(p: psutil.Process) -> bool:
+    try:
+        return not p.is_running() or p.status() == psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return True
 
 
 def current_job(conn, w: Worker) -> str | None:
@@ -76,8 +86,20 @@ def test_an_abandoned_chunk_is_requeued_within_the_bound_while_the_only_worker_i
     a = procs[a_rq.pid]
     assert current_job(conn, a_rq) == victim_chunk, "the victim's chunk ended before the kill"
 
-    kill_worker_tree(a)
+    # SIGKILL the worker alone: its work horse (a process group of its own) and the horse's
+    # POV-Rays must die with it, not finish the chunk unseen while the retry renders it again.
+    # (RQ's scheduler, also A's child, stays in A's process group: the horse leads its own.)
+    horses = [p for p in psutil.Process(a.pid).children() if os.getpgid(p.pid) == p.pid]
+    assert len(horses) == 1, horses
+    below = horses + horses[0].children(recursive=True)
+    os.kill(a.pid, signal.SIGKILL)
     killed_at = time.monotonic()
+    a.wait(timeout=10)
+    wait_for(lambda: all(gone(p) for p in below), 10, what="A's horse and its POV-Rays to die with it")
+    try:
+        os.killpg(a.pid, signal.SIGKILL)  # what A left in its own group (RQ's scheduler), as `shadowgt up` does
+    except ProcessLookupError:
+        pass
     load_at_kill = os.getloadavg()[0]
 
     def requeued():
