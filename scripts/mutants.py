@@ -137,6 +137,11 @@ MUTANTS = [
            "            if (st.finished_ts or st.created_ts) < cutoff:",
            ("tests/test_retention.py::test_the_sweep_purges_ended_jobs_and_never_an_active_one",),
            "retention purges a queued or running job created before the cutoff (issue 24.2)"),
+    Mutant("console-script-imports-the-api", "shadowgt/stack.py",
+           '    _exec_module("service", ["--host", args.host, "--port", str(args.port)])',
+           "    from service.app import create_app\n\n    __import__('uvicorn').run(create_app(), host=args.host, port=args.port)",
+           ("tests/test_layering.py::test_imports_point_one_way",),
+           "shadowgt api imports the HTTP half lazily again, as before issue 20.3"),
     # shadowgt up survives its workers (issue 26.5)
     Mutant("up-stops-when-a-worker-dies", "shadowgt/stack.py",
            "        if not c.restart or code in REFUSED_TO_START:", "        if True:",
