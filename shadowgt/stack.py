@@ -49,7 +49,8 @@ RESTART_STABLE_S = 60.0
 """A worker that ran this long before it died is restarted after ``RESTART_MIN_S`` again."""
 REFUSED_TO_START = {2, 3, 4}
 """Worker exit statuses that say it cannot run here (no Redis URL, no sandbox, a bad setting)."""
-POLL_S = 0.2
+WATCH_INTERVAL_S = 0.2
+"""How often ``up`` looks at its children."""
 WORKER_QUEUES = ("preview", "analysis", "render")
 """The queues a worker may take (``shadowgt worker --queues``), in the default order: taken in turn."""
 RENDER_WORKER_QUEUES = ("preview", "render")
@@ -255,7 +256,7 @@ class Supervisor:
                     self.start(c)
                     self.say(f"{c.name} restarted (pid {c.proc.pid})")
             self._kill_orphans()
-            time.sleep(POLL_S)
+            time.sleep(WATCH_INTERVAL_S)
         return self.code
 
     def _ended(self, c: Child, now: float) -> None:
@@ -304,7 +305,7 @@ class Supervisor:
                 _signal(c.proc.pid, signal.SIGTERM, group=True)
         deadline = time.monotonic() + STOP_GRACE_S
         while time.monotonic() < deadline and not self.hurry and any(c.proc.poll() is None for c in group):
-            time.sleep(POLL_S)
+            time.sleep(WATCH_INTERVAL_S)
         kill_tree(descendants_of(os.getpid()) - keep)
         for c in group:
             c.proc.wait()
