@@ -12,6 +12,12 @@
     │   └── SandboxUnavailable      the POV-Ray sandbox (bubblewrap) cannot run here
     ├── RenderCanceled              the job was canceled while its frames rendered
     ├── StorageError                a job's files could not be written or read
+    │   └── InsufficientStorage     the key's byte quota or the disk's free space refuses a write (507)
+    ├── BoundedProcessError         a bounded child process (shadowgt.bounded) reached a bound or died
+    │   ├── BoundedTimeout          it ran past its wall-clock limit and was killed
+    │   ├── BoundedCpuExceeded      it used up its CPU seconds (RLIMIT_CPU)
+    │   ├── BoundedMemoryExceeded   an allocation failed at its address-space limit (RLIMIT_AS)
+    │   └── BoundedProcessDied      it died by a signal, or exited without an answer
     ├── SettingsError               an unknown SHADOWGT_* environment variable (a typo)
     └── JobNotFound                 no job has that id (for this caller)
 
@@ -71,6 +77,70 @@ class StorageError(ShadowgtError):
     """A job's files could not be written or read (the data directory is full, gone or read-only)."""
 
 
+class InsufficientStorage(StorageError):
+    """Storing this would pass the key's byte quota or leave the data directory nearly full.
+
+    ``loc`` names what refuses, in the API's terms: ``"quota_bytes_per_key"`` or ``"data_dir"``
+    (the API answers 507 with ``loc: [loc]``).
+    """
+
+    def __init__(self, loc: str, msg: str):
+        super().__init__(msg)
+        self.loc, self.msg = loc, msg
+
+    def __reduce__(self):
+        return type(self), (self.loc, self.msg)
+
+
+class BoundedProcessError(ShadowgtError):
+    """A child process run by :func:`shadowgt.bounded.run_bounded` reached a bound or died.
+
+    ``what`` is what the child did (``"parsing the mesh"``), ``limit`` the bound reached (seconds or
+    bytes; None when it died otherwise)."""
+
+    def __init__(self, what: str, msg: str, limit: float | None = None):
+        super().__init__(f"{what} {msg}")
+        self.what, self.limit = what, limit
+
+    def __reduce__(self):
+        return _rebuild_bounded, (type(self), self.args, self.what, self.limit)
+
+
+def _rebuild_bounded(cls, args, what, limit):
+    e = Exception.__new__(cls)
+    Exception.__init__(e, *args)
+    e.what, e.limit = what, limit
+    return e
+
+
+class BoundedTimeout(BoundedProcessError):
+    """The child ran past ``timeout_s`` seconds of wall-clock time and was killed."""
+
+    def __init__(self, what: str, timeout_s: float):
+        super().__init__(what, f"ran past its {timeout_s:g} s time limit and was stopped", timeout_s)
+
+
+class BoundedCpuExceeded(BoundedProcessError):
+    """The child used its ``cpu_s`` CPU seconds (``RLIMIT_CPU``) and was killed."""
+
+    def __init__(self, what: str, cpu_s: float):
+        super().__init__(what, f"used up its {cpu_s:g} s of CPU time and was stopped", cpu_s)
+
+
+class BoundedMemoryExceeded(BoundedProcessError):
+    """An allocation in the child failed at its ``memory_bytes`` address-space limit (``RLIMIT_AS``)."""
+
+    def __init__(self, what: str, memory_bytes: int):
+        super().__init__(what, f"needed more than its {memory_bytes} bytes of memory and was stopped", memory_bytes)
+
+
+class BoundedProcessDied(BoundedProcessError):
+    """The child died by a signal or exited without an answer; ``msg`` says how."""
+
+    def __init__(self, what: str, msg: str):
+        super().__init__(what, msg)
+
+
 class SettingsError(ShadowgtError):
     """The environment names a ``SHADOWGT_*`` variable no setting reads; the message names the closest one."""
 
@@ -90,6 +160,12 @@ __all__ = [
     "SandboxUnavailable",
     "RenderCanceled",
     "StorageError",
+    "InsufficientStorage",
+    "BoundedProcessError",
+    "BoundedTimeout",
+    "BoundedCpuExceeded",
+    "BoundedMemoryExceeded",
+    "BoundedProcessDied",
     "SettingsError",
     "JobNotFound",
 ]
