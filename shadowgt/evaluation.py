@@ -24,17 +24,18 @@ BER; the salient-object F-measure with β² = 0.3, as in the SBU/ISTD papers):
 from __future__ import annotations
 
 import io
-import lzma
 import math
 import re
 import zipfile
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
 from PIL import Image
+
+from shadowgt import archive
+from shadowgt.archive import ArchiveError, ZipLimits
 
 THRESHOLD = 127.5
 """A pixel is shadow when its 8-bit value is above this (truth and prediction alike)."""
@@ -56,7 +57,7 @@ CONVENTIONS = {
 }
 
 
-class EvaluationError(ValueError):
+class EvaluationError(ArchiveError):
     """A predicted set that cannot be scored: names the frame (or file) and the reason.
 
     ``field`` is the request field at fault: ``"predictions"`` (the upload), or
@@ -64,10 +65,15 @@ class EvaluationError(ValueError):
     """
 
     def __init__(self, name: str, msg: str, *, field: str = "predictions"):
-        super().__init__(f"{name}: {msg}" if name else msg)
-        self.name = name
-        self.msg = msg
+        super().__init__(name, msg)
         self.field = field
+
+    def __reduce__(self):
+        return _evaluation_error, (self.name, self.msg, self.field)
+
+
+def _evaluation_error(name, msg, field):
+    return EvaluationError(name, msg, field=field)
 
 
 @dataclass(frozen=True)
@@ -252,13 +258,15 @@ MAX_MEMBER_RATIO = 200
 zip shrinks it little: an all-zero 4096 × 3072 mask is about 35:1; a zip bomb is about 1000:1."""
 MAX_PREDICTIONS_UNCOMPRESSED_BYTES = 256 * 1024 * 1024
 """Largest sum of the members' uncompressed sizes (what checking the zip inflates)."""
-ZIP_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflate", zipfile.ZIP_BZIP2: "bzip2",
-               zipfile.ZIP_LZMA: "LZMA"}
-"""Compression methods read (Python's zipfile reads these and no others)."""
+PREDICTION_LIMITS = ZipLimits(max_member_bytes=MAX_MEMBER_BYTES, max_ratio=MAX_MEMBER_RATIO,
+                              max_total_bytes=MAX_PREDICTIONS_UNCOMPRESSED_BYTES, what="masks")
+"""The rules of :mod:`shadowgt.archive` for a predictions zip."""
+ZIP_METHODS = archive.ZIP_METHODS
 _MEMBER_NAME = re.compile(r"(?:masks/)?([0-9]{6})\.png")  # ASCII digits: \d takes Arabic-Indic ones
-_IGNORED_MEMBER = re.compile(r"(?:^|/)(?:__MACOSX/|\.[^/]*$)")
-"""Directory entries, macOS resource forks and hidden files (``.DS_Store``) are skipped."""
-_READ_CHUNK_BYTES = 1 << 20
+
+
+def _as_evaluation_error(e: ArchiveError) -> EvaluationError:
+    return EvaluationError(e.name, e.msg)
 
 
 def open_predictions(source, label: str = "predictions") -> zipfile.ZipFile:
@@ -267,9 +275,9 @@ def open_predictions(source, label: str = "predictions") -> zipfile.ZipFile:
     A truncated upload loses the zip's central directory, which is at its end: that is caught here.
     """
     try:
-        return zipfile.ZipFile(source)
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, ValueError, EOFError, NotImplementedError) as e:
-        raise EvaluationError(label, f"is not a readable zip file (truncated or corrupt: {type(e).__name__})") from None
+        return archive.open_zip(source, label)
+    except ArchiveError as e:
+        raise _as_evaluation_error(e) from None
 
 
 def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_bytes: int | None = None
@@ -277,10 +285,11 @@ def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_byt
     """Frame index → zip member, checked from the zip's directory alone (nothing is inflated).
 
     Names must be ``masks/000000.png`` or ``000000.png``, once each, one for every
-    rendered frame and none for another; each member must use a method Python reads
-    (not method 7, say), stay within :data:`MAX_MEMBER_BYTES` and
-    :data:`MAX_MEMBER_RATIO`, lie inside the archive (``archive_bytes``), and all of
-    them together within :data:`MAX_PREDICTIONS_UNCOMPRESSED_BYTES`.
+    rendered frame and none for another; each member must pass
+    :func:`shadowgt.archive.safe_members` with :data:`PREDICTION_LIMITS` (a method
+    Python reads, within :data:`MAX_MEMBER_BYTES` and :data:`MAX_MEMBER_RATIO`,
+    inside the archive (``archive_bytes``), all of them together within
+    :data:`MAX_PREDICTIONS_UNCOMPRESSED_BYTES`).
 
     Raises
     ------
@@ -288,35 +297,21 @@ def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_byt
         Naming the member (or the frame) and the reason.
     """
     out: dict[int, zipfile.ZipInfo] = {}
-    total = 0
-    for info in zf.infolist():
-        name = info.filename[:200]
-        if info.is_dir() or _IGNORED_MEMBER.search(info.filename):
-            continue
-        m = _MEMBER_NAME.fullmatch(info.filename)
-        if m is None:
-            raise EvaluationError(name, f"{name!r} is not a mask name: use masks/000000.png or 000000.png "
-                                        "(six-digit frame index)")
-        i = int(m.group(1))
-        if i in out:
-            raise EvaluationError(name, f"frame {i} is in the zip twice ({out[i].filename} and {name})")
-        if info.compress_type not in ZIP_METHODS:
-            raise EvaluationError(name, f"{name} uses zip compression method {info.compress_type}, which is not "
-                                        f"read here: use {', '.join(ZIP_METHODS.values())}")
-        if info.flag_bits & 0x1:
-            raise EvaluationError(name, f"{name} is encrypted")
-        if info.file_size > MAX_MEMBER_BYTES:
-            raise EvaluationError(name, f"{name} is {info.file_size} bytes uncompressed; at most {MAX_MEMBER_BYTES}")
-        if info.file_size > MAX_MEMBER_RATIO * max(info.compress_size, 1):
-            raise EvaluationError(name, f"{name} inflates {info.compress_size} bytes to {info.file_size} "
-                                        f"(over {MAX_MEMBER_RATIO}:1): not a mask, a zip bomb")
-        if archive_bytes is not None and info.header_offset + info.compress_size > archive_bytes:
-            raise EvaluationError(name, f"{name} runs past the end of the zip (truncated)")
-        total += info.file_size
-        if total > MAX_PREDICTIONS_UNCOMPRESSED_BYTES:
-            raise EvaluationError(name, f"the masks add up to more than {MAX_PREDICTIONS_UNCOMPRESSED_BYTES} bytes "
-                                        "uncompressed")
-        out[i] = info
+    try:
+        for info in archive.safe_members(zf, PREDICTION_LIMITS, archive_bytes):
+            name = info.filename[:200]
+            m = _MEMBER_NAME.fullmatch(info.filename)
+            if m is None:
+                raise EvaluationError(name, f"{name!r} is not a mask name: use masks/000000.png or 000000.png "
+                                            "(six-digit frame index)")
+            i = int(m.group(1))
+            if i in out:
+                raise EvaluationError(name, f"frame {i} is in the zip twice ({out[i].filename} and {name})")
+            out[i] = info
+    except ArchiveError as e:
+        if isinstance(e, EvaluationError):
+            raise
+        raise _as_evaluation_error(e) from None
     done = sorted(rendered)
     missing = [i for i in done if i not in out]
     if missing:
@@ -341,35 +336,20 @@ def read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> bytes:
         Naming the member when its data is corrupt (deflate, bzip2 or LZMA), truncated,
         fails its CRC, or inflates past its declared size.
     """
-    name = info.filename[:200]
     try:
-        with zf.open(info) as f:
-            parts, n = [], 0
-            while True:
-                block = f.read(_READ_CHUNK_BYTES)
-                if not block:
-                    break
-                n += len(block)
-                if n > min(info.file_size, MAX_MEMBER_BYTES):
-                    raise EvaluationError(name, f"{name} inflates past its declared {info.file_size} bytes")
-                parts.append(block)
-    except EvaluationError:
-        raise
-    except zlib.error as e:
-        raise EvaluationError(name, f"{name}: corrupt deflate data ({e})") from None
-    except lzma.LZMAError as e:
-        raise EvaluationError(name, f"{name}: corrupt LZMA data ({e})") from None
-    except (zipfile.BadZipFile, EOFError, OSError, RuntimeError, ValueError, NotImplementedError) as e:
-        # BadZipFile: a bad CRC or local header; EOFError: data cut short; OSError: bzip2's errors.
-        raise EvaluationError(name, f"{name} cannot be read from the zip ({type(e).__name__}: {str(e)[:200]})") from None
-    return b"".join(parts)
+        return archive.read_bounded(zf, info, MAX_MEMBER_BYTES)
+    except ArchiveError as e:
+        raise _as_evaluation_error(e) from None
 
 
 def check_predictions(zf: zipfile.ZipFile, members: dict[int, zipfile.ZipInfo]) -> None:
     """Inflate every member once and check its CRC (bounded by the directory checks), so a corrupt
     member is named before any mask is decoded. Raises EvaluationError naming the member."""
-    for i in sorted(members):
-        read_member(zf, members[i])
+    try:
+        for i in sorted(members):
+            archive.check_bounded(zf, members[i], MAX_MEMBER_BYTES)
+    except ArchiveError as e:
+        raise _as_evaluation_error(e) from None
 
 
 # --- folders (the CLI) -----------------------------------------------------
