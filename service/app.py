@@ -18,10 +18,11 @@ from service.auth import BodyGuard, parse_keys
 from service.body import BODY_MODELS, add_body_schemas
 from service.deps import make_redis, single_query_values
 from shadowgt.assets import AssetError
-from shadowgt.errors import JobNotFound, StorageError
+from shadowgt.errors import InsufficientStorage, JobNotFound, StorageError
 from shadowgt.models import RequestFieldError
 from shadowgt.queue import JobQueue
-from service.responses import field_error_response  # noqa: F401  (kept importable from here)
+from shadowgt.quota import is_disk_full
+from service.responses import field_error_response, insufficient_storage_body  # noqa: F401  (field_error_response: kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
 from service.routes import camera_poses, footage, timezone
 from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED, Settings, get_settings
@@ -141,8 +142,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": [{"type": "limit", "loc": ["settings", exc.setting], "msg": str(exc)}]},
                             status_code=429, headers={"Retry-After": "10"})
 
+    @app.exception_handler(InsufficientStorage)
+    async def _no_room(request: Request, exc: InsufficientStorage):
+        return JSONResponse(insufficient_storage_body(exc), status_code=507)
+
     @app.exception_handler(StorageError)
     async def _storage(request: Request, exc: StorageError):
+        if is_disk_full(exc.__cause__):  # a full disk is the 507 the README promises, wherever it is met
+            return JSONResponse(insufficient_storage_body(InsufficientStorage("data_dir", str(exc))), status_code=507)
         return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
 
     app.include_router(footage.router)  # before jobs: its /frames/{n}/footage-overlay.png is more specific

@@ -35,7 +35,7 @@ from shadowgt import settings as cfg
 FOOTAGE_DIR = "footage"
 OVERLAYS_DIR = "overlays"
 OBJECTS_FILE = "objects.png"
-FOOTAGE_NAME = re.compile(r"(?:(?:footage|frames)/)?(\d{6})\.(png|jpe?g)", re.IGNORECASE)
+FOOTAGE_NAME = re.compile(r"(?:(?:footage|frames)/)?([0-9]{6})\.(png|jpe?g)", re.IGNORECASE)  # ASCII digits only
 """Names a footage zip may hold: ``000000.png`` or ``.jpg``/``.jpeg``, optionally under ``footage/`` or ``frames/``."""
 OBJECT_RED = [1.0, 0.0, 0.0]
 

@@ -139,6 +139,13 @@ MAX_FOOTAGE_FRAMES = 100_000
 """Frames one footage zip may hold (a job's frame limit)."""
 MAX_FOOTAGE_MEMBER_BYTES = 64 * 1024 * 1024
 """Largest uncompressed frame in a footage zip."""
+MAX_FOOTAGE_MEMBER_RATIO = 200
+"""Largest uncompressed ÷ compressed size of one footage frame in its zip. PNG and JPEG frames are
+compressed already (about 1:1 in a zip; an all-black PNG about 35:1); a frame padded with zeros,
+a zip bomb, is about 1000:1."""
+MAX_FOOTAGE_TOTAL_BYTES = 256 * 1024 * 1024
+"""Largest sum of a footage zip's uncompressed frames: what storing one upload writes. The body is at
+most ``max_body_bytes`` (8 MiB) and frames barely compress, so real uploads stay far below."""
 FOOTAGE_TINT_RGB = (255, 40, 40)
 """Colour the cast shadows are tinted with over real footage."""
 FOOTAGE_TINT_ALPHA = 0.45

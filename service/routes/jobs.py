@@ -6,7 +6,6 @@ import csv
 import io
 import json
 import shutil
-from pathlib import Path
 from typing import Iterator, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
@@ -20,7 +19,8 @@ from shadowgt.assets import AssetStore
 from shadowgt.errors import JobNotFound
 from shadowgt.models import JobRequest, Location, RequestFieldError, check_assets
 from shadowgt.queue import ActiveJobLimit, JobQueue, JobState, new_job_id
-from service.responses import field_error_response
+from shadowgt.quota import check_room, writing
+from service.responses import STORAGE, field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind, iter_zip
 from shadowgt import instances as inst
@@ -45,22 +45,6 @@ PENUMBRA_FILE = "penumbra.png"
 INSTANCE_FILES = {"objects.png": inst.OBJECTS_DIR, "shadows.png": inst.SHADOWS_DIR}
 ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowless}
 """ISTD (Wang et al. 2018): ``<split>_A`` shadow images, ``<split>_B`` shadow masks, ``<split>_C`` shadow-free images."""
-
-
-STORAGE = {507: {"description": "storage refused: the key's byte quota is used up (`loc` names "
-                                  "`quota_bytes_per_key`) or the data directory is nearly full (`data_dir`)"}}
-
-
-def insufficient_storage(field: str, msg: str) -> HTTPException:
-    return HTTPException(status_code=507, detail=[{"type": "insufficient_storage", "loc": [field], "msg": msg}])
-
-
-def free_disk_bytes(path: Path) -> int:
-    """Free bytes on the file system of ``path`` (or of its nearest existing parent)."""
-    path = Path(path).absolute()
-    while not path.exists() and path != path.parent:
-        path = path.parent
-    return shutil.disk_usage(path).free
 
 
 def owned_summary(queue: JobQueue, job_id: str, owner: str) -> JobState:
@@ -102,19 +86,18 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
     if active >= settings.max_active_jobs_per_key:
         raise field_error_response(RequestFieldError((), str(ActiveJobLimit(active, settings.max_active_jobs_per_key))))
     quota = settings.quota_bytes_per_key
-    if quota and (used := queue.bytes_used(owner)) >= quota:
-        raise insufficient_storage("quota_bytes_per_key", (
-            f"this key's jobs keep {used} bytes; quota_bytes_per_key is {quota}: purge jobs "
-            "(DELETE /v1/jobs/{id}?purge=true) to free space"))
-    if settings.min_free_disk_bytes and (free := free_disk_bytes(data.root)) < settings.min_free_disk_bytes:
-        raise insufficient_storage("data_dir", (
-            f"the data directory has {free} bytes free, less than min_free_disk_bytes "
-            f"{settings.min_free_disk_bytes}: no new jobs until space is freed"))
+    check_room(queue.redis, owner, data.root, quota_bytes=quota, min_free_disk_bytes=settings.min_free_disk_bytes,
+               what="a job")
     job_id = new_job_id()
     request_json = job.model_dump(mode="json")
     store = data.job_store(job_id)
-    store.write_request(request_json)
-    write_timeline(store, times)
+    try:
+        with writing("the job's request"):
+            store.write_request(request_json)
+            write_timeline(store, times)
+    except BaseException:
+        shutil.rmtree(store.root, ignore_errors=True)
+        raise
     warnings = request_warnings(job)
     try:
         queue.create(job_id, request_json, len(times), owner=owner, max_active=settings.max_active_jobs_per_key,
