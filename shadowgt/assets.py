@@ -22,6 +22,7 @@ import hashlib
 import io
 import json
 import re
+import shutil
 import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,6 +31,8 @@ import numpy as np
 
 from shadowgt import settings as limits
 from shadowgt.errors import JobNotFound, StorageError
+from shadowgt.meshcount import MeshCountError, count_mesh
+from shadowgt.quota import writing
 from shadowgt.store import atomic_write
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
@@ -37,6 +40,8 @@ IMAGE_FORMATS = ("png", "jpeg")
 _ID = re.compile(r"[0-9a-f]{64}")  # as shadowgt.models.ASSET_ID
 OPEN_OWNER = "_open"
 """Owner folder name of assets uploaded to a service without API keys."""
+PARSE_PRELOAD = ("numpy", "trimesh", "PIL.Image", "shadowgt.assets")
+"""What the bounded parses' fork server imports once (shadowgt.bounded)."""
 
 
 class AssetError(ValueError):
@@ -45,6 +50,13 @@ class AssetError(ValueError):
     def __init__(self, msg: str, *, loc: tuple[str, ...] = ("file",), status: int = 422):
         super().__init__(msg)
         self.loc, self.msg, self.status = loc, msg, status
+
+    def __reduce__(self):  # whole through a bounded process's pipe (pickle rebuilds from args alone)
+        return _asset_error, (self.msg, self.loc, self.status)
+
+
+def _asset_error(msg, loc, status):
+    return AssetError(msg, loc=loc, status=status)
 
 
 class AssetNotFound(JobNotFound):
@@ -148,7 +160,41 @@ def parse_asset(data: bytes, filename: str | None = None, *, max_triangles: int 
     digest = hashlib.sha256(data).hexdigest()
     if fmt in IMAGE_FORMATS:
         return ParsedAsset(_parse_image(data, fmt, digest, max_image_pixels))
+    try:
+        count_mesh(data, fmt, max_triangles=max_triangles)  # what the file declares, before trimesh reads it
+    except MeshCountError as e:
+        raise AssetError(e.msg, status=e.status) from None
     return _parse_mesh(data, fmt, digest, max_triangles)
+
+
+def parse_asset_bounded(data: bytes, filename: str | None = None, *, max_triangles: int = limits.MAX_MESH_TRIANGLES,
+                        max_image_pixels: int = limits.MAX_IMAGE_PIXELS, cpu_s: float = limits.ASSET_PARSE_CPU_S,
+                        memory_bytes: int = limits.ASSET_PARSE_MEMORY_BYTES,
+                        timeout_s: float = limits.ASSET_PARSE_TIMEOUT_S) -> ParsedAsset:
+    """:func:`parse_asset` in a bounded process (:func:`shadowgt.bounded.run_bounded`): what the API calls.
+
+    A parse that reaches a bound (``cpu_s`` CPU seconds, ``memory_bytes`` of address space,
+    ``timeout_s`` of wall-clock time) is an :class:`AssetError` with ``status`` 413: the file
+    costs more to read than an upload may. The child writes no file.
+
+    Raises
+    ------
+    AssetError
+        As :func:`parse_asset`, and 413 for a bound reached (422 when the parser crashed).
+    """
+    from shadowgt.bounded import run_bounded
+    from shadowgt.errors import BoundedProcessDied, BoundedProcessError
+
+    try:
+        return run_bounded(parse_asset, data, filename, kwargs={"max_triangles": max_triangles,
+                                                                 "max_image_pixels": max_image_pixels},
+                           cpu_s=cpu_s, memory_bytes=memory_bytes, timeout_s=timeout_s, file_bytes=0,
+                           preload=PARSE_PRELOAD, what="reading the file")
+    except BoundedProcessDied as e:
+        raise AssetError(f"the file cannot be read: {e}") from None
+    except BoundedProcessError as e:
+        raise AssetError(f"{e}: the file costs more to read than an upload may (simplify the mesh, or "
+                         "split it)", status=413) from None
 
 
 def _parse_image(data: bytes, fmt: str, digest: str, max_pixels: int) -> AssetInfo:
@@ -221,25 +267,67 @@ class AssetStore:
         return self.root / asset_id
 
     def put(self, parsed: ParsedAsset, data: bytes, owner: str = "") -> tuple[AssetInfo, bool]:
-        """Store a parsed upload for ``owner``; (its info, True when this owner had not stored it before)."""
+        """Store a parsed upload for ``owner``; (its info, True when this owner had not stored it before).
+
+        Raises
+        ------
+        InsufficientStorage
+            The disk is full (``data_dir``: the API's 507); what was half-written is gone.
+        StorageError
+            Any other failed write.
+        """
         info = parsed.info
         d = self.folder(info.id)
-        mark = d / "owners" / (owner or OPEN_OWNER)
+        mark = self._mark(info.id, owner)
+        fresh = not (d / "info.json").is_file()
         try:
-            if not (d / "info.json").is_file():
-                d.mkdir(parents=True, exist_ok=True)
-                atomic_write(d / f"data.{info.format}", data)
-                if parsed.vertices is not None:
-                    buf = io.BytesIO()
-                    np.savez(buf, vertices=parsed.vertices, triangles=parsed.triangles)
-                    atomic_write(d / "mesh.npz", buf.getvalue())
-                atomic_write(d / "info.json", json.dumps(asdict(info)).encode())
+            with writing(f"asset {info.id}"):
+                if fresh:
+                    d.mkdir(parents=True, exist_ok=True)
+                    atomic_write(d / f"data.{info.format}", data)
+                    if parsed.vertices is not None:
+                        buf = io.BytesIO()
+                        np.savez(buf, vertices=parsed.vertices, triangles=parsed.triangles)
+                        atomic_write(d / "mesh.npz", buf.getvalue())
+                    atomic_write(d / "info.json", json.dumps(asdict(info)).encode())
+                new = not mark.exists()
+                mark.parent.mkdir(parents=True, exist_ok=True)
+                mark.touch()
+        except StorageError:
+            if fresh:
+                shutil.rmtree(d, ignore_errors=True)
+            raise
+        return info, new
+
+    def add_owner(self, asset_id: str, owner: str) -> tuple[AssetInfo, bool]:
+        """``owner`` uploaded bytes already stored (by another key): (the info, True when new for it)."""
+        info = self.get(asset_id, None)
+        mark = self._mark(asset_id, owner)
+        with writing(f"asset {asset_id}"):
             new = not mark.exists()
             mark.parent.mkdir(parents=True, exist_ok=True)
             mark.touch()
-        except OSError as e:
-            raise StorageError(f"cannot store asset {info.id}: {e.strerror or e}") from e
         return info, new
+
+    def _mark(self, asset_id: str, owner: str) -> Path:
+        return self.folder(asset_id) / "owners" / (owner or OPEN_OWNER)
+
+    def stored_bytes(self, asset_id: str) -> int:
+        """Bytes the asset's files take (the upload, its parsed mesh, its record)."""
+        d = self.folder(asset_id)
+        return sum(p.stat().st_size for p in d.iterdir() if p.is_file()) if d.is_dir() else 0
+
+    def owners(self, asset_id: str) -> list[str]:
+        d = self.folder(asset_id) / "owners"
+        return sorted("" if p.name == OPEN_OWNER else p.name for p in d.iterdir()) if d.is_dir() else []
+
+    def release(self, asset_id: str, owner: str) -> bool:
+        """``owner`` no longer keeps the asset; once no owner does, its folder goes. True when it went."""
+        self._mark(asset_id, owner).unlink(missing_ok=True)
+        if self.owners(asset_id):
+            return False
+        shutil.rmtree(self.folder(asset_id), ignore_errors=True)
+        return True
 
     def get(self, asset_id: str, owner: str | None = "") -> AssetInfo:
         """The asset's info; ``owner=None`` skips the owner check (the worker, the CLI)."""

@@ -71,6 +71,26 @@ MAX_ASSET_BYTES = 64 * 1024 * 1024
 """Largest uploaded asset file (``POST /v1/assets`` alone may send a body this big)."""
 MAX_MESH_TRIANGLES = 2_000_000
 """Largest mesh accepted, in triangles after triangulation."""
+MAX_GLB_NODE_INSTANCES = 10_000
+"""Node instances a GLB's scene graph may hold (counted from its JSON before parsing: trimesh copies the
+mesh once an instance, about 1.3 ms each, so 60,000 instances of one triangle took 80 s and 1.8 GB)."""
+MAX_GLB_ACCESSOR_BYTES = 512 * 1024 * 1024
+"""Bytes a GLB's accessors may declare in all (accessors may share a buffer view: each is read on its own)."""
+ASSET_PARSE_CPU_S = 60.0
+"""CPU seconds one upload's parse may use (trimesh or Pillow, in a bounded process: shadowgt.bounded)."""
+ASSET_PARSE_MEMORY_BYTES = 3 * 1024**3
+"""Address space of that process, bytes (its imports, numpy and trimesh, map about 350 MB of it)."""
+ASSET_PARSE_TIMEOUT_S = 120.0
+"""Wall-clock seconds one upload's parse may take, the process's start included."""
+ASSET_PARSES_AT_ONCE = 4
+"""Bounded parses the API runs at once, all keys (each may map ``ASSET_PARSE_MEMORY_BYTES``)."""
+MAX_ASSETS_PER_KEY = 1_000
+"""Assets one key may keep (an asset uploaded by two keys counts for each)."""
+MAX_ASSET_BYTES_PER_KEY = 10 * 1024**3
+"""Bytes of assets one key may keep (the file and its parsed mesh); they count to its quota too."""
+ASSET_RETENTION_DAYS = 30.0
+"""A key's claim on an asset expires this long after the key last uploaded it or submitted a job or
+preview that uses it, unless one of its queued or running jobs uses it; an asset no key claims is removed."""
 
 # --- real scenes (meshes, buildings from maps, terrain) --------------------
 MAX_MESH_SCALE = 1.0e6
@@ -230,6 +250,12 @@ class Settings(BaseSettings):
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
     max_asset_bytes: int = Field(default=MAX_ASSET_BYTES, alias="SHADOWGT_MAX_ASSET_BYTES", gt=0)
     max_mesh_triangles: int = Field(default=MAX_MESH_TRIANGLES, alias="SHADOWGT_MAX_MESH_TRIANGLES", gt=0)
+    max_assets_per_key: int = Field(default=MAX_ASSETS_PER_KEY, alias="SHADOWGT_MAX_ASSETS_PER_KEY", ge=0,
+                                    description="assets; 0 means no bound")
+    max_asset_bytes_per_key: int = Field(default=MAX_ASSET_BYTES_PER_KEY, alias="SHADOWGT_MAX_ASSET_BYTES_PER_KEY",
+                                         ge=0, description="bytes; 0 means no bound")
+    asset_retention_days: float = Field(default=ASSET_RETENTION_DAYS, alias="SHADOWGT_ASSET_RETENTION_DAYS", ge=0,
+                                        le=36500, allow_inf_nan=False, description="days; 0 keeps assets forever")
     body_timeout_s: float = Field(default=BODY_TIMEOUT_S, alias="SHADOWGT_BODY_TIMEOUT_S", gt=0, le=3600)
     max_concurrent_uploads: int = Field(default=MAX_CONCURRENT_UPLOADS, alias="SHADOWGT_MAX_CONCURRENT_UPLOADS", ge=1)
     max_uploads_per_key: int = Field(default=MAX_UPLOADS_PER_KEY, alias="SHADOWGT_MAX_UPLOADS_PER_KEY", ge=1)
