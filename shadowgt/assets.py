@@ -353,6 +353,15 @@ class AssetStore:
             return z["vertices"], z["triangles"]
 
 
+def referenced_assets(request) -> set[str]:
+    """Ids of the assets a :class:`~shadowgt.models.JobRequest` uses: its meshes and textures."""
+    from shadowgt.models import Mesh, textured_surfaces
+
+    ids = {obj.asset for obj in request.scene.objects if isinstance(obj, Mesh)}
+    ids |= {texture.asset for _, texture in textured_surfaces(request)}
+    return {a for a in ids if is_asset_id(a)}
+
+
 def load_mesh_file(path: Path | str) -> ParsedAsset:
     """A mesh read from a local file (the CLI and Python API accept paths where the API takes ids)."""
     p = Path(path)

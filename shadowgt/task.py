@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import time
 from enum import Enum
 from pathlib import Path
 
@@ -29,7 +30,8 @@ import redis
 
 from shadowgt.errors import JobNotFound, ShadowgtError
 from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
-from shadowgt.store import atomic_write, prune_old_folders
+from shadowgt import quota
+from shadowgt.store import atomic_write
 
 ANALYSIS_QUEUE = "shadowgt-analysis"
 """RQ queue of calibrations and evaluations (workers take it in turn with previews and chunks)."""
@@ -40,6 +42,8 @@ TASK_JOB_TIMEOUT_S = 3600
 RESULT_FILE = "result.json"
 INPUT_DIR = "input"
 PARAMS_FILE = "params.json"
+CHARGE_FILE = "charge.json"
+"""Who pays for the task's files and how many bytes (read when they go, after the Redis state expired)."""
 ACTIVE = ("queued", "running")
 
 
@@ -139,12 +143,35 @@ class TaskStore:
         return task_id
 
     def discard(self, kind: TaskKind, task_id: str, owner: str) -> None:
-        """Forget a reserved task whose upload was refused: its state, files and slot."""
+        """Forget a reserved task whose upload was refused: its state, files (their bytes back) and slot."""
         pipe = self.redis.pipeline()
         pipe.delete(task_key(kind, task_id))
         pipe.srem(active_key(kind, owner), task_id)
         pipe.execute()
-        shutil.rmtree(self.folder(kind, task_id), ignore_errors=True)
+        self._remove(self.folder(kind, task_id))
+
+    def charge(self, kind: TaskKind, task_id: str, owner: str) -> int:
+        """Count the task's stored files against ``owner``'s quota (:mod:`shadowgt.quota`); the bytes.
+
+        Written down in the folder, so that whoever removes it (:meth:`discard`, :meth:`prune_old`)
+        gives them back."""
+        folder = self.folder(kind, task_id)
+        nbytes = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
+        quota.charge(self.redis, owner, nbytes)
+        try:
+            atomic_write(folder / CHARGE_FILE, json.dumps({"owner": owner, "bytes": nbytes}).encode())
+        except BaseException:
+            quota.charge(self.redis, owner, -nbytes)
+            raise
+        return nbytes
+
+    def _remove(self, folder: Path) -> None:
+        try:
+            paid = json.loads((folder / CHARGE_FILE).read_text(encoding="utf-8"))
+            quota.charge(self.redis, str(paid["owner"]), -int(paid["bytes"]))
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # never charged (refused before it was stored)
+        shutil.rmtree(folder, ignore_errors=True)
 
     def enqueue(self, kind: TaskKind, task_id: str, *args) -> None:
         from rq import Queue
@@ -206,6 +233,20 @@ class TaskStore:
         pipe.srem(active_key(kind, owner), task_id)
         pipe.execute()
 
-    def prune_old(self, kind: TaskKind, max_age_s: float = TASK_TTL_S) -> int:
-        """Remove task folders older than ``max_age_s`` (their Redis state has expired); how many."""
-        return prune_old_folders(self.data_dir / f"{kind.value}s", max_age_s, is_job_id)
+    def prune_old(self, kind: TaskKind, max_age_s: float = TASK_TTL_S, now_s: float | None = None) -> int:
+        """Remove task folders older than ``max_age_s`` (their Redis state has expired), giving their bytes
+        back to the key that paid; how many."""
+        root = self.data_dir / f"{kind.value}s"
+        if not root.is_dir():
+            return 0
+        now_s = time.time() if now_s is None else now_s
+        removed = 0
+        for d in root.iterdir():
+            try:
+                old = is_job_id(d.name) and d.is_dir() and now_s - d.stat().st_mtime > max_age_s
+            except OSError:
+                continue
+            if old:
+                self._remove(d)
+                removed += 1
+        return removed

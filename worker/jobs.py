@@ -9,7 +9,8 @@ chunk that ends feeds the job's next chunk to the queue; the chunk that ends las
 
 A chunk stops (between batches) when its job is canceled, failed or purged, when its key's
 byte quota is used up, or when the data directory is nearly full; the last two fail the job
-with the reason. ``sweep`` purges jobs past their retention and folders left without a job.
+with the reason. ``sweep`` purges jobs past their retention and folders left without a job,
+releases asset claims past theirs and removes expired calibrations and evaluations.
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ from pathlib import Path
 import redis
 from rq import get_current_job
 
+from shadowgt import asset_claims
 from shadowgt import settings as cfg
+from shadowgt.assets import AssetStore
 from shadowgt.errors import JobNotFound, RenderCanceled, StorageError
 from shadowgt.daylight import sequence_exposure
 from shadowgt.models import JobRequest, LightingModel
@@ -33,7 +36,9 @@ from shadowgt.settings import get_settings
 from shadowgt.store import DataDir, FileKind, FrameStore
 from shadowgt.pipeline import (FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, attached_path,
                                write_instance_files)
+from shadowgt.overlay import footage_key
 from shadowgt.povray import PovrayRunner
+from shadowgt.task import TaskKind, TaskStore
 from shadowgt.timeline import Timeline, table_rows
 from worker.cancel import CancelWatch
 
@@ -218,14 +223,16 @@ def on_chunk_failure(job, connection, exc_type, exc_value, traceback) -> None:
 def maybe_sweep(q: JobQueue) -> bool:
     """Put a retention sweep on the queue unless one was put there within the sweep interval."""
     s = get_settings()
-    return bool(s.retention_days) and q.schedule_sweep(s.sweep_interval_s)
+    return bool(s.retention_days or s.asset_retention_days) and q.schedule_sweep(s.sweep_interval_s)
 
 
-def remove_job_files(job_id: str) -> bool:
-    """Remove a purged job's folder (RQ runs it for ``DELETE …?purge=true``)."""
+def remove_job_files(job_id: str, connection: redis.Redis | None = None) -> bool:
+    """Remove a purged job's folder and its footage state (RQ runs it for ``DELETE …?purge=true``).
+    The footage's bytes went back with the job's (the purge script)."""
     store = DataDir(get_settings().data_dir).job_store(job_id)
     existed = store.root.exists()
     shutil.rmtree(store.root, ignore_errors=True)
+    (connection or _queue().redis).delete(footage_key(job_id))
     return existed
 
 
@@ -233,16 +240,42 @@ def purge_job(q: JobQueue, job_id: str) -> None:
     """Cancel, forget the job's state (its bytes go back to its key), remove its files."""
     q.set_status(job_id, JobStatus.canceled)
     q.purge_state(job_id)
-    remove_job_files(job_id)
+    remove_job_files(job_id, q.redis)
+
+
+def sweep_assets(q: JobQueue, now_s: float) -> int:
+    """Release the asset claims unused for ``asset_retention_days`` (their bytes go back to the key), except
+    those a queued or running job of the key uses (kept, and touched, while it runs); remove the assets
+    no key claims any more. How many claims went."""
+    s = get_settings()
+    expired: dict[str, set[str]] = {}
+    for owner, asset_id in asset_claims.expired(q.redis, now_s - s.asset_retention_days * 86400):
+        expired.setdefault(owner, set()).add(asset_id)
+    store = AssetStore.in_data_dir(s.data_dir)
+    released = 0
+    for owner, ids in expired.items():
+        busy = asset_claims.used_by_active_jobs(q.redis, owner, ids, s.data_dir)
+        asset_claims.touch(q.redis, owner, busy, now_s)
+        for asset_id in sorted(ids - busy):
+            asset_claims.release(q.redis, owner, asset_id)
+            store.release(asset_id, owner)
+            released += 1
+    return released
 
 
 def sweep(now_s: float | None = None) -> dict:
     """Purge ended jobs older than the retention, and job folders that have no job (left by
-    a purge that a running chunk outlived) once they are ``ORPHAN_GRACE_S`` old."""
+    a purge that a running chunk outlived) once they are ``ORPHAN_GRACE_S`` old; release expired
+    asset claims (:func:`sweep_assets`); remove calibrations' and evaluations' folders past their
+    TTL, giving their bytes back."""
     s = get_settings()
     q = _queue()
     now_s = time.time() if now_s is None else now_s
-    purged = orphans = 0
+    purged = orphans = assets = 0
+    if s.asset_retention_days:
+        assets = sweep_assets(q, now_s)
+    tasks = TaskStore(q.redis, s.data_dir)
+    pruned = sum(tasks.prune_old(kind) for kind in TaskKind)
     if s.retention_days:
         cutoff = now_s - s.retention_days * 86400
         for job_id in q.ended_before(cutoff, limit=100_000):
@@ -265,4 +298,4 @@ def sweep(now_s: float | None = None) -> dict:
                     orphans += 1
             except (OSError, ValueError):
                 continue
-    return {"purged": purged, "orphans": orphans}
+    return {"purged": purged, "orphans": orphans, "assets_released": assets, "tasks_pruned": pruned}

@@ -4,7 +4,8 @@
 ``pattern_rows``, inner corners; ``square_size_m``) checks what is cheap (the
 form fields, the number of files, each file's image header: format, size, all
 one size; no pixel is decoded here), stores the files under
-``SHADOWGT_DATA_DIR/calibrations/<id>/`` and answers ``202`` with a status URL.
+``SHADOWGT_DATA_DIR/calibrations/<id>/`` (their bytes counted to the key's
+quota; 507 over it or on a nearly full disk) and answers ``202`` with a status URL.
 A worker decodes them and runs Zhang's method through OpenCV
 (``shadowgt/calibrate.py``, ``worker/calibrations.py``). ``GET
 /v1/calibrations/{id}`` answers the status and, once finished, the ``result``
@@ -23,7 +24,10 @@ from starlette.concurrency import run_in_threadpool
 
 from service.auth import CallerDep
 from service.deps import DataDirDep, QueueDep, SettingsDep
+from service.responses import STORAGE
 from service.schemas import BAD_BODY, CalibrationStatus, TaskAccepted
+from shadowgt.archive import archive_size
+from shadowgt.quota import check_room, writing
 from shadowgt.calibrate import (
     MAX_CALIBRATION_IMAGE_PIXELS,
     MAX_CALIBRATION_IMAGES,
@@ -52,6 +56,7 @@ RESPONSES = {
                          "(files, pattern_cols, pattern_rows, square_size_m)"},
     429: {"description": "this key has max_active_calibrations_per_key calibrations queued or running"},
     503: {"description": "Redis or the data directory is unavailable"},
+    **STORAGE,
 }
 
 
@@ -105,21 +110,27 @@ async def create_calibration(
         await run_in_threadpool(headers)
     except CalibrationInputError as e:
         raise _invalid(e) from None
+    incoming = sum(archive_size(f.file) for f in files)
+    await run_in_threadpool(check_room, queue.redis, owner, data.root, quota_bytes=settings.quota_bytes_per_key,
+                            min_free_disk_bytes=settings.min_free_disk_bytes, incoming_bytes=incoming,
+                            what="this calibration's images")
     cal_id = tasks.reserve(KIND, owner, settings.max_active_calibrations_per_key, "max_active_calibrations_per_key")
 
     def store() -> None:
         folder = tasks.folder(KIND, cal_id)
-        (folder / INPUT_DIR).mkdir(parents=True, exist_ok=True)
-        stored = []
-        for k, f in enumerate(files):
-            fname = f"{k:03d}{_safe_suffix(names[k])}"
-            f.file.seek(0)
-            with open(folder / INPUT_DIR / fname, "wb") as out:
-                shutil.copyfileobj(f.file, out)
-            stored.append([names[k], fname])
-        (folder / PARAMS_FILE).write_text(json.dumps({
-            "files": stored, "pattern_cols": pattern_cols, "pattern_rows": pattern_rows,
-            "square_size_m": square_size_m}), encoding="utf-8")
+        with writing("the calibration's images"):
+            (folder / INPUT_DIR).mkdir(parents=True, exist_ok=True)
+            stored = []
+            for k, f in enumerate(files):
+                fname = f"{k:03d}{_safe_suffix(names[k])}"
+                f.file.seek(0)
+                with open(folder / INPUT_DIR / fname, "wb") as out:
+                    shutil.copyfileobj(f.file, out)
+                stored.append([names[k], fname])
+            (folder / PARAMS_FILE).write_text(json.dumps({
+                "files": stored, "pattern_cols": pattern_cols, "pattern_rows": pattern_rows,
+                "square_size_m": square_size_m}), encoding="utf-8")
+            tasks.charge(KIND, cal_id, owner)
 
     try:
         await run_in_threadpool(store)

@@ -3,13 +3,15 @@
 The body is multipart with one file, ``predictions``: a zip of predicted masks
 named like the job's (``masks/000000.png`` or ``000000.png``), one for every
 rendered frame. The API checks the zip (its directory: names, methods, sizes,
-ratios; then every member inflated once against its CRC, off the event loop and
-bounded by ``MAX_PREDICTIONS_UNCOMPRESSED_BYTES``), so a corrupt or hostile zip
+ratios, by the rules of :mod:`shadowgt.archive`; then every member inflated once
+against its CRC, off the event loop and bounded by
+``MAX_PREDICTIONS_UNCOMPRESSED_BYTES``), so a corrupt or hostile zip
 is a 422 naming the member; it decodes no image. A form field ``ignore_penumbra``
 (default false) leaves the pixels the sun half-lights (the job's ``penumbra/``,
 ``output.penumbra``) out of every count, as ``shadowgt.evaluate`` does; for a job
 rendered without ``output.penumbra`` it is a 422 naming ``ignore_penumbra``. It stores the zip under
-``SHADOWGT_DATA_DIR/evaluations/<eid>/`` and answers ``202`` with
+``SHADOWGT_DATA_DIR/evaluations/<eid>/`` (its bytes counted to the key's quota;
+507 over it or on a nearly full disk) and answers ``202`` with
 ``/v1/jobs/{id}/evaluations/{eid}``; a worker scores it
 (``worker/evaluations.py``, ``shadowgt/evaluation.py``: threshold 127.5,
 counts summed over the set, F-β with β² = 0.3, BER in percent, a per-frame
@@ -20,7 +22,6 @@ precision and recall plot as base64 PNG). A key may have
 from __future__ import annotations
 
 import json
-import os
 import shutil
 
 from fastapi import APIRouter, File, Form, HTTPException, Response, UploadFile, status
@@ -28,13 +29,15 @@ from starlette.concurrency import run_in_threadpool
 
 from service.auth import CallerDep, owned_job
 from service.deps import DataDirDep, QueueDep, SettingsDep
-from service.responses import field_error_response
+from service.responses import STORAGE, field_error_response
 from service.schemas import BAD_BODY, EvaluationStatus, TaskAccepted
+from shadowgt.archive import archive_size
 from shadowgt.errors import JobNotFound
 from shadowgt.evaluation import EvaluationError, check_predictions, open_predictions, prediction_members
 from shadowgt.models import RequestFieldError
 from shadowgt.pipeline import FrameStatus
 from shadowgt.queue import JobStatus
+from shadowgt.quota import check_room, writing
 from shadowgt.task import INPUT_DIR, PARAMS_FILE, TaskKind, TaskStore
 
 router = APIRouter(prefix="/v1/jobs", tags=["evaluation"])
@@ -54,6 +57,7 @@ RESPONSES = {
                          "the member; ignore_penumbra for a job rendered without output.penumbra (or not a boolean)"},
     429: {"description": "this key has max_active_evaluations_per_key evaluations queued or running"},
     503: {"description": "Redis or the data directory is unavailable"},
+    **STORAGE,
 }
 
 
@@ -98,10 +102,13 @@ async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: D
         raise HTTPException(status_code=409, detail="the job has no rendered frame to evaluate against")
     tasks = TaskStore(queue.redis, data.root)
 
+    size = archive_size(predictions.file)
+    await run_in_threadpool(check_room, queue.redis, owner, data.root, quota_bytes=settings.quota_bytes_per_key,
+                            min_free_disk_bytes=settings.min_free_disk_bytes, incoming_bytes=size,
+                            what="this evaluation's zip")
+
     def check() -> None:
         f = predictions.file
-        f.seek(0, os.SEEK_END)
-        size = f.tell()
         f.seek(0)
         with open_predictions(f) as zf:
             members = prediction_members(zf, done, size)
@@ -120,12 +127,14 @@ async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: D
 
     def store() -> None:
         folder = tasks.folder(KIND, eval_id)
-        (folder / INPUT_DIR).mkdir(parents=True, exist_ok=True)
-        predictions.file.seek(0)
-        with open(folder / INPUT_DIR / PREDICTIONS_FILE, "wb") as out:
-            shutil.copyfileobj(predictions.file, out)
-        (folder / PARAMS_FILE).write_text(json.dumps({"job_id": job_id, "rendered": done,
-                                                             "ignore_penumbra": ignore_penumbra}), encoding="utf-8")
+        with writing("the predictions"):
+            (folder / INPUT_DIR).mkdir(parents=True, exist_ok=True)
+            predictions.file.seek(0)
+            with open(folder / INPUT_DIR / PREDICTIONS_FILE, "wb") as out:
+                shutil.copyfileobj(predictions.file, out)
+            (folder / PARAMS_FILE).write_text(json.dumps({"job_id": job_id, "rendered": done,
+                                                          "ignore_penumbra": ignore_penumbra}), encoding="utf-8")
+            tasks.charge(KIND, eval_id, owner)
 
     try:
         await run_in_threadpool(store)

@@ -15,7 +15,8 @@ from service.auth import CallerDep, owned_job
 from service.body import JobBody, body_schema
 from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt import settings as cfg
-from shadowgt.assets import AssetStore
+from shadowgt import asset_claims
+from shadowgt.assets import AssetStore, referenced_assets
 from shadowgt.errors import JobNotFound
 from shadowgt.models import JobRequest, Location, RequestFieldError, check_assets
 from shadowgt.queue import ActiveJobLimit, JobQueue, JobState, new_job_id
@@ -105,7 +106,8 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
     except ActiveJobLimit as e:  # another POST of this key took the last place meanwhile
         shutil.rmtree(store.root, ignore_errors=True)
         raise field_error_response(RequestFieldError((), str(e)))
-    if settings.retention_days:
+    asset_claims.touch(queue.redis, owner, referenced_assets(job))  # their retention starts again
+    if settings.retention_days or settings.asset_retention_days:
         queue.schedule_sweep(settings.sweep_interval_s)
     url = f"/v1/jobs/{job_id}"
     response.headers["Location"] = url

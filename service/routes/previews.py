@@ -26,7 +26,8 @@ from service.responses import field_error_response
 from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic
 from shadowgt.store import FileKind
 from shadowgt.plan import plan_frames
-from shadowgt.assets import AssetNotFound, AssetStore, is_asset_id
+from shadowgt import asset_claims
+from shadowgt.assets import AssetNotFound, AssetStore, is_asset_id, referenced_assets
 from shadowgt.timezones import request_warnings
 from shadowgt.preview import (
     BACKDROP_OVERLAY_FILE,
@@ -90,6 +91,8 @@ def create_preview(body: PreviewBody, queue: QueueDep, data: DataDirDep, owner: 
         raise _invalid(("frame_index",), f"must be a planned frame, from 0 to {n - 1}")
     if body.backdrop is not None:
         _check_backdrop(data.root, body.backdrop, owner, body.request.camera.width_px, body.request.camera.height_px)
+    used = referenced_assets(body.request) | ({body.backdrop} if body.backdrop else set())
+    asset_claims.touch(queue.redis, owner, used)  # their retention starts again
     warnings = [{**w, "loc": ["request", *w["loc"]]} for w in request_warnings(body.request)]
     request_json = body.request.model_dump(mode="json")
     w, h = preview_image_size(body.request.camera.width_px, body.request.camera.height_px)
