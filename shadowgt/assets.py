@@ -209,7 +209,7 @@ def _parse_image(data: bytes, fmt: str, digest: str, max_pixels: int) -> AssetIn
                     raise AssetError(f"the image is {w}×{h} px, over the limit of {max_pixels} pixels", status=413)
                 im.load()  # a truncated file fails here, not later in a worker
                 mode = im.mode
-    except AssetError:
+    except (AssetError, MemoryError):
         raise
     except (OSError, ValueError, SyntaxError, Image.DecompressionBombError, Image.DecompressionBombWarning) as e:
         raise AssetError(f"the {fmt.upper()} image cannot be decoded ({type(e).__name__}: {e})"[:300]) from None
@@ -224,6 +224,8 @@ def _parse_mesh(data: bytes, fmt: str, digest: str, max_triangles: int) -> Parse
             warnings.simplefilter("ignore")
             loaded = trimesh.load(io.BytesIO(data), file_type=fmt, force="mesh", process=False,
                                   skip_materials=True)
+    except MemoryError:
+        raise  # a memory bound (shadowgt.bounded), not a corrupt file
     except Exception as e:  # trimesh raises whatever its readers raise on a corrupt file
         raise AssetError(f"the {fmt.upper()} file cannot be read as a mesh ({type(e).__name__}: {e})"[:300]) from None
     if not isinstance(loaded, trimesh.Trimesh):

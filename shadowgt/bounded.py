@@ -9,8 +9,9 @@ instead, with
 
 * ``RLIMIT_CPU`` of ``cpu_s`` seconds (the kernel sends SIGXCPU, then SIGKILL one
   second later),
-* ``RLIMIT_AS`` of ``memory_bytes`` (an allocation past it fails: Python raises
-  ``MemoryError``, which the child reports),
+* ``RLIMIT_AS`` of ``memory_bytes`` more than the child maps when it starts (an
+  allocation past it fails: Python raises ``MemoryError``, which the child
+  reports),
 * a wall-clock limit of ``timeout_s`` seconds, after which the parent kills the
   child (a process blocked on I/O or sleeping uses no CPU),
 * optionally ``RLIMIT_FSIZE`` of ``file_bytes`` (0: the child may write no file),
@@ -40,10 +41,14 @@ costs a fork (milliseconds), not an interpreter start and the imports (seconds).
 ``preload`` is taken from the first call in the process (the fork server starts
 then); later calls' ``preload`` add nothing (this module, and with it the
 ``shadowgt`` package, is always preloaded). ``start_method="spawn"`` starts a
-fresh interpreter each call instead (slower, nothing shared). The memory bound
-counts the child's whole address space, imports included: a child that has
-imported numpy and trimesh maps about 350 MB before it does anything, so give
-bounds of a gigabyte or more.
+fresh interpreter each call instead (slower, nothing shared).
+
+The memory bound is an address-space bound (``RLIMIT_AS``) counted on top of
+what the child maps when it starts (the fork server's imports: about 420 MB of
+address space with numpy and trimesh, more on a machine whose BLAS reserves
+buffers for many cores), not from zero: it is what ``func`` itself may add.
+Address space is not resident memory (allocators reserve more than they
+touch), so leave room.
 
 Errors map into :mod:`shadowgt.errors`: :class:`~shadowgt.errors.BoundedTimeout`,
 :class:`~shadowgt.errors.BoundedCpuExceeded`,
@@ -87,7 +92,8 @@ def run_bounded(func: Callable[..., Any], *args, cpu_s: float, memory_bytes: int
     cpu_s : float
         CPU seconds the child may use (rounded up to whole seconds: ``RLIMIT_CPU``).
     memory_bytes : int
-        Address space the child may map, bytes (``RLIMIT_AS``), imports included.
+        Address space the child may map, bytes, on top of what it maps at its start
+        (``RLIMIT_AS`` is set to the sum).
     timeout_s : float
         Wall-clock seconds from the start of the child to its answer; then it is killed.
     kwargs : dict, optional
@@ -177,7 +183,8 @@ def _child(conn, func, args, kwargs, cpu_s, memory_bytes, file_bytes, nice) -> N
         cpu = max(1, math.ceil(cpu_s))
         resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
         resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 1))
-        resource.setrlimit(resource.RLIMIT_AS, (int(memory_bytes), int(memory_bytes)))
+        address_space = _address_space_bytes() + int(memory_bytes)
+        resource.setrlimit(resource.RLIMIT_AS, (address_space, address_space))
         if file_bytes is not None:
             resource.setrlimit(resource.RLIMIT_FSIZE, (int(file_bytes), int(file_bytes)))
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past it fails with EFBIG instead
@@ -196,6 +203,18 @@ def _child(conn, func, args, kwargs, cpu_s, memory_bytes, file_bytes, nice) -> N
         conn.send(("unpicklable", f"{type(message[1]).__name__}: {message[1]}"[:2000] + f" ({e})", ""))
     finally:
         conn.close()
+
+
+def _address_space_bytes() -> int:
+    """What this process maps now (``VmSize``), bytes; 0 where /proc is not there."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmSize:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError):
+        pass
+    return 0
 
 
 def _die_with_parent() -> None:

@@ -78,8 +78,9 @@ MAX_GLB_ACCESSOR_BYTES = 512 * 1024 * 1024
 """Bytes a GLB's accessors may declare in all (accessors may share a buffer view: each is read on its own)."""
 ASSET_PARSE_CPU_S = 60.0
 """CPU seconds one upload's parse may use (trimesh or Pillow, in a bounded process: shadowgt.bounded)."""
-ASSET_PARSE_MEMORY_BYTES = 3 * 1024**3
-"""Address space of that process, bytes (its imports, numpy and trimesh, map about 350 MB of it)."""
+ASSET_PARSE_MEMORY_BYTES = 2 * 1024**3
+"""Address space that process may map on top of its imports, bytes (a 500,000-triangle STL takes about
+300 MB resident; 2 GiB reads any mesh under the triangle limit)."""
 ASSET_PARSE_TIMEOUT_S = 120.0
 """Wall-clock seconds one upload's parse may take, the process's start included."""
 ASSET_PARSES_AT_ONCE = 4
@@ -250,6 +251,12 @@ class Settings(BaseSettings):
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
     max_asset_bytes: int = Field(default=MAX_ASSET_BYTES, alias="SHADOWGT_MAX_ASSET_BYTES", gt=0)
     max_mesh_triangles: int = Field(default=MAX_MESH_TRIANGLES, alias="SHADOWGT_MAX_MESH_TRIANGLES", gt=0)
+    asset_parse_cpu_s: float = Field(default=ASSET_PARSE_CPU_S, alias="SHADOWGT_ASSET_PARSE_CPU_S", gt=0, le=3600,
+                                     allow_inf_nan=False)
+    asset_parse_memory_bytes: int = Field(default=ASSET_PARSE_MEMORY_BYTES, alias="SHADOWGT_ASSET_PARSE_MEMORY_BYTES",
+                                          gt=0)
+    asset_parse_timeout_s: float = Field(default=ASSET_PARSE_TIMEOUT_S, alias="SHADOWGT_ASSET_PARSE_TIMEOUT_S", gt=0,
+                                         le=3600, allow_inf_nan=False)
     max_assets_per_key: int = Field(default=MAX_ASSETS_PER_KEY, alias="SHADOWGT_MAX_ASSETS_PER_KEY", ge=0,
                                     description="assets; 0 means no bound")
     max_asset_bytes_per_key: int = Field(default=MAX_ASSET_BYTES_PER_KEY, alias="SHADOWGT_MAX_ASSET_BYTES_PER_KEY",

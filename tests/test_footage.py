@@ -235,3 +235,171 @@ def test_bad_backdrop_is_a_422_naming_backdrop(stack, case):
     r = client.post("/v1/previews", json={"request": req, "frame_index": 0, "backdrop": aid})
     assert r.status_code == 422, r.text
     assert r.json()["detail"][0]["loc"] == ["body", "backdrop"]
+
+
+# --- hostile and failed uploads (issue 26 items 1, 3, 4) -----------------------------------
+
+def padded_png(seed: int, total_bytes: int) -> bytes:
+    """A camera-size PNG followed by zeros up to ``total_bytes``: its header reads fine, a zip deflates it ~1000:1."""
+    png = encode(noise_frame(seed))
+    return png + b"\0" * (total_bytes - len(png))
+
+
+def deflated_zip(files: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in files.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+def canceled_job(client) -> str:
+    job_id = client.post("/v1/jobs", json=JOB).json()["id"]
+    assert client.delete(f"/v1/jobs/{job_id}").json()["status"] == "canceled"
+    return job_id
+
+
+def job_files(root) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_a_footage_zip_bomb_is_refused_from_the_directory(stack):
+    """Frames padded with zeros (the issue's bomb, 24 MiB a frame here): a 422 naming the first, nothing inflated."""
+    client, worker, data, tmp = stack
+    job_id = canceled_job(client)
+    bomb = deflated_zip({f"{i:06d}.png": padded_png(i, 24 << 20) for i in range(3)})
+    assert len(bomb) < 200_000
+    r = client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("f.zip", bomb, "application/zip")})
+    assert r.status_code == 422, r.text
+    err = r.json()["detail"][0]
+    assert err["loc"] == ["body", "frames", "000000.png"] and "zip bomb" in err["msg"], err
+    root = data / "jobs" / job_id
+    assert not (root / "footage").exists() and not list(root.glob(".footage-*"))
+
+
+def test_footage_over_the_total_cap_is_refused(stack, monkeypatch):
+    """Frames each under the ratio cap, together over the total cap (256 MiB; 100 kB here)."""
+    import dataclasses
+
+    from shadowgt import footage as ft
+
+    client, worker, data, tmp = stack
+    monkeypatch.setattr(ft, "FOOTAGE_LIMITS", dataclasses.replace(ft.FOOTAGE_LIMITS, max_total_bytes=100_000))
+    job_id = canceled_job(client)
+    frames = {f"{i:06d}.png": encode(noise_frame(i)) for i in range(3)}  # ~37 kB each, incompressible
+    r = client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("f.zip", deflated_zip(frames), "application/zip")})
+    assert r.status_code == 422, r.text
+    err = r.json()["detail"][0]
+    assert err["loc"] == ["body", "frames", "000002.png"] and "more than 100000 bytes" in err["msg"], err
+
+
+def test_a_failed_upload_keeps_the_previous_footage_its_overlays_and_its_state(stack, monkeypatch):
+    """The disk fills (a fake ENOSPC) while the second frame of a new upload is written."""
+    import errno
+
+    from shadowgt import archive
+    from shadowgt.queue import JobQueue
+
+    client, worker, data, tmp = stack
+    job_id = finished_job(client, worker)
+    q = JobQueue(client.app.state.queue.redis)
+    frames_bytes = q.bytes_used("")  # the job's own files
+    up = zip_of({"000000.png": encode(noise_frame(30)), "000001.png": encode(noise_frame(31))})
+    assert client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("a.zip", up, "application/zip")}).status_code == 202
+    before = wait_for(lambda: (lambda s: s if s["status"] == "finished" else None)(
+        client.get(f"/v1/jobs/{job_id}/footage").json()), 120, what="the first overlays")
+    assert before["overlays_done"] == 2 and before["generation"] == 1
+    root = data / "jobs" / job_id
+    files = job_files(root)
+    assert {"footage/000000.png", "overlays/000001.png", "objects.png"} <= set(files)
+    used = q.bytes_used("")
+    stored = sum(len(b) for k, b in files.items() if k.startswith(("footage/", "overlays/", "objects.png")))
+    assert used == frames_bytes + stored  # footage, overlays and objects count with the job
+
+    real = archive.extract_bounded
+    calls = []
+
+    def disk_fills(zf, info, dest, max_bytes):
+        calls.append(info.filename)
+        if len(calls) == 2:
+            with open(dest, "wb") as f:
+                f.write(b"half a frame")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(zf, info, dest, max_bytes)
+
+    monkeypatch.setattr(archive, "extract_bounded", disk_fills)
+    new = zip_of({f"{i:06d}.png": encode(noise_frame(40 + i)) for i in range(3)})
+    r = client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("b.zip", new, "application/zip")})
+    assert r.status_code == 507, r.text
+    assert r.json()["detail"][0]["loc"] == ["data_dir"], r.text
+    assert job_files(root) == files, "the previous footage, overlays and objects are untouched"
+    assert not list(root.glob(".footage-*")), "no staging left"
+    assert client.get(f"/v1/jobs/{job_id}/footage").json() == before
+    assert q.bytes_used("") == used
+    assert client.get(f"/v1/jobs/{job_id}/frames/1/footage-overlay.png").content == files["overlays/000001.png"]
+
+    # Once there is room again the new upload replaces the old one whole.
+    monkeypatch.setattr(archive, "extract_bounded", real)
+    r = client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("b.zip", new, "application/zip")})
+    assert r.status_code == 202 and r.json()["generation"] == 2 and r.json()["frames"] == 3, r.text
+    st = wait_for(lambda: (lambda s: s if s["status"] == "finished" else None)(
+        client.get(f"/v1/jobs/{job_id}/footage").json()), 120, what="the second overlays")
+    assert st["overlays_done"] == 3
+    now = job_files(root)
+    assert sorted(k for k in now if k.startswith(("footage/", "overlays/"))) == \
+        [f"footage/{i:06d}.png" for i in range(3)] + [f"overlays/{i:06d}.png" for i in range(3)]
+    assert q.bytes_used("") == frames_bytes + sum(
+        len(b) for k, b in now.items() if k.startswith(("footage/", "overlays/", "objects.png")))
+
+
+def test_an_older_overlay_task_stops_once_its_footage_is_replaced(stack, monkeypatch):
+    """An upload lands while the previous upload's overlay task is between frames: that task stops,
+    removes what it wrote after the switch and leaves the new upload's state alone."""
+    from shadowgt.queue import JobQueue
+    from shadowgt.settings import get_settings
+    from tests.stack import stop_process
+
+    import worker.footage as wf
+
+    client, worker, data, tmp = stack
+    w = worker()
+    job_id = client.post("/v1/jobs", json=JOB).json()["id"]
+    wait_for(lambda: client.get(f"/v1/jobs/{job_id}").json()["status"] == "finished", 120, what="the job")
+    stop_process(w)
+    q = JobQueue(client.app.state.queue.redis)
+    frames_bytes = q.bytes_used("")  # the overlay tasks below wait on the queue; the first runs here, in this process
+    first = zip_of({f"{i:06d}.png": encode(noise_frame(50 + i)) for i in range(3)})
+    second = zip_of({"000002.png": encode(noise_frame(60))})
+    assert client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("a.zip", first, "application/zip")}
+                       ).json()["generation"] == 1
+    monkeypatch.setenv("REDIS_URL", client.app.state.settings.redis_url)
+    monkeypatch.setenv("SHADOWGT_DATA_DIR", str(data))
+    get_settings.cache_clear()
+    real, calls = wf.footage_overlay, []
+
+    def upload_lands(*a, **kw):
+        calls.append(1)
+        if len(calls) == 1:
+            r = client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("b.zip", second, "application/zip")})
+            assert r.status_code == 202 and r.json()["generation"] == 2, r.text
+        return real(*a, **kw)
+
+    monkeypatch.setattr(wf, "footage_overlay", upload_lands)
+    try:
+        assert wf.make_overlays(job_id, 1) == {"superseded": True}
+        assert len(calls) == 1, "no frame is decoded after the switch"
+        root = data / "jobs" / job_id
+        assert not list((root / "overlays").glob("*.png")), "the overlay written after the switch is gone"
+        st = client.get(f"/v1/jobs/{job_id}/footage").json()
+        assert (st["status"], st["generation"], st["frames"], st["overlays_done"]) == ("queued", 2, 1, 0), st
+        # A stale task that starts late writes nothing either.
+        assert wf.make_overlays(job_id, 1) == {"superseded": True}
+        assert client.get(f"/v1/jobs/{job_id}/footage").json() == st
+        assert q.bytes_used("") == frames_bytes + (root / "footage" / "000002.png").stat().st_size
+    finally:
+        get_settings.cache_clear()
+    worker()  # the queued tasks: generation 1 skips, generation 2 makes its overlay
+    st = wait_for(lambda: (lambda s: s if s["status"] == "finished" else None)(
+        client.get(f"/v1/jobs/{job_id}/footage").json()), 120, what="the second overlays")
+    assert st["overlays_done"] == 1 and st["generation"] == 2
+    assert sorted(p.name for p in (root / "overlays").iterdir()) == ["000002.png"]

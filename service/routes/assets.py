@@ -123,7 +123,10 @@ async def create_asset(response: Response, owner: CallerDep, data: DataDirDep, s
         release = _parse_slot(owner)
         try:
             parsed = await run_in_threadpool(parse_asset_bounded, blob, file.filename,
-                                             max_triangles=settings.max_mesh_triangles)
+                                             max_triangles=settings.max_mesh_triangles,
+                                             cpu_s=settings.asset_parse_cpu_s,
+                                             memory_bytes=settings.asset_parse_memory_bytes,
+                                             timeout_s=settings.asset_parse_timeout_s)
         except AssetError as e:
             raise _bad(e.msg, e.status) from None
         finally:
