@@ -46,8 +46,8 @@ def owner_asset_bytes_key(owner: str) -> str:
 
 
 # KEYS: owner's assets zset, owner's asset bytes hash, the global index, the owner's quota counter.
-# ARGV: asset id, index member, now, bytes, max count (0: none), max bytes (0: none).
-# 1: claimed; 0: already the key's (its time refreshed); -1: over the count; -2: over the bytes.
+# ARGV: asset id, index member, now, bytes, max count (0: none), max bytes (0: none), quota (0: none).
+# 1: claimed; 0: already the key's (its time refreshed); -1: over the count; -2: over the bytes; -3: over the quota.
 _CLAIM = """
 if redis.call('ZSCORE', KEYS[1], ARGV[1]) then
   redis.call('ZADD', KEYS[1], ARGV[3], ARGV[1])
@@ -61,6 +61,8 @@ if max_bytes > 0 then
   for _, v in ipairs(redis.call('HVALS', KEYS[2])) do total = total + tonumber(v) end
   if total + nbytes > max_bytes then return -2 end
 end
+local quota = tonumber(ARGV[7])
+if quota > 0 and (tonumber(redis.call('GET', KEYS[4]) or '0') or 0) + nbytes > quota then return -3 end
 redis.call('ZADD', KEYS[1], ARGV[3], ARGV[1])
 redis.call('HSET', KEYS[2], ARGV[1], nbytes)
 redis.call('ZADD', KEYS[3], ARGV[3], ARGV[2])
@@ -118,18 +120,24 @@ def check_bounds(connection: redis.Redis, owner: str, incoming_bytes: int, *, ma
 
 
 def claim(connection: redis.Redis, owner: str, asset_id: str, nbytes: int, *, max_assets: int,
-          max_asset_bytes: int, now_s: float | None = None) -> bool:
+          max_asset_bytes: int, quota_bytes: int = 0, now_s: float | None = None) -> bool:
     """Record that ``owner`` keeps the asset (``nbytes`` counted to its bounds and quota); True when the
     claim is new, False when the key had it (its time is refreshed).
 
     Raises
     ------
     InsufficientStorage
-        Over ``max_assets_per_key`` or ``max_asset_bytes_per_key``: nothing recorded.
+        Over ``max_assets_per_key``, ``max_asset_bytes_per_key`` or ``quota_bytes`` (the key's
+        ``quota_bytes_per_key``): nothing recorded.
     """
     now_s = time.time() if now_s is None else now_s
     got = int(connection.eval(_CLAIM, 4, *_keys(owner), asset_id, _member(owner, asset_id), repr(now_s), int(nbytes),
-                              int(max_assets), int(max_asset_bytes)))
+                              int(max_assets), int(max_asset_bytes), int(quota_bytes)))
+    if got == -3:
+        used = int(connection.get(owner_bytes_key(owner)) or 0)
+        raise InsufficientStorage("quota_bytes_per_key", (
+            f"this key keeps {used} bytes; this asset needs {nbytes} more; quota_bytes_per_key is {quota_bytes}: "
+            "purge jobs (DELETE /v1/jobs/{id}?purge=true) to free space"))
     if got < 0:
         check_bounds(connection, owner, nbytes, max_assets=max_assets, max_asset_bytes=max_asset_bytes)
         raise InsufficientStorage("max_asset_bytes_per_key" if got == -2 else "max_assets_per_key",

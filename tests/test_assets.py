@@ -172,3 +172,77 @@ def test_sniffing_trusts_bytes_over_names():
     assert sniff_format(BOX_OBJ, "picture.png") is None or sniff_format(BOX_OBJ, "picture.png") != "png"
     assert sniff_format(BOX_OBJ, None) == "obj"
     assert parse_asset(BOX_OBJ, "b.obj").info.triangles == 12
+
+
+# --- what a key keeps: bounds, quota, retention (issue 26 item 3) ----------------------------
+
+def tri_obj(k: int) -> bytes:
+    """A different one-triangle OBJ for each ``k``."""
+    return f"v 0 0 0\nv 1 0 0\nv 0 1 {k}\nf 1 2 3\n".encode()
+
+
+def test_a_key_keeps_a_bounded_number_and_size_of_assets(redis_server, tmp_path):
+    from shadowgt.queue import JobQueue
+
+    c = client(redis_server, tmp_path, SHADOWGT_API_KEYS="a,b", SHADOWGT_MAX_ASSETS_PER_KEY=2)
+    a, b = {"X-API-Key": "a"}, {"X-API-Key": "b"}
+    ids = [upload(c, tri_obj(k), "t.obj", **a).json()["id"] for k in (1, 2)]
+    r = upload(c, tri_obj(3), "t.obj", **a)
+    assert r.status_code == 507 and r.json()["detail"][0]["loc"] == ["max_assets_per_key"], r.text
+    assert upload(c, tri_obj(1), "t.obj", **a).status_code == 200, "the same bytes again: no new asset"
+    assert upload(c, tri_obj(3), "t.obj", **b).status_code == 201, "another key's bound"
+    assert sorted(stored_ids(tmp_path)) == sorted(ids + [upload(c, tri_obj(3), "t.obj", **b).json()["id"]])
+    # Each key pays for what it keeps, the bytes of the files on disk (counted once per key).
+    q = JobQueue(redis_server.client())
+    from service.auth import owner_of_key
+
+    on_disk = sum(p.stat().st_size for i in ids for p in (tmp_path / "data" / "assets" / i).iterdir() if p.is_file())
+    assert q.bytes_used(owner_of_key("a")) == on_disk
+    c = client(redis_server, tmp_path, SHADOWGT_MAX_ASSET_BYTES_PER_KEY=500)
+    r = upload(c, tri_obj(4), "t.obj")
+    assert r.status_code == 507 and r.json()["detail"][0]["loc"] == ["max_asset_bytes_per_key"], r.text
+    assert stored_ids(tmp_path) == sorted(ids + [hashlib.sha256(tri_obj(3)).hexdigest()]), "nothing kept"
+
+
+def test_unused_assets_expire_unless_an_active_job_uses_them(redis_server, tmp_path, monkeypatch):
+    import time
+
+    from shadowgt import asset_claims
+    from shadowgt.queue import JobQueue
+    from shadowgt.settings import get_settings
+    from tests.conftest import make_request
+    from worker.jobs import sweep_assets
+
+    c = client(redis_server, tmp_path, SHADOWGT_API_KEYS="a,b")
+    a, b = {"X-API-Key": "a"}, {"X-API-Key": "b"}
+    used, unused, shared = (upload(c, tri_obj(k), "t.obj", **a).json()["id"] for k in (1, 2, 3))
+    assert upload(c, tri_obj(3), "t.obj", **b).status_code == 201
+    mesh = {"type": "mesh", "asset": used, "position_m": [0.0, 0.0, 0.0]}
+    job = c.post("/v1/jobs", json=make_request(scene={"objects": [mesh]}), headers=a).json()  # no worker: queued
+    q = JobQueue(redis_server.client())
+    from service.auth import owner_of_key
+
+    owner_a = owner_of_key("a")
+    before = q.bytes_used(owner_a)
+    monkeypatch.setenv("SHADOWGT_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setenv("SHADOWGT_ASSET_RETENTION_DAYS", "1")
+    get_settings.cache_clear()
+    try:
+        later = time.time() + 2 * 86400
+        asset_claims.touch(redis_server.client(), owner_of_key("b"), [shared], now_s=later)  # b used it since
+        assert sweep_assets(q, later) == 2  # a's unused and a's shared
+        assert c.get(f"/v1/assets/{used}", headers=a).status_code == 200, "a queued job uses it"
+        for gone in (unused, shared):
+            assert c.get(f"/v1/assets/{gone}", headers=a).status_code == 404
+        assert c.get(f"/v1/assets/{shared}", headers=b).status_code == 200, "b still keeps it"
+        assert stored_ids(tmp_path) == sorted([used, shared]), "no key claims the unused one: its files went"
+        size = lambda i: sum(p.stat().st_size for p in (tmp_path / "data" / "assets" / i).iterdir() if p.is_file())
+        assert q.bytes_used(owner_a) == size(used) < before, "their bytes went back to the key"
+        assert q.bytes_used(owner_of_key("b")) == size(shared)
+        # Once the job has ended, the asset it used expires too.
+        assert c.delete(job["status_url"], headers=a).json()["status"] == "canceled"
+        assert sweep_assets(q, later + 2 * 86400) == 2
+        assert stored_ids(tmp_path) == [] and q.bytes_used(owner_a) == 0 == q.bytes_used(owner_of_key("b"))
+        assert asset_claims.usage(redis_server.client(), owner_a) == (0, 0)
+    finally:
+        get_settings.cache_clear()

@@ -205,3 +205,26 @@ def test_the_api_and_workers_refuse_to_start_with_a_misspelled_setting(redis_ser
                        text=True, timeout=60)
     assert p.returncode == 4, (p.returncode, p.stderr[-500:])
     assert "SHADOWGT_DATADIR" in p.stderr and "SHADOWGT_DATA_DIR" in p.stderr
+
+
+def test_an_asset_body_is_bounded_by_max_asset_bytes_before_it_is_read(api):
+    """Assets take bodies up to max_asset_bytes (64 MiB), not max_body_bytes; over that, the declared
+    length is refused before a byte of the body is read."""
+    s = connect(api)
+    lines = ["POST /v1/assets HTTP/1.1", "Host: 127.0.0.1", "Content-Type: multipart/form-data; boundary=x",
+             f"Content-Length: {65 * 1024 * 1024}", f"X-API-Key: {KEY}", "Expect: 100-continue"]
+    s.sendall(("\r\n".join(lines) + "\r\n\r\n").encode())
+    status, data, took = read_response(s, timeout_s=BODY_TIMEOUT_S + 5)
+    s.close()
+    assert status == 413 and b"max_asset_bytes" in data, data[:300]
+    assert took < BODY_TIMEOUT_S - 1, took  # answered at once, not after waiting for the body
+    # 250 kB, over max_body_bytes (200 kB) but an asset: read and stored.
+    obj = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n" + b"# padding\n" * 25_000
+    boundary = "b0undary"
+    body = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"t.obj\"\r\n"
+            "Content-Type: application/octet-stream\r\n\r\n").encode() + obj + f"\r\n--{boundary}--\r\n".encode()
+    assert len(body) > MAX_BODY_BYTES
+    req = urllib.request.Request(f"http://127.0.0.1:{api}/v1/assets", data=body, method="POST",
+                                 headers={"Content-Type": f"multipart/form-data; boundary={boundary}", "X-API-Key": KEY})
+    with urllib.request.urlopen(req, timeout=60) as resp:
+        assert resp.status == 201

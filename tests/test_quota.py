@@ -135,3 +135,147 @@ def test_a_nearly_full_data_directory_refuses_jobs_and_stops_running_ones(redis_
         assert st["status"] == "failed" and "min_free_disk_bytes" in st["error"] and st["frames_done"] == 0
     finally:
         stop_process(w)
+
+
+# --- everything stored counts (issue 26 item 3) ---------------------------------------------
+
+def png_bytes(seed: int, w: int = 32, h: int = 24, channels: int = 3) -> bytes:
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    shape = (h, w, channels) if channels > 1 else (h, w)
+    buf = io.BytesIO()
+    Image.fromarray(np.random.default_rng(seed).integers(0, 256, shape, dtype=np.uint8)).save(buf, "PNG")
+    return buf.getvalue()
+
+
+def zip_bytes(files: dict[str, bytes]) -> bytes:
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, b in files.items():
+            zf.writestr(name, b)
+    return buf.getvalue()
+
+
+def folder_bytes(folder, skip=("charge.json", "result.json")) -> int:
+    return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file() and p.name not in skip)
+
+
+def uploads(c, headers, job_id, masks: dict[str, bytes], seed: int, footage_frames: int = 1) -> dict:
+    """One upload of each stored kind for ``job_id``: the responses."""
+    footage = {f"{i:06d}.png": png_bytes(seed + i) for i in range(footage_frames)}
+    obj = f"v 0 0 0\nv 1 0 0\nv 0 1 {seed}\nf 1 2 3\n".encode()
+    cal = {"pattern_cols": "3", "pattern_rows": "3", "square_size_m": "0.1"}
+    return {
+        "footage": c.post(f"/v1/jobs/{job_id}/footage", headers=headers,
+                          files={"frames": ("f.zip", zip_bytes(footage), "application/zip")}),
+        "asset": c.post("/v1/assets", headers=headers, files={"file": ("t.obj", obj)}),
+        "calibration": c.post("/v1/calibrations", headers=headers, data=cal,
+                              files=[("files", (f"v{k}.png", png_bytes(seed + k, 64, 48), "image/png")) for k in range(3)]),
+        "evaluation": c.post(f"/v1/jobs/{job_id}/evaluate", headers=headers,
+                             files={"predictions": ("p.zip", zip_bytes(masks), "application/zip")}),
+    }
+
+
+def test_footage_assets_calibrations_and_evaluations_count_to_the_quota_and_a_full_disk_is_507(redis_server,
+                                                                                                 tmp_path):
+    """A key over its quota stored 63 MB of footage (issue 26): now each upload counts, exactly what its
+    files weigh, and is refused when it would pass the quota or fill the disk."""
+    redis_server.client().flushall()
+    data = tmp_path / "data"
+    keys = {"SHADOWGT_API_KEYS": "k1,k2"}
+    c = client_for(redis_server, data, **keys)
+    k1, k2 = {"X-API-Key": "k1"}, {"X-API-Key": "k2"}
+    w = start_worker(stack_env(redis_server.url, data, SHADOWGT_RENDER_PROCESSES="1"), log=tmp_path / "w.log")
+    try:
+        job = c.post("/v1/jobs", json=SMALL_JOB, headers=k1).json()
+        assert wait_end(c, job["status_url"], k1)["status"] == "finished"
+        q = JobQueue(redis_server.client())
+        owner = q.summary(job["id"]).owner
+        root = data / "jobs" / job["id"]
+        frames = q.bytes_used(owner)
+        masks = {p.name: p.read_bytes() for p in sorted((root / "masks").glob("*.png"))}
+        r = uploads(c, k1, job["id"], masks, seed=1)
+        assert {k: v.status_code for k, v in r.items()} == {"footage": 202, "asset": 201, "calibration": 202,
+                                                            "evaluation": 202}, {k: v.text for k, v in r.items()}
+        wait_end(c, f"{job['status_url']}/footage", k1)
+        stored = (folder_bytes(root / "footage") + folder_bytes(root / "overlays") + (root / "objects.png").stat().st_size
+                  + folder_bytes(data / "assets" / r["asset"].json()["id"])
+                  + folder_bytes(data / "calibrations" / r["calibration"].json()["id"])
+                  + folder_bytes(data / "evaluations" / r["evaluation"].json()["id"]))
+        used = q.bytes_used(owner)
+        assert used == frames + stored, (used, frames, stored)
+
+        # 100 bytes below the next upload of each kind (footage that replaces the first by three frames,
+        # a net gain of kilobytes): every one is refused, naming the quota.
+        tight = client_for(redis_server, data, SHADOWGT_QUOTA_BYTES_PER_KEY=str(used + 100), **keys)
+        r = uploads(tight, k1, job["id"], masks, seed=2, footage_frames=3)
+        for kind, resp in r.items():
+            assert resp.status_code == 507, (kind, resp.status_code, resp.text)
+            assert resp.json()["detail"][0]["loc"] == ["quota_bytes_per_key"], (kind, resp.text)
+        assert q.bytes_used(owner) == used
+        assert tight.get(f"{job['status_url']}/footage", headers=k1).json()["generation"] == 1, "the footage stays"
+        assert tight.post("/v1/assets", headers=k2, files={"file": ("t.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")}
+                          ).status_code == 201, "another key's quota"
+
+        # A nearly full disk: 507 naming data_dir, for these and for a job.
+        full = client_for(redis_server, data, SHADOWGT_MIN_FREE_DISK_BYTES=str(10**18), **keys)
+        r = uploads(full, k1, job["id"], masks, seed=3)
+        r["job"] = full.post("/v1/jobs", json=SMALL_JOB, headers=k1)
+        for kind, resp in r.items():
+            assert resp.status_code == 507 and resp.json()["detail"][0]["loc"] == ["data_dir"], (kind, resp.text)
+        assert q.bytes_used(owner) == used
+
+        # Purging the job gives back its frames and its footage; the rest stays counted until it goes.
+        assert c.delete(f"{job['status_url']}?purge=true", headers=k1).status_code == 200
+        assert q.bytes_used(owner) == used - frames - folder_bytes(root / "footage") - folder_bytes(root / "overlays") \
+            - (root / "objects.png").stat().st_size
+    finally:
+        stop_process(w)
+
+
+def test_a_write_that_meets_a_full_disk_is_507_not_503(redis_server, tmp_path, monkeypatch):
+    """ENOSPC while an asset is written (a fake: the error path): 507 naming data_dir, nothing left behind."""
+    import errno
+
+    import shadowgt.assets as assets
+
+    redis_server.client().flushall()
+    data = tmp_path / "data"
+    c = client_for(redis_server, data)
+
+    def full(path, blob):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(assets, "atomic_write", full)
+    r = c.post("/v1/assets", files={"file": ("t.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")})
+    assert r.status_code == 507 and r.json()["detail"][0]["loc"] == ["data_dir"], r.text
+    assert not any((data / "assets").iterdir()) if (data / "assets").exists() else True
+    assert JobQueue(redis_server.client()).bytes_used("") == 0
+
+
+def test_expired_calibrations_and_evaluations_give_their_bytes_back(redis_server, tmp_path):
+    import time
+
+    from shadowgt.task import INPUT_DIR, TaskKind, TaskStore
+
+    redis_server.client().flushall()
+    tasks = TaskStore(redis_server.client(), tmp_path / "data")
+    q = JobQueue(redis_server.client())
+    ids = {}
+    for kind in TaskKind:
+        ids[kind] = tasks.reserve(kind, "o1", 5, "limit")
+        folder = tasks.folder(kind, ids[kind])
+        (folder / INPUT_DIR).mkdir(parents=True)
+        (folder / INPUT_DIR / "x.bin").write_bytes(b"x" * 1000)
+        assert tasks.charge(kind, ids[kind], "o1") == 1000
+    assert q.bytes_used("o1") == 2000
+    assert sum(tasks.prune_old(kind) for kind in TaskKind) == 0, "not expired yet"
+    assert sum(tasks.prune_old(kind, now_s=time.time() + 8 * 86400) for kind in TaskKind) == 2
+    assert q.bytes_used("o1") == 0
+    assert not any(tasks.folder(kind, ids[kind]).exists() for kind in TaskKind)

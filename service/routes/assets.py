@@ -97,6 +97,7 @@ async def create_asset(response: Response, owner: CallerDep, data: DataDirDep, s
         raise _bad("the file is empty")
     store = AssetStore.in_data_dir(data.root)
     bounds = {"max_assets": settings.max_assets_per_key, "max_asset_bytes": settings.max_asset_bytes_per_key}
+    claim_bounds = {**bounds, "quota_bytes": settings.quota_bytes_per_key}
     digest = await run_in_threadpool(lambda: hashlib.sha256(blob).hexdigest())
 
     def known() -> tuple[AssetInfo, bool] | None:
@@ -108,7 +109,12 @@ async def create_asset(response: Response, owner: CallerDep, data: DataDirDep, s
             check_room(queue.redis, owner, data.root, quota_bytes=settings.quota_bytes_per_key,
                        min_free_disk_bytes=0, incoming_bytes=store.stored_bytes(digest), what="this asset")
         info, new = store.add_owner(digest, owner)
-        claims.claim(queue.redis, owner, digest, store.stored_bytes(digest), **bounds)
+        try:
+            claims.claim(queue.redis, owner, digest, store.stored_bytes(digest), **claim_bounds)
+        except BaseException:
+            if new:
+                store.release(digest, owner)
+            raise
         return info, new
 
     def room() -> None:
@@ -135,7 +141,7 @@ async def create_asset(response: Response, owner: CallerDep, data: DataDirDep, s
         def keep() -> tuple[AssetInfo, bool]:
             info, new = store.put(parsed, blob, owner)
             try:
-                claims.claim(queue.redis, owner, info.id, store.stored_bytes(info.id), **bounds)
+                claims.claim(queue.redis, owner, info.id, store.stored_bytes(info.id), **claim_bounds)
             except BaseException:
                 if new:
                     store.release(info.id, owner)
