@@ -19,7 +19,9 @@ def refuse(msg):
 
 
 def allocate(n_bytes):
-    return len(bytearray(n_bytes))
+    import numpy as np
+
+    return int(np.zeros(n_bytes, np.uint8).size)  # calloc: no page is touched, whatever the size
 
 
 def spin():

@@ -266,3 +266,77 @@ def test_api_bad_terrain_and_buildings_are_422_naming_the_field(redis_server, tm
     r = c.post("/v1/jobs", json=make_request(scene={"objects": [{"type": "buildings", "geojson": gj}]}))
     assert r.status_code == 422
     assert r.json()["detail"][0]["loc"] == ["body", "scene", "objects", 0, "buildings", "geojson", "properties", "height"]
+
+
+# --- what a mesh file declares, counted before parsing (issue 26 item 2) ---------------------
+
+def _glb(doc: dict, bin_: bytes = b"") -> bytes:
+    import struct
+
+    js = json.dumps(doc, separators=(",", ":")).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js
+    if bin_:
+        body += struct.pack("<II", len(bin_), 0x004E4942) + bin_
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+def _one_triangle_doc(nodes: list, scenes: list) -> dict:
+    return {"asset": {"version": "2.0"}, "buffers": [{"byteLength": 36}],
+            "bufferViews": [{"buffer": 0, "byteLength": 36}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                           "min": [0, 0, 0], "max": [1, 1, 0]}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}], "nodes": nodes, "scenes": scenes}
+
+
+TRIANGLE = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32).tobytes()
+# Node 0 has node 1 twice as a child, node 1 node 2 twice, …: 2^20 instances from 21 nodes.
+DAG = [{"mesh": 0, "children": [k + 1, k + 1]} for k in range(20)] + [{"mesh": 0}]
+
+
+@pytest.mark.parametrize("case, words", [
+    ("flat", "node instances"),    # 10,001 nodes in one scene: one more than the bound
+    ("dag", "node instances"),     # a node reached along 2^20 paths
+    ("cycle", "node instances"),   # a node its own descendant
+    ("accessor", "accessors declare more than"),
+])
+def test_a_glb_that_declares_too_much_is_a_413_before_trimesh_reads_it(case, words, monkeypatch):
+    doc = {"flat": lambda: _one_triangle_doc([{"mesh": 0}] * 10_001, [{"nodes": list(range(10_001))}]),
+           "dag": lambda: _one_triangle_doc(DAG, [{"nodes": [0]}]),
+           "cycle": lambda: _one_triangle_doc([{"mesh": 0, "children": [1]}, {"mesh": 0, "children": [0]}],
+                                              [{"nodes": [0]}]),
+           "accessor": lambda: {**_one_triangle_doc([{"mesh": 0}], [{"nodes": [0]}]),
+                                "buffers": [{"byteLength": 1 << 20}], "bufferViews": [{"buffer": 0, "byteLength": 1 << 20}],
+                                "accessors": [{"bufferView": 0, "componentType": 5126, "count": (1 << 20) // 12,
+                                               "type": "VEC3"}] * 200}}[case]()
+    if case == "accessor":  # 200 accessors over one 1 MiB view: 200 MiB declared, each read on its own
+        from shadowgt.meshcount import count_mesh
+
+        with pytest.raises(Exception) as e:
+            count_mesh(_glb(doc, bytes(1 << 20)), "glb", max_accessor_bytes=100 * 1024 * 1024)
+        assert words in str(e.value)
+        return
+    monkeypatch.setattr(trimesh, "load", lambda *a, **k: pytest.fail("trimesh ran before the count"))
+    from shadowgt.assets import AssetError
+
+    with pytest.raises(AssetError) as e:
+        parse_asset(_glb(doc, TRIANGLE), "bomb.glb")
+    assert e.value.status == 413 and words in e.value.msg, e.value.msg
+
+
+@pytest.mark.parametrize("fmt, data, triangles", [
+    ("obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 " + b"2 3 " * 6 + b"\n", 11),     # a fan: 13 corners
+    ("off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n13 0 1 2 1 2 1 2 1 2 1 2 1 2\n", 11),
+    ("ply", b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+            b"element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n"
+            b"13 0 1 2 1 2 1 2 1 2 1 2 1 2\n", 11),
+])
+def test_a_polygon_fan_is_counted_from_its_lines_before_parsing(fmt, data, triangles, monkeypatch):
+    from shadowgt.assets import AssetError
+    from shadowgt.meshcount import count_mesh
+
+    assert count_mesh(data, fmt).triangles == triangles
+    monkeypatch.setattr(trimesh, "load", lambda *a, **k: pytest.fail("trimesh ran before the count"))
+    with pytest.raises(AssetError) as e:
+        parse_asset(data, f"fan.{fmt}", max_triangles=10)
+    assert e.value.status == 413 and f"{triangles} triangles" in e.value.msg, e.value.msg
