@@ -351,8 +351,9 @@ MUTANTS = [
            "an older task's overlays are counted (and kept) as the newer upload's"),
     Mutant("glb-node-instances-uncounted", "shadowgt/meshcount.py",
            "        if instances > max_instances:", "        if False:",
-           ("tests/test_mesh.py::test_a_glb_that_declares_too_much_is_a_413_before_trimesh_reads_it",
-            "tests/test_upload_bombs.py::test_a_mesh_bomb_is_refused_before_parsing_and_costs_the_api_nothing[glb_nodes]"),
+           tuple(f"tests/test_mesh.py::test_a_glb_that_declares_too_much_is_a_413_before_trimesh_reads_it[{c}-node instances]"
+                 for c in ("flat", "dag", "cycle"))
+           + ("tests/test_upload_bombs.py::test_a_mesh_bomb_is_refused_before_parsing_and_costs_the_api_nothing[glb_nodes]",),
            "a GLB's scene graph goes to trimesh uncounted (60,000 instances: 80 s, 1.8 GB)"),
     Mutant("mesh-faces-uncounted", "shadowgt/meshcount.py",
            "    n = counter(data, max_triangles)\n    _check_triangles(n, max_triangles)", "    n = 0",
