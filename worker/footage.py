@@ -6,7 +6,7 @@ stores the frames under the job's ``footage/`` as a new generation
 decodes each frame (the heavy part) and writes ``overlays/000000.png``
 (:func:`shadowgt.overlay.footage_overlay`), counting each file's bytes against
 the job's key. State in Redis, hash ``shadowgt:job:<id>:footage``
-(:func:`footage_key`): ``status`` (queued, running, finished, failed),
+(:func:`shadowgt.overlay.footage_key`): ``status`` (queued, running, finished, failed),
 ``frames``, ``overlays_done``, ``errors`` (JSON ``[{"loc", "msg"}]``: a frame
 that cannot be decoded, a frame without a rendered mask), ``created_at``,
 ``finished_at``, ``generation``, ``bytes``. A task whose generation was
@@ -27,7 +27,7 @@ from PIL import Image
 
 from shadowgt import footage as ft
 from shadowgt.mask import encode_png, read_mask_png
-from shadowgt.overlay import (FOOTAGE_DIR, FOOTAGE_NAME, OBJECTS_FILE, footage_key, footage_overlay, objects_request,
+from shadowgt.overlay import (FOOTAGE_DIR, FOOTAGE_NAME, OBJECTS_FILE, footage_overlay, objects_request,
                               objects_silhouette, overlay_path)
 from shadowgt.queue import utc_now_iso
 from shadowgt.settings import get_settings
