@@ -156,7 +156,7 @@ def test_footage_upload_overlays_and_archive(stack):
 
 
 @pytest.mark.parametrize("case", ["wrong_size", "not_an_image", "bad_name", "out_of_range", "duplicate", "gif",
-                                  "not_a_zip", "empty"])
+                                  "not_a_zip", "empty", "arabic_indic_digits"])
 def test_bad_footage_is_a_422_naming_the_file(stack, case):
     client, worker, data, tmp = stack
     # A canceled job has ended: the upload is checked (no worker needed for that).
@@ -172,6 +172,7 @@ def test_bad_footage_is_a_422_naming_the_file(stack, case):
         "gif": ({"000000.png": encode(noise_frame(3), "GIF")}, "000000.png"),
         "not_a_zip": (None, None),
         "empty": ({}, None),
+        "arabic_indic_digits": ({"\u0660" * 6 + ".png": good}, "\u0660" * 6 + ".png"),  # ٠٠٠٠٠٠.png: [0-9] only
     }[case]
     body = b"PK\x03\x04 truncated" if files is None else zip_of(files)
     r = client.post(f"/v1/jobs/{job_id}/footage", files={"frames": ("f.zip", body, "application/zip")})
