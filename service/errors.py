@@ -19,9 +19,12 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from service.responses import insufficient_storage_body
+
 from shadowgt.assets import AssetError
-from shadowgt.errors import JobNotFound, StorageError
+from shadowgt.errors import InsufficientStorage, JobNotFound, StorageError
 from shadowgt.models import RequestFieldError
+from shadowgt.quota import is_disk_full
 from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED
 from shadowgt.task import TaskLimitReached
 
@@ -121,12 +124,19 @@ async def _limit(request: Request, exc: TaskLimitReached):
                         status_code=429, headers={"Retry-After": "10"})
 
 
+async def _no_room(request: Request, exc: InsufficientStorage):
+    return JSONResponse(insufficient_storage_body(exc), status_code=507)
+
+
 async def _storage(request: Request, exc: StorageError):
+    if is_disk_full(exc.__cause__):  # a full disk is the 507 the docs promise, wherever it is met
+        return JSONResponse(insufficient_storage_body(InsufficientStorage("data_dir", str(exc))), status_code=507)
     return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
 
 
 HANDLERS = {RequestValidationError: _invalid, StarletteHTTPException: _http, JobNotFound: _not_found,
-            AssetError: _bad_asset, redis.RedisError: _redis_down, TaskLimitReached: _limit, StorageError: _storage}
+            AssetError: _bad_asset, redis.RedisError: _redis_down, TaskLimitReached: _limit,
+            InsufficientStorage: _no_room, StorageError: _storage}
 
 
 def add_exception_handlers(app: FastAPI) -> None:
