@@ -19,7 +19,7 @@ from service.body import BODY_MODELS, add_body_schemas
 from service.deps import make_redis, single_query_values
 from shadowgt.assets import AssetError
 from shadowgt.errors import JobNotFound, StorageError
-from shadowgt.models import RequestFieldError
+from shadowgt.request_errors import plain_errors
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
@@ -52,16 +52,9 @@ def _clip(text: str, limit: int) -> str:
 
 def _validation_errors(exc: RequestValidationError) -> list[dict]:
     out = []
-    errors = exc.errors()
+    errors = plain_errors(exc.errors())  # the contract's field paths and plain words (shadowgt/request_errors.py)
     for err in errors[:MAX_ERRORS_REPORTED]:
-        err = dict(err)
-        inner = (err.get("ctx") or {}).get("error")
-        if isinstance(inner, RequestFieldError):
-            err["loc"] = [*err.get("loc", ()), *inner.loc]
-            err["msg"] = inner.msg
-        elif isinstance(err.get("msg"), str) and err["msg"].startswith("Value error, "):
-            err["msg"] = err["msg"][len("Value error, "):]
-        err.pop("ctx", None)
+        err["loc"] = list(err["loc"])
         err.pop("url", None)
         if "input" in err:
             err["input"] = input_excerpt(err["input"])

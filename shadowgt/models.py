@@ -1256,16 +1256,6 @@ def _field_error(loc: tuple[str, ...], msg: str) -> ValueError:
 
 def format_validation_errors(exc) -> list[str]:
     """``pydantic.ValidationError`` → lines ``field.path: reason``."""
-    lines = []
-    for err in exc.errors():
-        loc = [str(x) for x in err.get("loc", ())]
-        msg = err.get("msg", "")
-        ctx = err.get("ctx") or {}
-        inner = ctx.get("error")
-        if isinstance(inner, RequestFieldError):
-            loc = loc + [str(x) for x in inner.loc]
-            msg = inner.msg
-        elif msg.startswith("Value error, "):
-            msg = msg[len("Value error, ") :]
-        lines.append(f"{'.'.join(loc) or '(body)'}: {msg}")
-    return lines
+    from shadowgt.request_errors import plain_errors
+
+    return [f"{'.'.join(map(str, e['loc'])) or '(body)'}: {e['msg']}" for e in plain_errors(exc.errors())]
