@@ -30,6 +30,7 @@ import numpy as np
 
 from shadowgt import settings as limits
 from shadowgt.errors import JobNotFound, StorageError
+from shadowgt.footprint import footprint_hulls
 from shadowgt.store import atomic_write
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
@@ -67,10 +68,12 @@ class AssetInfo:
     width_px: int | None = None
     height_px: int | None = None
     mode: str | None = None
+    footprint_hull_m: dict | None = None
+    """Meshes: the convex hull seen from above for each up axis (:mod:`shadowgt.footprint`); None for older records."""
 
     def public(self) -> dict:
         keys = ("id", "kind", "format", "size_bytes") + (
-            ("vertices", "triangles", "bounds_m") if self.kind == "mesh" else ("width_px", "height_px", "mode"))
+            ("vertices", "triangles", "bounds_m", "footprint_hull_m") if self.kind == "mesh" else ("width_px", "height_px", "mode"))
         return {k: getattr(self, k) for k in keys}
 
 
@@ -201,7 +204,7 @@ def _parse_mesh(data: bytes, fmt: str, digest: str, max_triangles: int) -> Parse
     if area <= 0.0:
         raise AssetError("every triangle of the mesh is degenerate (zero area)")
     info = AssetInfo(id=digest, kind="mesh", format=fmt, size_bytes=len(data), vertices=int(len(vertices)),
-                     triangles=int(len(faces)), bounds_m=[lo.tolist(), hi.tolist()])
+                     triangles=int(len(faces)), bounds_m=[lo.tolist(), hi.tolist()], footprint_hull_m=footprint_hulls(used))
     return ParsedAsset(info, vertices, faces.astype(np.int32))
 
 
