@@ -177,7 +177,9 @@ def solve_pose(intrinsics: tuple[float, float, float, float], image_px, world_m,
         rvec, tvec = cv2.solvePnPRefineLM(obj[inlier], img[inlier], k, dist, rvec, tvec,
                                           criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-15))
     except cv2.error as e:
-        raise PoseError(f"OpenCV could not solve the pose: {str(e).strip().splitlines()[-1][:200]}") from None
+        # OpenCV's own words (an assertion in its source) mean nothing to the caller: say what to do.
+        raise PoseError("no pose can be solved from these points: spread them over the picture and over the world "
+                        f"(not on one line), and check their coordinates ({type(e).__name__})") from None
     r, _ = cv2.Rodrigues(rvec)
     t = tvec.ravel()
     depth = obj @ r[2] + t[2]

@@ -131,8 +131,16 @@ POSE_RANSAC_ITERATIONS = 500
 POSE_MAX_RMS_PX = 10.0
 """A best pose whose RMS reprojection error (over the inliers) is larger fits no camera: refused.
 OpenCV keeps every point in front of the camera, so points that only fit behind it end here."""
-POSE_COLLINEAR_RATIO = 1e-6
-"""Points whose second principal extent is below this share of the first lie on one line."""
+POSE_COLLINEAR_RATIO = 1e-4
+"""Points whose second principal extent is below this share of the first lie on one line (refused:
+at 1e-5 m across a metre no solver gives a pose worth having, and OpenCV's may fail outright)."""
+POSE_WARN_LINE_RATIO = 0.05
+"""Points whose second principal extent is below this share of the first lie nearly on one line: the
+pose is solved, with a warning saying where to add points."""
+POSE_WARN_SIGMA_SHARE = 0.05
+"""A solved position whose standard error exceeds this share of its distance to the points is warned of."""
+POSE_WARN_PICTURE_SHARE = 0.05
+"""Points whose bounding box covers less than this share of the picture are warned of."""
 
 # --- footage (POST /v1/jobs/{id}/footage) ----------------------------------
 MAX_FOOTAGE_FRAMES = 100_000

@@ -9,12 +9,14 @@ by ``POSE_MAX_POINTS``). The answer's ``camera`` block pastes into a job.
 
 from __future__ import annotations
 
+import numpy as np
 from fastapi import APIRouter, HTTPException
 from starlette.concurrency import run_in_threadpool
 
 from service.auth import CallerDep
 from service.schemas import BAD_BODY, PosePublic, PoseRequest
 from shadowgt.pose import PoseError, solve_pose
+from shadowgt.pose_conditioning import pose_warnings
 
 router = APIRouter(prefix="/v1/camera-poses", tags=["camera"])
 
@@ -26,8 +28,9 @@ RESPONSES = {**BAD_BODY, 401: {"description": "an API key is required (when the 
 def _answer(body: PoseRequest) -> dict:
     k = body.intrinsics
     dist = body.distortion.opencv() if body.distortion is not None else None
-    sol = solve_pose((k.fx_px, k.fy_px, k.cx_px, k.cy_px), [p.image_px for p in body.points],
-                     [p.world_m for p in body.points], distortion=dist)
+    sol_image = np.array([p.image_px for p in body.points], dtype=float)
+    sol_world = np.array([p.world_m for p in body.points], dtype=float)
+    sol = solve_pose((k.fx_px, k.fy_px, k.cx_px, k.cy_px), sol_image, sol_world, distortion=dist)
     camera = {"position_m": sol.position_m.tolist(), "rotation_matrix": sol.rotation_matrix.tolist(),
               "intrinsics": k.model_dump(), "width_px": body.width_px, "height_px": body.height_px}
     if body.distortion is not None:
@@ -43,6 +46,8 @@ def _answer(body: PoseRequest) -> dict:
         "method": "solvePnPRansac (SQPnP) + solvePnP SQPnP + solvePnPRefineLM" if sol.ransac
                   else "solvePnP SQPnP + solvePnPRefineLM",
         "camera": camera,
+        "warnings": pose_warnings(sol_image[sol.inlier], sol_world[sol.inlier], position_m=sol.position_m,
+                                  position_sigma_m=sol.position_sigma_m, width_px=body.width_px, height_px=body.height_px),
     }
 
 
