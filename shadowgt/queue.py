@@ -232,6 +232,15 @@ if ended == total then return 1 end
 return 0
 """
 
+# A chunk starts rendering: count it, and note when the job's first chunk started. A job that is gone
+# records nothing. KEYS: job hash. ARGV: now (ISO). A retried chunk counts again (readers clamp).
+_CHUNK_STARTED = """
+if redis.call('EXISTS', KEYS[1]) == 0 then return -1 end
+redis.call('HINCRBY', KEYS[1], 'chunks_started', 1)
+redis.call('HSETNX', KEYS[1], 'started_at', ARGV[1])
+return 1
+"""
+
 _PURGE = """
 local h = redis.call('HMGET', KEYS[1], 'bytes', 'bytes_key', 'active_key', 'jobs_key')
 if h[2] then
@@ -263,6 +272,8 @@ class JobState:
     finished_ts: float | None = None
     warnings: list | None = None
     """``[{"loc", "msg", "suggested"}]`` found at submission (a time zone that does not match the place)."""
+    activity: dict | None = None
+    """What the job's chunks are doing (:func:`chunk_activity`); None when read as a summary."""
 
     @property
     def head(self) -> dict:
@@ -283,6 +294,7 @@ class JobState:
             "error": self.error,
             "request": self.request,
             "warnings": self.warnings or [],
+            **(self.activity or {}),
         }
 
 
@@ -306,7 +318,20 @@ def _state(job_id: str, d: dict, request: dict | None) -> JobState:
         created_ts=float(d.get("created_ts") or 0.0),
         finished_ts=float(d["finished_ts"]) if d.get("finished_ts") else None,
         warnings=json.loads(d.get("warnings") or "[]"),
+        activity=chunk_activity(d) if request is not None else None,
     )
+
+
+def chunk_activity(d: dict) -> dict:
+    """A job's chunks from its hash: how many there are, how many are on the queue, rendering and
+    done, the frames a chunk holds, and when the first one started (None before)."""
+    total = int(d.get("chunks_total") or 0)
+    ended = int(d.get("chunks_ended") or 0)
+    fed = min(total, int(d.get("_fed") or 0))
+    started = int(d.get("chunks_started") or 0)
+    running = max(0, min(started - ended, fed - ended))
+    return {"chunks_total": total, "chunks_queued": max(0, fed - ended - running), "chunks_running": running,
+            "chunks_ended": ended, "chunk_frames": int(d.get("chunk_frames") or 0), "started_at": d.get("started_at") or None}
 
 
 def encode_frame_result(status: str, shadow_pixels: int, reused_from: int | None = None, nbytes: int = 0) -> bytes:
@@ -343,6 +368,7 @@ class JobQueue:
         self._status = connection.register_script(_SET_STATUS)
         self._purge = connection.register_script(_PURGE)
         self._chunk_ended = connection.register_script(_CHUNK_ENDED)
+        self._chunk_started = connection.register_script(_CHUNK_STARTED)
 
     # -- creating ---------------------------------------------------------
 
@@ -484,6 +510,7 @@ class JobQueue:
         if not h:
             raise JobNotFound(job_id)
         d = {k.decode(): v.decode() for k, v in h.items()}
+        d["_fed"] = self.fed_chunks(job_id)
         return _state(job_id, d, json.loads(d["request"]))
 
     def summary(self, job_id: str) -> JobState:
@@ -595,6 +622,10 @@ class JobQueue:
                             args=[index, STATUS_CODES[status], encode_frame_result(status, shadow_pixels, reused_from,
                                                                                  nbytes),
                                   error, int(nbytes)]) != -1
+
+    def chunk_started(self, job_id: str) -> None:
+        """A chunk of the job began rendering (its activity: ``chunks_running``, ``started_at``)."""
+        self._chunk_started(keys=[job_key(job_id)], args=[utc_now_iso()])
 
     def chunk_ended(self, job_id: str, chunk_id: int) -> bool:
         """Count chunk ``chunk_id`` (its first frame index) as ended, once; True for the

@@ -119,6 +119,7 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
         _end_chunk(q, job_id, first)
         return {"skipped": True}
     q.set_status(job_id, JobStatus.running)
+    q.chunk_started(job_id)
     maybe_sweep(q)
     settings = get_settings()
     request = load_job_request(job_id)

@@ -7,7 +7,7 @@ import subprocess
 from functools import lru_cache
 
 import redis
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 
 from service.deps import QueueDep, SettingsDep
@@ -33,7 +33,7 @@ def povray_version(binary: str) -> str | None:
 
 
 @router.get("/healthz", response_model=Health, responses={503: {"model": Health, "description": "a component is down"}})
-def healthz(queue: QueueDep, settings: SettingsDep):
+def healthz(request: Request, queue: QueueDep, settings: SettingsDep):
     redis_ok = queue.ping()
     version = povray_version(settings.povray)
     ok = redis_ok and version is not None
@@ -50,5 +50,6 @@ def healthz(queue: QueueDep, settings: SettingsDep):
         warnings.append("SHADOWGT_SANDBOX=off is set for this API's host")
     body = Health(status="ok" if ok else "degraded", redis=redis_ok, povray=version is not None, povray_version=version,
                   detail=None if ok else ", ".join(n for n, up in (("redis", redis_ok), ("povray", version)) if not up) + " unreachable",
-                  sandbox=settings.sandbox, workers_by_sandbox=by_sandbox, warnings=warnings)
+                  sandbox=settings.sandbox, workers_by_sandbox=by_sandbox, warnings=warnings,
+                  api_keys=bool(request.app.state.api_keys))
     return JSONResponse(body.model_dump(), status_code=200 if ok else 503)

@@ -17,7 +17,7 @@ from fastapi.responses import FileResponse, HTMLResponse
 from rq import Worker
 
 from service.auth import CallerDep
-from service.deps import QueueDep
+from service.deps import QueueDep, SettingsDep
 from service.schemas import EstimateRates
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
@@ -79,11 +79,12 @@ def timezones(owner: CallerDep) -> list[str]:
 
 
 @router.get("/v1/estimate-rates", response_model=EstimateRates, tags=["lab"])
-def estimate_rates(queue: QueueDep, owner: CallerDep) -> EstimateRates:
+def estimate_rates(queue: QueueDep, owner: CallerDep, settings: SettingsDep) -> EstimateRates:
     """The per-frame costs behind the lab form's time estimate, and how many workers there are now."""
     return EstimateRates(
         frame_overhead_s=FRAME_OVERHEAD_S,
         s_per_megapixel=S_PER_MEGAPIXEL,
         preview_startup_s=PREVIEW_STARTUP_S,
         workers=Worker.count(connection=queue.redis),
+        render_processes=settings.render_processes,
     )
