@@ -43,6 +43,12 @@ class JobPublic(JobSummary):
     request: dict
     warnings: list["WarningItem"] = Field(default_factory=list, description="kept from submission: e.g. a time zone "
                                                                              "that does not match the coordinates")
+    chunks_total: int | None = Field(default=None, description="chunks the job is cut into (RQ jobs of chunk_frames frames)")
+    chunks_queued: int | None = Field(default=None, description="chunks on the render queue, waiting for a worker")
+    chunks_running: int | None = Field(default=None, description="chunks a worker is rendering now")
+    chunks_ended: int | None = Field(default=None, description="chunks done (rendered, failed or skipped)")
+    chunk_frames: int | None = Field(default=None, description="frames a chunk holds (the last may hold fewer)")
+    started_at: str | None = Field(default=None, description="when a worker began the job's first chunk (null before)")
 
 
 class FramePublic(BaseModel):
@@ -120,6 +126,7 @@ class Health(BaseModel):
     workers_by_sandbox: dict[str, int] | None = Field(
         default=None, description="live workers by how they confine POV-Ray, e.g. {\"bwrap\": 2, \"off\": 0}")
     warnings: list[str] = Field(default_factory=list, description="e.g. workers running POV-Ray without a sandbox")
+    api_keys: bool = Field(default=False, description="whether /v1 calls need an API key (SHADOWGT_API_KEYS is set)")
 
 
 BAD_BODY = {400: {"description": "the body could not be read as JSON (bytes that are not UTF-8, say)"}}
@@ -176,6 +183,8 @@ class EstimateRates(BaseModel):
     s_per_megapixel: float = Field(description="seconds a frame costs per million pixels (one worker)")
     preview_startup_s: float = Field(description="extra seconds a one-frame preview costs (POV-Ray start, imports)")
     workers: int = Field(description="RQ workers registered now")
+    render_processes: int = Field(default=1, description="POV-Ray processes a worker spreads a chunk over "
+                                                         "(SHADOWGT_RENDER_PROCESSES as the API sees it)")
 
 
 # --- calibrated cameras, evaluation, export -------------------------------------------
@@ -302,6 +311,9 @@ class AssetPublic(BaseModel):
     triangles: int | None = Field(default=None, description="meshes: triangle count (faces triangulated)")
     bounds_m: list[list[float]] | None = Field(default=None, description="meshes: [[x0, y0, z0], [x1, y1, z1]], "
                                                                          "metres, in the file's own axes")
+    footprint_hull_m: dict[str, list[list[float]]] | None = Field(
+        default=None, description='meshes: the convex hull of the vertices seen from above, {"z": [[x, y], ...], "y": [[x, -z], '
+                                  '...]} for each up_axis, in the file\'s units (apply scale, yaw_deg and position_m as the scene does)')
     width_px: int | None = Field(default=None, description="images: width")
     height_px: int | None = Field(default=None, description="images: height")
     mode: str | None = Field(default=None, description="images: Pillow's mode (RGB, L, RGBA, ...)")
@@ -419,3 +431,6 @@ class PosePublic(BaseModel):
     outliers: list[int] = Field(description="indices of the points RANSAC left out")
     method: str = Field(description="solvePnP SQPnP + LM refinement, with RANSAC from 8 points")
     camera: PoseCamera = Field(description="paste into a job's camera (it carries rotation_matrix; no look_at_m)")
+    warnings: list[WarningItem] = Field(default_factory=list, description="a pose the points fix poorly: points nearly on "
+                                                                          "one line, a position uncertain by much, points "
+                                                                          "bunched in the picture; each says where to add points")
