@@ -42,7 +42,20 @@ function showKeyForm(msg) {
   // field, or a late one wipes the key the user is typing.
   if (f.hidden) $("#api-key").value = apiKey();
   f.hidden = false;
+  $("#key-toggle").hidden = false;
   $("#key-msg").textContent = msg || "";
+}
+
+/** The "API key" link only where it means something: the service has keys (GET /healthz says), or a key is kept. */
+export async function showKeyLinkIfNeeded() {
+  let needed = !!apiKey();
+  if (!needed) {
+    try {
+      const r = await fetch("/healthz");
+      needed = !!(await r.json()).api_keys;
+    } catch (e) { needed = true; }  // cannot tell: offer it
+  }
+  $("#key-toggle").hidden = !needed;
 }
 
 export function wireKeyForm() {

@@ -7,7 +7,11 @@
  *   form:filled       the form was filled from a request (preset, job, import, draft)
  *   form:edited       the request changed (typed, a mode switched, the pose solver filled the camera)
  *   frame:picked      the preview frame (its index) changed, or the sun rows it points into did
- *   backdrop:changed  a new backdrop frame was uploaded (state.backdrop)
+ *   backdrop:changed  a new backdrop frame was uploaded (state.backdrop); {keepPoints: true} when only its draft copy came
+ *   pose:changed      a pose point was added, moved, typed or removed (pose.js)
+ *   sun:answered      POST /v1/sun answered the form's place and time (its warnings; [] when it failed)
+ *   summary:changed   the summary (frame count, estimate) became stale or fresh again (summary.js): Submit follows
+ *   assets:loaded     an asset record the sketch asked for came in (assets.js)
  */
 
 const handlers = new Map();  // event name -> [handler]

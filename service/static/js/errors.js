@@ -38,6 +38,30 @@ export function showFormError(msg) {
   setSlot($("#form-error"), msg ? [msg] : []);
 }
 
+// A location part that is no field of the contract: a validator's name for a branch of a union
+// ("function-after[…]", "TimeRange", "json-or-python[…]"). The API leaves them out; so does the page.
+const BRANCH = /^[A-Z]|[[\]()]|^(function|json|lax|tagged|nullable|constrained|chain|default|union|model|typed)-/;
+
+/** A 422 location in the contract's terms: the branch names gone, "body" (and `drop`'s heads) gone. */
+export function plainLoc(loc, drop = []) {
+  let out = (loc || []).filter((p) => typeof p === "number" || !BRANCH.test(String(p)));
+  if (out[0] === "body") out = out.slice(1);
+  for (const d of drop) if (out[0] === d) out = out.slice(1);
+  return out;
+}
+
+/** A location as a field path: time.step_s, points[2].world_m[0]. */
+export function fieldPath(loc) {
+  return loc.reduce((s, p) => (typeof p === "number" ? `${s}[${p}]` : s ? `${s}.${p}` : String(p)), "");
+}
+
+/** An error body's detail as plain lines ("field: why"), never as JSON. */
+export function describeDetail(detail) {
+  if (typeof detail === "string") return [detail];
+  if (!Array.isArray(detail)) return ["the service answered an error it did not explain"];
+  return detail.map((e) => { const p = fieldPath(plainLoc(e.loc)); return p ? `${p}: ${e.msg}` : String(e.msg); });
+}
+
 function describeRest(slotKey, rest) {
   if (!rest.length) return "";
   if (slotKey === "scene.objects") {
@@ -46,20 +70,16 @@ function describeRest(slotKey, rest) {
     const type = OBJECT_TYPES.includes(more[0]) ? more.shift() : null;
     return `object ${i}${type ? ` (${type})` : ""}${more.length ? " " + more.join(".") : ""}: `;
   }
-  return rest.map((r) => (typeof r === "number" ? `[${r}]` : r)).join(".") + ": ";
+  return fieldPath(rest) + ": ";
 }
 
 /** FastAPI's 422 detail → messages beside the fields they name. Returns how many were placed. */
 export function showApiErrors(detail, {drop = [], scroll = true} = {}) {
-  if (!Array.isArray(detail)) { showFormError(typeof detail === "string" ? detail : JSON.stringify(detail)); return 0; }
+  if (!Array.isArray(detail)) { showFormError(describeDetail(detail).join("; ")); return 0; }
   const bySlot = new Map();
   let first = null;
   for (const err of detail) {
-    let loc = (err.loc || []).filter((p) => p !== "TimeRange");
-    if (loc[0] === "body") loc = loc.slice(1);
-    for (const d of drop) if (loc[0] === d) loc = loc.slice(1);
-    // POST /v1/sun's time is "an instant or a range": we always send a range.
-    if (loc.length === 2 && loc[0] === "time" && loc[1] === "datetime") continue;
+    const loc = plainLoc(err.loc, drop);
     // The longest leading part of the location that has a slot on the page.
     let k = loc.length, slot = null;
     for (; k > 0 && !slot; k--) slot = document.querySelector(`[data-error-for="${CSS.escape(loc.slice(0, k).join("."))}"]`);

@@ -4,6 +4,7 @@ import {api} from "./api.js";
 import {$} from "./dom.js";
 import {collectRequest} from "./form.js";
 import {state} from "./state.js";
+import {isStale} from "./summary.js";
 import {fmtDuration} from "./util.js";
 
 let rates = null;  // GET /v1/estimate-rates
@@ -24,6 +25,7 @@ function passesFactor(req) {
 export function updateEstimate() {
   const rows = state.sunRows;
   const est = $("#estimate"), note = $("#estimate-note");
+  if (isStale()) { est.textContent = "computing…"; note.textContent = ""; return; }  // the frames are being counted
   if (!rates || !rows.length) { est.textContent = "–"; note.textContent = ""; return; }
   let req;
   try { req = collectRequest(["camera", "output"]); } catch (e) { req = {}; }

@@ -4,6 +4,8 @@
 import {emit} from "./bus.js";
 import {$, $$} from "./dom.js";
 import {ClientError, clearErrors} from "./errors.js";
+import {frameFromLookAt, frameFromMatrix, frameFromRotation, hfovOf, lensValues, matrixOfFrame, norm, rotationOfFrame,
+        targetOfFrame, tidy, upOfFrame, dot} from "./lens.js";
 import {formatObjects, parseObjects} from "./objects.js";
 import {state} from "./state.js";
 import {deletePath, getPath, pruneEmpty, setPath} from "./util.js";
@@ -12,7 +14,10 @@ export function lensMode() {
   return $("input[name=lens-mode]:checked").value;
 }
 
+let shownLens = "fov", shownOrient = "look_at";  // the modes whose fields are shown (what a switch converts from)
+
 export function setLensMode(mode) {
+  shownLens = mode;
   $(`input[name=lens-mode][value=${mode}]`).checked = true;
   $$(".lens-fov").forEach((e) => (e.hidden = mode !== "fov"));
   $$(".lens-sensor").forEach((e) => (e.hidden = mode !== "sensor"));
@@ -24,8 +29,103 @@ export function orientMode() {
 }
 
 export function setOrientMode(mode) {
+  shownOrient = mode;
   $(`input[name=orient-mode][value=${mode}]`).checked = true;
   for (const m of ["look_at", "rotation", "matrix"]) $$(`.orient-${m}`).forEach((e) => (e.hidden = mode !== m));
+}
+
+// ------------------------------------------------------------------ switching modes converts the values
+
+function setNum(path, v) {
+  const f = $(`[data-field='${path}']`);
+  if (f && typeof v === "number" && isFinite(v)) f.value = String(tidy(v));
+}
+
+function vec(path) {
+  const ins = $$(`[data-field='${path}'] input`);
+  const v = ins.map((i) => (i.value.trim() === "" ? NaN : Number(i.value)));
+  return v.every(isFinite) ? v : null;
+}
+
+const LENS_PATHS = {fov: ["hfov_deg"], sensor: ["sensor_width_mm", "focal_length_mm"], intrinsics: ["fx_px", "fy_px", "cx_px", "cy_px"]};
+
+function lensFields(mode) {
+  const out = {};
+  for (const k of LENS_PATHS[mode]) out[k] = num(mode === "intrinsics" ? `camera.intrinsics.${k}` : `camera.${k}`);
+  return out;
+}
+
+/** Show lens mode `to`, its fields filled from the mode shown before when they describe another lens (or none). */
+export function switchLensMode(to) {
+  const from = shownLens, w = num("camera.width_px"), h = num("camera.height_px");
+  const hfov = from === to ? null : hfovOf(from, lensFields(from), w);
+  if (hfov !== null && !(to === "intrinsics" && !(w > 0 && h > 0))) {
+    const prev = lensFields(to), had = hfovOf(to, prev, w);
+    if (had === null || Math.abs(had - hfov) > 1e-9) {
+      for (const [k, v] of Object.entries(lensValues(to, hfov, w, h, prev))) setNum(to === "intrinsics" ? `camera.intrinsics.${k}` : `camera.${k}`, v);
+    }
+  }
+  setLensMode(to);
+}
+
+function orientFrame(mode, position) {
+  if (mode === "look_at") return position && frameFromLookAt(position, vec("camera.look_at_m"), vec("camera.up_m"));
+  if (mode === "rotation") return frameFromRotation({yaw: num("camera.rotation_deg.yaw"), pitch: num("camera.rotation_deg.pitch"), roll: num("camera.rotation_deg.roll")});
+  const m = $$("[data-field='camera.rotation_matrix'] input").map((i) => (i.value.trim() === "" ? NaN : Number(i.value)));
+  return frameFromMatrix([m.slice(0, 3), m.slice(3, 6), m.slice(6, 9)]);
+}
+
+const sameFrame = (a, b) => a && b && dot(a.forward, b.forward) > 1 - 1e-12 && dot(a.right, b.right) > 1 - 1e-12;
+
+/** Show orientation mode `to`, its fields filled from the mode shown before when they describe another orientation (or none). */
+export function switchOrientMode(to) {
+  const from = shownOrient, position = vec("camera.position_m");
+  const frame = from === to ? null : orientFrame(from, position);
+  if (frame && !sameFrame(frame, orientFrame(to, position))) {
+    if (to === "rotation") {
+      const r = rotationOfFrame(frame);
+      for (const k of ["yaw", "pitch", "roll"]) setNum(`camera.rotation_deg.${k}`, r[k]);
+    } else if (to === "matrix") {
+      setFieldValue($("[data-field='camera.rotation_matrix']"), matrixOfFrame(frame).map((row) => row.map(tidy)));
+    } else if (position) {
+      // Keep the old target's distance: only its direction changes.
+      const old = vec("camera.look_at_m");
+      const dist = old ? norm(old.map((x, i) => x - position[i])) : null;
+      const groundZ = num("scene.ground.z_m");
+      setFieldValue($("[data-field='camera.look_at_m']"), targetOfFrame(position, frame, dist, isFinite(groundZ) ? groundZ : 0).map(tidy));
+      const up = upOfFrame(frame);
+      setFieldValue($("[data-field='camera.up_m']"), up ? up.map(tidy) : null);
+    }
+  }
+  setOrientMode(to);
+}
+
+// ------------------------------------------------------------------ raw values (the draft)
+
+/** Every field's text as typed (the objects' JSON too, broken or not) and the modes: what a reload restores. */
+export function rawFields() {
+  const fields = {};
+  for (const f of $$("[data-field]", $("#job-form"))) {
+    const ins = f.matches("input, select, textarea") ? [f] : $$("input, select, textarea", f);
+    fields[f.dataset.field] = ins.map((i) => (i.type === "checkbox" ? i.checked : i.value));
+  }
+  return {fields, lens: lensMode(), orient: orientMode()};
+}
+
+/** Put back what rawFields() read (fields the page no longer has are skipped). */
+export function applyRawFields(raw) {
+  for (const f of $$("[data-field]", $("#job-form"))) {
+    const vals = raw.fields?.[f.dataset.field];
+    if (!Array.isArray(vals)) continue;
+    const ins = f.matches("input, select, textarea") ? [f] : $$("input, select, textarea", f);
+    ins.forEach((i, k) => {
+      if (k >= vals.length) return;
+      if (i.type === "checkbox") i.checked = !!vals[k]; else i.value = vals[k];
+    });
+  }
+  if (raw.lens) setLensMode(raw.lens);
+  if (raw.orient) setOrientMode(raw.orient);
+  updateDerived();
 }
 
 // Which fields each mode leaves out of the request (the other modes' inputs keep their values).

@@ -66,6 +66,11 @@ export function showJob(id) {
   $("#job-warnings").hidden = true;
   $("#failed-frames").hidden = true;
   setProgress(0, 0, 0);
+  $("#job-activity").textContent = "";
+  $("#no-frames").hidden = true;
+  $("#reuse-btn").classList.remove("primary");
+  ["#download-link", "#download-istd", "#download-istd-test"].forEach((sel) => ($(sel).hidden = false));
+  if (!jobRates) api("GET", "/v1/estimate-rates").then((r) => { if (r.ok) jobRates = r.data; });
   pollJob();
 }
 
@@ -97,6 +102,54 @@ function timeLeft(job) {
     if (el > 0) rate = ended / el;
   }
   return rate ? `≈ ${fmtDuration(left / rate)}` : "estimating…";
+}
+
+let jobRates = null;  // GET /v1/estimate-rates, once a job page is shown
+
+/** The main action once a job has ended: the archive when it holds frames, else a new job from the request. */
+function showDownloads(job) {
+  const none = TERMINAL.has(job.status) && job.frames_done === 0;
+  const links = ["#download-link", "#download-istd", "#download-istd-test"];
+  for (const sel of links) $(sel).hidden = none;
+  $("#no-frames").hidden = !none;
+  $("#no-frames").textContent = none ? `No frame was rendered before the job ${job.status === "canceled" ? "was canceled" : "ended"}: there is nothing to download.` : "";
+  $("#reuse-btn").classList.toggle("primary", none);
+}
+
+/** What the job is doing while no frame has come yet (or since): its chunks, and when the first frames are due. */
+export function describeActivity(job, rates) {
+  if (TERMINAL.has(job.status)) return "";
+  const total = job.chunks_total, queued = job.chunks_queued ?? 0, running = job.chunks_running ?? 0;
+  const parts = [];
+  if (total != null) {
+    const frames = job.chunk_frames ? ` of up to ${job.chunk_frames.toLocaleString()} frames` : "";
+    parts.push(`${total.toLocaleString()} chunk${total === 1 ? "" : "s"}${frames}: ${running} rendering, ${queued} on the queue, ${(job.chunks_ended ?? 0)} done`);
+  }
+  const ended = job.frames_done + job.frames_failed;
+  if (job.status === "queued" || (!running && !ended)) {
+    const w = rates?.workers;
+    parts.unshift(w === 0 ? "waiting for a worker: none is running (start one with `shadowgt worker`)" :
+      `waiting for a worker${w ? ` (${w} registered, busy with earlier work)` : ""}`);
+  } else if (!ended) {
+    parts.unshift("rendering the first batch of frames");
+    const due = firstFramesDue(job, rates);
+    if (due) {
+      const left = (due - Date.now()) / 1000;
+      parts.push(left > 1 ? `the first frames are due in about ${fmtDuration(left)}` : "the first frames are due any moment now");
+    }
+  }
+  return parts.join(" · ");
+}
+
+/** When a chunk's first batch should end: its start + POV-Ray's start-up + a process's share of the chunk's frames. */
+function firstFramesDue(job, rates) {
+  if (!rates || !job.started_at || !job.chunk_frames) return null;
+  const cam = job.request?.camera || {}, out = job.request?.output || {};
+  const mp = (Number(cam.width_px) || 0) * (Number(cam.height_px) || 0) / 1e6;
+  const passes = out.mask_method === "difference" ? 2 : out.images === false ? 1 : 3;
+  const perFrame = rates.frame_overhead_s + mp * rates.s_per_megapixel * passes / 3;
+  const batch = Math.ceil(job.chunk_frames / Math.max(1, rates.render_processes || 1));
+  return Date.parse(job.started_at) + 1000 * (rates.preview_startup_s + batch * perFrame);
 }
 
 function describeRequest(req) {
@@ -135,6 +188,8 @@ async function pollJob() {
   $("#job-meta").textContent = `${describeRequest(job.request)} · created ${fmtWhen(job.created_at)}${job.finished_at ? ` · ended ${fmtWhen(job.finished_at)}` : ""}`;
   setProgress(job.frames_done, job.frames_failed, job.frames_total);
   $("#time-left").textContent = timeLeft(job);
+  $("#job-activity").textContent = describeActivity(job, jobRates);
+  showDownloads(job);
   const end = job.finished_at ? Date.parse(job.finished_at) : Date.now();
   $("#elapsed").textContent = fmtDuration((end - Date.parse(job.created_at)) / 1000);
   $("#job-error").hidden = !job.error;

@@ -1,12 +1,13 @@
 /* The page's wiring: each part wires its own elements and subscriptions (in this order, which is
  * the order bus handlers run in), the form's input fans out to the parts that follow it, the
  * router shows a view, and start() fills the form and marks the page ready. */
-import {api, wireKeyForm} from "./api.js";
+import {api, showKeyLinkIfNeeded, wireKeyForm} from "./api.js";
+import {wireBackdrop} from "./backdrop.js";
 import {$, el} from "./dom.js";
 import {restoreDraft, wireDraft} from "./draft.js";
 import {linkErrors, setSlot} from "./errors.js";
 import {loadRates, updateEstimate} from "./estimate.js";
-import {formEdited, lensMode, orientMode, setLensMode, setOrientMode, updateDerived} from "./form.js";
+import {formEdited, lensMode, orientMode, switchLensMode, switchOrientMode, updateDerived} from "./form.js";
 import {closeJob, showJob, wireJob} from "./job.js";
 import {wirePose} from "./pose.js";
 import {PRESETS, loadPreset, wirePresets} from "./presets.js";
@@ -17,8 +18,10 @@ import {loadObjectSchemas, wireScene} from "./scene.js";
 import {wireSketch} from "./sketch.js";
 import {state} from "./state.js";
 import {wireSubmit} from "./submit.js";
+import {wireSummary} from "./summary.js";
 import {refreshSun, wireSunPlot} from "./sunplot.js";
 import {wireLightbox} from "./viewer.js";
+import {wireZone} from "./zone.js";
 
 /** "/" shows the form and the recent jobs, "/jobs/<id>" one job. */
 function route() {
@@ -59,8 +62,9 @@ function wireForm() {
     formEdited();
   });
   form.addEventListener("change", (ev) => {
-    if (ev.target.name === "lens-mode") { setLensMode(lensMode()); updateDerived(); }
-    if (ev.target.name === "orient-mode") setOrientMode(orientMode());
+    // A mode switch converts the values shown (field of view ↔ intrinsics, target ↔ rotation), never leaves blanks.
+    if (ev.target.name === "lens-mode") { switchLensMode(lensMode()); updateDerived(); }
+    if (ev.target.name === "orient-mode") switchOrientMode(orientMode());
     formEdited();
     if (ev.target.closest("[data-field^='time.'], [data-field^='location.']")) refreshSun();
   });
@@ -68,11 +72,14 @@ function wireForm() {
 
 function wire() {
   wireKeyForm();
+  wireSummary();
   wireScene();
   wirePresets();
   wireSubmit();
   wireSunPlot();
   wirePreview();
+  wireBackdrop();
+  wireZone();
   wireSketch();
   wirePose();
   wireDraft();
@@ -91,6 +98,7 @@ export async function start() {
   linkErrors();
   route();
   const restored = restoreDraft();
-  await Promise.all([loadTimezones(), loadObjectSchemas(), loadRates(), restored ? null : loadPreset(PRESETS[0], {ask: false})]);
+  await Promise.all([loadTimezones(), loadObjectSchemas(), loadRates(), showKeyLinkIfNeeded(),
+                     restored ? null : loadPreset(PRESETS[0], {ask: false})]);
   document.body.dataset.ready = "1";
 }

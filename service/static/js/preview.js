@@ -1,12 +1,11 @@
-/* One frame rendered before submitting: the frame picker, POST /v1/previews and its polling, the
- * "outdated" mark when the request changes after it, and the backdrop frame (a real camera's
- * image, uploaded as an asset) that previews draw their shadows over. */
-import {api, authHeaders, fileSrc} from "./api.js";
+/* One frame rendered before submitting: the frame picker, POST /v1/previews and its polling, and
+ * the "outdated" mark when the request (or the backdrop frame, backdrop.js) changes after it. */
+import {api, fileSrc} from "./api.js";
 import {emit, on} from "./bus.js";
 import {$, $$} from "./dom.js";
-import {ClientError, clearErrors, setSlot, showApiErrors, showFormError} from "./errors.js";
+import {ClientError, clearErrors, describeDetail, setSlot, showApiErrors, showFormError} from "./errors.js";
 import {loadRates} from "./estimate.js";
-import {collectRequest, num, requestJson} from "./form.js";
+import {collectRequest, requestJson} from "./form.js";
 import {state} from "./state.js";
 
 let previewSeq = 0;       // ignore a preview the user has since replaced
@@ -87,7 +86,7 @@ async function runPreview() {
   try {
     const r = await api("POST", "/v1/previews", body);
     if (!r.ok) {
-      status.textContent = r.status === 422 ? "the request is not valid: see the fields marked in red" : `HTTP ${r.status}: ${JSON.stringify(r.data?.detail)}`;
+      status.textContent = r.status === 422 ? "the request is not valid: see the fields marked in red" : `the preview was refused (HTTP ${r.status}): ${describeDetail(r.data?.detail).join("; ")}`;
       if (r.status === 422) showApiErrors(r.data.detail, {drop: ["request"]});
       return;
     }
@@ -133,36 +132,6 @@ function markOutdated() {
   $("#preview-result").classList.toggle("is-outdated", outdated);
 }
 
-// ------------------------------------------------------------------ the backdrop frame
-
-async function uploadBackdrop() {
-  const file = $("#backdrop-file").files[0];
-  const status = $("#backdrop-status");
-  setSlot($("[data-error-for='backdrop']"), []);
-  if (!file) return;
-  status.textContent = "uploading…";
-  const fd = new FormData();
-  fd.append("file", file, file.name);
-  const r = await fetch("/v1/assets", {method: "POST", body: fd, headers: authHeaders()});
-  const data = await r.json().catch(() => ({}));
-  if (!r.ok) {
-    status.textContent = "";
-    const d = Array.isArray(data.detail) ? data.detail.map((e) => e.msg).join("; ") : data.detail;
-    setSlot($("[data-error-for='backdrop']"), [`not usable as a backdrop: ${d}`]);
-    return;
-  }
-  if (data.kind !== "image") { status.textContent = ""; setSlot($("[data-error-for='backdrop']"), ["the file is not an image"]); return; }
-  if (state.backdrop?.url) URL.revokeObjectURL(state.backdrop.url);
-  state.backdrop = {id: data.id, width_px: data.width_px, height_px: data.height_px, url: URL.createObjectURL(file)};
-  $("#backdrop-img").src = state.backdrop.url;
-  $("#backdrop-box").hidden = false;
-  const w = num("camera.width_px"), h = num("camera.height_px");
-  status.textContent = `${data.width_px}×${data.height_px} px` + (w !== data.width_px || h !== data.height_px ?
-    ` — the camera is ${w}×${h} px: previews need the camera's size` : " — click points you know the world coordinates of");
-  emit("backdrop:changed");
-  markOutdated();
-}
-
 export function wirePreview() {
   const picked = (from, to) => () => {
     $(to).value = $(from).value;
@@ -174,7 +143,7 @@ export function wirePreview() {
   $("#preview-slider").addEventListener("input", picked("#preview-slider", "#preview-index"));
   $("#preview-btn").addEventListener("click", runPreview);
   $$("input[name=preview-view]").forEach((r) => r.addEventListener("change", previewView));
-  $("#backdrop-file").addEventListener("change", uploadBackdrop);
   on("form:filled", markOutdated);
   on("form:edited", markOutdated);
+  on("backdrop:changed", markOutdated);
 }

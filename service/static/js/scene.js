@@ -1,10 +1,12 @@
 /* The scene section: the objects editor (checked as you type against the models' schemas) and
  * asset uploads (POST /v1/assets) that put a mesh's id into the editor. */
-import {api, authHeaders} from "./api.js";
+import {api} from "./api.js";
+import {postAsset} from "./assets.js";
 import {$} from "./dom.js";
-import {keepOwnCheck, setSlot} from "./errors.js";
+import {describeDetail, keepOwnCheck, setSlot} from "./errors.js";
+import {formEdited} from "./form.js";
 import {ASSET_ID, OBJECT_TYPES, formatObjects, parseObjects, setObjectSchemas, validateObjects} from "./objects.js";
-import {debounce} from "./util.js";
+import {debounce, plural} from "./util.js";
 
 /** Check the editor's JSON; the messages go in its slot, a count of the objects beside it. */
 export function onObjectsInput() {
@@ -18,8 +20,8 @@ export function onObjectsInput() {
   if (!errs.length) {
     const counts = {};
     parsed.value.forEach((o) => (counts[o.type] = (counts[o.type] || 0) + 1));
-    const parts = Object.entries(counts).map(([t, n]) => `${n} ${t}${n > 1 ? (t === "box" ? "es" : "s") : ""}`);
-    status.textContent = `✓ ${parsed.value.length} object${parsed.value.length === 1 ? "" : "s"}${parts.length ? ": " + parts.join(", ") : ""}`;
+    const parts = Object.entries(counts).map(([t, n]) => plural(n, t));
+    status.textContent = `✓ ${plural(parsed.value.length, "object")}${parts.length ? ": " + parts.join(", ") : ""}`;
   } else {
     status.textContent = "";
   }
@@ -46,16 +48,11 @@ async function uploadAsset() {
   setSlot($("[data-error-for='file']"), []);
   if (!file) return;
   status.textContent = `uploading ${file.name}…`;
-  const form = new FormData();
-  form.append("file", file, file.name);
-  const r = await fetch("/v1/assets", {method: "POST", headers: authHeaders(), body: form});
-  let data = null;
-  try { data = await r.json(); } catch (e) { data = {detail: `HTTP ${r.status}`}; }
+  const {ok, data} = await postAsset(file, file.name);
   input.value = "";
-  if (!r.ok) {
+  if (!ok) {
     status.textContent = "";
-    const msgs = Array.isArray(data.detail) ? data.detail.map((d) => d.msg) : [String(data.detail)];
-    setSlot($("[data-error-for='file']"), msgs.map((m) => `${file.name}: ${m}`));
+    setSlot($("[data-error-for='file']"), describeDetail(data.detail).map((m) => `${file.name}: ${m}`));
     return;
   }
   const parsed = parseObjects($("#objects-editor").value);
@@ -70,6 +67,7 @@ async function uploadAsset() {
     if (!placed) { objects.push({type: "mesh", asset: data.id, position_m: [0, 0, 0]}); placed = -1; }
     $("#objects-editor").value = formatObjects(objects);
     onObjectsInput();
+    formEdited();  // the sketch, the preview's "outdated" and the draft follow the new objects
   }
   const what = data.kind === "mesh" ? `mesh, ${data.triangles} triangles` : `image, ${data.width_px}×${data.height_px} px`;
   const where = placed > 0 ? `; put in ${placed} mesh object${placed > 1 ? "s" : ""}` : placed < 0 ? "; added a mesh object" : "";

@@ -1,88 +1,101 @@
-/* The top-down sketch under the camera fields: the camera and its field of view, the objects'
- * footprints, north, and the sun's direction at the preview frame (ENU, north up). */
+/* The top-down sketch under the camera fields (ENU, north up): every object at its true footprint
+ * (footprints.js: map buildings with their courtyards, meshes as their convex hulls), the terrain's
+ * contour lines, the camera and its field of view reaching to the far side of the scene, its
+ * target point, north, and the sun's direction at the preview frame.
+ *
+ * The svg's data-scale (px a metre) and data-cx, data-cy (the metres at its centre) let a test
+ * read the drawn footprints back in metres. */
+import {assetRecord} from "./assets.js";
 import {on} from "./bus.js";
 import {$, svgEl} from "./dom.js";
 import {collectRequest} from "./form.js";
+import {footprints, terrainContours} from "./footprints.js";
+import {frameFromLookAt, frameFromMatrix, frameFromRotation, hfovOf} from "./lens.js";
 import {parseObjects} from "./objects.js";
 import {previewIndex} from "./preview.js";
 import {state} from "./state.js";
 
-/** The camera's heading (unit [east, north] of the optical axis) and horizontal field of view from the fields. */
-function sketchCamera() {
-  let req;
-  try { req = collectRequest(["camera"]); } catch (e) { return null; }
-  const c = req.camera || {};
+/** The camera from the fields: its position, heading (unit [east, north] of the axis, null looking straight down or up), hfov, target. */
+function sketchCamera(c) {
   const p = c.position_m;
-  if (!Array.isArray(p) || !p.slice(0, 2).every((x) => typeof x === "number" && isFinite(x))) return null;
-  let fwd = null;
-  if (c.rotation_matrix) fwd = c.rotation_matrix[2];
-  else if (c.rotation_deg) {
-    const y = (c.rotation_deg.yaw || 0) * Math.PI / 180, t = (c.rotation_deg.pitch || 0) * Math.PI / 180;
-    fwd = [Math.sin(y) * Math.cos(t), Math.cos(y) * Math.cos(t), Math.sin(t)];
-  } else if (Array.isArray(c.look_at_m)) fwd = c.look_at_m.map((x, i) => x - p[i]);
-  if (!fwd || !fwd.every((x) => typeof x === "number" && isFinite(x))) return null;
-  const h = Math.hypot(fwd[0], fwd[1]);
-  const heading = h > 1e-9 ? [fwd[0] / h, fwd[1] / h] : null;  // straight down or up: no heading
+  if (!Array.isArray(p) || !p.every((x) => typeof x === "number" && isFinite(x))) return null;
+  let frame = null;
+  if (c.rotation_matrix) frame = frameFromMatrix(c.rotation_matrix);
+  else if (c.rotation_deg) frame = frameFromRotation({roll: 0, ...c.rotation_deg});
+  else frame = frameFromLookAt(p, c.look_at_m, c.up_m);
+  if (!frame) return null;
+  const [fx, fy] = frame.forward, h = Math.hypot(fx, fy);
   const w = Number(c.width_px) || 1;
-  let hfov = c.hfov_deg;
-  if (c.intrinsics) hfov = 2 * Math.atan(w / 2 / c.intrinsics.fx_px) * 180 / Math.PI;
-  else if (c.sensor_width_mm && c.focal_length_mm) hfov = 2 * Math.atan(c.sensor_width_mm / (2 * c.focal_length_mm)) * 180 / Math.PI;
-  return {p, heading, hfov: Number(hfov) || 50};
+  const hfov = c.intrinsics ? hfovOf("intrinsics", c.intrinsics, w) :
+    c.sensor_width_mm != null ? hfovOf("sensor", c, w) : hfovOf("fov", c, w);
+  const target = !c.rotation_matrix && !c.rotation_deg && Array.isArray(c.look_at_m) ? c.look_at_m : null;
+  return {p, heading: h > 1e-9 ? [fx / h, fy / h] : null, hfov: hfov ?? 50, target};
 }
 
-/** Each object's footprint as a polygon of [east, north] points (circles as 24-gons). */
-function footprints(objects) {
-  const circle = (c, r) => Array.from({length: 24}, (_, k) => [c[0] + r * Math.cos(k * Math.PI / 12), c[1] + r * Math.sin(k * Math.PI / 12)]);
-  const out = [];
-  for (const o of objects || []) {
-    if (!o || typeof o !== "object") continue;
-    try {
-      if (o.type === "box") {
-        const [sx, sy] = o.size_m, a = (o.yaw_deg || 0) * Math.PI / 180, [cx, cy] = o.center_m;
-        out.push([[-1, -1], [1, -1], [1, 1], [-1, 1]].map(([u, v]) => {
-          const x = u * sx / 2, y = v * sy / 2;
-          return [cx + x * Math.cos(a) - y * Math.sin(a), cy + x * Math.sin(a) + y * Math.cos(a)];
-        }));
-      } else if (["cylinder", "cone"].includes(o.type)) out.push(circle(o.base_m, o.radius_m));
-      else if (o.type === "tree") out.push(circle(o.base_m, Math.max(o.crown_radius_m, o.trunk_radius_m)));
-      else if (o.type === "sphere") out.push(circle(o.center_m, o.radius_m));
-      else if (o.type === "prism") out.push(o.footprint_m.map((q) => [q[0], q[1]]));
-      else if (Array.isArray(o.position_m)) out.push(circle(o.position_m, 0.5));  // newer types: a marker
-    } catch (e) { /* a half-typed object has no footprint yet */ }
-  }
-  return out.filter((f) => f.every((q) => isFinite(q[0]) && isFinite(q[1])));
+function ringPath(ring, X, Y) {
+  return "M" + ring.map((q) => `${X(q[0]).toFixed(2)},${Y(q[1]).toFixed(2)}`).join("L") + "Z";
 }
 
 function drawSketch() {
   const svg = $("#sketch");
   if (!svg) return;
   svg.replaceChildren();
-  const S = 320, M = 26;
-  const cam = sketchCamera();
+  const S = 320, M = 22;
+  let req = {};
+  try { req = collectRequest(["camera", "location"]); } catch (e) { /* drawn from what reads */ }
+  let hf = null;
+  try { hf = collectRequest(["scene"]).scene?.ground?.heightfield ?? null; } catch (e) { hf = null; }
+  const cam = sketchCamera(req.camera || {});
   const parsed = parseObjects($("#objects-editor").value);
-  const polys = footprints(parsed.value || []);
-  const pts = polys.flat();
+  const polys = footprints(parsed.value || [], {location: req.location, assetRecord});
+  const terrain = terrainContours(hf);
+  const pts = polys.flatMap((f) => f.rings[0]);
+  if (terrain) pts.push(...terrain.extent);
   if (cam) pts.push([cam.p[0], cam.p[1]]);
+  if (cam?.target) pts.push([cam.target[0], cam.target[1]]);
   if (!pts.length) { svg.dataset.objects = 0; return; }
   const xs = pts.map((q) => q[0]), ys = pts.map((q) => q[1]);
-  const cx = (Math.min(...xs) + Math.max(...xs)) / 2, cy = (Math.min(...ys) + Math.max(...ys)) / 2;
-  const span = Math.max(1e-6, Math.max(...xs) - Math.min(...xs), Math.max(...ys) - Math.min(...ys)) * 1.25;
+  const [xa, xb, ya, yb] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
+  const cx = (xa + xb) / 2, cy = (ya + yb) / 2;
+  const span = Math.max(1e-6, xb - xa, yb - ya) * 1.08;
   const k = (S - 2 * M) / span;
   const X = (x) => S / 2 + (x - cx) * k, Y = (y) => S / 2 - (y - cy) * k;  // north up
+  Object.assign(svg.dataset, {scale: k, cx, cy, size: S});
   svg.append(svgEl("rect", {x: 0, y: 0, width: S, height: S, class: "sk-bg"}));
+  if (terrain) {
+    const g = svgEl("g", {class: "sk-terrain"});
+    const [[tx0, ty0], [tx1, ty1]] = terrain.extent;
+    g.append(svgEl("rect", {x: X(tx0), y: Y(ty1), width: (tx1 - tx0) * k, height: (ty1 - ty0) * k, class: "sk-terrain-extent"}));
+    for (const line of terrain.lines) {
+      const d = line.segments.map(([a, b]) => `M${X(a[0]).toFixed(2)},${Y(a[1]).toFixed(2)}L${X(b[0]).toFixed(2)},${Y(b[1]).toFixed(2)}`).join("");
+      g.append(svgEl("path", {d, class: "sk-contour", "data-level": line.level}));
+    }
+    svg.append(g);
+    svg.dataset.contours = terrain.lines.length;
+  } else delete svg.dataset.contours;
   const g = svgEl("g", {class: "sk-objects"});
-  for (const poly of polys) g.append(svgEl("polygon", {points: poly.map((q) => `${X(q[0]).toFixed(1)},${Y(q[1]).toFixed(1)}`).join(" "), class: "sk-object"}));
+  for (const f of polys) {
+    // Holes cut out by the even-odd rule: a courtyard shows the ground.
+    g.append(svgEl("path", {d: f.rings.map((r) => ringPath(r, X, Y)).join(""), "fill-rule": "evenodd", class: `sk-object sk-${f.type}`,
+                            "data-index": f.index, "data-type": f.type}));
+  }
   svg.append(g);
   svg.dataset.objects = polys.length;
   if (cam) {
     const px = X(cam.p[0]), py = Y(cam.p[1]);
     if (cam.heading) {
-      const L = S * 0.6, half = Math.min(85, cam.hfov / 2) * Math.PI / 180;
+      // To the far side of everything drawn: the target, the objects and the terrain lie within reach.
+      const reach = Math.max(...pts.map((q) => Math.hypot(q[0] - cam.p[0], q[1] - cam.p[1]))) * 1.05 * k;
+      const L = Math.max(S * 0.3, reach), half = Math.min(85, cam.hfov / 2) * Math.PI / 180;
       const a = Math.atan2(cam.heading[0], cam.heading[1]);  // clockwise from north
       const ray = (d) => `${(px + L * Math.sin(a + d)).toFixed(1)},${(py - L * Math.cos(a + d)).toFixed(1)}`;
       svg.append(svgEl("polygon", {points: `${px.toFixed(1)},${py.toFixed(1)} ${ray(-half)} ${ray(half)}`, class: "sk-fov"}));
     } else {
       svg.append(svgEl("circle", {cx: px, cy: py, r: 14, class: "sk-fov"}));  // looking straight down or up
+    }
+    if (cam.target) {
+      const tx = X(cam.target[0]), ty = Y(cam.target[1]);
+      svg.append(svgEl("path", {d: `M${tx - 5},${ty - 5}L${tx + 5},${ty + 5}M${tx - 5},${ty + 5}L${tx + 5},${ty - 5}`, class: "sk-target"}));
     }
     svg.append(svgEl("circle", {cx: px, cy: py, r: 5, class: "sk-camera"}));
   }
@@ -91,6 +104,7 @@ function drawSketch() {
   n.append(svgEl("path", {d: `M${S - 18},40 L${S - 24},56 L${S - 18},52 L${S - 12},56 Z`}));
   const nt = svgEl("text", {x: S - 18, y: 34, "text-anchor": "middle"}); nt.textContent = "N"; n.append(nt);
   svg.append(n);
+  scaleBar(svg, S, k);
   // The sun at the preview frame: an arrow towards it from the middle (shadows fall the other way).
   const row = state.sunRows[previewIndex()];
   if (row && row.sun_apparent_elevation_deg > 0) {
@@ -105,8 +119,20 @@ function drawSketch() {
   } else delete svg.dataset.sun;
 }
 
+/** A scale bar of a round length (1, 2 or 5 × 10ⁿ m) about a fifth of the sketch wide. */
+function scaleBar(svg, S, k) {
+  const want = (S / 5) / k, p = 10 ** Math.floor(Math.log10(want));
+  const m = [1, 2, 5, 10].map((x) => x * p).filter((x) => x <= want).pop() || p;
+  const w = m * k, x0 = 10, y0 = 22;
+  svg.append(svgEl("path", {d: `M${x0},${y0 - 5}V${y0}H${x0 + w}V${y0 - 5}`, class: "sk-scale"}));
+  const t = svgEl("text", {x: x0 + w + 5, y: y0, class: "sk-label"});
+  t.textContent = m >= 1000 ? `${m / 1000} km` : `${Number(m.toPrecision(3))} m`;
+  svg.append(t);
+}
+
 export function wireSketch() {
   on("form:filled", drawSketch);
   on("form:edited", drawSketch);
   on("frame:picked", drawSketch);
+  on("assets:loaded", drawSketch);
 }

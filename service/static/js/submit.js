@@ -3,12 +3,23 @@ import {api} from "./api.js";
 import {on} from "./bus.js";
 import {$} from "./dom.js";
 import {saveDraft} from "./draft.js";
-import {ClientError, clearErrors, showApiErrors, showFormError} from "./errors.js";
+import {ClientError, clearErrors, describeDetail, showApiErrors, showFormError} from "./errors.js";
 import {collectRequest} from "./form.js";
 import {navigate} from "./router.js";
+import {isStale} from "./summary.js";
+
+let submitting = false;
+
+/** Submit waits while sending, and while the summary is stale (it would promise another request's frames). */
+function updateButton() {
+  const btn = $("#submit-btn"), stale = isStale();
+  btn.disabled = submitting || stale;
+  $("#submit-wait").hidden = !stale || submitting;
+}
 
 async function submitJob(ev) {
   ev.preventDefault();
+  if (isStale()) return;  // Enter in a field submits the form even with the button disabled
   clearErrors();
   showFormError("");
   let request;
@@ -16,8 +27,9 @@ async function submitJob(ev) {
     if (e instanceof ClientError) { showApiErrors([{loc: e.loc, msg: e.message}]); return; }
     throw e;
   }
-  const btn = $("#submit-btn"), status = $("#submit-status");
-  btn.disabled = true;
+  const status = $("#submit-status");
+  submitting = true;
+  updateButton();
   status.textContent = "submitting…";
   try {
     const r = await api("POST", "/v1/jobs", request);
@@ -30,16 +42,17 @@ async function submitJob(ev) {
     if (r.status === 422) {
       const n = showApiErrors(r.data.detail);
       status.textContent = `not submitted: ${r.data.detail.length} problem${r.data.detail.length === 1 ? "" : "s"} (marked in red)`;
-      if (!n) showFormError(JSON.stringify(r.data.detail));
+      if (!n) showFormError(describeDetail(r.data.detail).join("; "));
     } else {
       status.textContent = "";
-      showFormError(`the API answered HTTP ${r.status}: ${typeof r.data?.detail === "string" ? r.data.detail : JSON.stringify(r.data)}`);
+      showFormError(`not submitted (HTTP ${r.status}): ${describeDetail(r.data?.detail).join("; ")}`);
     }
   } catch (e) {
     status.textContent = "";
     showFormError(`cannot reach the API: ${e.message}`);
   } finally {
-    btn.disabled = false;
+    submitting = false;
+    updateButton();
   }
 }
 
@@ -47,4 +60,5 @@ export function wireSubmit() {
   $("#job-form").addEventListener("submit", submitJob);
   // An edit makes the last submit's messages stale.
   on("form:edited", () => { $("#submit-status").textContent = ""; showFormError(""); });
+  on("summary:changed", updateButton);
 }

@@ -2,31 +2,42 @@
  * count, the warning when the time zone does not match the coordinates, and the plot of elevation
  * and azimuth over the range (click it to pick the preview frame). */
 import {api} from "./api.js";
-import {on} from "./bus.js";
+import {emit, on} from "./bus.js";
 import {$, svgEl} from "./dom.js";
 import {clearErrors, showApiErrors} from "./errors.js";
 import {updateEstimate} from "./estimate.js";
 import {collectRequest} from "./form.js";
 import {onPreviewIndex, pickFrame, previewIndex, setFrameCount} from "./preview.js";
 import {state} from "./state.js";
+import {answeredFor, currentGeneration} from "./summary.js";
 import {debounce, localClock} from "./util.js";
 
 let sunSeq = 0;    // ignore stale /v1/sun answers
 let plot = null;   // the drawn plot's time axis, for clicks
 
 export const refreshSun = debounce(async () => {
-  const seq = ++sunSeq;
+  const seq = ++sunSeq, gen = currentGeneration();
   let body;
   try {
     const req = collectRequest(["location", "time"]);
     body = {location: req.location || {}, time: req.time || {}};
   } catch (e) { return; }
-  const r = await api("POST", "/v1/sun", body);
-  if (seq !== sunSeq) return;
-  clearErrors(["location", "time"]);
-  showZoneWarning(r.ok ? JSON.parse(r.headers.get("X-Shadowgt-Warnings") || "[]") : []);
-  if (!r.ok) {
+  let r;
+  try { r = await api("POST", "/v1/sun", body); } catch (e) {
+    if (seq !== sunSeq || gen !== currentGeneration()) return;
     state.sunRows = [];
+    answeredFor(gen);
+    $("#frame-count").textContent = "–";
+    $("#frame-count-note").textContent = `cannot reach the API: ${e.message}`;
+    return;
+  }
+  // Edited since it was asked (the next answer fills the summary) or overtaken by a later ask.
+  if (seq !== sunSeq || gen !== currentGeneration()) return;
+  clearErrors(["location", "time"]);
+  state.sunRows = r.ok ? r.data : [];
+  answeredFor(gen);
+  emit("sun:answered", r.ok ? JSON.parse(r.headers.get("X-Shadowgt-Warnings") || "[]") : []);
+  if (!r.ok) {
     $("#frame-count").textContent = "–";
     $("#frame-count-note").textContent = r.status === 422 ? "fix the fields marked in red" : `HTTP ${r.status}`;
     if (r.status === 422) showApiErrors(r.data.detail, {scroll: false});  // checked while typing: stay put
@@ -34,7 +45,6 @@ export const refreshSun = debounce(async () => {
     updateEstimate();
     return;
   }
-  state.sunRows = r.data;
   const n = r.data.length;
   const night = r.data.filter((x) => x.sun_apparent_elevation_deg <= 0).length;
   $("#frame-count").textContent = n.toLocaleString();
@@ -45,23 +55,14 @@ export const refreshSun = debounce(async () => {
   document.body.dataset.sunSeq = seq;  // the browser tests wait for the answer to an edit
 }, 300);
 
-/** A time zone that does not match the coordinates: the warning beside the zone, the suggested zone one click away. */
-function showZoneWarning(warnings) {
-  const w = warnings.find((x) => (x.loc || []).join(".") === "location.timezone");
-  const box = $("#tz-warning");
-  box.hidden = !w;
-  $("#tz-warning-msg").textContent = w ? w.msg + " " : "";
-  const use = $("#tz-use");
-  use.hidden = !(w && w.suggested);
-  use.textContent = w && w.suggested ? `Use ${w.suggested}` : "";
-  use.dataset.zone = w?.suggested || "";
-}
-
 function drawSunPlot() {
   const svg = $("#sun-plot");
   svg.replaceChildren();
   const rows = state.sunRows;
-  const W = 640, H = 250, L = 44, R = 40, T = 12, B = 34;
+  // Drawn at the size it is shown (one unit a CSS pixel), so its text stays 13 px on a phone too.
+  const W = Math.round(Math.max(280, svg.clientWidth || 640)), H = Math.round(Math.min(250, Math.max(190, W * 0.42)));
+  const L = 44, R = 56, T = 12, B = 34;
+  svg.setAttribute("viewBox", `0 0 ${W} ${H}`);
   const pw = W - L - R, ph = H - T - B;
   if (!rows.length) {
     svg.append(svgEl("text", {x: W / 2, y: H / 2, "text-anchor": "middle", class: "muted"}));
@@ -85,7 +86,7 @@ function drawSunPlot() {
   [["N", 0], ["E", 90], ["S", 180], ["W", 270], ["N", 360]].forEach(([name, a]) => {
     const t = svgEl("text", {x: L + pw + 6, y: yAz(a) + 4, class: "tick az"}); t.textContent = `${name} ${a}°`; grid.append(t);
   });
-  const nt = Math.min(5, rows.length);
+  const nt = Math.min(W < 420 ? 3 : 5, rows.length);
   const sameDay = rows[0].time_local.slice(0, 10) === rows[rows.length - 1].time_local.slice(0, 10);
   for (let k = 0; k < nt; k++) {
     const i = nt === 1 ? 0 : Math.round((k * (rows.length - 1)) / (nt - 1));
@@ -116,6 +117,9 @@ function drawSunPlot() {
   svg.append(svgEl("path", {d: paths.az, class: "az-line"}));
   svg.append(svgEl("path", {d: paths.el, class: "el-line"}));
   const idx = previewIndex();
+  svg.setAttribute("aria-valuemax", rows.length - 1);
+  svg.setAttribute("aria-valuenow", Math.min(idx, rows.length - 1));
+  if (rows[idx]) svg.setAttribute("aria-valuetext", `frame ${idx}, ${rows[idx].time_local}, sun elevation ${rows[idx].sun_apparent_elevation_deg.toFixed(1)}°`);
   if (rows[idx]) {
     const mx = x(ts[idx]);
     svg.append(svgEl("line", {x1: mx, x2: mx, y1: T, y2: T + ph, class: "marker"}));
@@ -135,13 +139,23 @@ function plotClick(ev) {
   pickFrame(i);
 }
 
+/** The plot as a slider: arrows step a frame, Page Up / Page Down a tenth of the range, Home / End the ends. */
+function plotKey(ev) {
+  const n = state.sunRows.length;
+  if (!n) return;
+  const i = previewIndex(), big = Math.max(1, Math.round(n / 10));
+  const to = {ArrowRight: i + 1, ArrowUp: i + 1, ArrowLeft: i - 1, ArrowDown: i - 1, PageUp: i + big, PageDown: i - big, Home: 0, End: n - 1}[ev.key];
+  if (to === undefined) return;
+  ev.preventDefault();
+  pickFrame(Math.min(n - 1, Math.max(0, to)));
+}
+
 export function wireSunPlot() {
-  $("#sun-plot").addEventListener("click", plotClick);
-  $("#tz-use").addEventListener("click", () => {
-    const f = $("[data-field='location.timezone']");
-    f.value = $("#tz-use").dataset.zone;
-    f.dispatchEvent(new Event("input", {bubbles: true}));
-  });
+  const svg = $("#sun-plot");
+  svg.addEventListener("click", plotClick);
+  svg.addEventListener("keydown", plotKey);
+  let lastW = 0;
+  new ResizeObserver(debounce(() => { if (svg.clientWidth && Math.abs(svg.clientWidth - lastW) > 2) { lastW = svg.clientWidth; drawSunPlot(); } }, 100)).observe(svg);
   on("form:filled", refreshSun);
   on("frame:picked", drawSunPlot);
 }

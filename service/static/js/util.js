@@ -53,3 +53,9 @@ export function pruneEmpty(o) {
   }
   return o;
 }
+
+/** "1 box", "2 boxes", "2 meshes", "3 buildings" (a word that already ends in s stays as it is). */
+export function plural(n, word) {
+  if (n === 1 || word.endsWith("s")) return `${n} ${word}`;
+  return `${n} ${/(sh|ch|x|z)$/.test(word) ? word + "es" : word + "s"}`;
+}
