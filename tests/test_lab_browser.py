@@ -245,6 +245,11 @@ def test_presets_are_copies_of_the_examples():
     assert sorted(p.name for p in PRESETS.glob("*.json")) == names
     for n in names:
         assert (PRESETS / n).read_bytes() == (EXAMPLES / n).read_bytes(), f"service/static/presets/{n} drifted from examples/{n}"
+    # The files a preset's meshes name ship beside it (the lab uploads them when the preset loads).
+    for n in names:
+        for o in json.loads((EXAMPLES / n).read_text())["scene"]["objects"]:
+            if o["type"] == "mesh":
+                assert (PRESETS / o["asset"]).read_bytes() == (EXAMPLES / o["asset"]).read_bytes(), o["asset"]
 
 
 def test_previews_api(stack, api):
@@ -653,7 +658,7 @@ def test_draft_survives_a_reload_and_presets_ask_before_replacing_edits(page):
     open_form(page)
     field(page, "camera.width_px").fill("333")
     page.locator("#objects-editor").fill('[{"type": "sphere", "center_m": [1, 2, 0.5], "radius_m": 0.25}]')
-    page.wait_for_function("(localStorage.getItem('shadowgt.draft') || '').includes('333')")
+    page.wait_for_function("(d => d.includes('333') && d.includes('sphere'))(localStorage.getItem('shadowgt.draft') || '')")
     page.reload()
     page.wait_for_selector("body[data-ready='1']")
     expect(field(page, "camera.width_px")).to_have_value("333")
@@ -904,3 +909,474 @@ def test_the_modules_load_cleanly_and_each_section_links_its_guide(page, stack):
         expect(link).to_have_count(1)
         assert link.get_attribute("href") == f"/guide/lab/#{anchor}", where
         assert link.get_attribute("target") == "_blank" and "noopener" in link.get_attribute("rel").split(), where
+
+
+# ---------------------------------------------------------------------------- round 3 (issue 25)
+
+AXE_JS = ROOT / "tests" / "vendor" / "axe-core" / "axe.min.js"  # axe-core 4.10.3 (npm), MPL-2.0: shipped, offline
+# What pydantic (or OpenCV) says and a person should never read.
+INTERNALS = re.compile(r"function-|validation|TimeRange|model_type|Value error,|dictionary or instance|json-or-python|"
+                       r"Input tag|discriminator|cv2|OpenCV|\(-215|\w\[\w+\(\)")
+
+
+def axe_violations(page) -> list[str]:
+    page.add_script_tag(path=str(AXE_JS))
+    found = page.evaluate("async () => (await axe.run(document, {resultTypes: ['violations']})).violations"
+                          ".map((v) => `${v.id}: ${v.nodes.map((n) => n.target.join(' ')).join(', ')}`)")
+    return found
+
+
+def backdrop_png(tmp_path, w=128, h=96, seed=4) -> Path:
+    p = tmp_path / f"frame{w}x{h}.png"
+    Image.fromarray(np.random.default_rng(seed).integers(0, 256, (h, w, 3), dtype=np.uint8)).save(p)
+    return p
+
+
+def wait_summary_fresh(page):
+    page.wait_for_selector("body[data-summary='fresh']", state="attached", timeout=60_000)
+
+
+def visible_text(page) -> str:
+    """Every message the page shows about the request: the error slots, the warnings, the status lines."""
+    return page.evaluate("""() => [...document.querySelectorAll('[data-error-for], .warn, .status-line, .error-box, #frame-count-note')]
+        .filter((e) => e.getClientRects().length).map((e) => e.innerText).join('\\n')""")
+
+
+def test_reload_with_broken_json_keeps_every_edit_the_backdrop_and_the_pose_points(page, tmp_path):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    small_cylinder(page)
+    field(page, "time.step_s").fill("77")
+    field(page, "camera.hfov_deg").fill("41.5")
+    page.set_input_files("#backdrop-file", str(backdrop_png(tmp_path)))
+    expect(page.locator("#backdrop-box")).to_be_visible()
+    img = page.locator("#backdrop-img")
+    box = img.bounding_box()
+    img.click(position={"x": box["width"] * 0.25, "y": box["height"] * 0.5})
+    img.click(position={"x": box["width"] * 0.75, "y": box["height"] * 0.25})
+    page.locator("#pose-points tr").nth(1).locator("input[data-k='x']").fill("1.25")
+    broken = '[{"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.15, "height_m": 1.0},\n {"type": "box", '
+    page.locator("#objects-editor").fill(broken)
+    page.wait_for_function("(d => d.includes('1.25') && d.includes('41.5') && d.includes('data:image/jpeg'))"
+                           "(localStorage.getItem('shadowgt.draft') || '')")
+    page.wait_for_timeout(500)  # the last edit's save (debounced)
+    page.reload()
+    page.wait_for_selector("body[data-ready='1']")
+    expect(page.locator("#draft-note")).to_contain_text("restored")
+    expect(page.locator("#objects-editor")).to_have_value(broken)  # as typed, broken
+    expect(error_for(page, "scene.objects")).to_contain_text("not valid JSON")
+    expect(field(page, "time.step_s")).to_have_value("77")
+    expect(field(page, "camera.hfov_deg")).to_have_value("41.5")
+    expect(field(page, "camera.width_px")).to_have_value("128")
+    expect(field(page, "time.end")).to_have_value("2012-06-23T15:05:00")
+    # The backdrop (its asset id for previews, a small copy to see) and the points clicked on it.
+    expect(page.locator("#backdrop-box")).to_be_visible()
+    expect(page.locator("#backdrop-status")).to_contain_text("128×96")
+    page.wait_for_function("document.querySelector('#backdrop-img').naturalWidth > 0")
+    rows = page.locator("#pose-points tr")
+    expect(rows).to_have_count(2)
+    assert abs(float(rows.nth(0).locator("input[data-k='u']").input_value()) - 32) < 1.5
+    expect(rows.nth(1).locator("input[data-k='x']")).to_have_value("1.25")
+    assert page.locator("#backdrop-marks circle").count() == 2
+
+
+def test_no_pydantic_wording_in_any_visible_error(page):
+    """A sweep of bad inputs, as a person types them: every message beside its field, in plain words."""
+    from playwright.sync_api import expect
+
+    open_form(page)
+    small_cylinder(page)
+    wait_summary_fresh(page)
+    # Step cleared: checked while typing (POST /v1/sun, an instant or a range): the range's own field.
+    field(page, "time.step_s").fill("")
+    expect(error_for(page, "time.step_s")).to_contain_text("Field required")
+    expect(error_for(page, "time")).to_be_empty()
+    assert not INTERNALS.search(visible_text(page)), visible_text(page)
+    field(page, "time.step_s").fill("60")
+    field(page, "time.start").fill("yesterday")
+    expect(error_for(page, "time.start")).to_contain_text("ISO 8601")
+    assert not INTERNALS.search(visible_text(page))
+    field(page, "time.start").fill("2012-06-23T15:00:00")
+    expect(error_for(page, "time.start")).to_be_empty()
+    # Submitted: the terrain's short row, an unknown object type, a blank zone.
+    page.fill("#heightfield-editor", '{"origin_m": [0, 0], "cell_m": 1, "elevations_m": [[0, 0], [1]]}')
+    page.click("#submit-btn")
+    expect(error_for(page, "scene.ground.heightfield")).to_contain_text("elevations_m[1]: should have at least 2 items, not 1")
+    assert not INTERNALS.search(visible_text(page)), visible_text(page)
+    page.fill("#heightfield-editor", "")
+    page.locator("#objects-editor").fill('[{"type": "cylinder", "base_m": [0, 0, 0], "radius_m": 0.1, "height_m": 1}, 7]')
+    page.click("#submit-btn")
+    expect(error_for(page, "scene.objects")).to_contain_text("object 1")
+    assert not INTERNALS.search(visible_text(page)), visible_text(page)
+    field(page, "location.timezone").fill("")
+    expect(error_for(page, "location.timezone")).not_to_be_empty()
+    assert not INTERNALS.search(visible_text(page)), visible_text(page)
+
+
+SKETCH_AREAS_JS = """() => {
+  const svg = document.querySelector('#sketch'), k = Number(svg.dataset.scale);
+  const area = (ring) => { let a = 0; for (let i = 0; i < ring.length; i++) { const [x1, y1] = ring[i], [x2, y2] = ring[(i + 1) % ring.length]; a += x1 * y2 - x2 * y1; } return Math.abs(a) / 2; };
+  const out = {};
+  for (const p of svg.querySelectorAll('path.sk-object')) {
+    const rings = p.getAttribute('d').split('Z').filter((s) => s.trim()).map((s) => s.replace('M', '').split('L').map((q) => q.split(',').map(Number)));
+    const a = (area(rings[0]) - rings.slice(1).reduce((s, r) => s + area(r), 0)) / (k * k);  // the even-odd rule: holes cut out
+    out[p.dataset.index] = (out[p.dataset.index] || 0) + a;
+  }
+  return out;
+}"""
+
+
+def true_footprint_areas(req: dict) -> dict[str, float]:
+    """Each object's footprint area (m²) by an independent route: pyproj (via shadowgt.geo) and shapely
+    for the map, scipy's convex hull for the mesh, πr² for the round things."""
+    from scipy.spatial import ConvexHull
+    from shapely.geometry import Polygon
+
+    from shadowgt.geo import lonlat_to_enu
+
+    loc = req["location"]
+    out = {}
+    for i, o in enumerate(req["scene"]["objects"]):
+        if o["type"] == "buildings":
+            total = 0.0
+            for f in o["geojson"]["features"]:
+                g = f["geometry"]
+                for poly in ([g["coordinates"]] if g["type"] == "Polygon" else g["coordinates"]):
+                    rings = [lonlat_to_enu(np.array(r)[:, 0], np.array(r)[:, 1], origin_latitude_deg=loc["latitude_deg"],
+                                           origin_longitude_deg=loc["longitude_deg"], origin_height_m=loc["elevation_m"])[:, :2]
+                             for r in poly]
+                    total += Polygon(rings[0], rings[1:]).area
+            out[str(i)] = total
+        elif o["type"] == "mesh":
+            v = np.array([[float(x) for x in line.split()[1:4]] for line in (EXAMPLES / o["asset"]).read_text().splitlines()
+                          if line.startswith("v ")])
+            out[str(i)] = ConvexHull(v[:, :2] * o.get("scale", 1.0)).volume  # a 2-D hull's "volume" is its area
+        elif o["type"] == "tree":
+            out[str(i)] = np.pi * max(o["crown_radius_m"], o["trunk_radius_m"]) ** 2
+        elif o["type"] in ("cylinder", "cone"):
+            out[str(i)] = np.pi * o["radius_m"] ** 2
+    return out
+
+
+def test_the_sketch_draws_every_object_at_its_true_footprint(page):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    load_preset(page, "campus")
+    campus = json.loads((EXAMPLES / "campus.json").read_text())
+    # 3 map buildings (4 polygons, one with a courtyard), the mesh's hull, 2 trees, a pole.
+    expect(page.locator("#sketch")).to_have_attribute("data-objects", "8", timeout=30_000)
+    drawn = page.evaluate(SKETCH_AREAS_JS)
+    true = true_footprint_areas(campus)
+    assert set(drawn) == set(true), (drawn, true)
+    for i, a in true.items():
+        assert abs(drawn[i] - a) <= 0.01 * a, (i, campus["scene"]["objects"][int(i)]["type"], drawn[i], a)
+    # The terrain as contour lines inside its extent.
+    sk = page.locator("#sketch")
+    assert int(sk.get_attribute("data-contours")) >= 3
+    assert page.locator("#sketch path.sk-contour").count() >= 3
+    # The field of view reaches the target (the campus camera looks 70 m away).
+    inside = page.evaluate("""() => {
+      const svg = document.querySelector('#sketch'), k = Number(svg.dataset.scale), cx = Number(svg.dataset.cx), cy = Number(svg.dataset.cy), S = Number(svg.dataset.size);
+      const t = [S / 2 + (-8 - cx) * k, S / 2 - (6 - cy) * k];
+      const [a, b, c] = svg.querySelector('polygon.sk-fov').getAttribute('points').split(' ').map((q) => q.split(',').map(Number));
+      const s = (p, q, r) => (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]);
+      const d1 = s(a, b, t), d2 = s(b, c, t), d3 = s(c, a, t);
+      return !((d1 < 0 || d2 < 0 || d3 < 0) && (d1 > 0 || d2 > 0 || d3 > 0));
+    }""")
+    assert inside, "the target lies outside the field-of-view wedge"
+
+
+def release(page, held: list) -> None:
+    """Let the held requests go on, then stop holding."""
+    from playwright.sync_api import Error
+
+    while held:
+        try:
+            held.pop(0).continue_()
+        except Error as e:  # the page navigated or the ask was dropped meanwhile
+            assert "already handled" in str(e), e
+    page.unroute("**/v1/sun")
+
+
+def test_submit_waits_while_the_summary_is_stale(page):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    expect(page.locator("#frame-count")).to_have_text("301")
+    expect(page.locator("#submit-btn")).to_be_enabled()
+    held = []
+    page.route("**/v1/sun", lambda route: held.append(route))
+    load_preset(page, "urban_block")  # 17,640 frames: the sun takes seconds to answer
+    expect(page.locator("#frame-count")).to_have_text("computing…")
+    expect(page.locator("#submit-btn")).to_be_disabled()
+    expect(page.locator("#estimate")).to_have_text("computing…")
+    page.wait_for_function("document.body.dataset.summary === 'stale'")
+    page.wait_for_timeout(700)  # long past the debounce: the ask is held, the summary still waits
+    expect(page.locator("#submit-btn")).to_be_disabled()
+    release(page, held)
+    expect(page.locator("#frame-count")).to_have_text("17,640", timeout=60_000)
+    expect(page.locator("#submit-btn")).to_be_enabled()
+    # An edit of the place makes it stale again until its own answer.
+    held.clear()
+    page.route("**/v1/sun", lambda route: held.append(route))
+    field(page, "location.latitude_deg").fill("21")
+    expect(page.locator("#submit-btn")).to_be_disabled()
+    page.wait_for_function("document.body.dataset.summary === 'stale'")
+    page.wait_for_timeout(700)
+    expect(page.locator("#submit-btn")).to_be_disabled()
+    release(page, held)
+    expect(page.locator("#submit-btn")).to_be_enabled(timeout=60_000)
+
+
+def test_pose_points_by_keyboard_drag_blank_rows_sigma_and_warnings(page, api, tmp_path):
+    from playwright.sync_api import expect
+
+    from shadowgt.camera import camera_frame
+    from shadowgt.models import Camera
+
+    open_form(page)
+    small_cylinder(page)
+    cam = {"position_m": [2.0, -3.0, 1.6], "look_at_m": [0.0, 0.0, 0.3], "hfov_deg": 50, "width_px": 128, "height_px": 96}
+    frame = camera_frame(Camera(**cam))
+    world = np.array([[0, 0, 0], [0.6, 0.3, 0], [-0.5, 0.4, 0], [0.2, -0.8, 0], [0, 0, 1.0], [0.4, 0.5, 0.6], [-0.3, -0.2, 0.4]])
+    u, v, _ = frame.project(world)
+    page.set_input_files("#backdrop-file", str(backdrop_png(tmp_path)))
+    expect(page.locator("#backdrop-box")).to_be_visible()
+    # Keyboard only: u, v typed, Enter adds the row and moves to its x; Tab walks to y and z.
+    sent = []
+    page.on("request", lambda r: sent.append(r.url) if "/v1/camera-poses" in r.url else None)
+    for k in range(len(world)):
+        page.focus("#pose-add-u")
+        page.keyboard.type(repr(float(u[k])))
+        page.keyboard.press("Tab")
+        page.keyboard.type(repr(float(v[k])))
+        page.keyboard.press("Enter")
+        page.wait_for_function(f"document.activeElement?.closest('tr')?.dataset.index === '{k}'")
+        page.keyboard.type(repr(float(world[k][0])))
+        page.keyboard.press("Tab")
+        page.keyboard.type(repr(float(world[k][1])))
+        if k != 3:  # row 3's z is left blank
+            page.keyboard.press("Tab")
+            page.keyboard.type(repr(float(world[k][2])))
+    rows = page.locator("#pose-points tr")
+    expect(rows).to_have_count(len(world))
+    page.click("#solve-pose")
+    expect(error_for(page, "points")).to_contain_text("point 3: z is blank")
+    assert sent == [], "a blank row was sent"
+    assert rows.nth(3).locator("input[data-k='z']").get_attribute("aria-invalid") == "true"
+    rows.nth(3).locator("input[data-k='z']").fill(repr(float(world[3][2])))
+    page.click("#solve-pose")
+    expect(page.locator("#pose-status")).to_contain_text("solved")
+    pos = [float(x.input_value()) for x in page.locator("[data-field='camera.position_m'] input").all()]
+    assert np.abs(np.array(pos) - cam["position_m"]).max() < 1e-4
+    expect(page.locator("#pose-sigma")).to_contain_text("±(")
+    expect(page.locator("#pose-warnings")).to_be_hidden()
+    # Drag mark 0 to the middle of the picture: its u, v follow.
+    mark = page.locator("#backdrop-marks circle").nth(0)
+    mb, sb = mark.bounding_box(), page.locator(".backdrop-stage").bounding_box()
+    page.mouse.move(mb["x"] + mb["width"] / 2, mb["y"] + mb["height"] / 2)
+    page.mouse.down()
+    page.mouse.move(sb["x"] + sb["width"] / 2, sb["y"] + sb["height"] / 2, steps=5)
+    page.mouse.up()
+    assert abs(float(rows.nth(0).locator("input[data-k='u']").input_value()) - 64) < 1.5
+    assert abs(float(rows.nth(0).locator("input[data-k='v']").input_value()) - 48) < 1.5
+    expect(rows).to_have_count(len(world))  # a drag is no click: no point added
+    # Points nearly on one line: solved, with a warning that says where to add points.
+    t = np.linspace(-1, 1, 6)
+    line = np.stack([t, 0.5 * t, 0.002 * np.sin(7 * t)], 1)
+    lu, lv, _ = frame.project(line)
+    while rows.count():
+        rows.nth(0).locator("button").click()
+    for k in range(len(line)):
+        page.fill("#pose-add-u", repr(float(lu[k])))
+        page.fill("#pose-add-v", repr(float(lv[k])))
+        page.click("#pose-add")
+        for key, val in zip("xyz", line[k]):
+            rows.nth(k).locator(f"input[data-k='{key}']").fill(repr(float(val)))
+    page.click("#solve-pose")
+    expect(page.locator("#pose-warnings")).to_be_visible()
+    expect(page.locator("#pose-warnings")).to_contain_text("almost on one line")
+    expect(page.locator("#pose-warnings")).to_contain_text("Add points away from the line, e.g. near (")
+    assert not INTERNALS.search(visible_text(page))
+
+
+def test_zone_at_the_coordinates_is_offered_when_blank_or_misspelt(page):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    small_cylinder(page)
+    for typed in ("", "America/Mexico_Cty"):
+        field(page, "location.timezone").fill(typed)
+        expect(page.locator("#tz-use")).to_have_text("Use America/Mexico_City")
+        expect(page.locator("#tz-warning")).to_be_visible()
+    page.click("#tz-use")
+    expect(field(page, "location.timezone")).to_have_value("America/Mexico_City")
+    expect(page.locator("#tz-warning")).to_be_hidden()
+    expect(error_for(page, "location.timezone")).to_be_empty()
+
+
+def test_backdrop_note_follows_the_camera_and_offers_the_photos_size(page, tmp_path):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    small_cylinder(page, width=512, height=384)
+    page.set_input_files("#backdrop-file", str(backdrop_png(tmp_path)))
+    expect(page.locator("#backdrop-status")).to_contain_text("the camera is 512×384 px")
+    page.click("#preview-btn")
+    expect(error_for(page, "backdrop")).to_contain_text("128×96")
+    expect(page.locator("#backdrop-use-size")).to_have_text("Use the photo's size (128×96)")
+    page.click("#backdrop-use-size")
+    expect(field(page, "camera.width_px")).to_have_value("128")
+    expect(field(page, "camera.height_px")).to_have_value("96")
+    expect(page.locator("#backdrop-status")).not_to_contain_text("the camera is")
+    expect(error_for(page, "backdrop")).to_be_empty()
+    expect(page.locator("#backdrop-use-size")).to_be_hidden()
+    # Typed by hand, the note follows too.
+    field(page, "camera.width_px").fill("130")
+    expect(page.locator("#backdrop-status")).to_contain_text("the camera is 130×96 px")
+
+
+def camera_frame_of(req: dict):
+    from shadowgt.camera import camera_frame
+    from shadowgt.models import JobRequest
+
+    return camera_frame(JobRequest.model_validate(req).camera)
+
+
+def test_switching_lens_or_orientation_converts_the_values(page):
+    from playwright.sync_api import expect
+
+    open_form(page)
+    small_cylinder(page)  # hfov 50°, 128×96, a target point
+    before = camera_frame_of(export_from_form(page))
+    page.check("input[name=lens-mode][value=intrinsics]")
+    f = 64 / np.tan(np.radians(25))
+    assert abs(float(field(page, "camera.intrinsics.fx_px").input_value()) - f) < 1e-6
+    expect(field(page, "camera.intrinsics.cx_px")).to_have_value("64")
+    page.check("input[name=lens-mode][value=sensor]")
+    assert abs(float(field(page, "camera.focal_length_mm").input_value()) - 18 / np.tan(np.radians(25))) < 1e-6
+    page.check("input[name=lens-mode][value=fov]")
+    expect(field(page, "camera.hfov_deg")).to_have_value("50")
+    for mode in ("rotation", "matrix", "look_at", "matrix", "rotation", "look_at"):
+        page.check(f"input[name=orient-mode][value={mode}]")
+        req = export_from_form(page)
+        assert {"look_at": "look_at_m", "rotation": "rotation_deg", "matrix": "rotation_matrix"}[mode] in req["camera"], req["camera"]
+        got = camera_frame_of(req)
+        for a in ("forward", "right", "up"):
+            assert np.abs(getattr(got, a) - getattr(before, a)).max() < 1e-9, (mode, a)
+    # The target point came back at its own distance.
+    target = [float(x.input_value()) for x in page.locator("[data-field='camera.look_at_m'] input").all()]
+    assert np.abs(np.array(target) - [0, 0, 0.3]).max() < 1e-9
+
+
+def test_small_things_plot_axis_plurals_key_link_matrix_inputs_keyboard_plot(browser, stack):
+    from playwright.sync_api import expect
+
+    for w, h in ((1280, 800), (390, 844)):
+        ctx = browser.new_context(viewport={"width": w, "height": h}, base_url=stack.url)
+        try:
+            pg = ctx.new_page()
+            open_form(pg)
+            expect(pg.locator("#frame-count")).to_have_text("301")
+            # The right axis's labels inside the plot, at 12 px or more on the screen.
+            ticks = pg.evaluate("""() => { const svg = document.querySelector('#sun-plot'), r = svg.getBoundingClientRect();
+                return [...svg.querySelectorAll('text.tick.az')].map((t) => { const b = t.getBoundingClientRect();
+                  return [t.textContent, b.right <= r.right + 0.5, b.height]; }); }""")
+            assert len(ticks) == 5 and all(inside for _, inside, _ in ticks), ticks
+            assert all(height >= 12 for *_, height in ticks), ticks
+            # No API key link where the service has no keys.
+            expect(pg.locator("#key-toggle")).to_be_hidden()
+            # A solved rotation matrix is read in full.
+            pg.check("input[name=orient-mode][value=matrix]")
+            pg.evaluate("""() => document.querySelectorAll("[data-field='camera.rotation_matrix'] input")
+                .forEach((i, k) => { i.value = (k % 2 ? -0.7071067811865476 : 0.7071067811865475); })""")
+            cut = pg.evaluate("""() => [...document.querySelectorAll("[data-field='camera.rotation_matrix'] input")]
+                .filter((i) => i.scrollWidth > i.clientWidth).length""")
+            assert cut == 0, f"{cut} matrix inputs cut their numbers off at {w} px"
+            assert overflow_px(pg) <= 0
+        finally:
+            ctx.close()
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, base_url=stack.url)
+    try:
+        pg = ctx.new_page()
+        open_form(pg)
+        expect(pg.locator("#frame-count")).to_have_text("301")
+        # The sun plot by keyboard: a slider over the frames.
+        pg.focus("#sun-plot")
+        for _ in range(3):
+            pg.keyboard.press("ArrowRight")
+        expect(pg.locator("#preview-index")).to_have_value("3")
+        expect(pg.locator("#sun-plot")).to_have_attribute("aria-valuenow", "3")
+        pg.keyboard.press("End")
+        expect(pg.locator("#preview-index")).to_have_value("300")
+        pg.keyboard.press("PageDown")
+        expect(pg.locator("#preview-index")).to_have_value("270")
+        pg.keyboard.press("Home")
+        expect(pg.locator("#preview-index")).to_have_value("0")
+        # Plurals.
+        pg.locator("#objects-editor").fill(json.dumps(
+            [{"type": "box", "center_m": [0, 0, 0.5], "size_m": [1, 1, 1]}] * 2 + [{"type": "sphere", "center_m": [2, 0, 1], "radius_m": 0.5}]
+            + [{"type": "buildings", "geojson": {"type": "FeatureCollection", "features": []}}] * 2))
+        expect(pg.locator("#objects-status")).to_have_text("✓ 5 objects: 2 boxes, 1 sphere, 2 buildings")
+    finally:
+        ctx.close()
+
+
+def test_a_job_shows_signs_of_life_and_a_canceled_empty_job_offers_no_empty_archive(page, api):
+    from playwright.sync_api import expect
+
+    req = json.loads((PRESETS / "paper_cylinder.json").read_text())
+    req["camera"].update(width_px=256, height_px=192)
+    busy = api.post("/v1/jobs", json=req).json()["id"]  # keeps the one worker busy
+    waiting = api.post("/v1/jobs", json=req).json()["id"]
+    try:
+        job = api.get(f"/v1/jobs/{waiting}").json()
+        assert job["chunks_total"] >= 1 and job["chunk_frames"] >= 1 and job["chunks_running"] == 0, job
+        page.goto(f"/jobs/{waiting}")
+        page.wait_for_selector("body[data-job-status]")
+        expect(page.locator("#job-activity")).to_contain_text("waiting for a worker")
+        expect(page.locator("#job-activity")).to_contain_text("chunks")
+        api.delete(f"/v1/jobs/{waiting}")
+        page.wait_for_selector("body[data-job-status='canceled']")
+        expect(page.locator("#frames-done")).to_have_text("0")
+        expect(page.locator("#download-link")).to_be_hidden()
+        expect(page.locator("#no-frames")).to_contain_text("nothing to download")
+        expect(page.locator("#reuse-btn")).to_have_class(re.compile(r"\bprimary\b"))
+        expect(page.locator("#job-activity")).to_be_empty()
+        # The busy one: rendering its first batch, the chunks counted, the first frames' time said.
+        page.goto(f"/jobs/{busy}")
+        page.wait_for_function("document.querySelector('#job-activity').textContent.includes('rendering') || "
+                               "Number(document.querySelector('#frames-done').textContent) > 0", timeout=60_000)
+        if page.locator("#frames-done").inner_text() == "0":
+            expect(page.locator("#job-activity")).to_contain_text("first")
+        assert api.get(f"/v1/jobs/{busy}").json()["started_at"]
+    finally:
+        api.delete(f"/v1/jobs/{busy}")
+        api.delete(f"/v1/jobs/{waiting}")
+
+
+def test_axe_finds_no_violations_on_the_form_and_the_job_page(browser, stack, api, tmp_path):
+    req = json.loads((PRESETS / "paper_cylinder.json").read_text())
+    req["time"]["end"] = "2012-06-23T15:02:00"
+    req["camera"].update(width_px=64, height_px=48)
+    job_id = api.post("/v1/jobs", json=req).json()["id"]
+    for w, h in ((1280, 800), (390, 844)):
+        ctx = browser.new_context(viewport={"width": w, "height": h}, base_url=stack.url)
+        try:
+            pg = ctx.new_page()
+            open_form(pg)
+            load_preset(pg, "campus")
+            pg.set_input_files("#backdrop-file", str(backdrop_png(tmp_path)))
+            pg.wait_for_selector("#backdrop-box:not([hidden])")
+            pg.locator("#backdrop-img").click()
+            field(pg, "camera.hfov_deg").fill("200")
+            pg.click("#submit-btn")
+            pg.wait_for_selector("[data-error-for='camera.hfov_deg'] .msg")
+            assert axe_violations(pg) == [], f"the form at {w} px"
+            pg.goto(f"/jobs/{job_id}")
+            pg.wait_for_selector("body[data-job-status='finished']", timeout=JOB_TIMEOUT_MS)
+            assert axe_violations(pg) == [], f"the job page at {w} px"
+        finally:
+            ctx.close()
