@@ -19,11 +19,12 @@ from service.body import BODY_MODELS, add_body_schemas
 from service.deps import make_redis, single_query_values
 from shadowgt.assets import AssetError
 from shadowgt.errors import JobNotFound, StorageError
-from shadowgt.request_errors import plain_errors
+from shadowgt.request.error_text import plain_errors
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
 from service.routes import camera_poses, footage, timezone
+from service.routes import guide
 from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED, Settings, get_settings
 from shadowgt.task import TaskLimitReached
 from shadowgt.store import DataDir
@@ -52,7 +53,7 @@ def _clip(text: str, limit: int) -> str:
 
 def _validation_errors(exc: RequestValidationError) -> list[dict]:
     out = []
-    errors = plain_errors(exc.errors())  # the contract's field paths and plain words (shadowgt/request_errors.py)
+    errors = plain_errors(exc.errors())  # the contract's field paths and plain words (shadowgt/request/error_text.py)
     for err in errors[:MAX_ERRORS_REPORTED]:
         err["loc"] = list(err["loc"])
         err.pop("url", None)
@@ -149,6 +150,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(lab.router)
     app.include_router(camera_poses.router)
     app.include_router(timezone.router)
+    app.include_router(guide.router)
     app.mount("/static", StaticFiles(directory=lab.STATIC_DIR), name="static")
 
     default_openapi = app.openapi

@@ -12,7 +12,7 @@ list into one a person reads:
   (``must be an ISO 8601 date and time or an object``);
 - a branch's name leaves the location (a discriminated union's tag, the object's own ``type``
   value such as ``"cylinder"``, stays: it is a value of the contract);
-- a cross-field check (:class:`~shadowgt.models.RequestFieldError`) names its field;
+- a cross-field check (:class:`~shadowgt.request.base.RequestFieldError`) names its field;
 - messages lose pydantic's phrasing.
 
 The service's 422 handler and the CLI's error lines both use it.
@@ -160,7 +160,7 @@ def plain_errors(errors: list[dict]) -> list[dict]:
         ``loc`` (a tuple of field names and list indices: no branch names) and ``msg`` (plain
         words); a cross-field check's own location is appended to ``loc``; ``ctx`` is dropped.
     """
-    from shadowgt.models import RequestFieldError
+    from shadowgt.request.base import RequestFieldError
 
     flat = []
     for err in errors:
