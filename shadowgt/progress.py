@@ -9,8 +9,9 @@ import time
 class Progress:
     """A one-line progress bar on stderr."""
 
-    def __init__(self, total: int, stream=sys.stderr, width: int = 30):
-        self.total, self.stream, self.width = total, stream, width
+    def __init__(self, total: int, stream=None, width: int = 30):
+        # sys.stderr as it is now, not as it was at import (a test's captured stream, closed since).
+        self.total, self.stream, self.width = total, stream if stream is not None else sys.stderr, width
         self.done = self.failed = 0
         self.t0 = time.monotonic()
         self._last = 0.0

@@ -36,6 +36,9 @@ def test_each_up_axis_has_its_hull_on_the_record():
     # up_axis "y": the file's (x, -z) is the scene's (x, y).
     assert abs(Polygon(rec["footprint_hull_m"]["y"]).area - ConvexHull(np.c_[v[:, 0], -v[:, 2]]).volume) < 1e-9
     assert footprint_hulls(v) == rec["footprint_hull_m"]
+    # Its north-south extent is the file's −z (glTF's forward is south), not z.
+    ys = [q[1] for q in rec["footprint_hull_m"]["y"]]
+    assert np.isclose(min(ys), -v[:, 2].max()) and np.isclose(max(ys), -v[:, 2].min())
 
 
 def test_a_flat_strip_of_vertices_has_no_area():

@@ -82,7 +82,7 @@ _REWRITES: list[tuple[re.Pattern, str]] = [
     (re.compile(r"^Input should be an instance of \w+$"), "is not a value of the right kind"),
     (re.compile(r"^Input tag '(.*)' found using '(\w+)' does not match any of the expected tags: (.+)$"),
      r"\2 '\1' is not one of \3"),
-    (re.compile(r"^Unable to extract tag using discriminator '(\w+)'$"), r'needs a "\1" (one of the object types)'),
+    (re.compile(r"^Unable to extract tag using discriminator '(\w+)'$"), r"needs a '\1': one of the object types"),
 ]
 
 
@@ -160,14 +160,13 @@ def plain_errors(errors: list[dict]) -> list[dict]:
         ``loc`` (a tuple of field names and list indices: no branch names) and ``msg`` (plain
         words); a cross-field check's own location is appended to ``loc``; ``ctx`` is dropped.
     """
-    from shadowgt.request.base import RequestFieldError
-
     flat = []
     for err in errors:
         err = dict(err)
         loc = tuple(err.get("loc", ()))
         inner = (err.get("ctx") or {}).get("error")
-        if isinstance(inner, RequestFieldError):
+        # A RequestFieldError (shadowgt.request.base, which imports this module: no import back).
+        if isinstance(inner, ValueError) and isinstance(getattr(inner, "loc", None), (tuple, list)) and hasattr(inner, "msg"):
             loc = loc + tuple(inner.loc)
             err["msg"] = inner.msg
         err["loc"] = loc
