@@ -537,6 +537,7 @@ def test_with_api_keys_the_page_asks_for_one_and_previews_are_per_key(browser, t
             page.click("#key-form button")
         page.wait_for_selector("body[data-ready='1']")
         expect(page.locator("#key-form")).to_be_hidden()
+        expect(page.locator("#key-toggle")).to_be_visible()  # the service has keys: the link stays
         expect(page.locator("#frame-count")).to_have_text("301")
         field(page, "camera.width_px").fill("128")
         field(page, "camera.height_px").fill("96")
@@ -1059,6 +1060,20 @@ def true_footprint_areas(req: dict) -> dict[str, float]:
     return out
 
 
+def courtyard_centre(req: dict, wall: bool = False) -> list[float]:
+    """ENU metres of the middle of the campus library's courtyard (or of its wall, between courtyard and outside)."""
+    from shadowgt.geo import lonlat_to_enu
+
+    loc = req["location"]
+    outer, court = (np.array(r) for r in req["scene"]["objects"][0]["geojson"]["features"][0]["geometry"]["coordinates"])
+    enu = lambda r: lonlat_to_enu(r[:, 0], r[:, 1], origin_latitude_deg=loc["latitude_deg"], origin_longitude_deg=loc["longitude_deg"],
+                                  origin_height_m=loc["elevation_m"])[:, :2]
+    c, o, k = enu(court).mean(axis=0), enu(outer), enu(court)
+    if wall:  # halfway between the outer wall's west edge and the courtyard's
+        return [float((o[:, 0].min() + k[:, 0].min()) / 2), float(c[1])]
+    return [float(c[0]), float(c[1])]
+
+
 def test_the_sketch_draws_every_object_at_its_true_footprint(page):
     from playwright.sync_api import expect
 
@@ -1072,6 +1087,15 @@ def test_the_sketch_draws_every_object_at_its_true_footprint(page):
     assert set(drawn) == set(true), (drawn, true)
     for i, a in true.items():
         assert abs(drawn[i] - a) <= 0.01 * a, (i, campus["scene"]["objects"][int(i)]["type"], drawn[i], a)
+    # The library's courtyard shows the ground: the even-odd rule cuts it out (a click there hits no building).
+    page.locator("#sketch").scroll_into_view_if_needed()
+    hit = page.evaluate("""() => {
+      const svg = document.querySelector('#sketch'), k = Number(svg.dataset.scale), cx = Number(svg.dataset.cx), cy = Number(svg.dataset.cy), S = Number(svg.dataset.size);
+      const r = svg.getBoundingClientRect(), z = r.width / S;
+      const at = (x, y) => document.elementFromPoint(r.left + (S / 2 + (x - cx) * k) * z, r.top + (S / 2 - (y - cy) * k) * z);
+      return [at(...window.__court).getAttribute('class'), at(...window.__wall).getAttribute('class')];
+    }""".replace("window.__court", json.dumps(courtyard_centre(campus))).replace("window.__wall", json.dumps(courtyard_centre(campus, wall=True))))
+    assert "sk-buildings" not in (hit[0] or "") and "sk-buildings" in (hit[1] or ""), hit
     # The terrain as contour lines inside its extent.
     sk = page.locator("#sketch")
     assert int(sk.get_attribute("data-contours")) >= 3
