@@ -320,6 +320,23 @@ MUTANTS = [
            "    return inspect.cleandoc(model.__doc__)",
            ("tests/test_request_docs.py::test_the_schema_keeps_the_docstrings_opening_only",),
            "the JSON schema (OpenAPI, the lab form's hints) carries each model's whole numpydoc reference"),
+    Mutant("422-straight-from-pydantic", "service/app.py",
+           "errors = plain_errors(exc.errors())", "errors = [dict(e, loc=tuple(e['loc'])) for e in exc.errors()]",
+           ("tests/test_error_text.py::test_every_endpoint_answers_bad_input_in_the_contracts_terms",),
+           "the 422 handler passes pydantic's union-branch names and phrasing on to the caller"),
+    Mutant("union-keeps-every-branch", "shadowgt/request/error_text.py",
+           "        if meant:\n", "        if meant and False:\n",
+           ("tests/test_error_text.py::test_sun_names_the_field_of_the_range_it_was_given",),
+           "/v1/sun's time reports the instant's error for a range it was given (and the range's for an instant)"),
+    Mutant("mesh-hull-y-up-unsigned", "shadowgt/footprint.py",
+           "np.stack([v[:, 0], -v[:, 2]], axis=1)", "np.stack([v[:, 0], v[:, 2]], axis=1)",
+           ("tests/test_footprint.py::test_each_up_axis_has_its_hull_on_the_record",),
+           "a glTF (y-up) mesh's footprint hull mirrored north-south"),
+    Mutant("pose-opencv-text-shown", "shadowgt/pose.py",
+           '(not on one line), and check their coordinates ({type(e).__name__})") from None',
+           '(not on one line): {e}") from None',
+           ("tests/test_pose_conditioning.py::test_opencv_failing_is_a_plain_pose_error",),
+           "OpenCV's assertion text reaches the caller of POST /v1/camera-poses"),
 ]
 
 
