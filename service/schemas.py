@@ -98,6 +98,8 @@ class SunRequest(BaseModel):
         # members (``time.TimeRange.step_s`` beside a "not a datetime" for the same input).
         if isinstance(value, dict):
             return TimeRange.model_validate(value)
+        if not isinstance(value, (str, int, float)) or isinstance(value, bool):
+            raise ValueError("must be an ISO 8601 date and time or a JSON object")
         return _INSTANT.validate_python(value)
 
     @model_validator(mode="after")
