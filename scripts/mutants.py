@@ -564,7 +564,8 @@ MUTANTS = [
             "tests/test_strict_params.py::test_the_issues_examples"),
            "POST /v1/camera-poses takes 640.0 and \"640\" for width_px"),
     Mutant("sun-time-union-internals-in-loc", "service/schemas.py",
-           "        if isinstance(value, dict):\n            return TimeRange.model_validate(value)\n        return _INSTANT.validate_python(value)\n",
+           "        if isinstance(value, dict):\n            return TimeRange.model_validate(value)\n        if not isinstance(value, (str, int, float)) or isinstance(value, bool):\n"
+           "            raise ValueError(\"must be an ISO 8601 date and time or a JSON object\")\n        return _INSTANT.validate_python(value)\n",
            "        return handler(value)\n",
            ("tests/test_strict_params.py::test_every_typed_field_of_every_json_body_takes_only_json_numbers_and_booleans",),
            "POST /v1/sun's errors name pydantic's union members (time.TimeRange.step_s beside a datetime error)"),
