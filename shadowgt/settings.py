@@ -47,6 +47,10 @@ MIN_TIME_STEP_S = 1.0e-3
 MIN_TIME_YEAR = 1678
 MAX_TIME_YEAR = 2261
 """Years a start or end may have: pandas' nanosecond timestamps span 1677-09-21 to 2262-04-11."""
+MAX_TIME_INSTANTS = 100_000
+"""Instants a ``time: {"instants": [...]}`` list may hold (about 3.5 MB of JSON)."""
+MAX_CLOCK_OFFSET_S = 100 * 366 * 86400.0
+"""Largest ``|clock_offset_s|``: a century (a camera clock never set may read 2000-01-01, or 1970)."""
 MAX_PINHOLE_SLOPE = 1.0e6
 """Largest ``|u − cx| / fx`` (and ``|v − cy| / fy``) at the image's edges: every pixel's ray within
 89.99994° of the optical axis (an hfov of 179.9999°), so POV-Ray's camera vectors stay finite."""

@@ -11,7 +11,8 @@ One module a part, each named after what it holds:
 
 - ``base``: the strict base model, number and vector types, :class:`RequestFieldError`;
 - ``location``: :class:`Location`;
-- ``time``: :class:`TimeRange`, local wall times, :func:`check_time_range`;
+- ``time``: the forms of ``time`` (:class:`TimeRange`, :class:`TimeInstants`, :class:`TimeFootage`:
+  :data:`TimeForm`), local wall times, :func:`check_time`;
 - ``camera``: :class:`Camera`, :class:`CameraRotation`, :class:`Intrinsics`, :class:`Distortion`;
 - ``surface``: a surface's ``color`` or :class:`Texture`;
 - ``objects``: ``scene.objects`` (:class:`Box` … :class:`Mesh`) and the :data:`SceneObject` union;
@@ -48,12 +49,15 @@ from shadowgt.request.output import DISTORTED_MAX_IMAGE_PIXELS, DistortionOutput
 from shadowgt.request.polygons import check_polygon_rings
 from shadowgt.request.scene import Scene
 from shadowgt.request.surface import DEFAULT_OBJECT_COLOR, Texture, TileSide
-from shadowgt.request.time import IsoDatetime, TimeRange, check_time_range, localize
+from shadowgt.request.time import (IsoDatetime, TimeFootage, TimeForm, TimeInstants, TimeRange, check_time,
+                                   check_time_range, first_instant, footage_bounds, instants_utc_ns, localize,
+                                   time_warnings)
 
 __all__ = [
     "JobRequest", "EXAMPLE_REQUEST",
     "Location", "NorthReference",
-    "TimeRange", "IsoDatetime", "localize", "check_time_range",
+    "TimeRange", "TimeInstants", "TimeFootage", "TimeForm", "IsoDatetime", "localize", "check_time",
+    "check_time_range", "instants_utc_ns", "footage_bounds", "first_instant", "time_warnings",
     "Camera", "CameraRotation", "RotationMatrix", "Intrinsics", "Distortion",
     "Scene", "SceneObject", "Box", "Cylinder", "Sphere", "Cone", "Prism", "Tree", "CrownShape", "Mesh", "Buildings",
     "ASSET_ID", "DEFAULT_OBJECT_COLOR", "Texture", "TileSide", "check_polygon_rings",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 
 from pydantic import ConfigDict, Field, ValidationInfo, model_validator
 
@@ -14,7 +14,7 @@ from shadowgt.request.camera import Camera
 from shadowgt.request.location import Location
 from shadowgt.request.output import DISTORTED_MAX_IMAGE_PIXELS, DistortionOutput, Output
 from shadowgt.request.scene import Scene
-from shadowgt.request.time import TimeRange, check_time_range, localize
+from shadowgt.request.time import TimeForm, TimeFootage, TimeInstants, check_time, instants_utc_ns, localize
 
 
 EXAMPLE_REQUEST = {
@@ -38,8 +38,10 @@ class JobRequest(_Strict):
     ----------
     location : Location
         Where the scene stands on Earth (its ENU origin).
-    time : TimeRange
-        The frames' instants.
+    time : TimeRange or TimeInstants or TimeFootage
+        The frames' instants: a range stepped in UTC, a list, or a footage's own
+        clock, chosen by the keys (:data:`~shadowgt.request.time.TimeForm`); each
+        with ``clock_offset_s``.
     camera : Camera
         The camera's pose, projection, lens and image size.
     scene : Scene, default an empty grey ground
@@ -49,8 +51,8 @@ class JobRequest(_Strict):
 
     Notes
     -----
-    Checks across the parts: the time range at the place
-    (:func:`~shadowgt.request.time.check_time_range`); at most 65535 instances
+    Checks across the parts: the time at the place
+    (:func:`~shadowgt.request.time.check_time`); at most 65535 instances
     with ``output.instances``; the image size with ``output.distortion:
     "apply"``; the camera above the ground plane and the terrain; ``buildings``
     placed around ``location``; at most 16 distinct texture images.
@@ -72,14 +74,15 @@ class JobRequest(_Strict):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, json_schema_extra={"examples": [EXAMPLE_REQUEST]})
 
     location: Location
-    time: TimeRange
+    time: TimeForm = Field(description="when the frames are: {start, end, step_s} (a range), {instants} (a list) "
+                                       "or {footage} (a footage's own clock), each with clock_offset_s")
     camera: Camera
     scene: Scene = Field(default_factory=Scene)
     output: Output = Field(default_factory=Output)
 
     @model_validator(mode="after")
     def _cross_checks(self) -> "JobRequest":
-        check_time_range(self.location, self.time)
+        check_time(self.location, self.time)
         if self.output.instances:
             # Before the buildings are placed: a scene over the limit costs no map conversion.
             ids = sum(o.feature_count if isinstance(o, Buildings) else 1 for o in self.scene.objects)
@@ -124,10 +127,29 @@ class JobRequest(_Strict):
 
     @property
     def start_utc(self) -> datetime:
-        """``time.start`` as an aware UTC datetime (a naive one is local in ``location.timezone``)."""
-        return localize(self.time.start, self.location.zone).astimezone(timezone.utc)
+        """The first instant as the sun sees it, aware UTC: ``time.start`` (or the earliest of
+        ``time.instants``) + ``clock_offset_s``; a naive time is local in ``location.timezone``.
+
+        Raises
+        ------
+        ValueError
+            For a footage-timed request: its instants come from the footage (plan it).
+        """
+        return self._bound(0)
 
     @property
     def end_utc(self) -> datetime:
-        """``time.end`` as an aware UTC datetime."""
-        return localize(self.time.end, self.location.zone).astimezone(timezone.utc)
+        """The last instant as the sun sees it, aware UTC (see :attr:`start_utc`)."""
+        return self._bound(-1)
+
+    def _bound(self, k: int) -> datetime:
+        import pandas as pd
+
+        if isinstance(self.time, TimeFootage):
+            raise ValueError("a footage-timed request's instants come from its footage: plan it "
+                             "(shadowgt.sun_table) to see them")
+        if isinstance(self.time, TimeInstants):
+            t = pd.Timestamp(int(instants_utc_ns(self.location, self.time)[k]), unit="ns", tz="UTC").to_pydatetime()
+        else:
+            t = localize(self.time.end if k else self.time.start, self.location.zone)
+        return t.astimezone(timezone.utc) + timedelta(seconds=self.time.clock_offset_s)
