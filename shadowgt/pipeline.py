@@ -891,6 +891,8 @@ FRAME_TABLE_COLUMNS = [
     "dni_w_m2",
     "dhi_w_m2",
     "ghi_w_m2",
+    "footage_frame",
+    "footage_time_utc",
 ]
 
 

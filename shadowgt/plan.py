@@ -1,9 +1,12 @@
 """Frame planning: which instants a job renders, and the sun at each.
 
-Frames are stepped in UTC from start to end inclusive, so a DST change neither
-drops nor repeats a frame; the daily window is applied in local wall time; with
-``skip_night`` frames whose sun is at or below the horizon are dropped. All of
-it is vectorised: tens of thousands of frames plan in a fraction of a second.
+A range's frames are stepped in UTC from start to end inclusive, so a DST change
+neither drops nor repeats a frame; a list's instants are sorted and kept once; a
+footage's frames are taken at its own clock (all, or every ``every_s`` or
+``every_frames``, between ``start`` and ``end``). Then ``clock_offset_s`` is
+added to each instant, the daily window is applied in local wall time, and with
+``skip_night`` frames whose sun is at or below the horizon are dropped. All of it
+is vectorised: tens of thousands of frames plan in a fraction of a second.
 """
 
 from __future__ import annotations
@@ -15,7 +18,8 @@ import numpy as np
 import pandas as pd
 
 from shadowgt import settings as limits
-from shadowgt.models import JobRequest, Location, NorthReference, RequestFieldError, TimeRange, check_time_range
+from shadowgt.models import (JobRequest, Location, NorthReference, RequestFieldError, TimeFootage, TimeInstants,
+                             TimeRange, check_time_range, footage_bounds, instants_utc_ns)
 from shadowgt.sun import decimal_year, spa_sun_position, sun_direction_enu, wmm_declination_deg
 
 
@@ -136,17 +140,134 @@ def _iso_utc(t: pd.Timestamp) -> str:
     return t.tz_convert("UTC").isoformat().replace("+00:00", "Z")
 
 
-def plan_times(location: Location, time_range: TimeRange) -> tuple[pd.DatetimeIndex, pd.DatetimeIndex]:
-    """UTC instants from start to end inclusive, then the daily window in local time."""
-    start_dt, end_dt = check_time_range(location, time_range)
-    start = pd.Timestamp(start_dt).tz_convert("UTC")
-    end = pd.Timestamp(end_dt).tz_convert("UTC")
-    step = pd.Timedelta(seconds=time_range.step_s)
-    n = int((end - start) // step) + 1
-    offsets = np.arange(n, dtype=np.int64) * step.value
-    times_utc = pd.DatetimeIndex(start.value + offsets, tz="UTC")
+@dataclass(frozen=True)
+class TimeSelection:
+    """The instants a ``time`` selects, in order, after ``clock_offset_s`` and the daily window.
+
+    Attributes
+    ----------
+    times_utc, times_local : pandas.DatetimeIndex
+        The corrected instants (the sun's), UTC and in ``location.timezone``.
+    footage_frame : numpy.ndarray or None
+        For a footage-timed ``time``: each instant's frame number in the footage (int64).
+    footage_time_ns : numpy.ndarray or None
+        And that frame's instant on the footage's own clock (before ``clock_offset_s``),
+        int64 nanoseconds since 1970 UTC.
+    """
+
+    times_utc: pd.DatetimeIndex
+    times_local: pd.DatetimeIndex
+    footage_frame: np.ndarray | None = None
+    footage_time_ns: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return len(self.times_utc)
+
+    def take(self, keep: np.ndarray) -> "TimeSelection":
+        """The instants where ``keep`` (a boolean or index array) says so."""
+        return TimeSelection(self.times_utc[keep], self.times_local[keep],
+                             None if self.footage_frame is None else self.footage_frame[keep],
+                             None if self.footage_time_ns is None else self.footage_time_ns[keep])
+
+
+def footage_frames(time: TimeFootage, time_utc_ns: np.ndarray, location: Location) -> np.ndarray:
+    """The frame numbers a footage-timed ``time`` takes, ascending.
+
+    Parameters
+    ----------
+    time : TimeFootage
+    time_utc_ns : numpy.ndarray
+        Every frame's instant on the footage's clock, int64 nanoseconds since 1970 UTC, ascending
+        (:attr:`shadowgt.footage.FootageInfo.time_utc_ns`).
+    location : Location
+        Naive ``start`` and ``end`` are local there.
+
+    Returns
+    -------
+    numpy.ndarray
+        int64 frame numbers: those from ``start`` to ``end``, then every ``every_frames``-th, or
+        the first at or after each multiple of ``every_s`` from the first taken.
+    """
+    ns = np.asarray(time_utc_ns, dtype=np.int64)
+    start, end = footage_bounds(location, time)
+    a = 0 if start is None else int(np.searchsorted(ns, pd.Timestamp(start).value, side="left"))
+    b = len(ns) if end is None else int(np.searchsorted(ns, pd.Timestamp(end).value, side="right"))
+    frames = np.arange(a, max(a, b), dtype=np.int64)
+    if time.every_frames is not None:
+        return frames[::time.every_frames]
+    if time.every_s is not None and len(frames):
+        # The first frame in each every_s-long bucket from the first frame taken is the first
+        # frame at or after each multiple (an empty bucket, a gap, takes the frame after it).
+        step = max(1, round(time.every_s * 1e9))
+        bucket = (ns[frames] - ns[frames[0]]) // step
+        first = np.ones(len(frames), dtype=bool)
+        first[1:] = bucket[1:] != bucket[:-1]
+        return frames[first]
+    return frames
+
+
+def _footage_ns(footage, time: TimeFootage):
+    if footage is None:
+        raise ValueError("a footage-timed time needs its footage's frame times (footage=: a FootageInfo)")
+    ns = np.asarray(footage.time_utc_ns, dtype=np.int64)
+    return ns
+
+
+def form_instants(location: Location, time, footage=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """A ``time``'s instants before the daily window: UTC nanoseconds with ``clock_offset_s`` added,
+    and for footage each one's frame number and footage-clock instant.
+
+    Raises
+    ------
+    RequestFieldError
+        Naming the field under ``time`` (see :func:`~shadowgt.request.time.check_time`); for
+        footage, instants that ``clock_offset_s`` moves out of the years that can be planned.
+    """
+    frames = own = None
+    if isinstance(time, TimeRange):
+        start_dt, end_dt = check_time_range(location, time)
+        start = pd.Timestamp(start_dt).tz_convert("UTC")
+        end = pd.Timestamp(end_dt).tz_convert("UTC")
+        step = pd.Timedelta(seconds=time.step_s)
+        n = int((end - start) // step) + 1
+        ns = start.value + np.arange(n, dtype=np.int64) * step.value
+    elif isinstance(time, TimeInstants):
+        ns = instants_utc_ns(location, time)
+    else:
+        all_ns = _footage_ns(footage, time)
+        frames = footage_frames(time, all_ns, location)
+        own = all_ns[frames]
+        ns = own
+    offset = time.offset_ns
+    if offset:
+        lo, hi = pd.Timestamp(f"{limits.MIN_TIME_YEAR}-01-01", tz="UTC"), pd.Timestamp(f"{limits.MAX_TIME_YEAR}-12-31T23:59:59", tz="UTC")
+        if len(ns) and (int(ns[0]) + offset < lo.value or int(ns[-1]) + offset > hi.value):
+            raise RequestFieldError(("time", "clock_offset_s"),
+                                    f"moves the instants out of the years {limits.MIN_TIME_YEAR} to "
+                                    f"{limits.MAX_TIME_YEAR} (frames are planned in nanoseconds)")
+        ns = ns + offset
+    return ns, frames, own
+
+
+def select_instants(location: Location, time, footage=None) -> TimeSelection:
+    """The instants of any form of ``time`` at a place, with ``clock_offset_s`` and the daily window.
+
+    Parameters
+    ----------
+    location : Location
+    time : TimeRange or TimeInstants or TimeFootage
+    footage : FootageInfo, optional
+        The footage of a footage-timed ``time`` (its ``time_utc_ns``).
+
+    Returns
+    -------
+    TimeSelection
+    """
+    ns, frames, own = form_instants(location, time, footage)
+    times_utc = pd.DatetimeIndex(ns, tz="UTC")
     times_local = times_utc.tz_convert(location.timezone)
-    window = time_range.window_clock()
+    sel = TimeSelection(times_utc, times_local, frames, own)
+    window = time.window_clock()
     if window is not None:
         a, b = window
         # Nanoseconds since local midnight, wall clock (a DST day still runs 00:00-24:00 on the wall),
@@ -160,13 +281,19 @@ def plan_times(location: Location, time_range: TimeRange) -> tuple[pd.DatetimeIn
         sa, sb = clock_ns(a), clock_ns(b)
         keep = (tod >= sa) & (tod < sb) if sa < sb else (tod >= sa) | (tod < sb)
         del tod
-        times_utc, times_local = times_utc[keep], times_local[keep]
-    return times_utc, times_local
+        sel = sel.take(keep)
+    return sel
 
 
-def plan_frames(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> FramePlan:
+def plan_times(location: Location, time, footage=None) -> tuple[pd.DatetimeIndex, pd.DatetimeIndex]:
+    """The corrected UTC and local instants of any form of ``time`` (:func:`select_instants`)."""
+    sel = select_instants(location, time, footage)
+    return sel.times_utc, sel.times_local
+
+
+def plan_frames(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB, footage=None) -> FramePlan:
     """The job's frames and the sun at each (see :func:`plan_sun`)."""
-    plan = plan_sun(request.location, request.time, max_frames=max_frames)
+    plan = plan_sun(request.location, request.time, max_frames=max_frames, footage=footage)
     tl = request.scene.lighting.linke_turbidity
     if tl is not None:
         from dataclasses import replace
@@ -175,15 +302,24 @@ def plan_frames(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_
     return plan
 
 
-def plan_sun(location: Location, time_range: TimeRange, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> FramePlan:
-    """The frames of a time range at a place, and the sun at each.
+def plan_sun(location: Location, time_range, *, max_frames: int = limits.MAX_FRAMES_PER_JOB,
+             footage=None) -> FramePlan:
+    """The frames of any form of ``time`` at a place, and the sun at each.
+
+    Parameters
+    ----------
+    location : Location
+    time_range : TimeRange or TimeInstants or TimeFootage
+    max_frames : int
+    footage : FootageInfo, optional
+        A footage-timed ``time``'s footage.
 
     Raises
     ------
     RequestFieldError
         When the plan has more than ``max_frames`` frames (names ``time``).
     """
-    times_utc, times_local = plan_times(location, time_range)
+    times_utc, times_local = plan_times(location, time_range, footage)
     if len(times_utc) > max_frames:
         raise RequestFieldError(
             ("time",), f"the request makes {len(times_utc)} frames; at most {max_frames} are allowed per job"

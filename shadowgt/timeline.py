@@ -5,9 +5,11 @@ the frame table needs only its own. The POST stores the job's UTC instants (8 by
 ``frames_utc.npy`` in the job's folder, memory-mapped by readers); a chunk, a page or a
 streamed frame table then plans only the frames it needs (:func:`plan_slice`).
 
-Without ``skip_night`` the instants come from the time range and the daily window alone,
-no sun (a year at 30 s steps in about 0.1 s); with ``skip_night`` the whole plan's sun is
-computed once at the POST to know which frames are kept.
+Without ``skip_night`` the instants come from the time (a range, a list, a footage's clock),
+``clock_offset_s`` and the daily window alone, no sun (a year at 30 s steps in about 0.1 s); with
+``skip_night`` the whole plan's sun is computed once at the POST to know which frames are kept.
+A footage-timed job also stores each frame's footage frame number and footage-clock instant
+(``footage_frames.npy``), the frame table's ``footage_frame`` and ``footage_time_utc``.
 """
 
 from __future__ import annotations
@@ -22,31 +24,57 @@ import pandas as pd
 
 from shadowgt import settings as limits
 from shadowgt.models import JobRequest, Location, RequestFieldError
-from shadowgt.plan import IRRADIANCE_COLUMNS, FramePlan, plan_at_times, plan_times
+from shadowgt.plan import IRRADIANCE_COLUMNS, FramePlan, TimeSelection, _iso_utc, plan_at_times, select_instants
 from shadowgt.sun import spa_sun_position
 from shadowgt.store import FrameStore, atomic_write
 
 TIMELINE_FILE = "frames_utc.npy"
 """The job's frame instants: int64 nanoseconds since the epoch, UTC, one a frame."""
+FOOTAGE_FRAMES_FILE = "footage_frames.npy"
+"""A footage-timed job's frames in its footage: int64, shape (N, 2): the footage's frame number, and
+that frame's instant on the footage's own clock (nanoseconds since 1970 UTC, before clock_offset_s)."""
+FOOTAGE_COLUMNS = ["footage_frame", "footage_time_utc"]
+"""The frame table's footage columns: empty (None) for a job not timed by footage."""
 
 
-def planned_instants(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB) -> pd.DatetimeIndex:
-    """The UTC instants of the job's frames, in order (the sun only when ``skip_night`` needs it).
+def planned_selection(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB,
+                      footage=None) -> TimeSelection:
+    """The job's frames' instants, in order (the sun only when ``skip_night`` needs it), and for a
+    footage-timed job each one's footage frame.
+
+    Parameters
+    ----------
+    request : JobRequest
+    max_frames : int
+    footage : FootageInfo, optional
+        The footage of a footage-timed request (its frame times).
+
+    Raises
+    ------
+    RequestFieldError
+        When there are more than ``max_frames`` frames (names ``time``), or naming the field under
+        ``time`` (:func:`shadowgt.plan.form_instants`).
+    """
+    sel = select_instants(request.location, request.time, footage)
+    if request.time.skip_night:
+        sel = sel.take(daylight_mask(request.location, sel.times_utc))
+    if len(sel) > max_frames:
+        raise RequestFieldError(
+            ("time",), f"the request makes {len(sel)} frames; at most {max_frames} are allowed per job"
+        )
+    return sel
+
+
+def planned_instants(request: JobRequest, *, max_frames: int = limits.MAX_FRAMES_PER_JOB,
+                     footage=None) -> pd.DatetimeIndex:
+    """The UTC instants of the job's frames, in order (see :func:`planned_selection`).
 
     Raises
     ------
     RequestFieldError
         When there are more than ``max_frames`` frames (names ``time``).
     """
-    if request.time.skip_night:
-        times_utc = daylight_instants(request)
-    else:
-        times_utc, _ = plan_times(request.location, request.time)
-    if len(times_utc) > max_frames:
-        raise RequestFieldError(
-            ("time",), f"the request makes {len(times_utc)} frames; at most {max_frames} are allowed per job"
-        )
-    return times_utc
+    return planned_selection(request, max_frames=max_frames, footage=footage).times_utc
 
 
 COARSE_STEP_S = 1800.0
@@ -59,18 +87,23 @@ apparent elevation is the geometric one. Linear interpolation over Δt errs by a
 30 minutes by at most 0.12°: the band keeps more than twice that on both sides."""
 
 
-def daylight_instants(request: JobRequest) -> pd.DatetimeIndex:
+def daylight_instants(request: JobRequest, footage=None) -> pd.DatetimeIndex:
     """The planned instants whose apparent sun is above the horizon: exactly what
-    :func:`shadowgt.plan.plan_frames` keeps with ``skip_night``, without the sun of every frame.
+    :func:`shadowgt.plan.plan_frames` keeps with ``skip_night`` (see :func:`daylight_mask`)."""
+    times_utc = select_instants(request.location, request.time, footage).times_utc
+    return times_utc[daylight_mask(request.location, times_utc)]
 
-    The sun is computed (SPA) on a 30-minute grid and interpolated; only frames near the horizon
+
+def daylight_mask(loc: Location, times_utc: pd.DatetimeIndex) -> np.ndarray:
+    """Whether the apparent sun is above the horizon at each of ``times_utc`` (ascending), without the
+    sun of every instant.
+
+    The sun is computed (SPA) on a 30-minute grid and interpolated; only instants near the horizon
     get their exact SPA. A year at 30 s steps then needs about 18,000 + 12,000 sun positions
     instead of 1,051,200.
     """
-    loc = request.location
-    times_utc, _ = plan_times(loc, request.time)
     if len(times_utc) == 0:
-        return times_utc
+        return np.zeros(0, dtype=bool)
 
     def sun(times: pd.DatetimeIndex):
         return spa_sun_position(times, loc.latitude_deg, loc.longitude_deg, loc.elevation_m,
@@ -80,25 +113,34 @@ def daylight_instants(request: JobRequest) -> pd.DatetimeIndex:
     step = int(COARSE_STEP_S * 1e9)
     grid = np.arange(ns[0], ns[-1] + step, step, dtype=np.int64)
     if len(grid) >= len(ns) // 4:  # little to save: every frame's own sun
-        return times_utc[sun(times_utc).apparent_elevation_deg > 0.0]
+        return np.asarray(sun(times_utc).apparent_elevation_deg > 0.0)
     approx = np.interp(ns.astype(np.float64), grid.astype(np.float64),
                        sun(pd.DatetimeIndex(grid, tz="UTC")).elevation_deg)
     keep = approx > BAND_HIGH_DEG
     band = np.flatnonzero((approx >= BAND_LOW_DEG) & (approx <= BAND_HIGH_DEG))
     if band.size:
         keep[band] = sun(times_utc[band]).apparent_elevation_deg > 0.0
-    return times_utc[keep]
+    return keep
 
 
 def timeline_path(store: FrameStore):
     return store.root / TIMELINE_FILE
 
 
-def write_timeline(store: FrameStore, times_utc: pd.DatetimeIndex) -> None:
-    """Store the instants (atomically) in the job's folder."""
+def write_timeline(store: FrameStore, times: "pd.DatetimeIndex | TimeSelection") -> None:
+    """Store the instants (atomically) in the job's folder; a selection's footage frames beside them."""
+    times_utc = times.times_utc if isinstance(times, TimeSelection) else times
+    if isinstance(times, TimeSelection) and times.footage_frame is not None:
+        pairs = np.stack([np.asarray(times.footage_frame, np.int64), np.asarray(times.footage_time_ns, np.int64)],
+                         axis=1)
+        atomic_write(store.root / FOOTAGE_FRAMES_FILE, _npy(pairs))
+    atomic_write(timeline_path(store), _npy(np.asarray(times_utc.asi8, dtype=np.int64)))
+
+
+def _npy(a: np.ndarray) -> bytes:
     buf = io.BytesIO()
-    np.save(buf, np.asarray(times_utc.asi8, dtype=np.int64), allow_pickle=False)
-    atomic_write(timeline_path(store), buf.getvalue())
+    np.save(buf, a, allow_pickle=False)
+    return buf.getvalue()
 
 
 class _Shifted:
@@ -174,6 +216,19 @@ class Timeline:
             self._ns = np.load(path, mmap_mode="r", allow_pickle=False)
         else:
             self._ns = np.asarray(planned_instants(request, max_frames=2**62).asi8)
+        footage = store.root / FOOTAGE_FRAMES_FILE
+        self._footage = np.load(footage, mmap_mode="r", allow_pickle=False) if footage.is_file() else None
+
+    @property
+    def footage_timed(self) -> bool:
+        """Whether the job's frames are a footage's (``footage_frames.npy`` is stored)."""
+        return self._footage is not None
+
+    def footage_frames(self, first: int = 0, stop: int | None = None) -> np.ndarray:
+        """The footage frame numbers of frames ``first…stop - 1`` (int64); empty when not footage-timed."""
+        if self._footage is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.array(self._footage[first:stop, 0], dtype=np.int64)
 
     def __len__(self) -> int:
         return int(self._ns.shape[0])
@@ -188,9 +243,20 @@ class Timeline:
         return PlanSlice(plan, first)
 
     def rows(self, first: int, stop: int) -> list[dict]:
-        """The sun columns of the frame table for frames ``first…stop - 1`` (see :meth:`FramePlan.row`)."""
+        """The sun and footage columns of the frame table for frames ``first…stop - 1`` (see
+        :meth:`FramePlan.row`, :data:`FOOTAGE_COLUMNS`)."""
         sl = self.plan_slice(first, stop)
-        return sun_rows(sl.plan, sl.first)
+        rows = sun_rows(sl.plan, sl.first)
+        if self._footage is None:
+            for row in rows:
+                row["footage_frame"] = row["footage_time_utc"] = None
+            return rows
+        pairs = np.array(self._footage[sl.first:sl.first + len(rows)], dtype=np.int64)
+        own = pd.DatetimeIndex(pairs[:, 1], tz="UTC") if len(rows) else []
+        for row, (frame, _), t in zip(rows, pairs.tolist(), own):
+            row["footage_frame"] = frame
+            row["footage_time_utc"] = _iso_utc(t)
+        return rows
 
     def blocks(self, first: int = 0, stop: int | None = None,
                block: int = limits.FRAMES_BLOCK) -> Iterator[tuple[int, int]]:
