@@ -7,7 +7,7 @@ from datetime import datetime
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, field_validator, model_validator
 
 from shadowgt.models import (EXAMPLE_REQUEST, Count, Distortion, Intrinsics, IsoDatetime, JobRequest, Location, Number,
-                             TimeRange, check_time_range)
+                             TimeForm, TimeRange, check_time)
 from shadowgt.settings import MAX_IMAGE_SIDE_PX, POSE_MAX_POINTS
 from shadowgt.queue import JobStatus
 from shadowgt.pipeline import FrameStatus
@@ -70,38 +70,49 @@ class FramePublic(BaseModel):
     dni_w_m2: float | None = Field(default=None, description="clear-sky direct normal irradiance (Ineichen), W/m²")
     dhi_w_m2: float | None = Field(default=None, description="clear-sky diffuse horizontal irradiance, W/m²")
     ghi_w_m2: float | None = Field(default=None, description="clear-sky global horizontal irradiance, W/m²")
+    footage_frame: int | None = Field(default=None, description="a footage-timed job: the frame's number in its "
+                                                                "footage (0-based, presentation order)")
+    footage_time_utc: str | None = Field(default=None, description="a footage-timed job: that footage frame's "
+                                                                   "instant on the footage's own clock (time_utc "
+                                                                   "is it + clock_offset_s)")
 
 
 _INSTANT = TypeAdapter(IsoDatetime)
+_TIME_FORM = TypeAdapter(TimeForm)
 
 
 class SunRequest(BaseModel):
-    """``POST /v1/sun``: a location and a time, one instant or a range like a job's."""
+    """``POST /v1/sun``: a location and a time: one instant, or any form of a job's ``time``."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
         {"location": EXAMPLE_REQUEST["location"], "time": "2012-06-23T15:00:00"},
         {"location": EXAMPLE_REQUEST["location"],
-         "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 3600}}]})
+         "time": {"start": "2012-06-23T15:00:00", "end": "2012-06-23T20:00:00", "step_s": 3600}},
+        {"location": EXAMPLE_REQUEST["location"],
+         "time": {"instants": ["2012-06-23T15:00:03.250-05:00", "2012-06-23T16:42:00-05:00"], "clock_offset_s": 2.5}}]})
     location: Location
-    time: IsoDatetime | TimeRange = Field(description="an ISO 8601 instant, or {start, end, step_s, daily_window, skip_night}")
+    time: IsoDatetime | TimeForm = Field(description="an ISO 8601 instant, or a job's time: {start, end, step_s} "
+                                                     "(a range), {instants} (a list) or {footage} (a footage id); "
+                                                     "each with clock_offset_s, daily_window, skip_night")
 
     @field_validator("time", mode="wrap")
     @classmethod
-    def _instant_or_range(cls, value, handler):
+    def _instant_or_form(cls, value, handler):
         # One branch by the input's shape, so an error names time.step_s, not pydantic's union
         # members (``time.TimeRange.step_s`` beside a "not a datetime" for the same input).
         if isinstance(value, dict):
-            return TimeRange.model_validate(value)
+            return _TIME_FORM.validate_python(value)
         return _INSTANT.validate_python(value)
 
     @model_validator(mode="after")
     def _check(self) -> "SunRequest":
-        check_time_range(self.location, self.time_range)
+        check_time(self.location, self.time_form)
         return self
 
     @property
-    def time_range(self) -> TimeRange:
-        if isinstance(self.time, TimeRange):
+    def time_form(self):
+        """The time as a form of a job's ``time`` (one instant is a range of one frame)."""
+        if not isinstance(self.time, datetime):
             return self.time
         return TimeRange(start=self.time, end=self.time, step_s=1.0)
 

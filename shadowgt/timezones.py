@@ -89,6 +89,12 @@ def timezone_warnings(location, start: datetime) -> list[dict]:
     }]
 
 
-def request_warnings(request) -> list[dict]:
-    """Every warning of a :class:`~shadowgt.models.JobRequest` (today: the time zone)."""
-    return timezone_warnings(request.location, request.time.start)
+def request_warnings(request, first_utc=None) -> list[dict]:
+    """Every warning of a :class:`~shadowgt.models.JobRequest`: its time zone, and its time (instants out
+    of order or given twice). The zone is checked at ``first_utc`` (the first planned instant), else
+    at the time's first instant as given (none for footage without ``start``)."""
+    from shadowgt.request.time import first_instant, time_warnings
+
+    first = first_utc if first_utc is not None else first_instant(request.location, request.time)
+    out = [] if first is None else timezone_warnings(request.location, first)
+    return out + time_warnings(request.location, request.time)

@@ -25,7 +25,7 @@ from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic,
 from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind, iter_zip
 from shadowgt import instances as inst
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, instance_path, penumbra_path
-from shadowgt.timeline import Timeline, planned_instants, table_rows, write_timeline
+from shadowgt.timeline import Timeline, planned_selection, table_rows, write_timeline
 from shadowgt.timezones import request_warnings
 from shadowgt.overlay import FOOTAGE_DIR, find_footage, overlay_path
 
@@ -95,7 +95,7 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
 
     try:
         check_assets(job, AssetStore.in_data_dir(data.root), owner)  # meshes and textures exist for this key
-        times = planned_instants(job)
+        times = planned_selection(job)
     except RequestFieldError as e:
         raise field_error_response(e)
     active = queue.active_jobs(owner)
@@ -115,7 +115,7 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
     store = data.job_store(job_id)
     store.write_request(request_json)
     write_timeline(store, times)
-    warnings = request_warnings(job)
+    warnings = request_warnings(job, times.times_utc[0].to_pydatetime() if len(times) else None)
     try:
         queue.create(job_id, request_json, len(times), owner=owner, max_active=settings.max_active_jobs_per_key,
                      quota_bytes=quota, retention_s=settings.retention_days * 86400, warnings=warnings)

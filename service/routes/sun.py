@@ -8,7 +8,7 @@ from fastapi import APIRouter, Response
 
 from service.auth import CallerDep
 from service.body import SunBody, body_schema
-from shadowgt.models import RequestFieldError
+from shadowgt.models import RequestFieldError, first_instant, time_warnings
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, SunFrame, SunRequest
 from shadowgt.plan import plan_sun
@@ -34,10 +34,12 @@ def sun(body: SunBody, owner: CallerDep, response: Response) -> list[dict]:
     coordinates) come in the ``X-Shadowgt-Warnings`` header as JSON, since the body is the v1 list.
     """
     try:
-        plan = plan_sun(body.location, body.time_range, max_frames=MAX_SUN_FRAMES)
+        plan = plan_sun(body.location, body.time_form, max_frames=MAX_SUN_FRAMES)
     except RequestFieldError as e:
         raise field_error_response(e)
-    warnings = timezone_warnings(body.location, body.time_range.start)
+    first = plan.times_utc[0].to_pydatetime() if len(plan) else first_instant(body.location, body.time_form)
+    warnings = [] if first is None else timezone_warnings(body.location, first)
+    warnings += time_warnings(body.location, body.time_form)
     if warnings:
         response.headers[WARNINGS_HEADER] = json.dumps(warnings)
     return [plan.row(i) for i in range(len(plan))]
