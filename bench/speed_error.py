@@ -125,7 +125,7 @@ def cost_split(cfgd: dict, pipeline: dict | None = None, grid_rows: list | None 
     from shadowgt.store import atomic_write
     from shadowgt.mask import (default_difference_threshold, difference_cast_shadow_mask, encode_png,
                              exact_cast_shadow_mask, linear_to_srgb8)
-    from shadowgt.pipeline import darkest_albedo
+    from shadowgt.truth.cast import darkest_albedo
     from shadowgt.plan import plan_frames
     from shadowgt.region import cast_shadow_region
     from shadowgt.scene import Pass, batch_scene_text, object_bounds, prepare_scene

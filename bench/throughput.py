@@ -40,7 +40,7 @@ def paper_way(request_dict: dict, plan, indices: list[int]) -> dict:
     from shadowgt.models import JobRequest
     from shadowgt.store import FileKind, FrameStore
     from shadowgt.mask import default_difference_threshold, difference_cast_shadow_mask, encode_png, linear_to_srgb8
-    from shadowgt.pipeline import darkest_albedo
+    from shadowgt.truth.cast import darkest_albedo
     from shadowgt.povray import PovrayRunner
     from shadowgt.scene import Pass, batch_scene_text, prepare_scene
 

@@ -183,10 +183,11 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
 def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Callable[[Any], None] | None = None,
                 processes: int | None = None) -> RenderResult:
     """Render an already planned sequence (:func:`render` after planning; the CLI plans first to report errors)."""
-    from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, frame_table_rows
+    from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameStatus, frame_table_rows
     from shadowgt.povray import PovrayRunner
     from shadowgt.settings import get_settings
     from shadowgt.store import FrameStore
+    from shadowgt.truth import write_job_files
 
     settings = get_settings()
     store = FrameStore(out_dir)
@@ -196,10 +197,7 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     results = renderer.render(range(len(plan)), on_result=on_result)
     rows = frame_table_rows(plan, {r.index: r for r in results})
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
-    if request.output.instances:
-        from shadowgt.pipeline import FrameStatus, write_instance_files
-
-        write_instance_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
+    write_job_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
     return RenderResult(out_dir=Path(out_dir), frames=_frame(rows, FRAME_TABLE_COLUMNS))
 
 

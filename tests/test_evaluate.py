@@ -422,7 +422,7 @@ def test_api_ignore_penumbra_gives_the_python_api_s_counts(stack, tmp_path):
     """The hand-made 4 × 4 frame as a job's truth: the queued evaluation with ignore_penumbra counts what
     shadowgt.evaluate counts on the job's folder; a job without output.penumbra is a 422 naming the flag."""
     import shadowgt
-    from shadowgt.pipeline import penumbra_path
+    from shadowgt.truth.penumbra import penumbra_path
     from shadowgt.store import DataDir, FileKind
     from tests.test_penumbra import PENUMBRA_4X4, PRED_4X4, TRUTH_4X4
 

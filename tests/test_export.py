@@ -110,7 +110,8 @@ def test_attached_mask_is_the_self_shadow_of_the_analytic_cylinder(tmp_path):
 def test_attached_mask_of_a_night_frame_is_empty(tmp_path):
     from shadowgt.models import JobRequest
     from shadowgt.store import FrameStore
-    from shadowgt.pipeline import FrameRenderer, attached_path
+    from shadowgt.pipeline import FrameRenderer
+    from shadowgt.truth.attached import attached_path
     from shadowgt.plan import plan_frames
 
     req = JobRequest.model_validate(make_request(

@@ -14,7 +14,8 @@ from pycocotools import mask as coco_mask
 
 from shadowgt.instances import read_id_png
 from shadowgt.models import JobRequest
-from shadowgt.pipeline import FrameRenderer, FrameStatus, instance_path, write_instance_files
+from shadowgt.pipeline import FrameRenderer, FrameStatus
+from shadowgt.truth.instances import instance_path, write_instance_files
 from shadowgt.plan import FramePlan
 from shadowgt.store import FileKind, FrameStore
 from tests.analytic import boundary_band, iou, reference_instances, reference_masks

@@ -11,7 +11,8 @@ from PIL import Image
 
 from shadowgt.models import JobRequest
 from shadowgt.penumbra import disc_sample_directions, disc_samples, solar_disc_radius_deg
-from shadowgt.pipeline import FrameRenderer, FrameStatus, penumbra_path
+from shadowgt.pipeline import FrameRenderer, FrameStatus
+from shadowgt.truth.penumbra import penumbra_path
 from shadowgt.plan import FramePlan
 from shadowgt.store import FileKind, FrameStore
 from tests.analytic import boundary_band, reference_masks

@@ -314,7 +314,7 @@ def test_deferred_images_with_textures_equal_direct_ones(tmp_path, store):
 
 
 def test_darkest_texel_sets_the_difference_threshold(store):
-    from shadowgt.pipeline import darkest_albedo
+    from shadowgt.truth.cast import darkest_albedo
 
     tex = put_image(store, checker())
     req = JobRequest.model_validate(make_request(scene={"ground": {"texture": {"asset": tex, "size_m": [1, 1]}},

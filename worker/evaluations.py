@@ -18,7 +18,7 @@ from shadowgt.evaluation import (
     prediction_members,
     read_member,
 )
-from shadowgt.pipeline import penumbra_path
+from shadowgt.truth.penumbra import penumbra_path
 from shadowgt.settings import get_settings
 from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind
 from shadowgt.task import INPUT_DIR, PARAMS_FILE, TaskKind

@@ -1,0 +1,147 @@
+"""Instance ids: ``objects/000000.png`` (what is seen) and ``shadows/000000.png`` (what casts the shadow).
+
+With ``output.instances`` (exact method only) each frame also gets two 16-bit
+grey PNGs of instance ids (:mod:`shadowgt.instances` gives the ids and the
+method), and the job ``instances.csv`` (each id's object) and
+``annotations.json`` (COCO/SOBA style) once its frames are done:
+
+* ``objects/``: one static pass (:attr:`shadowgt.scene.Pass.objects`, the camera
+  and scene do not move) rendered on first use and written to every frame;
+* ``shadows/``: for each instance, one set of sun passes in which only it casts
+  shadows (:attr:`shadowgt.scene.Pass.caster`), for the batch's frames whose
+  region of its shadow is seen, traced only there; where several instances block
+  a pixel of the frame's cast-shadow mask the nearest occluder takes it
+  (:func:`shadowgt.instances.nearest_occluder`).
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+
+from shadowgt import instances as inst
+from shadowgt.models import JobRequest, Output
+from shadowgt.passes import FramePass, SunPasses, SunSet
+from shadowgt.scene import Pass
+from shadowgt.store import FRAME_FILE_FORMAT, FrameStore, atomic_write
+from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind
+
+OBJECTS_FILE = FrameFile(inst.OBJECTS_DIR, "objects.png", counts_to_quota=False)
+"""``objects/000000.png``, served as ``objects.png`` (not counted to the quota, as before)."""
+SHADOWS_FILE = FrameFile(inst.SHADOWS_DIR, "shadows.png", counts_to_quota=False)
+"""``shadows/000000.png``, served as ``shadows.png`` (not counted to the quota, as before)."""
+CASTER_PROCESSES = 8
+"""One-caster POV-Ray processes of a batch at once."""
+
+
+def instance_path(store: FrameStore, folder: str, index: int):
+    """Where frame ``index``'s id PNG lives: ``objects/000000.png`` or ``shadows/000000.png``."""
+    if folder not in (inst.OBJECTS_DIR, inst.SHADOWS_DIR) or not isinstance(index, int) or index < 0:
+        raise ValueError("not an instance file")
+    return store.root / folder / FRAME_FILE_FORMAT.format(index)
+
+
+def write_instance_files(store: FrameStore, request: JobRequest, plan, done: list[int]) -> None:
+    """``instances.csv`` and ``annotations.json`` of a job whose frames ``done`` are rendered (``output.instances``)."""
+    atomic_write(store.root / inst.INSTANCES_CSV, inst.instances_csv(request))
+    frames = [(i, FRAME_FILE_FORMAT.format(i), plan.row(i)["time_utc"]) for i in sorted(done)]
+    doc = inst.annotations_json(request, frames,
+                                lambda i: inst.read_id_png(instance_path(store, inst.OBJECTS_DIR, i)),
+                                lambda i: inst.read_id_png(instance_path(store, inst.SHADOWS_DIR, i)))
+    atomic_write(store.root / inst.ANNOTATIONS_JSON, doc)
+
+
+class Instances(TruthKind):
+    """The visible and the shadow-casting instance of every pixel of every frame (``output.instances``)."""
+
+    name = "instances"
+    files = (OBJECTS_FILE, SHADOWS_FILE)
+    job_files = (inst.ANNOTATIONS_JSON, inst.INSTANCES_CSV)
+    asks_sun_passes = True
+
+    def __init__(self, job, options=None):
+        super().__init__(job, options)
+        self._lock = threading.Lock()
+        self._object_ids: np.ndarray | None = None
+        self._instance_solids: list | None = None
+        self._hulls: dict[int, np.ndarray] | None = None
+
+    @classmethod
+    def active(cls, output: Output) -> bool:
+        return bool(output.instances)
+
+    def frame_passes(self) -> list[FramePass]:
+        # The frame's cast-shadow mask (the cast-shadow kind's) bounds the shadow ids.
+        return [FramePass(Pass.mask, crop=True)]
+
+    def object_ids(self) -> np.ndarray:
+        """The object seen at each pixel (1-based ids, 0 ground or sky), rendered once: the camera and scene are static."""
+        with self._lock:
+            ids = self._object_ids
+        if ids is not None:
+            return ids
+        [img] = self.job.render_static((Pass.objects,))
+        ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
+        warp = self.job.warp
+        if warp is not None:
+            ids = warp.mask(ids)
+        with self._lock:
+            self._object_ids = ids
+        return ids
+
+    @property
+    def instance_solids(self) -> list:
+        """Each instance with its hull points and casters' bounds (:func:`shadowgt.instances.instance_solids`), once."""
+        with self._lock:
+            if self._instance_solids is None:
+                self._instance_solids = inst.instance_solids(self.job.request)
+            return self._instance_solids
+
+    def sun_passes(self, indices: list[int]) -> SunPasses:
+        """One set an instance: the frames ``indices`` whose shadow of it can be seen, only it casting
+        shadows, traced only in the union of that instance's shadow regions over them."""
+        job = self.job
+        sun = job.plan.sun_direction_enu
+        sets = []
+        # Each instance's casters: a building feature's own polygons one by one (a box round the
+        # whole block, or even round one feature's MultiPolygon, would trace far more).
+        for k, (_, _, casters) in enumerate(self.instance_solids, start=1):
+            frames, region = [], None
+            for i in indices:
+                if not job.trace_only_shadow_region:
+                    frames.append(i)
+                elif (r := job.shadow_region(sun[i], casters)) is not None:
+                    frames.append(i)
+                    region = r.union(region)
+            if frames:
+                region = None if region is None else region.scaled(job.canvas_scale)
+                sets.append(SunSet(sun[frames], frames, region, caster=k))
+        return SunPasses(sets, parallel=CASTER_PROCESSES)
+
+    def collect(self, indices, passes, masks) -> dict[int, dict[int, np.ndarray]]:
+        """Per frame and instance, where that instance alone casts a shadow (canvas pixels)."""
+        out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
+        for s, hits in zip(passes.sets, masks):
+            for i, hit in zip(s.labels, hits):
+                out[i][s.caster] = hit
+        return out
+
+    def finish(self, frame: Frame) -> list[FileOut]:
+        if self._hulls is None:
+            self._hulls = {i.id: hull for i, hull, _ in self.instance_solids}
+        shadows = inst.nearest_occluder(frame.extras[self.name], self._hulls,
+                                        self.job.plan.sun_direction_enu[frame.index], frame.cast_shadow)
+        warp = self.job.warp
+        if warp is not None:
+            shadows = warp.mask(shadows)
+        return [(OBJECTS_FILE, inst.encode_id_png(self.object_ids())), (SHADOWS_FILE, inst.encode_id_png(shadows))]
+
+    def night(self, index: int) -> list[FileOut]:
+        cam = self.job.request.camera
+        empty = np.zeros((cam.height_px, cam.width_px), dtype=np.uint8)
+        return [(OBJECTS_FILE, inst.encode_id_png(self.object_ids())), (SHADOWS_FILE, inst.encode_id_png(empty))]
+
+    @classmethod
+    def write_job_files(cls, store: FrameStore, request: JobRequest, plan, done: list[int]) -> None:
+        write_instance_files(store, request, plan, done)
