@@ -31,8 +31,8 @@ from shadowgt.models import JobRequest, LightingModel
 from shadowgt.queue import TERMINAL, JobQueue, JobStatus, errors_key, job_key
 from shadowgt.settings import get_settings
 from shadowgt.store import DataDir, FileKind, FrameStore
-from shadowgt.pipeline import (FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus, attached_path,
-                               write_instance_files)
+from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameResult, FrameStatus
+from shadowgt import truth
 from shadowgt.povray import PovrayRunner
 from shadowgt.timeline import Timeline, table_rows
 from worker.cancel import CancelWatch
@@ -79,9 +79,9 @@ def load_job_request(job_id: str) -> JobRequest:
 
 
 def frame_bytes(store: FrameStore, index: int) -> int:
-    """Bytes of every file frame ``index`` has in ``store`` (mask, images, attached mask)."""
+    """Bytes of every file frame ``index`` has in ``store`` that counts to the quota (mask, images, attached mask)."""
     total = 0
-    for path in [store.frame_path(kind, index) for kind in FileKind] + [attached_path(store, index)]:
+    for path in [f.path(store, index) for f in truth.frame_files() if f.counts_to_quota]:
         try:
             total += path.stat().st_size
         except FileNotFoundError:
@@ -182,10 +182,10 @@ def finish_job(q: JobQueue, job_id: str) -> None:
                 yield from table_rows(timeline.rows(a, b), fr.status, fr.shadow_pixels, fr.reused_from, fr.errors)
 
         store.write_frames_csv(FRAME_TABLE_COLUMNS, rows())
-        if request.output.instances:
+        if any(kind.job_files for kind in truth.active_kinds(request.output)):
             total = len(timeline)
             fr = q.frame_arrays(job_id, 0, total)
-            write_instance_files(store, request, timeline.plan_slice(0, total), (fr.status == 1).nonzero()[0].tolist())
+            truth.write_job_files(store, request, timeline.plan_slice(0, total), (fr.status == 1).nonzero()[0].tolist())
     except (OSError, StorageError) as e:
         q.set_status(job_id, JobStatus.failed, f"storage: cannot write frames.csv: {e}")
         return

@@ -23,8 +23,9 @@ from shadowgt.queue import ActiveJobLimit, JobQueue, JobState, new_job_id
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic, JobSummary
 from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind, iter_zip
-from shadowgt import instances as inst
-from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, instance_path, penumbra_path
+from shadowgt import truth
+from shadowgt.instances import ANNOTATIONS_JSON
+from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus
 from shadowgt.timeline import Timeline, planned_instants, table_rows, write_timeline
 from shadowgt.timezones import request_warnings
 from shadowgt.overlay import FOOTAGE_DIR, find_footage, overlay_path
@@ -39,11 +40,7 @@ INVALID = {**BAD_BODY,
            413: {"description": "the request body is over max_body_bytes"},
            401: {"description": "an API key is required (when the service has keys)"}}
 
-FILE_KINDS = {"mask.png": FileKind.mask, "image.png": FileKind.image, "shadowless.png": FileKind.shadowless}
-ATTACHED_FILE = "attached.png"
-PENUMBRA_FILE = "penumbra.png"
-INSTANCE_FILES = {"objects.png": inst.OBJECTS_DIR, "shadows.png": inst.SHADOWS_DIR}
-ISTD_FOLDERS = {"A": FileKind.image, "B": FileKind.mask, "C": FileKind.shadowless}
+ISTD_FOLDERS = {"A": FileKind.image.value, "B": FileKind.mask.value, "C": FileKind.shadowless.value}
 """ISTD (Wang et al. 2018): ``<split>_A`` shadow images, ``<split>_B`` shadow masks, ``<split>_C`` shadow-free images."""
 
 
@@ -167,10 +164,9 @@ def frame_pages(queue: JobQueue, data: DataDir, state: JobState, first: int, sto
                 ) -> Iterator[list[dict]]:
     """The frame table from ``first`` to ``stop - 1``, a block of rows at a time (flat memory)."""
     meta = queue.meta(state.id)
-    output = meta.get("output") or {}
-    images = bool(output.get("images", True))
-    attached = bool(output.get("attached_shadow_mask", False))
-    penumbra = bool(output.get("penumbra", False))
+    # Each kind's URL column: None where the job did not ask for the kind.
+    active = set(truth.frame_files(meta.get("output")))
+    urls = [(f.url_column, f.served_as, f in active) for f in truth.frame_files() if f.url_column]
     base = f"/v1/jobs/{state.id}/frames"
     timeline = timeline_of(queue, data, state.id, meta)
     for a, b in timeline.blocks(first, stop):
@@ -179,13 +175,7 @@ def frame_pages(queue: JobQueue, data: DataDir, state: JobState, first: int, sto
         for row in rows:
             i = row["index"]
             done = row["status"] == DONE
-            row.update(
-                mask_url=f"{base}/{i}/mask.png" if done else None,
-                image_url=f"{base}/{i}/image.png" if done and images else None,
-                shadowless_url=f"{base}/{i}/shadowless.png" if done and images else None,
-                attached_url=f"{base}/{i}/attached.png" if done and attached else None,
-                penumbra_url=f"{base}/{i}/{PENUMBRA_FILE}" if done and penumbra else None,
-            )
+            row.update((column, f"{base}/{i}/{name}" if done and asked else None) for column, name, asked in urls)
         yield rows
 
 
@@ -233,16 +223,10 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
     the solar disc hidden) with ``output.penumbra``; ``objects.png`` and ``shadows.png`` (16-bit instance
     ids) with ``output.instances``."""
     owned_summary(queue, job_id, owner)
-    kind = FILE_KINDS.get(name)
-    if (kind is None and name not in (ATTACHED_FILE, PENUMBRA_FILE, *INSTANCE_FILES)) or index < 0:
+    served = truth.served_file(name)
+    if served is None or index < 0:
         raise JobNotFound(f"no file {name!r}")
-    store = data.job_store(job_id)
-    if kind is not None:
-        path = store.frame_path(kind, index)
-    elif name in INSTANCE_FILES:
-        path = instance_path(store, INSTANCE_FILES[name], index)
-    else:
-        path = attached_path(store, index) if name == ATTACHED_FILE else penumbra_path(store, index)
+    path = served.path(data.job_store(job_id), index)
     if not path.is_file():
         raise JobNotFound("frame file not rendered")
     return FileResponse(path, media_type="image/png")
@@ -270,15 +254,15 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
                 "train", description="layout=istd: the folders' prefix (train_A… or test_A…)")):
     """The whole sequence as a zip, streamed while it is written."""
     state = owned_job(queue, job_id, owner)
-    output = state.request.get("output", {})
-    if layout in ("istd", "soba") and not output.get("images", True):
+    output = truth.output_of(state.request.get("output"))
+    if layout in ("istd", "soba") and not truth.Images.active(output):
         from fastapi import HTTPException
 
         raise HTTPException(status_code=422, detail=[{
             "type": "value_error", "loc": ["query", "layout"],
             "msg": f"the {layout.upper()} layout needs the rendered images; this job was submitted with "
                    "output.images false"}])
-    if layout == "soba" and not output.get("instances", False):
+    if layout == "soba" and not truth.Instances.active(output):
         from fastapi import HTTPException
 
         raise HTTPException(status_code=422, detail=[{
@@ -286,14 +270,13 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
             "msg": "the SOBA layout needs the instance annotations; this job was submitted without output.instances"}])
     store = data.job_store(job_id)
     if layout == "istd":
-        folders = [(f"{split}_{letter}", kind) for letter, kind in ISTD_FOLDERS.items()]
+        folders = [(f"{split}_{letter}", source) for letter, source in ISTD_FOLDERS.items()]
     elif layout == "soba":
-        folders = [("SOBA", FileKind.image)]
+        folders = [("SOBA", FileKind.image.value)]
     else:
-        folders = [(kind.value, kind) for kind in (FileKind.mask, FileKind.image, FileKind.shadowless)]
-    with_attached = layout == "default" and bool(output.get("attached_shadow_mask", False))
-    with_penumbra = layout == "default" and bool(output.get("penumbra", False))
-    with_instances = layout == "default" and bool(output.get("instances", False))
+        # Each kind's folders (a kind the job did not ask for has no files).
+        folders = [(f.folder, f.folder) for f in truth.frame_files(output)]
+    job_files = [name for kind in truth.active_kinds(output) for name in kind.job_files] if layout == "default" else []
 
     def done_frames() -> Iterator[int]:
         for a in range(0, state.frames_total, cfg.FRAMES_BLOCK):
@@ -315,25 +298,17 @@ def archive(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep,
         yield "request.json", json.dumps(state.request, indent=2).encode()
         for i in done_frames():
             name = FRAME_FILE_FORMAT.format(i)
-            for folder, kind in folders:
-                yield f"{folder}/{name}", store.frame_path(kind, i)
-            if with_attached:
-                yield f"attached/{name}", attached_path(store, i)
-            if with_penumbra:
-                yield f"penumbra/{name}", penumbra_path(store, i)
-            if with_instances:
-                for folder in (inst.OBJECTS_DIR, inst.SHADOWS_DIR):
-                    yield f"{folder}/{name}", instance_path(store, folder, i)
+            for folder, source in folders:
+                yield f"{folder}/{name}", store.root / source / name
             footage = find_footage(store.root, i) if with_footage else None
             if footage is not None:
                 yield f"footage/{footage.name}", footage
                 yield f"overlays/{name}", overlay_path(store.root, i)
-        if with_instances or layout == "soba":
-            ann = store.root / inst.ANNOTATIONS_JSON
-            if ann.is_file():
-                yield (f"annotations/SOBA_{split}.json" if layout == "soba" else inst.ANNOTATIONS_JSON), ann
-        if with_instances and (store.root / inst.INSTANCES_CSV).is_file():
-            yield inst.INSTANCES_CSV, store.root / inst.INSTANCES_CSV
+        if layout == "soba" and (store.root / ANNOTATIONS_JSON).is_file():
+            yield f"annotations/SOBA_{split}.json", store.root / ANNOTATIONS_JSON
+        for job_file in job_files:
+            if (store.root / job_file).is_file():
+                yield job_file, store.root / job_file
 
     return StreamingResponse(
         iter_zip(members()),
