@@ -263,58 +263,12 @@ def cover_rectangles(mask: np.ndarray, *, max_parts: int = 4, min_saving_px: int
     [PixelRegion(row0=0, row1=3, col0=0, col1=5)]
     """
     mask = np.asarray(mask, dtype=bool)
-
-    def bbox(r0: int, r1: int, c0: int, c1: int) -> PixelRegion | None:
-        sub = mask[r0 : r1 + 1, c0 : c1 + 1]
-        rows, cols = np.flatnonzero(sub.any(axis=1)), np.flatnonzero(sub.any(axis=0))
-        if len(rows) == 0:
-            return None
-        return PixelRegion(r0 + int(rows[0]), r0 + int(rows[-1]), c0 + int(cols[0]), c0 + int(cols[-1]))
-
-    def best_cut(box: PixelRegion) -> tuple[int, PixelRegion, PixelRegion] | None:
-        sub = mask[box.row0 : box.row1 + 1, box.col0 : box.col1 + 1]
-        best = None
-        for axis in (0, 1):
-            m = sub if axis == 0 else sub.T
-            n, width = m.shape
-            any_ = m.any(axis=1)
-            idx = np.arange(width)
-            lo = np.where(m, idx, width).min(axis=1)  # each line's first and last True
-            hi = np.where(m, idx, -1).max(axis=1)
-            line = np.arange(n)
-            # Extent of lines [0, k) (head) and [k, n) (tail) for every cut k = 1 … n-1.
-            h_first = np.minimum.accumulate(np.where(any_, line, n))
-            h_last = np.maximum.accumulate(np.where(any_, line, -1))
-            h_lo, h_hi = np.minimum.accumulate(lo), np.maximum.accumulate(hi)
-            t_first = np.minimum.accumulate(np.where(any_, line, n)[::-1])[::-1]
-            t_last = np.maximum.accumulate(np.where(any_, line, -1)[::-1])[::-1]
-            t_lo = np.minimum.accumulate(lo[::-1])[::-1]
-            t_hi = np.maximum.accumulate(hi[::-1])[::-1]
-            k = np.arange(1, n)
-            head = np.where(h_last[k - 1] >= 0, (h_last[k - 1] - h_first[k - 1] + 1) * (h_hi[k - 1] - h_lo[k - 1] + 1), 0)
-            tail = np.where(t_last[k] >= 0, (t_last[k] - t_first[k] + 1) * (t_hi[k] - t_lo[k] + 1), 0)
-            ok = (head > 0) & (tail > 0)
-            if not ok.any():
-                continue
-            cost = np.where(ok, head + tail, np.iinfo(np.int64).max)
-            j = int(np.argmin(cost))
-            if best is None or cost[j] < best[0]:
-                cut = int(k[j])
-                if axis == 0:
-                    a = bbox(box.row0, box.row0 + cut - 1, box.col0, box.col1)
-                    b = bbox(box.row0 + cut, box.row1, box.col0, box.col1)
-                else:
-                    a = bbox(box.row0, box.row1, box.col0, box.col0 + cut - 1)
-                    b = bbox(box.row0, box.row1, box.col0 + cut, box.col1)
-                best = (int(cost[j]), a, b)
-        return best
-
-    whole = bbox(0, mask.shape[0] - 1, 0, mask.shape[1] - 1)
+    whole = _bbox(mask, 0, mask.shape[0] - 1, 0, mask.shape[1] - 1)
     if whole is None:
         return []
     parts = [whole]
     while len(parts) < max_parts:
-        cuts = [(p.pixels - c[0], n, c) for n, p in enumerate(parts) if (c := best_cut(p)) is not None]
+        cuts = [(p.pixels - c[0], n, c) for n, p in enumerate(parts) if (c := _best_cut(mask, p)) is not None]
         if not cuts:
             break
         saving, n, (_, a, b) = max(cuts, key=lambda x: x[0])
@@ -322,3 +276,53 @@ def cover_rectangles(mask: np.ndarray, *, max_parts: int = 4, min_saving_px: int
             break
         parts[n : n + 1] = [a, b]
     return parts
+
+
+def _bbox(mask: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> PixelRegion | None:
+    """The box around the True pixels of ``mask`` in rows ``r0..r1``, columns ``c0..c1`` (None: none)."""
+    sub = mask[r0 : r1 + 1, c0 : c1 + 1]
+    rows, cols = np.flatnonzero(sub.any(axis=1)), np.flatnonzero(sub.any(axis=0))
+    if len(rows) == 0:
+        return None
+    return PixelRegion(r0 + int(rows[0]), r0 + int(rows[-1]), c0 + int(cols[0]), c0 + int(cols[-1]))
+
+
+def _best_cut(mask: np.ndarray, box: PixelRegion) -> tuple[int, PixelRegion, PixelRegion] | None:
+    """The cut of ``box`` along a row or a column that leaves the fewest pixels in the two halves' boxes:
+    (those pixels, the two boxes), or None when no cut leaves True pixels on both sides."""
+    sub = mask[box.row0 : box.row1 + 1, box.col0 : box.col1 + 1]
+    best = None
+    for axis in (0, 1):
+        m = sub if axis == 0 else sub.T
+        n, width = m.shape
+        any_ = m.any(axis=1)
+        idx = np.arange(width)
+        lo = np.where(m, idx, width).min(axis=1)  # each line's first and last True
+        hi = np.where(m, idx, -1).max(axis=1)
+        line = np.arange(n)
+        # Extent of lines [0, k) (head) and [k, n) (tail) for every cut k = 1 … n-1.
+        h_first = np.minimum.accumulate(np.where(any_, line, n))
+        h_last = np.maximum.accumulate(np.where(any_, line, -1))
+        h_lo, h_hi = np.minimum.accumulate(lo), np.maximum.accumulate(hi)
+        t_first = np.minimum.accumulate(np.where(any_, line, n)[::-1])[::-1]
+        t_last = np.maximum.accumulate(np.where(any_, line, -1)[::-1])[::-1]
+        t_lo = np.minimum.accumulate(lo[::-1])[::-1]
+        t_hi = np.maximum.accumulate(hi[::-1])[::-1]
+        k = np.arange(1, n)
+        head = np.where(h_last[k - 1] >= 0, (h_last[k - 1] - h_first[k - 1] + 1) * (h_hi[k - 1] - h_lo[k - 1] + 1), 0)
+        tail = np.where(t_last[k] >= 0, (t_last[k] - t_first[k] + 1) * (t_hi[k] - t_lo[k] + 1), 0)
+        ok = (head > 0) & (tail > 0)
+        if not ok.any():
+            continue
+        cost = np.where(ok, head + tail, np.iinfo(np.int64).max)
+        j = int(np.argmin(cost))
+        if best is None or cost[j] < best[0]:
+            cut = int(k[j])
+            if axis == 0:
+                a = _bbox(mask, box.row0, box.row0 + cut - 1, box.col0, box.col1)
+                b = _bbox(mask, box.row0 + cut, box.row1, box.col0, box.col1)
+            else:
+                a = _bbox(mask, box.row0, box.row1, box.col0, box.col0 + cut - 1)
+                b = _bbox(mask, box.row0, box.row1, box.col0 + cut, box.col1)
+            best = (int(cost[j]), a, b)
+    return best

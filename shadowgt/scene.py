@@ -298,42 +298,23 @@ def _plan_paint(index: int, size_m, tf: SceneTransform) -> _Num:
     return _fill("plan_paint", index=int(index), sx=tf.length(size_m[0]), sz=tf.length(size_m[1]), tx=o[0], tz=o[2])
 
 
+def _rgb(c) -> dict:
+    return {"r": c[0], "g": c[1], "b": c[2]}
+
+
 def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float,
                 textures: dict[str, int] | None = None) -> list[_Num]:
-    def color(c):
-        return {"r": c[0], "g": c[1], "b": c[2]}
-
+    """One scene object in POV-Ray units. A ``buildings`` object is not one: :func:`prepare_scene`
+    writes its features itself, each with its own instance id."""
     texture = getattr(obj, "texture", None)
-
     if isinstance(obj, Box):
-        half = np.asarray(obj.size_m, dtype=float) / 2.0
-        c = np.asarray(obj.center_m, dtype=float)
-        bottom = _grounded_bottom(c[2] - half[2], ground_z, span)
-        lo = np.array([-half[0], -half[1], bottom - c[2]])
-        hi = np.array([half[0], half[1], half[2]])
-        lo_p, hi_p = lo[[0, 2, 1]] * tf.scale, hi[[0, 2, 1]] * tf.scale
-        t = tf.point(c)
-        # POV-Ray is left-handed: a positive turn about y goes from +x (east)
-        # towards -z (south), clockwise seen from above; ENU yaw is counter-clockwise.
-        if texture is None:
-            material = _material(obj.color)
-        else:
-            # In the box's own axes (turned by yaw_deg with it): each wall's tiles start at its
-            # bottom-left corner seen from outside (v from the box's base, not the grounded bottom),
-            # the top's at its south-west corner in plan view.
-            su, sv = tf.length(texture.size_m[0]), tf.length(texture.size_m[1])
-            material = _fill("box_paint", index=textures[texture.asset], su=su, sv=sv, hx=hi_p[0], hz=hi_p[2],
-                             yb=-half[2] * tf.scale, rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2])
-        return [
-            _fill("box", x0=lo_p[0], y0=lo_p[1], z0=lo_p[2], x1=hi_p[0], y1=hi_p[1], z1=hi_p[2],
-                  rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2], material=material)
-        ]
+        return [_box_pov(obj, tf, ground_z, span, textures)]
     if isinstance(obj, Cylinder):
         b = np.asarray(obj.base_m, dtype=float)
         bottom = _grounded_bottom(b[2], ground_z, span)
         p0 = tf.point([b[0], b[1], bottom])
         y1 = tf.point([b[0], b[1], b[2] + obj.height_m])[1]
-        return [_fill("cylinder", x=p0[0], z=p0[2], y0=p0[1], y1=y1, radius=tf.length(obj.radius_m), **color(obj.color))]
+        return [_fill("cylinder", x=p0[0], z=p0[2], y0=p0[1], y1=y1, radius=tf.length(obj.radius_m), **_rgb(obj.color))]
     if isinstance(obj, Cone):
         b = np.asarray(obj.base_m, dtype=float)
         r0, r1, h = obj.radius_m, obj.top_radius_m, obj.height_m
@@ -346,39 +327,65 @@ def _object_pov(obj, tf: SceneTransform, ground_z: float, span: float,
         p0 = tf.point([b[0], b[1], b[2] - sink])
         y1 = tf.point([b[0], b[1], b[2] + h])[1]
         return [_fill("cone", x=p0[0], z=p0[2], y0=p0[1], y1=y1, radius0=tf.length(r_bottom),
-                      radius1=tf.length(r1), **color(obj.color))]
+                      radius1=tf.length(r1), **_rgb(obj.color))]
     if isinstance(obj, Sphere):
         p = tf.point(obj.center_m)
-        return [_fill("sphere", x=p[0], y=p[1], z=p[2], radius=tf.length(obj.radius_m), **color(obj.color))]
+        return [_fill("sphere", x=p[0], y=p[1], z=p[2], radius=tf.length(obj.radius_m), **_rgb(obj.color))]
     if isinstance(obj, Prism):
         material = _material(obj.color) if texture is None else _prism_paint(obj, textures[texture.asset], tf)
         return [_prism_pov(obj.footprint_m, obj.holes_m, obj.base_z_m, obj.height_m, material, tf, ground_z, span)]
-    if isinstance(obj, Buildings):
-        return [_prism_pov(shell, holes, obj.base_z_m, height, _material(obj.color), tf, ground_z, span)
-                for _, shell, holes, height in obj.footprints()]
     if isinstance(obj, Mesh):
         # Not grounded like the primitives: a mesh's faces meeting the ground gave the analytic
         # box's masks exactly at suns of 0.5° to 5° (tests/test_mesh.py), so vertices stay as given.
         v, f = mesh_vertices(obj)
         return [_mesh_pov(tf.point(v), f, _material(obj.color))]
     if isinstance(obj, Tree):
-        b = np.asarray(obj.base_m, dtype=float)
-        trunk_top = b[2] + obj.trunk_height_m
-        crown_mid = trunk_top + obj.crown_height_m / 2.0
-        trunk = Cylinder(type="cylinder", base_m=list(b), radius_m=obj.trunk_radius_m,
-                         # The trunk reaches into the crown so no gap shows between them.
-                         height_m=obj.trunk_height_m + obj.crown_height_m / 2.0, color=obj.trunk_color)
-        out = _object_pov(trunk, tf, ground_z, span)
-        if obj.crown_shape is CrownShape.cone:
-            crown = Cone(type="cone", base_m=[b[0], b[1], trunk_top], radius_m=obj.crown_radius_m,
-                         height_m=obj.crown_height_m, color=obj.crown_color)
-            out += _object_pov(crown, tf, ground_z, span)
-        else:
-            p = tf.point([b[0], b[1], crown_mid])
-            rr, rh = tf.length(obj.crown_radius_m), tf.length(obj.crown_height_m / 2.0)
-            out.append(_fill("ellipsoid", sx=rr, sy=rh, sz=rr, x=p[0], y=p[1], z=p[2], **color(obj.crown_color)))
-        return out
+        return _tree_pov(obj, tf, ground_z, span)
     raise TypeError(type(obj).__name__)
+
+
+def _box_pov(obj: Box, tf: SceneTransform, ground_z: float, span: float, textures: dict[str, int] | None) -> _Num:
+    half = np.asarray(obj.size_m, dtype=float) / 2.0
+    c = np.asarray(obj.center_m, dtype=float)
+    bottom = _grounded_bottom(c[2] - half[2], ground_z, span)
+    lo = np.array([-half[0], -half[1], bottom - c[2]])
+    hi = np.array([half[0], half[1], half[2]])
+    lo_p, hi_p = lo[[0, 2, 1]] * tf.scale, hi[[0, 2, 1]] * tf.scale
+    t = tf.point(c)
+    # POV-Ray is left-handed: a positive turn about y goes from +x (east)
+    # towards -z (south), clockwise seen from above; ENU yaw is counter-clockwise.
+    texture = getattr(obj, "texture", None)
+    if texture is None:
+        material = _material(obj.color)
+    else:
+        # In the box's own axes (turned by yaw_deg with it): each wall's tiles start at its
+        # bottom-left corner seen from outside (v from the box's base, not the grounded bottom),
+        # the top's at its south-west corner in plan view.
+        su, sv = tf.length(texture.size_m[0]), tf.length(texture.size_m[1])
+        material = _fill("box_paint", index=textures[texture.asset], su=su, sv=sv, hx=hi_p[0], hz=hi_p[2],
+                         yb=-half[2] * tf.scale, rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2])
+    return _fill("box", x0=lo_p[0], y0=lo_p[1], z0=lo_p[2], x1=hi_p[0], y1=hi_p[1], z1=hi_p[2],
+                 rot_y=-obj.yaw_deg, tx=t[0], ty=t[1], tz=t[2], material=material)
+
+
+def _tree_pov(obj: Tree, tf: SceneTransform, ground_z: float, span: float) -> list[_Num]:
+    """A trunk (cylinder) under a crown (cone or ellipsoid)."""
+    b = np.asarray(obj.base_m, dtype=float)
+    trunk_top = b[2] + obj.trunk_height_m
+    crown_mid = trunk_top + obj.crown_height_m / 2.0
+    trunk = Cylinder(type="cylinder", base_m=list(b), radius_m=obj.trunk_radius_m,
+                     # The trunk reaches into the crown so no gap shows between them.
+                     height_m=obj.trunk_height_m + obj.crown_height_m / 2.0, color=obj.trunk_color)
+    out = _object_pov(trunk, tf, ground_z, span)
+    if obj.crown_shape is CrownShape.cone:
+        crown = Cone(type="cone", base_m=[b[0], b[1], trunk_top], radius_m=obj.crown_radius_m,
+                     height_m=obj.crown_height_m, color=obj.crown_color)
+        out += _object_pov(crown, tf, ground_z, span)
+    else:
+        p = tf.point([b[0], b[1], crown_mid])
+        rr, rh = tf.length(obj.crown_radius_m), tf.length(obj.crown_height_m / 2.0)
+        out.append(_fill("ellipsoid", sx=rr, sy=rh, sz=rr, x=p[0], y=p[1], z=p[2], **_rgb(obj.crown_color)))
+    return out
 
 
 def _prism_pov(shell, holes, base_z: float, height: float, material: _Num, tf: SceneTransform, ground_z: float,
