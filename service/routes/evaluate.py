@@ -35,6 +35,7 @@ from shadowgt.evaluation import EvaluationError, check_predictions, open_predict
 from shadowgt.models import RequestFieldError
 from shadowgt.pipeline import FrameStatus
 from shadowgt.queue import JobStatus
+from shadowgt import truth
 from shadowgt.task import INPUT_DIR, PARAMS_FILE, TaskKind, TaskStore
 
 router = APIRouter(prefix="/v1/jobs", tags=["evaluation"])
@@ -87,7 +88,7 @@ async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: D
     state = await run_in_threadpool(owned_job, queue, job_id, owner)
     if state.status in (JobStatus.queued, JobStatus.running):
         raise HTTPException(status_code=409, detail=f"the job is {state.status.value}: evaluate it once it has ended")
-    if ignore_penumbra and not (state.request.get("output") or {}).get("penumbra", False):
+    if ignore_penumbra and not truth.Penumbra.active(truth.output_of(state.request.get("output"))):
         # Known from the job's request: no penumbra/ was ever rendered. A file missing later is the worker's 4xx-style error.
         raise field_error_response(RequestFieldError(
             ("ignore_penumbra",), "this job was rendered without output.penumbra, so it has no penumbra/ to leave "
