@@ -37,7 +37,8 @@ from shadowgt.povray import PovrayRunner
 from shadowgt.region import reuse_keyframes, shadow_tip_pixels
 from shadowgt.scene import Pass
 from shadowgt.store import FrameStore, atomic_write
-from shadowgt.truth import KINDS, Frame, TruthKind
+from shadowgt import truth
+from shadowgt.truth import Frame, TruthKind
 from shadowgt.shading import ImagesMethod
 
 
@@ -124,7 +125,7 @@ class FrameRenderer:
                              trace_only_shadow_region=trace_only_shadow_region, exposure=exposure,
                              region_as_window=region_as_window, max_windows=max_windows,
                              convex_region=convex_region, suns_per_frame=suns_per_frame)
-        self._bound = [kind(self.job, {"images_method": images_method}) for kind in KINDS]
+        self._bound = [kind(self.job, {"images_method": images_method}) for kind in truth.KINDS]
         self.kinds: list[TruthKind] = [k for k in self._bound if k.active(request.output)]
         """The kinds of truth the request asks for, in registry order."""
         # Files of the kind that marks a frame done go last.
