@@ -3,10 +3,14 @@
 A refactor of the rendering core must leave it no slower and its files byte for byte
 the same. This renders each case with the working tree and with a base commit
 (extracted with ``git archive`` into a scratch folder, imported through ``PYTHONPATH``),
-alternating which goes first each round, and reports the median seconds of
-``shadowgt.render`` a case and tree (the interpreter's start and imports not counted),
-their ratio, and whether every file the two wrote (masks, images, the other kinds' files,
-``frames.csv``, ``request.json``, the buffers' cache) is identical.
+alternating which goes first each round, and reports, a case and tree, the median wall
+seconds of ``shadowgt.render`` (the interpreter's start and imports not counted) and the
+median CPU seconds of the Python process itself (the renderer's own work: planning, masks,
+composing, PNG encoding; less swayed by a busy machine than wall time, and all a change
+of the Python core can change when the POV-Ray work is the same), their ratios, and
+whether the two wrote identical files (masks, images, the other kinds' files,
+``frames.csv``, ``request.json``, the buffers' cache) and started the same POV-Ray
+processes (frames, size, region of each).
 
     python3 bench/ab_render.py --base 1a7f42c                # the timed cases, 5 rounds
     python3 bench/ab_render.py --base 1a7f42c --check        # many small cases, bytes only, once
@@ -33,15 +37,24 @@ ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
 
 _CHILD = r"""
-import json, sys, time
+import json, resource, sys, time
 req = json.load(open(sys.argv[1]))
 import shadowgt
-t0 = time.perf_counter()
+from shadowgt.povray import PovrayRunner
+calls = []
+_render_batch = PovrayRunner.render_batch
+def counted(self, text, frame_count, width_px, height_px, **kw):
+    calls.append([frame_count, width_px, height_px, str(kw.get("region"))])
+    return _render_batch(self, text, frame_count, width_px, height_px, **kw)
+PovrayRunner.render_batch = counted
+t0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF)
 res = shadowgt.render(req, sys.argv[2])
-dt = time.perf_counter() - t0
-print(json.dumps({"render_s": dt, "module": shadowgt.__file__, "failed": int((res.frames["status"] == "failed").sum())}))
+dt, c1 = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF)
+kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(json.dumps({"render_s": dt, "python_cpu_s": c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime,
+                  "children_cpu_s": kids.ru_utime + kids.ru_stime, "povray_calls": sorted(calls),
+                  "module": shadowgt.__file__, "failed": int((res.frames["status"] == "failed").sum())}))
 """
-
 
 def _example(name: str) -> dict:
     return json.loads((EXAMPLES / name).read_text(encoding="utf-8"))
@@ -168,13 +181,16 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--check", action="store_true", help="many small cases, once each, bytes only")
     ap.add_argument("--json", help="write the figures here")
+    ap.add_argument("-k", action="append", default=[], help="only cases whose name contains this (repeatable)")
     a = ap.parse_args()
-    cases = CHECKED if a.check else TIMED
+    cases = {c: v for c, v in (CHECKED if a.check else TIMED).items() if not a.k or any(k in c for k in a.k)}
     rounds = 1 if a.check else a.rounds
     with tempfile.TemporaryDirectory(prefix="shadowgt-ab-") as tmp:
         tmp = Path(tmp)
         trees = {"base": base_tree(a.base, tmp / "base"), "new": ROOT}
         times = {c: {t: [] for t in trees} for c in cases}
+        cpu = {c: {t: [] for t in trees} for c in cases}
+        calls = {c: {} for c in cases}
         differ: dict[str, list[str]] = {}
         for r in range(rounds):
             order = list(trees) if r % 2 == 0 else list(trees)[::-1]
@@ -188,19 +204,29 @@ def main() -> int:
                     if got["failed"]:
                         raise RuntimeError(f"{c} on {t}: {got['failed']} frames failed")
                     times[c][t].append(got["render_s"])
+                    cpu[c][t].append(got["python_cpu_s"])
+                    calls[c][t] = got["povray_calls"]
                 if r == 0:
                     differ[c] = compare(outs["base"], outs["new"])
+                    if calls[c]["base"] != calls[c]["new"]:
+                        differ[c].append("(POV-Ray processes)")
                     files = len(digests(outs["new"]))
-                    print(f"{c}: {files} files, {'identical' if not differ[c] else 'DIFFER: ' + ', '.join(differ[c][:8])}",
-                          flush=True)
+                    print(f"{c}: {files} files, {len(calls[c]['new'])} POV-Ray processes, "
+                          f"{'identical' if not differ[c] else 'DIFFER: ' + ', '.join(differ[c][:8])}", flush=True)
     rows = []
     for c in cases:
         base, new = statistics.median(times[c]["base"]), statistics.median(times[c]["new"])
+        base_cpu, new_cpu = statistics.median(cpu[c]["base"]), statistics.median(cpu[c]["new"])
         rows.append({"case": c, "base_s": base, "new_s": new, "ratio": new / base, "rounds": rounds,
-                     "base_all_s": times[c]["base"], "new_all_s": times[c]["new"], "identical": not differ[c]})
+                     "base_python_cpu_s": base_cpu, "new_python_cpu_s": new_cpu, "cpu_ratio": new_cpu / base_cpu,
+                     "base_all_s": times[c]["base"], "new_all_s": times[c]["new"],
+                     "base_all_python_cpu_s": cpu[c]["base"], "new_all_python_cpu_s": cpu[c]["new"],
+                     "povray_processes": len(calls[c]["new"]), "identical": not differ[c]})
         if not a.check:
-            print(f"{c}: base {base:.2f} s, new {new:.2f} s (median of {rounds}), new/base {new / base:.3f}; "
-                  f"base {['%.2f' % x for x in times[c]['base']]}, new {['%.2f' % x for x in times[c]['new']]}")
+            print(f"{c}: wall base {base:.2f} s, new {new:.2f} s, new/base {new / base:.3f}; "
+                  f"Python CPU base {base_cpu:.2f} s, new {new_cpu:.2f} s, new/base {new_cpu / base_cpu:.3f} "
+                  f"(medians of {rounds}); wall base {['%.2f' % x for x in times[c]['base']]}, "
+                  f"new {['%.2f' % x for x in times[c]['new']]}")
     if a.json:
         Path(a.json).write_text(json.dumps({"base": a.base, "rows": rows}, indent=2) + "\n")
     return 0 if all(r["identical"] for r in rows) else 1

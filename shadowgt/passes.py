@@ -32,7 +32,6 @@ import io
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
-from typing import Hashable
 
 import numpy as np
 
