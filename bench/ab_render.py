@@ -40,6 +40,7 @@ _CHILD = r"""
 import json, resource, sys, time
 req = json.load(open(sys.argv[1]))
 import shadowgt
+import shadowgt.pipeline, shadowgt.plan, shadowgt.store, shadowgt.texture  # imported before the clock starts
 from shadowgt.povray import PovrayRunner
 calls = []
 _render_batch = PovrayRunner.render_batch
@@ -188,6 +189,10 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="shadowgt-ab-") as tmp:
         tmp = Path(tmp)
         trees = {"base": base_tree(a.base, tmp / "base"), "new": ROOT}
+        for tree in trees.values():
+            # Byte-compiled alike: a module first imported inside shadowgt.render is not compiled there.
+            subprocess.run([sys.executable, "-m", "compileall", "-q", str(tree / "shadowgt"), str(tree / "povtemplates")],
+                           check=True)
         times = {c: {t: [] for t in trees} for c in cases}
         cpu = {c: {t: [] for t in trees} for c in cases}
         calls = {c: {} for c in cases}
