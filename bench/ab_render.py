@@ -213,7 +213,8 @@ def main() -> int:
                     calls[c][t] = got["povray_calls"]
                 if r == 0:
                     differ[c] = compare(outs["base"], outs["new"])
-                    if calls[c]["base"] != calls[c]["new"]:
+                    # Distinct processes: the base commit could render the object-id pass twice (a race).
+                    if {tuple(x) for x in calls[c]["base"]} != {tuple(x) for x in calls[c]["new"]}:
                         differ[c].append("(POV-Ray processes)")
                     files = len(digests(outs["new"]))
                     print(f"{c}: {files} files, {len(calls[c]['new'])} POV-Ray processes, "

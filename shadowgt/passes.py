@@ -32,6 +32,7 @@ import io
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from typing import Iterable
 
 import numpy as np
 
@@ -109,9 +110,10 @@ class SunSet:
 @dataclass
 class SunPasses:
     """A kind's sun passes for a batch: sets rendered with at most ``parallel`` POV-Ray processes at once
-    (None: the renderer's ``processes``)."""
+    (None: the renderer's ``processes``). ``sets`` may be a generator: each set starts rendering as it
+    is made (:meth:`RenderJob.render_sun_passes`)."""
 
-    sets: list[SunSet] = field(default_factory=list)
+    sets: Iterable[SunSet] = field(default_factory=list)
     parallel: int | None = None
 
 
@@ -365,27 +367,29 @@ class RenderJob:
     # -- sun passes ---------------------------------------------------------
 
     def render_sun_passes(self, passes: SunPasses) -> list[list[np.ndarray]]:
-        """The cast-shadow mask (canvas, bool) of each sun of each set, in order (``[set][sun]``)."""
-        w, h = self.canvas_size
-        parts = []
-        for j, s in enumerate(passes.sets):
-            per = s.suns_per_process or max(1, len(s.suns_enu))
-            parts += [(j, slice(a, a + per)) for a in range(0, len(s.suns_enu), per)]
-        if not parts:
-            return [[] for _ in passes.sets]
+        """The cast-shadow mask (canvas, bool) of each sun of each set, in order (``[set][sun]``).
 
-        def one(part: tuple[int, slice]) -> list[np.ndarray]:
-            s = passes.sets[part[0]]
-            images = render_mask_passes(self.runner, self.scene, s.suns_enu[part[1]], w, h, region=s.region,
+        ``passes.sets`` may be any iterable: a set's processes start as soon as the kind yields it,
+        while it plans the next (``passes.sets`` is then the list of the sets rendered)."""
+        w, h = self.canvas_size
+        sets: list[SunSet] = []
+
+        def one(s: SunSet, part: slice) -> list[np.ndarray]:
+            images = render_mask_passes(self.runner, self.scene, s.suns_enu[part], w, h, region=s.region,
                                         caster=s.caster, suns_per_frame=self.suns_per_frame)
             return [exact_cast_shadow_mask(img) for img in images]
 
-        limit = passes.parallel or self.processes
-        with ThreadPoolExecutor(max_workers=max(1, min(len(parts), limit))) as pool:
-            done = [(part[0], pool.submit(one, part)) for part in parts]
-            out: list[list[np.ndarray]] = [[] for _ in passes.sets]
+        # Threads start as parts are submitted: never more than there are parts.
+        with ThreadPoolExecutor(max_workers=max(1, passes.parallel or self.processes)) as pool:
+            done = []
+            for s in passes.sets:
+                sets.append(s)
+                per = s.suns_per_process or max(1, len(s.suns_enu))
+                done += [(len(sets) - 1, pool.submit(one, s, slice(a, a + per))) for a in range(0, len(s.suns_enu), per)]
+            out: list[list[np.ndarray]] = [[] for _ in sets]
             for j, fut in done:
                 out[j].extend(fut.result())
+        passes.sets = sets
         return out
 
     # -- static passes ------------------------------------------------------

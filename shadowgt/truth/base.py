@@ -154,7 +154,8 @@ class TruthKind(ABC):
         return None
 
     def sun_passes(self, indices: list[int]) -> SunPasses:
-        """Its sun passes for the batch of frames ``indices`` (with :attr:`asks_sun_passes`)."""
+        """Its sun passes for the batch of frames ``indices`` (with :attr:`asks_sun_passes`); their ``sets``
+        may be a generator, each set rendering while the next is worked out."""
         return SunPasses()
 
     def collect(self, indices: list[int], passes: SunPasses, masks: list[list[np.ndarray]]) -> dict[int, Any]:

@@ -17,6 +17,7 @@ method), and the job ``instances.csv`` (each id's object) and
 from __future__ import annotations
 
 import threading
+from typing import Iterator
 
 import numpy as np
 
@@ -63,6 +64,7 @@ class Instances(TruthKind):
     def __init__(self, job, options=None):
         super().__init__(job, options)
         self._lock = threading.Lock()
+        self._ids_lock = threading.Lock()
         self._object_ids: np.ndarray | None = None
         self._instance_solids: list | None = None
         self._hulls: dict[int, np.ndarray] | None = None
@@ -77,18 +79,15 @@ class Instances(TruthKind):
 
     def object_ids(self) -> np.ndarray:
         """The object seen at each pixel (1-based ids, 0 ground or sky), rendered once: the camera and scene are static."""
-        with self._lock:
-            ids = self._object_ids
-        if ids is not None:
-            return ids
-        [img] = self.job.render_static((Pass.objects,))
-        ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
-        warp = self.job.warp
-        if warp is not None:
-            ids = warp.mask(ids)
-        with self._lock:
-            self._object_ids = ids
-        return ids
+        # Rendered under the lock, like the deferred-shading buffers: batches finishing at once wait for
+        # the one render instead of each starting its own.
+        with self._ids_lock:
+            if self._object_ids is None:
+                [img] = self.job.render_static((Pass.objects,))
+                ids = np.rint(img[..., 0].astype(np.float64) * 65535.0).astype(np.uint16)
+                warp = self.job.warp
+                self._object_ids = ids if warp is None else warp.mask(ids)
+            return self._object_ids
 
     @property
     def instance_solids(self) -> list:
@@ -101,9 +100,12 @@ class Instances(TruthKind):
     def sun_passes(self, indices: list[int]) -> SunPasses:
         """One set an instance: the frames ``indices`` whose shadow of it can be seen, only it casting
         shadows, traced only in the union of that instance's shadow regions over them."""
+        return SunPasses(self._caster_sets(indices), parallel=CASTER_PROCESSES)
+
+    def _caster_sets(self, indices: list[int]) -> Iterator[SunSet]:
+        # A generator: each instance's processes start while the next instance's region is found.
         job = self.job
         sun = job.plan.sun_direction_enu
-        sets = []
         # Each instance's casters: a building feature's own polygons one by one (a box round the
         # whole block, or even round one feature's MultiPolygon, would trace far more).
         for k, (_, _, casters) in enumerate(self.instance_solids, start=1):
@@ -116,8 +118,7 @@ class Instances(TruthKind):
                     region = r.union(region)
             if frames:
                 region = None if region is None else region.scaled(job.canvas_scale)
-                sets.append(SunSet(sun[frames], frames, region, caster=k))
-        return SunPasses(sets, parallel=CASTER_PROCESSES)
+                yield SunSet(sun[frames], frames, region, caster=k)
 
     def collect(self, indices, passes, masks) -> dict[int, dict[int, np.ndarray]]:
         """Per frame and instance, where that instance alone casts a shadow (canvas pixels)."""
