@@ -255,7 +255,11 @@ class PovrayRunner:
                 "LANG": "C",
             }
             timeout = self.timeout_s + self.per_frame_timeout_s * frame_count
-            with (sandboxed(args, work_dir, binary) if self.sandbox == "bwrap" else nullcontext((args, ()))) as (args, fds):
+            # Death with the starting thread comes from an exec'd program (bubblewrap's --die-with-parent,
+            # else setpriv's --pdeathsig), never a preexec_fn: Python run in a child forked from a
+            # threaded process (the decoder's, the pipeline's) can deadlock there before exec.
+            sandbox = sandboxed(args, work_dir, binary) if self.sandbox == "bwrap" else nullcontext((_dying_with_parent(args), ()))
+            with sandbox as (args, fds):
                 proc = subprocess.Popen(
                     args,
                     cwd=work_dir,
@@ -264,7 +268,6 @@ class PovrayRunner:
                     stdout=subprocess.DEVNULL,
                     stderr=subprocess.PIPE,
                     start_new_session=True,
-                    preexec_fn=_die_with_parent,
                     pass_fds=fds,  # the seccomp filter, read by bubblewrap
                 )
             stderr = self._wait(proc, timeout)
@@ -309,16 +312,11 @@ def _kill_group(proc: subprocess.Popen) -> None:
     proc.communicate()
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: get SIGKILL when the thread that started us dies, so a
-    killed worker leaves no POV-Ray running on (Linux; elsewhere a no-op)."""
-    try:
-        import ctypes
-
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except (OSError, AttributeError):
-        pass
+def _dying_with_parent(args: list[str]) -> list[str]:
+    """``args`` run so they get SIGKILL when the thread that started them dies, so a killed worker
+    leaves no POV-Ray running on (util-linux's setpriv; as they are where it is missing)."""
+    setpriv = shutil.which("setpriv")
+    return [setpriv, "--pdeathsig", "KILL", "--", *args] if setpriv else args
 
 
 def _useful_stderr(text: str) -> str:
