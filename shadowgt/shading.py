@@ -24,9 +24,17 @@ the direct image passes render (``povtemplates/batch.pov``, passes 1 and 2)::
 which equals a direct render to within one 8-bit sRGB level on every pixel
 (``tests/test_deferred.py``; the benchmark checks every frame of its sweep).
 
-It reproduces only that flat model. :func:`deferred_unsupported` says when a
-request needs more (anti-aliased images, the difference method, whose image
-pair *is* its mask, object types or lighting this module does not know) and
+The model is the whole of what the direct passes render, for every object type
+and lighting a request can ask for: every surface has one finish (``diffuse 1``,
+``brilliance 1``, no specular, ``ambient`` the frame's sky), so only the normal and
+the pigment vary over the picture, and the buffers hold POV-Ray's own. Meshes,
+buildings and terrain are triangles and prisms whose normals POV-Ray computes as for
+any primitive (and turns towards the camera when a face is seen from behind, the same
+in every pass); textures are in the pigment the albedo buffer renders; clear-sky
+lighting (``scene.lighting``) is a sun intensity and a sky ambient a frame
+(:attr:`shadowgt.passes.RenderJob.lighting`), which :meth:`GBuffer.compose` takes.
+:func:`deferred_unsupported` says when a request needs more (the difference method,
+whose image pair *is* its mask; an object type added later and not checked here) and
 those keep rendering their images directly.
 """
 
@@ -39,13 +47,13 @@ import numpy as np
 
 from shadowgt import settings as cfg
 from shadowgt.mask import linear_to_srgb8
-from shadowgt.models import Box, Cone, Cylinder, JobRequest, MaskMethod, Prism, Sphere, Tree
+from shadowgt.models import Box, Buildings, Cone, Cylinder, JobRequest, MaskMethod, Mesh, Prism, Sphere, Tree
 from shadowgt.scene import SKY_COLOR
 
-FLAT_OBJECT_TYPES = (Box, Cylinder, Cone, Sphere, Prism, Tree)
-"""Object types rendered with one flat colour and POV-Ray's own normals: the ones deferred shading
-reproduces. A type added later (meshes with textures, say) renders its images directly until it is
-checked here and in ``tests/test_deferred.py``."""
+DEFERRED_OBJECT_TYPES = (Box, Cylinder, Cone, Sphere, Prism, Tree, Mesh, Buildings)
+"""Object types whose images deferred shading is checked to reproduce (``tests/test_deferred.py``): each
+is painted by ``Surface`` with one finish and lit with POV-Ray's own normals. A type added later renders
+its images directly until it is checked here and there."""
 SRGB_LUT_STEPS = 65535
 """Linear light is looked up in a table of this many steps to 8-bit sRGB (POV-Ray's 16-bit output
 has the same step): half a step is 7.6e-6, under a tenth of an 8-bit level where sRGB is steepest."""
@@ -73,14 +81,10 @@ def deferred_unsupported(request: JobRequest) -> str | None:
         return "the difference method renders the paper's image pair: its mask is their difference"
     if out.antialias:
         return "anti-aliased images average several rays a pixel; the buffers hold one"
-    lighting = getattr(request.scene, "lighting", None)
-    if lighting is not None and getattr(lighting, "model", None) not in (None, "constant", "default"):
-        return f"lighting model {getattr(lighting, 'model', lighting)!s} is not the flat sun + sky"
-    ground = request.scene.ground
-    if getattr(ground, "heightfield", None) is not None:
-        return "a height-field ground is not checked for deferred shading"
+    # Lighting (default or clear sky) is a sun intensity and a sky ambient a frame, which compose takes;
+    # terrain is a mesh painted like the ground.
     for obj in request.scene.objects:
-        if not isinstance(obj, FLAT_OBJECT_TYPES):
+        if not isinstance(obj, DEFERRED_OBJECT_TYPES):
             return f"object type {getattr(obj, 'type', type(obj).__name__)!s} is not checked for deferred shading"
         # A texture (box, prism) is in the pigment the albedo buffer renders: nothing else changes
         # (tests/test_textures.py checks deferred against direct with textures).

@@ -251,3 +251,136 @@ def test_later_chunks_read_the_buffers_instead_of_rendering_them(tmp_path):
     third = CountingRunner()
     FrameRenderer(req, plan, store, runner=third).render([1])
     assert 3 in third.frames
+
+
+# --- real scenes: buildings, a mesh, terrain, textures, clear-sky light ---------------------------
+
+LAT0, LON0 = 20.57, -100.37
+PAVILION_OBJ = """# a closed box under a pyramid roof, and an open canopy whose faces point away from the camera
+v -1 -1 0
+v 1 -1 0
+v 1 1 0
+v -1 1 0
+v -1 -1 1.5
+v 1 -1 1.5
+v 1 1 1.5
+v -1 1 1.5
+v 0 0 2.6
+v 1.4 -2.6 1.9
+v 3.2 -2.6 1.4
+v 3.2 -0.8 1.4
+v 1.4 -0.8 1.9
+f 1 3 2
+f 1 4 3
+f 1 2 6
+f 1 6 5
+f 2 3 7
+f 2 7 6
+f 3 4 8
+f 3 8 7
+f 4 1 5
+f 4 5 8
+f 5 6 9
+f 6 7 9
+f 7 8 9
+f 8 5 9
+f 10 12 11
+f 10 13 12
+"""
+"""A pavilion: its walls and roof wound outwards; the canopy's two triangles wound so that their normal
+points down, away from the camera above it (POV-Ray lights a face seen from behind as seen from the front)."""
+
+
+def _lonlat(points_en) -> list[list[float]]:
+    """East/north metres near (LAT0, LON0) → a closed GeoJSON ring (a local flat-earth conversion: the
+    test needs a building here, not its survey-grade place)."""
+    m_lat, m_lon = 110574.0, 111320.0 * np.cos(np.radians(LAT0))
+    ring = [[LON0 + e / m_lon, LAT0 + n / m_lat] for e, n in points_en]
+    return ring + ring[:1]
+
+
+def campus_like(store, *, lighting="clear_sky", width_px=160, height_px=120, **output) -> dict:
+    """Buildings (one with a courtyard, one an L), a mesh from an OBJ file, terrain with a hill under a
+    checkered ground texture, trees and a pole, clear-sky light over a June day (five frames, the first
+    and last under a low sun)."""
+    from shadowgt.assets import parse_asset
+    from tests.test_textures import checker, put_image
+
+    data = PAVILION_OBJ.encode()
+    mesh_id = store.put(parse_asset(data, "pavilion.obj"), data)[0].id
+    courtyard = {"type": "Feature", "properties": {"height": 6.0},
+                 "geometry": {"type": "Polygon", "coordinates": [
+                     _lonlat([[-6, 4], [6, 4], [6, 16], [-6, 16]]), _lonlat([[-3, 7], [3, 7], [3, 13], [-3, 13]])]}}
+    ell = {"type": "Feature", "properties": {"height": 3.5},
+           "geometry": {"type": "Polygon", "coordinates": [
+               _lonlat([[9, 2], [15, 2], [15, 12], [12, 12], [12, 5], [9, 5]])]}}
+    y, x = np.mgrid[0:11, 0:11]
+    hill = (1.8 * np.exp(-((x - 4.0) ** 2 + (y - 5.0) ** 2) / 6.0)).round(3)
+    hill[0, :] = hill[-1, :] = hill[:, 0] = hill[:, -1] = 0.0
+    return {
+        "location": {"latitude_deg": LAT0, "longitude_deg": LON0, "elevation_m": 1857,
+                     "timezone": "America/Mexico_City"},
+        "time": {"start": "2012-06-23T07:30:00", "end": "2012-06-23T19:30:00", "step_s": 10800},
+        "camera": {"position_m": [2.0, -20.0, 13.0], "look_at_m": [2.0, 3.0, 2.0], "hfov_deg": 80,
+                   "width_px": width_px, "height_px": height_px},
+        "scene": {
+            "ground": {"texture": {"asset": put_image(store, checker()), "size_m": [8.0, 6.0]},
+                       "heightfield": {"origin_m": [-20.0, -14.0], "cell_m": 2.0, "elevations_m": hill.tolist()}},
+            "lighting": {"model": lighting},
+            "objects": [
+                {"type": "buildings", "geojson": {"type": "FeatureCollection", "features": [courtyard, ell]},
+                 "color": [0.75, 0.7, 0.62]},
+                {"type": "mesh", "asset": mesh_id, "position_m": [-6.0, -5.0, 0.0], "yaw_deg": 30.0, "scale": 1.5,
+                 "color": [0.8, 0.35, 0.25]},
+                {"type": "tree", "base_m": [4.0, -6.0, 0.0], "trunk_radius_m": 0.2, "trunk_height_m": 2.0,
+                 "crown_radius_m": 1.5, "crown_height_m": 2.5},
+                {"type": "cylinder", "base_m": [-1.0, -9.0, 0.0], "radius_m": 0.08, "height_m": 4.0,
+                 "color": [0.3, 0.3, 0.3]},
+            ],
+        },
+        "output": {"mask_method": "exact", "images": True, **output},
+    }
+
+
+def render_plan(request: dict, out_dir, method: str):
+    from shadowgt.plan import plan_frames
+
+    req = JobRequest.model_validate(request)
+    plan = plan_frames(req)
+    store = FrameStore(out_dir)
+    runner = CountingRunner()
+    fr = FrameRenderer(req, plan, store, runner=runner, images_method=method)
+    results = fr.render(range(len(plan)))
+    assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+    return fr, store, runner, plan
+
+
+def test_real_scene_deferred_images_equal_direct_renders(tmp_path, asset_store):
+    # Everything a campus has, lit by the clear sky: deferred shading is used, and equals the direct passes.
+    req = campus_like(asset_store)
+    direct, d_store, _, plan = render_plan(req, tmp_path / "direct", "direct")
+    deferred, f_store, f_runner, _ = render_plan(req, tmp_path / "deferred", "deferred")
+    assert deferred.images_method is ImagesMethod.deferred, deferred.images_direct_reason
+    assert sum(f_runner.frames) == 1 + 3  # five suns packed in one mask frame, the three buffers once
+    sun_i, sky_a = deferred.job.lighting
+    assert len(plan) == 5 and plan.sun_up.all() and np.ptp(sun_i / sky_a) > 1.0  # the light changes by day
+    shadowed = sky = 0
+    for i in range(len(plan)):
+        assert np.array_equal(png(d_store, FileKind.mask, i), png(f_store, FileKind.mask, i))
+        for kind in (FileKind.image, FileKind.shadowless):
+            a, b = png(d_store, kind, i), png(f_store, kind, i)
+            worst = int(np.abs(a - b).max())
+            assert worst <= 1, f"frame {i}, {kind.value}: {worst} levels off at {np.argwhere(np.abs(a - b).max(-1) == worst)[:3]}"
+        shadowed += int((png(f_store, FileKind.mask, i) > 127).sum())
+        sky += int((png(f_store, FileKind.image, i) == linear_to_srgb8(np.array(SKY_COLOR))).all(-1).sum())
+    assert shadowed > 3000 and sky > 1000, (shadowed, sky)
+
+
+@pytest.mark.parametrize("part", ["buildings", "mesh", "terrain"])
+def test_real_scene_parts_are_deferred(asset_store, part):
+    req = campus_like(asset_store, lighting="default")
+    keep = {"buildings": ["buildings"], "mesh": ["mesh"], "terrain": []}[part]
+    req["scene"]["objects"] = [o for o in req["scene"]["objects"] if o["type"] in keep]
+    if part != "terrain":
+        del req["scene"]["ground"]["heightfield"]
+    assert deferred_unsupported(JobRequest.model_validate(req)) is None

@@ -117,9 +117,12 @@ class Images(TruthKind):
         8-bit sRGB, or linear light (to be resampled into a distorted frame first)."""
         gb = self.gbuffer
         sun = self.job.scene.transform.direction(self.job.plan.sun_direction_enu[index])
+        # The frame's own lighting, as the direct passes get it (clear sky: its DNI and DHI, exposed).
+        sun_i, sky_a = self.job.lighting
+        light = {"sun_intensity": float(sun_i[index]), "sky_ambient": float(sky_a[index])}
         if srgb8:
-            return gb.compose_srgb8(sun, cast_shadow)
-        return gb.compose(sun, cast_shadow), gb.compose(sun, None)
+            return gb.compose_srgb8(sun, cast_shadow, **light)
+        return gb.compose(sun, cast_shadow, **light), gb.compose(sun, None, **light)
 
     def finish(self, frame: Frame) -> list[FileOut]:
         warp = self.job.warp
