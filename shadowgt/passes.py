@@ -75,11 +75,17 @@ class FramePass:
         pixel outside reads 0).
     antialias : bool
         Render it anti-aliased (never windowed, never packed).
+    supersample : int
+        Sub-samples a canvas pixel side, odd (1: one ray a pixel). The pass is rendered on a canvas this
+        many times finer (packed and windowed as at 1) and reaches the kind in ``Frame.supersampled``;
+        ``Frame.passes`` holds its centre sub-samples, which are exactly the rays of a 1× render (a kind
+        asking for it at 1 gets those: the exact mask stays exact at pixel centres).
     """
 
     kind: Pass
     crop: bool
     antialias: bool = False
+    supersample: int = 1
 
 
 @dataclass(frozen=True)
@@ -118,22 +124,29 @@ class SunPasses:
 
 
 Way = tuple[bool, bool, int]
-"""How a group of frame passes is rendered: (cropped to the shadow region, anti-aliased, canvas scale)."""
+"""How a group of frame passes is rendered: (cropped to the shadow region, anti-aliased, scale: the canvas
+scale times the sub-samples a canvas pixel side)."""
 
 
 def merge_frame_passes(needs: list[FramePass], *, region_ok: bool, scale: int) -> dict[Way, list[Pass]]:
     """The frame passes the kinds ask for, each once, grouped by how they are rendered.
 
     A pass is cropped when ``region_ok`` and every kind asking for it allows it, anti-aliased when any
-    asks for that; the passes of a group share a POV-Ray process (in the order first asked for).
+    asks for that, supersampled as finely as any asks (every ask 1 or that one odd value: the centre
+    sub-samples serve the asks at 1); the passes of a group share a POV-Ray process (in the order first
+    asked for).
     """
-    ways: dict[Pass, list[bool]] = {}
+    ways: dict[Pass, list] = {}
     for n in needs:
-        crop, aa = ways.setdefault(n.kind, [True, False])
-        ways[n.kind] = [crop and n.crop, aa or n.antialias]
+        if n.supersample < 1 or n.supersample % 2 == 0:
+            raise ValueError(f"supersample must be odd and positive, not {n.supersample}")
+        crop, aa, ss = ways.setdefault(n.kind, [True, False, 1])
+        if n.supersample > 1 and ss > 1 and n.supersample != ss:
+            raise ValueError(f"{n.kind.name} asked for at {ss} and {n.supersample} sub-samples a side")
+        ways[n.kind] = [crop and n.crop, aa or n.antialias, max(ss, n.supersample)]
     groups: dict[Way, list[Pass]] = {}
-    for p, (crop, aa) in ways.items():
-        groups.setdefault((region_ok and crop, aa, scale), []).append(p)
+    for p, (crop, aa, ss) in ways.items():
+        groups.setdefault((region_ok and crop, aa, scale * ss), []).append(p)
     return groups
 
 
@@ -354,15 +367,20 @@ class RenderJob:
     # -- frame passes -------------------------------------------------------
 
     def frame_pass_jobs(self, indices: list[int], groups: dict[Way, list[Pass]],
-                        out: dict[int, dict[Pass, np.ndarray]]) -> list:
+                        out: dict[int, dict[Pass, np.ndarray]],
+                        supersampled: dict[int, dict[Pass, np.ndarray]] | None = None) -> list:
         """One callable a group of frame passes (:func:`merge_frame_passes`), each rendering its passes of
-        frames ``indices`` into ``out[i][pass]`` (canvas resolution; run them side by side)."""
+        frames ``indices`` into ``out[i][pass]`` (canvas resolution; run them side by side); a supersampled
+        group also into ``supersampled[i][pass]`` (its sub-samples; ``out`` gets the centre ones)."""
         regions: dict[int, PixelRegion | None] = {}
         parts: dict[int, np.ndarray | None] = {}
         if any(crop for crop, _, _ in groups):
             parts = {i: self._shadow_parts(i) for i in indices}
             regions = {i: None if p is None else PixelRegion.bounding(p) for i, p in parts.items()}
-        return [_FrameGroup(self, indices, way, group, regions, parts, out).render for way, group in groups.items()]
+        if supersampled is None:
+            supersampled = {i: {} for i in indices}
+        return [_FrameGroup(self, indices, way, group, regions, parts, out, supersampled).render
+                for way, group in groups.items()]
 
     # -- sun passes ---------------------------------------------------------
 
@@ -394,10 +412,12 @@ class RenderJob:
 
     # -- static passes ------------------------------------------------------
 
-    def render_static(self, passes: tuple[Pass, ...], *, cache: bool = False) -> list[np.ndarray]:
+    def render_static(self, passes: tuple[Pass, ...], *, cache: bool = False, supersample: int = 1) -> list[np.ndarray]:
         """Sun-independent passes over the whole canvas, one POV-Ray process, no anti-aliasing; with
-        ``cache`` read from (or stored in) the job's ``cache/``, keyed by the scene's text and files."""
+        ``cache`` read from (or stored in) the job's ``cache/``, keyed by the scene's text, files and size;
+        ``supersample`` sub-samples a canvas pixel side (a canvas that many times finer, the same view)."""
         w, h = self.canvas_size
+        w, h = w * supersample, h * supersample
         # The passes do not depend on the sun; the template still wants one a frame.
         up = np.tile([0.0, 0.0, 1.0], (len(passes), 1))
         text = batch_scene_text(self.scene, up, list(passes))
@@ -410,7 +430,16 @@ class RenderJob:
             images = _read_static_cache(path, (len(passes), h, w, 3))
             if images is not None:
                 return images
-        images = self.runner.render_batch(text, len(passes), w, h, antialias=False, extra_files=self.scene.files)
+        if supersample == 1:
+            images = self.runner.render_batch(text, len(passes), w, h, antialias=False, extra_files=self.scene.files)
+        else:
+            # Supersampled buffers are an anti-aliased job's longest render: a pass a process, side by side.
+            def one(p: Pass) -> np.ndarray:
+                return self.runner.render_batch(batch_scene_text(self.scene, up[:1], [p]), 1, w, h, antialias=False,
+                                                extra_files=self.scene.files)[0]
+
+            with ThreadPoolExecutor(max_workers=len(passes)) as pool:
+                images = list(pool.map(one, passes))
         if path is not None:
             _write_static_cache(path, images)
         return images
@@ -427,6 +456,17 @@ class _FrameGroup:
     regions: dict[int, PixelRegion | None]
     parts: dict[int, np.ndarray | None]
     out: dict[int, dict[Pass, np.ndarray]]
+    supersampled: dict[int, dict[Pass, np.ndarray]]
+
+    def _put(self, i: int, p: Pass, img: np.ndarray) -> None:
+        ss = self.way[2] // self.job.canvas_scale
+        if ss == 1:
+            self.out[i][p] = img
+            return
+        self.supersampled[i][p] = img
+        # Canvas pixel (r, c) is sub-sample (ss·r + ss//2, ss·c + ss//2): the same ray (POV-Ray's
+        # (x + ½)/width is the same fraction on either canvas, exactly).
+        self.out[i][p] = np.ascontiguousarray(img[ss // 2 :: ss, ss // 2 :: ss])
 
     def render(self) -> None:
         crop, antialias, scale = self.way
@@ -440,7 +480,8 @@ class _FrameGroup:
             for i in self.indices:
                 if self.regions[i] is None:
                     # No cast shadow can be seen: every pass is known to be empty.
-                    self.out[i].update({p: blank for p in self.group})
+                    for p in self.group:
+                        self._put(i, p, blank)
             for i in todo:
                 region = self.regions[i].union(region)
             if region is not None:
@@ -453,7 +494,7 @@ class _FrameGroup:
             return
         images = self._render(self.job.scene, todo, frames, w, h, region)
         for (i, p), img in zip(frames, images):
-            self.out[i][p] = img
+            self._put(i, p, img)
 
     def _render(self, scene: PreparedScene, todo: list[int], frames: list[tuple[int, Pass]], width_px: int,
                 height_px: int, region: PixelRegion | None) -> list[np.ndarray]:
@@ -473,7 +514,10 @@ class _FrameGroup:
         # process each, all at once: together they trace fewer pixels than the batch's bounding
         # box. POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples
         # the same view finer.
-        windows = self.job._windows(todo, self.parts, scale)
+        # Windows are cut on the canvas and scaled: a supersampled pass's window cameras are then those of
+        # the canvas's, exactly, and its centre sub-samples its rays.
+        base = self.job.canvas_scale
+        windows = [win.scaled(scale // base) for win in self.job._windows(todo, self.parts, base)]
         dtype = np.uint8 if self.group == [Pass.mask] else np.float32
         full = {f: np.zeros((h, w, 3), dtype=dtype) for f in frames}
 
@@ -490,4 +534,4 @@ class _FrameGroup:
                 for fut in [pool.submit(one, win) for win in windows]:
                     fut.result()
         for (i, p), img in full.items():
-            self.out[i][p] = img
+            self._put(i, p, img)

@@ -151,7 +151,8 @@ class FrameRenderer:
         frames = {i: Frame(i) for i in indices}
         groups = merge_frame_passes(self._needs, region_ok=self.job.trace_only_shadow_region,
                                     scale=self.job.canvas_scale)
-        jobs = self.job.frame_pass_jobs(indices, groups, {i: f.passes for i, f in frames.items()})
+        jobs = self.job.frame_pass_jobs(indices, groups, {i: f.passes for i, f in frames.items()},
+                                        {i: f.supersampled for i, f in frames.items()})
         jobs += [lambda kind=kind: self._sun_passes(kind, indices, frames) for kind in self.kinds
                  if kind.asks_sun_passes]
         if len(jobs) == 1:

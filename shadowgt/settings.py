@@ -246,6 +246,15 @@ IMAGES_METHOD = "deferred"
 """How beauty images are made (``SHADOWGT_IMAGES_METHOD``): ``"deferred"`` composes them from buffers
 rendered once a sequence and each frame's exact mask (``shadowgt.shading``); ``"direct"`` renders two
 more POV-Ray passes a frame. Requests deferred shading cannot reproduce render directly either way."""
+IMAGES_SUPERSAMPLE = 3
+"""Sub-samples a pixel side of anti-aliased deferred images (``output.antialias``): the buffers and each
+frame's exact-mask pass are rendered this many times finer a side, composed sub-sample by sub-sample and
+box-filtered in linear light. Odd, so a pixel's centre sub-sample is the ray of its pixel centre and the
+exact mask is read from those, unchanged."""
+IMAGES_SUPERSAMPLED_MAX_SAMPLES = MAX_IMAGE_PIXELS
+"""Anti-aliased images are deferred up to this many sub-samples a frame (the canvas's pixels ×
+``IMAGES_SUPERSAMPLE``²: 1365 × 1024 images), so a frame's supersampled mask pass holds no more than
+the largest canvas's (and the buffers about 320 MB); larger ones render directly."""
 SANDBOX = "bwrap"
 """How POV-Ray is confined: ``"bwrap"`` (bubblewrap) or ``"off"`` (``SHADOWGT_SANDBOX``)."""
 SANDBOX_CHECK_TIMEOUT_S = 10.0

@@ -13,9 +13,9 @@ from shadowgt.models import JobRequest
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.povray import PovrayRunner
 from shadowgt.mask import linear_to_srgb8
-from shadowgt.scene import SKY_COLOR, Pass
+from shadowgt.scene import SKY_COLOR, Pass, batch_scene_text
 from shadowgt.settings import Settings
-from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
+from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported, linear_to_srgb8_fast
 from shadowgt.store import FileKind, FrameStore
 from tests.conftest import known_sun_plan, make_request
 
@@ -125,7 +125,6 @@ def test_distorted_output_composes_on_the_canvas(tmp_path):
 
 
 @pytest.mark.parametrize("output, reason", [
-    ({"antialias": True}, "anti-aliased"),
     ({"mask_method": "difference"}, "difference"),
     ({"images": False}, "no images"),
 ])
@@ -135,6 +134,18 @@ def test_what_deferred_shading_cannot_reproduce_renders_directly(tmp_path, outpu
                        images_method="deferred")
     assert fr.images_method is ImagesMethod.direct and reason in fr.images_direct_reason
     assert Pass.albedo not in fr.passes
+
+
+def test_anti_aliased_images_too_large_to_supersample_render_directly(tmp_path):
+    req = scene_request(antialias=True)
+    req["camera"].update(width_px=1500, height_px=1000)  # 13.5 M sub-samples a frame
+    fr = FrameRenderer(JobRequest.model_validate(req), known_sun_plan(SUNS[:1]), FrameStore(tmp_path),
+                       images_method="deferred")
+    assert fr.images_method is ImagesMethod.direct and "sub-samples" in fr.images_direct_reason
+    req["camera"].update(width_px=1200, height_px=900)
+    fr = FrameRenderer(JobRequest.model_validate(req), known_sun_plan(SUNS[:1]), FrameStore(tmp_path),
+                       images_method="deferred")
+    assert fr.images_method is ImagesMethod.deferred and fr.supersample == 3
 
 
 def test_unknown_object_types_render_directly():
@@ -384,3 +395,131 @@ def test_real_scene_parts_are_deferred(asset_store, part):
     if part != "terrain":
         del req["scene"]["ground"]["heightfield"]
     assert deferred_unsupported(JobRequest.model_validate(req)) is None
+
+
+# --- anti-aliased images: a supersampled G-buffer and mask pass, box-filtered ----------------------
+
+
+def supersampled_reference(fr, k: int = 3) -> dict[tuple[FileKind, int], np.ndarray]:
+    """The independent reference of anti-aliased images: POV-Ray's image and shadowless passes rendered
+    ``k`` times finer a side, one ray a sub-sample (no adaptive anti-aliasing: ``+A`` is not a box filter),
+    each ``k × k`` averaged in linear light; resampled into a distorted frame like any image; 8-bit sRGB."""
+    job = fr.job
+    w, h = job.canvas_size
+    sun = job.plan.sun_direction_enu
+    n = len(sun)
+    sun_i, sky_a = job.lighting
+    text = batch_scene_text(job.scene, np.concatenate([sun, sun]), [Pass.image] * n + [Pass.shadowless] * n,
+                            sun_intensities=np.concatenate([sun_i, sun_i]), sky_ambients=np.concatenate([sky_a, sky_a]))
+    renders = job.runner.render_batch(text, 2 * n, w * k, h * k, bits=16, extra_files=job.scene.files)
+    out = {}
+    for j, r in enumerate(renders):
+        img = r.reshape(h, k, w, k, 3).mean(axis=(1, 3))
+        if job.warp is not None:
+            img = job.warp.image(img)
+        out[(FileKind.image if j < n else FileKind.shadowless, j % n)] = linear_to_srgb8(img).astype(int)
+    return out
+
+
+def assert_antialiased(fr, store: FrameStore, aliased: FrameStore, frames: int, *, min_fixed: int) -> None:
+    """Anti-aliased images within one level of the supersampled reference on every pixel, masks byte for byte
+    those of the aliased render, and the aliased images far from the reference at ``min_fixed`` pixels."""
+    assert fr.images_method is ImagesMethod.deferred and fr.supersample == 3, fr.images_direct_reason
+    fixed = 0
+    for (kind, i), ref in supersampled_reference(fr).items():
+        assert store.frame_path(FileKind.mask, i).read_bytes() == aliased.frame_path(FileKind.mask, i).read_bytes()
+        got = png(store, kind, i)
+        worst = int(np.abs(got - ref).max())
+        assert worst <= 1, f"frame {i}, {kind.value}: {worst} levels off at {np.argwhere(np.abs(got - ref).max(-1) == worst)[:3]}"
+        fixed += int((np.abs(png(aliased, kind, i) - ref).max(-1) > 1).sum())
+    assert fixed > min_fixed, fixed  # edges, shadow edges: what anti-aliasing is for
+
+
+def test_antialiased_images_equal_a_supersampled_direct_render(tmp_path):
+    fr, store, runner = render(scene_request(antialias=True), tmp_path / "aa", "deferred")
+    _, aliased, _ = render(scene_request(), tmp_path / "aliased", "deferred")
+    # One packed frame of the five suns' mask passes (3× finer), the three buffers once (a process each).
+    assert sorted(runner.frames) == [1, 1, 1, 1]
+    assert fr.gbuffer.shape == (360, 480) and fr.gbuffer.image_shape == (120, 160)
+    assert_antialiased(fr, store, aliased, len(SUNS), min_fixed=2000)
+
+
+def test_antialiased_real_scene_equals_a_supersampled_direct_render(tmp_path, asset_store):
+    fr, store, _, plan = render_plan(campus_like(asset_store, antialias=True), tmp_path / "aa", "deferred")
+    _, aliased, _, _ = render_plan(campus_like(asset_store), tmp_path / "aliased", "deferred")
+    assert_antialiased(fr, store, aliased, len(plan), min_fixed=10000)
+
+
+def test_antialiased_distorted_images_compose_on_the_supersampled_canvas(tmp_path):
+    req = scene_request(distortion="apply", antialias=True)
+    req["camera"] = {"position_m": [0.3, -3.0, 1.4], "look_at_m": [0.0, 2.0, 0.6],
+                     "intrinsics": {"fx_px": 66.0, "fy_px": 67.0, "cx_px": 49.0, "cy_px": 35.0},
+                     "distortion": {"k1": -0.25, "k2": 0.05, "p1": 0.001, "p2": 0.0, "k3": 0.0},
+                     "width_px": 96, "height_px": 72}
+    fr, store, _ = render(req, tmp_path / "aa", "deferred", SUNS[:2])
+    req["output"]["antialias"] = False
+    _, aliased, _ = render(req, tmp_path / "aliased", "deferred", SUNS[:2])
+    w, h = fr.job.canvas_size
+    assert fr.canvas_scale == 2 and fr.gbuffer.shape == (3 * h, 3 * w)
+    assert_antialiased(fr, store, aliased, 2, min_fixed=300)
+
+
+def _sphere_buffers(k: int, rows: int = 24, cols: int = 32):
+    """Synthetic supersampled buffers: a sphere's curved normals over a ground plane, a textured
+    albedo, sky in a corner, rendered ``k`` times finer a side (the passes' max(0, ±n) form)."""
+    y, x = np.mgrid[0 : rows * k, 0 : cols * k] + 0.5
+    y, x = y / k, x / k
+    d2 = ((x - 14.0) ** 2 + (y - 11.0) ** 2) / 81.0
+    normal = np.zeros((rows * k, cols * k, 3))
+    normal[..., 1] = 1.0
+    inside = d2 < 1.0
+    normal[inside] = np.stack([(x - 14.0) / 9.0, np.sqrt(np.clip(1 - d2, 0, 1)), -(y - 11.0) / 9.0], -1)[inside]
+    sky = (x > 26) & (y < 6)
+    normal[sky] = 0.0
+    rng = np.random.default_rng(7)
+    albedo = np.where(sky[..., None], 0.0, 0.2 + 0.7 * rng.random((rows * k, cols * k, 3)))
+    f = np.float32
+    return GBuffer.from_passes(np.maximum(normal, 0).astype(f), np.maximum(-normal, 0).astype(f), albedo.astype(f),
+                               supersample=k)
+
+
+def test_supersampled_composition_is_the_box_filter_of_the_sub_samples():
+    # The sums that compose most pixels at image resolution (shadowgt.shading._PixelBlocks) against the plain
+    # way: every sub-sample composed, then each pixel's k × k averaged. A terminator crosses the sphere, a
+    # cast shadow's edge crosses pixels at odd places.
+    k = 3
+    gb = _sphere_buffers(k)
+    sun = np.array([0.8, 0.35, 0.3])
+    rows, cols = gb.shape
+    y, x = np.mgrid[0:rows, 0:cols]
+    cast = ((y + 0.4 * x) % 17 < 7) & gb.hit
+    s = (sun / np.linalg.norm(sun)).astype(np.float32)
+    for mask in (None, cast):
+        light = np.maximum(gb.normal @ s, 0.0) * 0.7
+        if mask is not None:
+            light[mask] = 0.0
+        sub = gb.albedo * (light + 0.3)[..., None]
+        sub[~gb.hit] = SKY_COLOR
+        want = sub.reshape(rows // k, k, cols // k, k, 3).mean(axis=(1, 3))
+        got = gb.compose(sun, mask, sun_intensity=0.7, sky_ambient=0.3)
+        assert got.shape == (rows // k, cols // k, 3)
+        assert np.abs(got - want).max() < 2e-6
+    img, free = gb.compose_srgb8(sun, cast, sun_intensity=0.7, sky_ambient=0.3)
+    assert np.array_equal(free, linear_to_srgb8_fast(gb.compose(sun, None, sun_intensity=0.7, sky_ambient=0.3)))
+    assert np.array_equal(img, linear_to_srgb8_fast(gb.compose(sun, cast, sun_intensity=0.7, sky_ambient=0.3)))
+    # Terminator pixels and partly shadowed ones are there.
+    facing = (gb.normal @ s > 0).reshape(rows // k, k, cols // k, k).mean(axis=(1, 3))
+    part = cast.reshape(rows // k, k, cols // k, k).mean(axis=(1, 3))
+    assert ((facing > 0) & (facing < 1)).sum() > 10 and ((part > 0) & (part < 1)).sum() > 50
+
+
+def test_supersample_must_be_odd_and_fit():
+    z = np.zeros((6, 6, 3), np.float32)
+    for bad in (2, 4, 0):
+        with pytest.raises(ValueError, match="supersample"):
+            GBuffer.from_passes(z, z, z, supersample=bad)
+    with pytest.raises(ValueError, match="supersample"):
+        GBuffer.from_passes(z[:5], z[:5], z[:5], supersample=3)
+    gb = GBuffer.from_passes(z, z, z, supersample=3)
+    with pytest.raises(ValueError):
+        gb.compose([0.0, 1.0, 0.0], np.zeros((2, 2), bool))  # the mask is at the sub-samples

@@ -94,6 +94,9 @@ class Frame:
     passes : dict
         The frame passes (:class:`shadowgt.scene.Pass` → render at canvas resolution): exact-mask
         passes are uint8 0/1 a channel, image passes linear light.
+    supersampled : dict
+        The frame passes a kind asked for with ``supersample`` > 1, at their sub-samples (``passes``
+        holds their centre sub-samples, at canvas resolution).
     extras : dict
         Each kind's :meth:`TruthKind.collect` value for this frame, by kind name.
     cast_shadow : ndarray of bool or None
@@ -106,6 +109,7 @@ class Frame:
 
     index: int
     passes: dict[Pass, np.ndarray] = field(default_factory=dict)
+    supersampled: dict[Pass, np.ndarray] = field(default_factory=dict)
     extras: dict[str, Any] = field(default_factory=dict)
     cast_shadow: np.ndarray | None = None
     columns: dict[str, Any] = field(default_factory=dict)

@@ -26,11 +26,11 @@ import threading
 import numpy as np
 
 from shadowgt.errors import RenderError
-from shadowgt.mask import encode_png, linear_to_srgb8
+from shadowgt.mask import encode_png, exact_cast_shadow_mask, linear_to_srgb8
 from shadowgt.models import JobRequest, Output
 from shadowgt.passes import FramePass
 from shadowgt.scene import Pass
-from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
+from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported, images_supersample
 from shadowgt.store import FileKind
 from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind
 
@@ -74,6 +74,9 @@ class Images(TruthKind):
                                                                               self.options.get("images_method"))
         """``deferred``: images composed from :attr:`gbuffer` and the mask pass; ``direct``: rendered
         (``images_direct_reason`` says why)."""
+        self.supersample = images_supersample(job.request) if self.deferred else 1
+        """Sub-samples a pixel side of deferred images (3 anti-aliased: the buffers and the mask pass
+        rendered that much finer; 1: pixel centres)."""
         self._gbuffer: GBuffer | None = None
         self._gbuffer_lock = threading.Lock()
 
@@ -88,7 +91,10 @@ class Images(TruthKind):
 
     def frame_passes(self) -> list[FramePass]:
         if self.deferred:
-            return []  # the cast-shadow kind's exact-mask pass is all a frame needs
+            if self.supersample == 1:
+                return []  # the cast-shadow kind's exact-mask pass is all a frame needs
+            # The same pass, finer: its sub-samples shade the images, its centre ones are the mask.
+            return [FramePass(Pass.mask, crop=True, supersample=self.supersample)]
         aa = self.job.request.output.antialias
         return [FramePass(Pass.image, crop=False, antialias=aa), FramePass(Pass.shadowless, crop=False, antialias=aa)]
 
@@ -105,11 +111,13 @@ class Images(TruthKind):
 
     @property
     def gbuffer(self) -> GBuffer:
-        """The sequence's normal and albedo buffers at canvas resolution, rendered on first use
-        (one POV-Ray process of three full frames; no anti-aliasing, like the mask pass)."""
+        """The sequence's normal and albedo buffers at canvas resolution (× :attr:`supersample` a side),
+        rendered on first use (one POV-Ray process of three full frames, one ray a sample)."""
         with self._gbuffer_lock:
             if self._gbuffer is None:
-                self._gbuffer = GBuffer.from_passes(*self.job.render_static(GBUFFER_PASSES, cache=True))
+                k = self.supersample
+                self._gbuffer = GBuffer.from_passes(*self.job.render_static(GBUFFER_PASSES, cache=True, supersample=k),
+                                                    supersample=k)
             return self._gbuffer
 
     def _deferred_images(self, index: int, cast_shadow: np.ndarray, *, srgb8: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -127,7 +135,10 @@ class Images(TruthKind):
     def finish(self, frame: Frame) -> list[FileOut]:
         warp = self.job.warp
         if self.deferred:
-            pair = self._deferred_images(frame.index, frame.cast_shadow, srgb8=warp is None)
+            cast = frame.cast_shadow
+            if self.supersample > 1:
+                cast = exact_cast_shadow_mask(frame.supersampled[Pass.mask])
+            pair = self._deferred_images(frame.index, cast, srgb8=warp is None)
         else:
             pair = frame.passes[Pass.image], frame.passes[Pass.shadowless]
         out = []
