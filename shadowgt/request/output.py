@@ -43,8 +43,11 @@ class Output(_Strict):
         Also store the image with shadows (``images/``) and the shadowless one
         (``shadowless/``).
     antialias : bool, default false
-        Anti-alias the rendered images (the exact mask is always sampled at
-        pixel centres).
+        Anti-alias the rendered images: each pixel the mean of 3 × 3 rays over
+        its area in linear light (a box filter, shadow edges included; POV-Ray's
+        adaptive anti-aliasing above 1365 × 1024 and with the difference method).
+        The exact mask is always sampled at pixel centres, the same with or
+        without it. Several times the CPU of aliased images.
     distortion : {"none", "apply"}, default "none"
         ``"none"``: masks and images are the undistorted pinhole of
         ``camera.intrinsics``. ``"apply"``: they carry ``camera.distortion``, to
@@ -83,7 +86,11 @@ class Output(_Strict):
         description="difference method: linear-light drop (largest channel) that marks a cast shadow; default from the sun",
     )
     images: Flag = Field(default=True, description="also store the image with shadows and the shadowless one")
-    antialias: Flag = Field(default=False, description="anti-alias the rendered images (the exact mask is always sampled at pixel centres)")
+    antialias: Flag = Field(
+        default=False,
+        description="anti-alias the rendered images: each pixel the mean of 3 × 3 rays in linear light "
+                    "(the exact mask is always sampled at pixel centres)",
+    )
     distortion: DistortionOutput = Field(
         default=DistortionOutput.none,
         description='"none": masks and images are undistorted (the pinhole of camera.intrinsics); '

@@ -10,9 +10,16 @@ of two ways (:class:`shadowgt.shading.ImagesMethod`, ``SHADOWGT_IMAGES_METHOD``)
   frame's exact cast-shadow mask, which the cast-shadow kind has already made:
   no POV-Ray pass a frame of its own;
 * ``"direct"``: two more POV-Ray passes a frame, traced over every pixel and
-  anti-aliased with ``output.antialias``. Requests that deferred shading cannot
-  reproduce (:func:`shadowgt.shading.deferred_unsupported`) always render
-  directly; :func:`resolve_images_method` says which and why.
+  anti-aliased with ``output.antialias`` by POV-Ray's adaptive ``+A``. Requests
+  that deferred shading cannot reproduce (:func:`shadowgt.shading.deferred_unsupported`:
+  the difference method, anti-aliased images over ``IMAGES_SUPERSAMPLED_MAX_SAMPLES``)
+  always render directly; :func:`resolve_images_method` says which and why.
+
+With ``output.antialias`` deferred images are supersampled: the buffers and the
+frame's exact-mask pass (asked for with ``supersample=3``: the cast-shadow kind
+gets its centre sub-samples, the pixel centres' rays) are rendered 3 times finer
+a side, and each pixel is the mean of its 3 × 3 composed sub-samples in linear
+light.
 
 A frame whose sun is down gets black images (the sky alone lights nothing
 modelled). With ``output.distortion: "apply"`` the images are resampled from the
