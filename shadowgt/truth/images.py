@@ -10,9 +10,16 @@ of two ways (:class:`shadowgt.shading.ImagesMethod`, ``SHADOWGT_IMAGES_METHOD``)
   frame's exact cast-shadow mask, which the cast-shadow kind has already made:
   no POV-Ray pass a frame of its own;
 * ``"direct"``: two more POV-Ray passes a frame, traced over every pixel and
-  anti-aliased with ``output.antialias``. Requests that deferred shading cannot
-  reproduce (:func:`shadowgt.shading.deferred_unsupported`) always render
-  directly; :func:`resolve_images_method` says which and why.
+  anti-aliased with ``output.antialias`` by POV-Ray's adaptive ``+A``. Requests
+  that deferred shading cannot reproduce (:func:`shadowgt.shading.deferred_unsupported`:
+  the difference method, anti-aliased images over ``IMAGES_SUPERSAMPLED_MAX_SAMPLES``)
+  always render directly; :func:`resolve_images_method` says which and why.
+
+With ``output.antialias`` deferred images are supersampled: the buffers and the
+frame's exact-mask pass (asked for with ``supersample=3``: the cast-shadow kind
+gets its centre sub-samples, the pixel centres' rays) are rendered 3 times finer
+a side, and each pixel is the mean of its 3 × 3 composed sub-samples in linear
+light.
 
 A frame whose sun is down gets black images (the sky alone lights nothing
 modelled). With ``output.distortion: "apply"`` the images are resampled from the
@@ -26,11 +33,11 @@ import threading
 import numpy as np
 
 from shadowgt.errors import RenderError
-from shadowgt.mask import encode_png, linear_to_srgb8
+from shadowgt.mask import encode_png, exact_cast_shadow_mask, linear_to_srgb8
 from shadowgt.models import JobRequest, Output
 from shadowgt.passes import FramePass
 from shadowgt.scene import Pass
-from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported
+from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported, images_supersample
 from shadowgt.store import FileKind
 from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind
 
@@ -74,6 +81,9 @@ class Images(TruthKind):
                                                                               self.options.get("images_method"))
         """``deferred``: images composed from :attr:`gbuffer` and the mask pass; ``direct``: rendered
         (``images_direct_reason`` says why)."""
+        self.supersample = images_supersample(job.request) if self.deferred else 1
+        """Sub-samples a pixel side of deferred images (3 anti-aliased: the buffers and the mask pass
+        rendered that much finer; 1: pixel centres)."""
         self._gbuffer: GBuffer | None = None
         self._gbuffer_lock = threading.Lock()
 
@@ -88,7 +98,10 @@ class Images(TruthKind):
 
     def frame_passes(self) -> list[FramePass]:
         if self.deferred:
-            return []  # the cast-shadow kind's exact-mask pass is all a frame needs
+            if self.supersample == 1:
+                return []  # the cast-shadow kind's exact-mask pass is all a frame needs
+            # The same pass, finer: its sub-samples shade the images, its centre ones are the mask.
+            return [FramePass(Pass.mask, crop=True, supersample=self.supersample)]
         aa = self.job.request.output.antialias
         return [FramePass(Pass.image, crop=False, antialias=aa), FramePass(Pass.shadowless, crop=False, antialias=aa)]
 
@@ -105,11 +118,13 @@ class Images(TruthKind):
 
     @property
     def gbuffer(self) -> GBuffer:
-        """The sequence's normal and albedo buffers at canvas resolution, rendered on first use
-        (one POV-Ray process of three full frames; no anti-aliasing, like the mask pass)."""
+        """The sequence's normal and albedo buffers at canvas resolution (× :attr:`supersample` a side),
+        rendered on first use (one POV-Ray process of three full frames, one ray a sample)."""
         with self._gbuffer_lock:
             if self._gbuffer is None:
-                self._gbuffer = GBuffer.from_passes(*self.job.render_static(GBUFFER_PASSES, cache=True))
+                k = self.supersample
+                self._gbuffer = GBuffer.from_passes(*self.job.render_static(GBUFFER_PASSES, cache=True, supersample=k),
+                                                    supersample=k)
             return self._gbuffer
 
     def _deferred_images(self, index: int, cast_shadow: np.ndarray, *, srgb8: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -117,14 +132,20 @@ class Images(TruthKind):
         8-bit sRGB, or linear light (to be resampled into a distorted frame first)."""
         gb = self.gbuffer
         sun = self.job.scene.transform.direction(self.job.plan.sun_direction_enu[index])
+        # The frame's own lighting, as the direct passes get it (clear sky: its DNI and DHI, exposed).
+        sun_i, sky_a = self.job.lighting
+        light = {"sun_intensity": float(sun_i[index]), "sky_ambient": float(sky_a[index])}
         if srgb8:
-            return gb.compose_srgb8(sun, cast_shadow)
-        return gb.compose(sun, cast_shadow), gb.compose(sun, None)
+            return gb.compose_srgb8(sun, cast_shadow, **light)
+        return gb.compose(sun, cast_shadow, **light), gb.compose(sun, None, **light)
 
     def finish(self, frame: Frame) -> list[FileOut]:
         warp = self.job.warp
         if self.deferred:
-            pair = self._deferred_images(frame.index, frame.cast_shadow, srgb8=warp is None)
+            cast = frame.cast_shadow
+            if self.supersample > 1:
+                cast = exact_cast_shadow_mask(frame.supersampled[Pass.mask])
+            pair = self._deferred_images(frame.index, cast, srgb8=warp is None)
         else:
             pair = frame.passes[Pass.image], frame.passes[Pass.shadowless]
         out = []
