@@ -37,7 +37,11 @@ References
    Multimedia Tools and Applications.
 """
 
-from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
+from typing import TYPE_CHECKING
+
+# The exceptions cost nothing to import; everything else loads on first use (module __getattr__
+# below), so `import shadowgt`, and every command line start, pays only for what it touches:
+# pydantic, pandas, pvlib and PIL are most of a second.
 from shadowgt.errors import (
     FootageError,
     JobNotFound,
@@ -50,20 +54,42 @@ from shadowgt.errors import (
     ShadowgtError,
     StorageError,
 )
-from shadowgt.evaluation import EvaluationError
-from shadowgt.request import JobRequest, RequestFieldError
+
+if TYPE_CHECKING:
+    from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
+    from shadowgt.evaluation import EvaluationError
+    from shadowgt.footage.probe import footage_times
+    from shadowgt.request import JobRequest, RequestFieldError
 
 __version__ = "0.2.0"
 
+_LAZY = {
+    "JobRequest": "shadowgt.request",
+    "RequestFieldError": "shadowgt.request",
+    "sun_table": "shadowgt.api",
+    "render": "shadowgt.api",
+    "RenderResult": "shadowgt.api",
+    "evaluate": "shadowgt.api",
+    "Evaluation": "shadowgt.api",
+    "EvaluationError": "shadowgt.evaluation",
+    "footage_times": "shadowgt.footage.probe",
+}
+"""Public name → the module that defines it, imported when the name is first read."""
+
 
 def __getattr__(name: str):
-    # shadowgt.footage_times loads the footage package on first use: `import shadowgt` (and so
-    # every command line start) stays as it was.
-    if name == "footage_times":
-        from shadowgt.footage.probe import footage_times
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
+    import importlib
 
-        return footage_times
-    raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # the next read is an ordinary attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 __all__ = [

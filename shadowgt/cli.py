@@ -14,14 +14,16 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from pydantic import ValidationError
+if TYPE_CHECKING:
+    from shadowgt.request import JobRequest
 
-from shadowgt.models import JobRequest, RequestFieldError, format_validation_errors
+# Each command imports what it needs when it runs: `shadowgt --help` and the parser load no
+# pydantic, numpy, pandas or pvlib (tests/test_startup.py), and `render` reaches its first
+# frame without the modules only other commands use.
 
 EXIT_BAD_REQUEST = 2
 EXIT_FRAMES_FAILED = 3
@@ -31,6 +33,12 @@ EXIT_BAD_SETTINGS = 4
 
 def load_request(path: str) -> JobRequest:
     """Read and validate a request file; print the errors and exit 2 when it is bad."""
+    import json
+
+    from pydantic import ValidationError
+
+    from shadowgt.request import JobRequest, format_validation_errors
+
     try:
         text = sys.stdin.read() if path == "-" else Path(path).read_text(encoding="utf-8")
     except OSError as e:
@@ -64,6 +72,7 @@ def print_warnings(request: JobRequest) -> None:
 
 def _plan_or_exit(request: JobRequest, path: str):
     from shadowgt.plan import plan_frames
+    from shadowgt.request import RequestFieldError
 
     try:
         return plan_frames(request)
@@ -93,6 +102,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_sun(args: argparse.Namespace) -> int:
+    import csv
+
     from shadowgt.plan import SUN_COLUMNS
 
     request = load_request(args.request)
@@ -106,6 +117,8 @@ def cmd_sun(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+
     from shadowgt.evaluation import EvaluationError, evaluate, format_summary, pair_folders, precision_recall_plot_png
 
     try:
