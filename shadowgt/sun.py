@@ -9,14 +9,18 @@ References
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import pandas as pd
-import pvlib
 
 from shadowgt.settings import DEFAULT_TEMPERATURE_C
+
+_pvlib_lock = threading.Lock()
 
 # pygeomag ships one coefficient file per five-year WMM epoch.
 _WMM_FILES = {
@@ -77,8 +81,9 @@ def spa_sun_position(
     """
     if times_utc.tz is None:
         times_utc = times_utc.tz_localize("UTC")
+    spa = _pvlib_module("spa")
     if pressure_pa is None:
-        pressure_pa = float(pvlib.atmosphere.alt2pres(elevation_m))
+        pressure_pa = float(_pvlib_module("atmosphere").alt2pres(elevation_m))
     if temperature_c is None:
         temperature_c = DEFAULT_TEMPERATURE_C
     if len(times_utc) == 0:
@@ -87,23 +92,56 @@ def spa_sun_position(
     if delta_t_s is None:
         # pvlib's own estimate, from numpy arrays: given the DatetimeIndex, its hundreds of
         # element-wise pandas operations cost more than the whole SPA for a few thousand instants.
-        delta_t_s = pvlib.spa.calculate_deltat(times_utc.year.to_numpy(), times_utc.month.to_numpy())
-    df = pvlib.solarposition.spa_python(
-        times_utc,
-        latitude_deg,
-        longitude_deg,
-        altitude=elevation_m,
-        pressure=pressure_pa,
-        temperature=temperature_c,
-        delta_t=delta_t_s,
-        atmos_refract=atmos_refract_deg,
-        how="numpy",
-    )
+        delta_t_s = spa.calculate_deltat(times_utc.year.to_numpy(), times_utc.month.to_numpy())
+    if spa.USE_NUMBA:
+        # PVLIB_USE_NUMBA compiled the module: spa_python(how="numpy") reloads it without numba.
+        import pvlib
+
+        df = pvlib.solarposition.spa_python(
+            times_utc, latitude_deg, longitude_deg, altitude=elevation_m, pressure=pressure_pa,
+            temperature=temperature_c, delta_t=delta_t_s, atmos_refract=atmos_refract_deg, how="numpy")
+        return SunPositions(azimuth_deg=df["azimuth"].to_numpy(dtype=float),
+                            elevation_deg=df["elevation"].to_numpy(dtype=float),
+                            apparent_elevation_deg=df["apparent_elevation"].to_numpy(dtype=float))
+    # What pvlib.solarposition.spa_python(how="numpy") does, step for step (the same numbers,
+    # tests/test_startup.py): Unix seconds as it computes them, pressure in millibars.
+    epoch = pd.Timestamp("1970-01-01", tz="UTC").tz_convert(times_utc.tz)
+    unixtime = np.array((times_utc - epoch) / pd.Timedelta("1s"))
+    _, _, app_elevation, elevation, azimuth, _ = spa.solar_position(
+        unixtime, latitude_deg, longitude_deg, elevation_m, pressure_pa / 100, temperature_c, delta_t_s,
+        atmos_refract_deg or 0.5667, 4)
     return SunPositions(
-        azimuth_deg=df["azimuth"].to_numpy(dtype=float),
-        elevation_deg=df["elevation"].to_numpy(dtype=float),
-        apparent_elevation_deg=df["apparent_elevation"].to_numpy(dtype=float),
+        azimuth_deg=np.asarray(azimuth, dtype=float),
+        elevation_deg=np.asarray(elevation, dtype=float),
+        apparent_elevation_deg=np.asarray(app_elevation, dtype=float),
     )
+
+
+def _pvlib_module(name: str):
+    """``pvlib.<name>`` (``spa``, ``atmosphere``: numpy and pandas alone) without running pvlib's
+    package ``__init__``, which imports every pvlib model and scipy: most of a second of every
+    command line start and of every worker's, for two functions.
+
+    Loaded from pvlib's own file under a private name (``shadowgt._pvlib.<name>``), so it never
+    stands in for, or races with, a real ``import pvlib``; once pvlib is imported, its module is used.
+    """
+    real = sys.modules.get(f"pvlib.{name}")
+    if real is not None:
+        return real
+    private = f"shadowgt._pvlib.{name}"
+    with _pvlib_lock:
+        mod = sys.modules.get(private)
+        if mod is not None:
+            return mod
+        pkg = importlib.util.find_spec("pvlib")  # finds the package without running it
+        spec = importlib.util.spec_from_file_location(
+            private, f"{pkg.submodule_search_locations[0]}/{name}.py") if pkg and pkg.submodule_search_locations else None
+        if spec is None:
+            return importlib.import_module(f"pvlib.{name}")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        sys.modules[private] = mod
+        return mod
 
 
 def sun_direction_enu(azimuth_deg, elevation_deg) -> np.ndarray:
