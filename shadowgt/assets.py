@@ -33,7 +33,6 @@ from shadowgt import settings as limits
 from shadowgt.errors import JobNotFound, StorageError
 from shadowgt.footprint import footprint_hulls
 from shadowgt.meshcount import MeshCountError, count_mesh
-from shadowgt.quota import writing
 from shadowgt.store import atomic_write
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
@@ -288,6 +287,8 @@ class AssetStore:
         d = self.folder(info.id)
         mark = self._mark(info.id, owner)
         fresh = not (d / "info.json").is_file()
+        from shadowgt.quota import writing  # redis and RQ: not for the command line's mesh files
+
         try:
             with writing(f"asset {info.id}"):
                 if fresh:
@@ -311,6 +312,8 @@ class AssetStore:
         """``owner`` uploaded bytes already stored (by another key): (the info, True when new for it)."""
         info = self.get(asset_id, None)
         mark = self._mark(asset_id, owner)
+        from shadowgt.quota import writing
+
         with writing(f"asset {asset_id}"):
             new = not mark.exists()
             mark.parent.mkdir(parents=True, exist_ok=True)
