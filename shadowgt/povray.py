@@ -56,7 +56,7 @@ from shadowgt.errors import (
     SceneRejected,
 )
 from shadowgt.sandbox import SANDBOX_MODES, sandboxed
-from shadowgt.settings import CANCEL_POLL_S, POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
+from shadowgt.settings import CANCEL_POLL_S, POVRAY_FRAME_TIMEOUT_S, POVRAY_OUTPUT_POLL_S, POVRAY_TIMEOUT_S
 from shadowgt.region import PixelRegion
 
 _STDERR_TAIL_CHARS = 4000
@@ -267,9 +267,10 @@ class PovrayRunner:
                     preexec_fn=_die_with_parent,
                     pass_fds=fds,  # the seccomp filter, read by bubblewrap
                 )
-            stderr = self._wait(proc, timeout)
+            pixel_bytes = width_px * height_px * 3 * (bits // 8)
+            stderr, written = self._wait(proc, timeout, lambda: _frames_written(work_dir, frame_count, pixel_bytes))
             err_text = stderr.decode("utf-8", "replace")[-_STDERR_TAIL_CHARS:]
-            if proc.returncode != 0:
+            if proc.returncode != 0 and not written:
                 raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
             files = _frame_files(work_dir, frame_count)
             return [_read_frame(p, width_px, height_px, region, raw) for p in files]
@@ -278,16 +279,25 @@ class PovrayRunner:
         if self.cancel is not None and self.cancel.is_set():
             raise RenderCanceled("canceled")
 
-    def _wait(self, proc: subprocess.Popen, timeout_s: float) -> bytes:
-        """POV-Ray's stderr once it exits; kill its process group on timeout or cancel."""
+    def _wait(self, proc: subprocess.Popen, timeout_s: float, written=None) -> tuple[bytes, bool]:
+        """POV-Ray's stderr once it exits, and whether ``written()`` said every output was in place first.
+
+        When ``written()`` is true POV-Ray's process group is killed: its output is whole, and
+        POV-Ray 3.7 would spend about 0.3 s more polling between its own threads before exiting.
+        On timeout or cancel the group is killed too, and the error raised.
+        """
         deadline = time.monotonic() + timeout_s
-        # Without a cancel event one wait suffices; with one, wake up to look at it.
+        # Without a cancel event or outputs to look at, one wait suffices; else wake up to look.
         step = CANCEL_POLL_S if self.cancel is not None else timeout_s
+        if written is not None:
+            step = min(step, POVRAY_OUTPUT_POLL_S)
         while True:
             try:
-                _, stderr = proc.communicate(timeout=max(0.01, min(step, deadline - time.monotonic())))
-                return stderr or b""
+                _, stderr = proc.communicate(timeout=max(0.005, min(step, deadline - time.monotonic())))
+                return stderr or b"", False
             except subprocess.TimeoutExpired:
+                if written is not None and written():
+                    return _kill_group(proc), True
                 canceled = self.cancel is not None and self.cancel.is_set()
                 if canceled or time.monotonic() >= deadline:
                     _kill_group(proc)
@@ -296,8 +306,8 @@ class PovrayRunner:
                     raise PovrayTimeout(timeout_s) from None
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    """SIGKILL the process group POV-Ray (or bubblewrap) leads, then reap it.
+def _kill_group(proc: subprocess.Popen) -> bytes:
+    """SIGKILL the process group POV-Ray (or bubblewrap) leads, then reap it; what it wrote on stderr.
 
     Under bubblewrap POV-Ray sits in its own session inside a PID namespace whose
     init is bubblewrap's child: killing bubblewrap kills the namespace's init, and
@@ -306,7 +316,8 @@ def _kill_group(proc: subprocess.Popen) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
-    proc.communicate()
+    _, stderr = proc.communicate()
+    return stderr or b""
 
 
 def _die_with_parent() -> None:
@@ -325,6 +336,39 @@ def _useful_stderr(text: str) -> str:
     # Drop the banner and progress lines; keep what says why.
     lines = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("Rendered ")]
     return "\n".join(lines[-25:])
+
+
+def _frames_written(work_dir: Path, frame_count: int, pixel_bytes: int) -> bool:
+    """Whether ``frame_count`` PPM files are in ``work_dir``, each its header and ``pixel_bytes`` long.
+
+    POV-Ray writes a frame's file once the frame is traced, front to back in one pass, so a file
+    of its full length is whole; animation frames come in order, so the last is looked at first."""
+    try:
+        names = [e.name for e in os.scandir(work_dir) if e.name.startswith("frame") and e.name.endswith(".ppm")]
+    except OSError:
+        return False
+    if len(names) != frame_count:
+        return False
+    names.sort(key=lambda n: (len(n), n), reverse=True)  # frame10.ppm after frame9.ppm
+    return all(_ppm_whole(work_dir / n, pixel_bytes) for n in names)
+
+
+def _ppm_whole(path: Path, pixel_bytes: int) -> bool:
+    try:
+        size = path.stat().st_size
+        if size <= pixel_bytes:
+            return False
+        with open(path, "rb") as fh:
+            header = _ppm_header_bytes(fh.read(64))
+    except OSError:
+        return False
+    return header is not None and size == header + pixel_bytes
+
+
+def _ppm_header_bytes(head: bytes) -> int | None:
+    """Length of a binary PPM's header (magic, width, height, maxval and one whitespace byte), or None."""
+    m = re.match(rb"P6\s+\d+\s+\d+\s+\d+\s", head)
+    return m.end() if m else None
 
 
 def _frame_files(work_dir: Path, frame_count: int) -> list[Path]:

@@ -248,6 +248,9 @@ SANDBOX_CHECK_TIMEOUT_S = 10.0
 """Limit of the trivial sandboxed command a worker runs at start."""
 CANCEL_POLL_S = 0.25
 """How often a running chunk looks whether its job was canceled (and POV-Ray waits look at that)."""
+POVRAY_OUTPUT_POLL_S = 0.01
+"""How often a POV-Ray wait looks whether every frame file is written in full: POV-Ray 3.7 then
+spends about 0.3 s more in timed polls between its threads before it exits, and is not waited for."""
 SKY_AMBIENT = 0.2
 """Share of a surface's albedo lit by the sky in the beauty images (linear)."""
 SUN_INTENSITY = 0.8
