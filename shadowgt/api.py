@@ -17,6 +17,7 @@ References
 from __future__ import annotations
 
 import json
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -193,7 +194,9 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     store.write_request(request.model_dump(mode="json"))
     runner = PovrayRunner(povray=settings.povray, timeout_s=settings.povray_timeout_s)
     renderer = FrameRenderer(request, plan, store, runner=runner, processes=processes or settings.render_processes)
+    sky = _irradiance_meanwhile(plan)
     results = renderer.render(range(len(plan)), on_result=on_result)
+    sky.join()
     rows = frame_table_rows(plan, {r.index: r for r in results})
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
     if request.output.instances:
@@ -201,6 +204,23 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
 
         write_instance_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
     return RenderResult(out_dir=Path(out_dir), frames=_frame(rows, FRAME_TABLE_COLUMNS))
+
+
+def _irradiance_meanwhile(plan) -> threading.Thread:
+    """Compute the frame table's clear-sky columns while POV-Ray renders, not after: they need
+    pvlib's clear-sky models, whose first import (scipy, h5py) is a second of a command line
+    render. Only a warm-up: a failure here is met again, and raised, when the table is written."""
+
+    def warm() -> None:
+        try:
+            if len(plan):
+                plan.row(0)  # the models' import and the first block of frames (as the table reads them)
+        except Exception:  # noqa: BLE001
+            pass
+
+    t = threading.Thread(target=warm, name="shadowgt-irradiance", daemon=True)
+    t.start()
+    return t
 
 
 @dataclass(frozen=True)
