@@ -21,6 +21,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     import uvicorn
 
+    # The frame tables' clear-sky columns (GET /v1/jobs/{id}/frames, POST /v1/sun) need pvlib's
+    # models, which shadowgt imports when first used: load them before the first request, not in it.
+    import pvlib  # noqa: F401
     from service.app import create_app
     from shadowgt.cli import EXIT_BAD_SETTINGS
     from shadowgt.errors import SettingsError

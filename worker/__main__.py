@@ -35,7 +35,9 @@ def work(burst: bool, queues: list[str]) -> int:
     import redis
 
     # Import the job code (pandas, pvlib, numpy) once here: RQ forks a work horse per
-    # chunk, and a horse that inherits these modules starts rendering at once.
+    # chunk, and a horse that inherits these modules starts rendering at once. pvlib is named:
+    # shadowgt imports its clear-sky models (the frame table's irradiance) only when first used.
+    import pvlib  # noqa: F401
     import worker.calibrations  # noqa: F401
     import worker.evaluations  # noqa: F401
     import worker.jobs  # noqa: F401
