@@ -8,6 +8,12 @@ import {loadRates} from "./estimate.js";
 import {collectRequest, requestJson} from "./form.js";
 import {state} from "./state.js";
 
+// A preview takes about a second: polled every 250 ms, the picture came 125 ms late on average.
+// After a few seconds (a queue in front of it) the page asks less often.
+const PREVIEW_POLL_MS = 100;
+const PREVIEW_POLL_SLOW_MS = 500;
+const PREVIEW_POLL_FAST_FOR_MS = 5000;
+
 let previewSeq = 0;       // ignore a preview the user has since replaced
 let previewJson = null;   // what the latest preview was rendered from: any change makes it "outdated"
 
@@ -114,7 +120,8 @@ async function runPreview() {
       if (p.status === "failed") { status.textContent = `the preview failed: ${p.error}`; return; }
       status.textContent = p.status === "queued" ? "waiting for a worker…" : "rendering…";
       if (performance.now() - t0 > 180000) { status.textContent = "no worker took the preview in 3 minutes: is `shadowgt worker` running?"; return; }
-      await new Promise((res) => setTimeout(res, 250));
+      const waited = performance.now() - t0;
+      await new Promise((res) => setTimeout(res, waited < PREVIEW_POLL_FAST_FOR_MS ? PREVIEW_POLL_MS : PREVIEW_POLL_SLOW_MS));
     }
   } finally {
     if (seq === previewSeq) $("#preview-btn").disabled = false;
