@@ -24,8 +24,11 @@ def free_port() -> int:
 class Stack:
     """Start with ``with Stack(workdir, workers=2) as st:``; ``st.api`` is the API's base URL."""
 
-    def __init__(self, workdir: Path, workers: int = 2, extra_env: dict | None = None):
+    def __init__(self, workdir: Path, workers: int = 2, extra_env: dict | None = None, root: Path = ROOT):
         self.workdir = Path(workdir)
+        self.root = Path(root)
+        """The code the processes run (another checkout: a baseline in the same run); its folder is
+        their working directory and PYTHONPATH, so ``python -m`` imports it, not this tree."""
         self.n_workers = workers
         self.extra_env = extra_env or {}
         self.procs: list[subprocess.Popen] = []
@@ -62,17 +65,17 @@ class Stack:
         self.data_dir = self.workdir / "data"
         self.data_dir.mkdir(parents=True, exist_ok=True)
         env = dict(os.environ, REDIS_URL=self.redis_url, SHADOWGT_DATA_DIR=str(self.data_dir),
-                   PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+                   PYTHONPATH=str(self.root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
         env.update(self.extra_env)
         self.log = self.workdir / "stack.log"
         out = open(self.log, "ab")
         me = [sys.executable, "-m", "shadowgt.cli"]
         for _ in range(self.n_workers):
-            self.procs.append(subprocess.Popen(me + ["worker"], env=env, cwd=ROOT, stdout=out,
+            self.procs.append(subprocess.Popen(me + ["worker"], env=env, cwd=self.root, stdout=out,
                                                stderr=subprocess.STDOUT, start_new_session=True))
         api_port = free_port()
         self.api = f"http://127.0.0.1:{api_port}"
-        self.procs.append(subprocess.Popen(me + ["api", "--port", str(api_port)], env=env, cwd=ROOT, stdout=out,
+        self.procs.append(subprocess.Popen(me + ["api", "--port", str(api_port)], env=env, cwd=self.root, stdout=out,
                                            stderr=subprocess.STDOUT, start_new_session=True))
 
         def api_up():
