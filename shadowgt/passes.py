@@ -395,8 +395,12 @@ class RenderJob:
     # -- static passes ------------------------------------------------------
 
     def render_static(self, passes: tuple[Pass, ...], *, cache: bool = False) -> list[np.ndarray]:
-        """Sun-independent passes over the whole canvas, one POV-Ray process, no anti-aliasing; with
-        ``cache`` read from (or stored in) the job's ``cache/``, keyed by the scene's text and files."""
+        """Sun-independent passes over the whole canvas, no anti-aliasing, a POV-Ray process each, side by
+        side; with ``cache`` read from (or stored in) the job's ``cache/``, keyed by the scene's text and files.
+
+        Apart, not as the frames of one animation: POV-Ray 3.7 spends about 0.4 s between an animation's
+        frames in timed polls, so the deferred-shading buffers (three passes) took 1.5 s in one process and
+        0.7 s in three, and they are the critical path of a lab preview. The pixels are the same."""
         w, h = self.canvas_size
         # The passes do not depend on the sun; the template still wants one a frame.
         up = np.tile([0.0, 0.0, 1.0], (len(passes), 1))
@@ -410,7 +414,13 @@ class RenderJob:
             images = _read_static_cache(path, (len(passes), h, w, 3))
             if images is not None:
                 return images
-        images = self.runner.render_batch(text, len(passes), w, h, antialias=False, extra_files=self.scene.files)
+        def one(k: int) -> np.ndarray:
+            [img] = self.runner.render_batch(batch_scene_text(self.scene, up[k : k + 1], [passes[k]]), 1, w, h,
+                                             antialias=False, extra_files=self.scene.files)
+            return img
+
+        with ThreadPoolExecutor(max_workers=len(passes)) as pool:
+            images = list(pool.map(one, range(len(passes))))
         if path is not None:
             _write_static_cache(path, images)
         return images

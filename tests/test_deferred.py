@@ -235,7 +235,8 @@ def test_later_chunks_read_the_buffers_instead_of_rendering_them(tmp_path):
     store = FrameStore(tmp_path)
     first, second = CountingRunner(), CountingRunner()
     FrameRenderer(req, plan, store, runner=first).render([0, 1])
-    assert 3 in first.frames and len(list((tmp_path / GBUFFER_CACHE_DIR).glob("*.npy"))) == 1
+    # The three buffers, a POV-Ray process each, and the two mask passes packed in one frame.
+    assert first.frames == [1, 1, 1, 1] and len(list((tmp_path / GBUFFER_CACHE_DIR).glob("*.npy"))) == 1
     FrameRenderer(req, plan, store, runner=second).render([2, 3])
     assert second.frames == [1], second.frames  # the two mask passes only, packed in one frame
     # Same images as a renderer that made its own buffers.
@@ -250,4 +251,4 @@ def test_later_chunks_read_the_buffers_instead_of_rendering_them(tmp_path):
         f.write_bytes(b"\x93NUMPY garbage")
     third = CountingRunner()
     FrameRenderer(req, plan, store, runner=third).render([1])
-    assert 3 in third.frames
+    assert third.frames == [1, 1, 1, 1]  # the buffers rendered again, and the mask
