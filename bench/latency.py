@@ -205,49 +205,70 @@ def preview_state_split(stack, preview_id: str) -> dict:
     return {"queued_s": s - c, "running_s": f - s}
 
 
-def povray_phases(capture: Path, rounds: int) -> dict:
-    """The preview's mask pass run by POV-Ray alone (no sandbox): spawn → output whole → exit; with strace
-    (when installed) spawn → scene.pov opened → output opened for writing → closed → exit."""
-    calls = json.loads(capture.read_text())
-    # The mask pass: the call whose output is 8 bits a channel (the G-buffer's are 16).
-    call = next((c for c in calls if "+FP8" in c["args"]), calls[0])
+OPTION_SETS = [("as shadowgt runs it", []), ("+WT2 (two render threads)", ["+WT2"]),
+               ("+BS8 (8-pixel render blocks)", ["+BS8"]), ("+BS128", ["+BS128"])]
+"""POV-Ray 3.7 options that might shorten a small render, tried on the preview's G-buffer pass."""
+
+
+def _povray_args(call: dict) -> tuple[list[str], int, int]:
+    """POV-Ray's own command line of a recorded call (without bubblewrap's), its frames and output bytes."""
     args = call["args"]
     if "--" in args:  # bubblewrap's command line around POV-Ray's
         args = args[args.index("--") + 1:]
     frames = int(next(a for a in args if a.startswith("+KFF"))[4:]) + 1
     w = int(next(a for a in args if a.startswith("+W"))[2:])
     h = int(next(a for a in args if a.startswith("+H"))[2:])
-    need = w * h * 3 * (1 if "+FP8" in args else 2)
-    plain, traced = [], []
-    for k in range(rounds):
-        with tempfile.TemporaryDirectory(prefix="shadowgt-latency-pov-") as d:
-            d = Path(d)
-            (d / "scene.pov").write_text(call["scene"])
-            (d / "empty.ini").write_text("")
-            env = {"HOME": str(d), "POVINI": str(d / "empty.ini"), "PATH": "/usr/bin:/bin", "LANG": "C"}
-            t0 = time.perf_counter()
-            p = subprocess.Popen(args, cwd=d, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            whole = None
-            while p.poll() is None:
-                if whole is None:
-                    outs = [q for q in d.glob("frame*.ppm") if q.stat().st_size >= need]
-                    if len(outs) == frames:
-                        whole = time.perf_counter() - t0
-                time.sleep(0.002)
-            plain.append({"whole_s": whole, "exit_s": time.perf_counter() - t0})
-            if shutil.which("strace"):
-                for q in d.glob("frame*"):
-                    q.unlink()
-                log_path = d / "strace.log"
-                subprocess.run(["strace", "-f", "-tt", "-e", "trace=execve,openat,close,exit_group", "-o",
-                                str(log_path), *args], cwd=d, env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, timeout=120)
-                traced.append(_strace_phases(log_path.read_text()))
+    return args, frames, w * h * 3 * (1 if "+FP8" in args else 2)
+
+
+def _povray_once(call: dict, extra: list[str], traced: bool) -> dict:
+    args, frames, need = _povray_args(call)
+    with tempfile.TemporaryDirectory(prefix="shadowgt-latency-pov-") as d:
+        d = Path(d)
+        (d / "scene.pov").write_text(call["scene"])
+        (d / "empty.ini").write_text("")
+        env = {"HOME": str(d), "POVINI": str(d / "empty.ini"), "PATH": "/usr/bin:/bin", "LANG": "C"}
+        if traced:
+            log_path = d / "strace.log"
+            subprocess.run(["strace", "-f", "-tt", "-e", "trace=execve,openat,close,exit_group", "-o",
+                            str(log_path), *args, *extra], cwd=d, env=env, stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, timeout=120)
+            return _strace_phases(log_path.read_text())
+        t0 = time.perf_counter()
+        p = subprocess.Popen([*args, *extra], cwd=d, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        whole = None
+        while p.poll() is None:
+            if whole is None and len([q for q in d.glob("frame*.ppm") if q.stat().st_size >= need]) == frames:
+                whole = time.perf_counter() - t0
+            time.sleep(0.002)
+        return {"whole_s": whole, "exit_s": time.perf_counter() - t0}
+
+
+def povray_phases(capture: Path, rounds: int) -> dict:
+    """The preview's POV-Ray passes run by POV-Ray alone (no sandbox), its mask pass and a G-buffer pass:
+    spawn → output whole → exit; under strace (when installed) spawn → scene.pov opened → output opened
+    for writing → closed → exit; and the G-buffer pass with the options of :data:`OPTION_SETS`, interleaved."""
+    calls = json.loads(capture.read_text())
+    passes = {"mask": next((c for c in calls if "+FP8" in c["args"]), calls[0]),
+              "buffer": next((c for c in calls if "+FP16" in c["args"]), calls[-1])}
     med = lambda xs: statistics.median(xs) if xs else None  # noqa: E731
-    out = {"frames": frames, "size": f"{w}×{h}", "whole_s": med([r["whole_s"] for r in plain if r["whole_s"]]),
-           "exit_s": med([r["exit_s"] for r in plain]), "rounds": rounds}
-    if traced:
-        out["strace"] = {k: med([t[k] for t in traced if t.get(k) is not None]) for k in traced[0]}
+    out: dict = {"rounds": rounds, "passes": {}, "options": {}}
+    for name, call in passes.items():
+        args, frames, _ = _povray_args(call)
+        size = next(a for a in args if a.startswith("+W"))[2:] + "×" + next(a for a in args if a.startswith("+H"))[2:]
+        runs = [_povray_once(call, [], False) for _ in range(rounds)]
+        row = {"size": size, "frames": frames, "bits": 8 if "+FP8" in args else 16,
+               "whole_s": med([r["whole_s"] for r in runs if r["whole_s"]]), "exit_s": med([r["exit_s"] for r in runs])}
+        if shutil.which("strace"):
+            traced = [_povray_once(call, [], True) for _ in range(rounds)]
+            row["strace"] = {k: med([t[k] for t in traced if t.get(k) is not None]) for k in traced[0]}
+        out["passes"][name] = row
+    runs: dict[str, list[dict]] = {label: [] for label, _ in OPTION_SETS}
+    for k in range(rounds):
+        for label, extra in OPTION_SETS[k % len(OPTION_SETS):] + OPTION_SETS[:k % len(OPTION_SETS)]:
+            runs[label].append(_povray_once(passes["buffer"], extra, False))
+    out["options"] = {label: {"whole_s": med([r["whole_s"] for r in rs if r["whole_s"]]),
+                              "exit_s": med([r["exit_s"] for r in rs])} for label, rs in runs.items()}
     return out
 
 
@@ -271,6 +292,37 @@ def _strace_phases(text: str) -> dict:
             close_t = closes[0] if closes else None
     end = t(lines[-1]) - t0
     return {"startup_s": scene, "parse_trace_s": first_write, "written_s": close_t, "exit_s": end}
+
+
+IMPORT_WATCH = ("numpy", "pandas", "pydantic", "pydantic_core", "pydantic_settings", "shapely", "PIL",
+                "timezonefinder", "redis", "rq", "pvlib", "scipy", "h5py", "shadowgt")
+"""Packages whose import time ``import_costs`` reports."""
+
+
+def import_costs(root: Path, request_path: Path) -> dict:
+    """``python -X importtime`` of ``shadowgt render``: each watched package's import time, ms (None: not
+    imported): its modules' own times and those of the unwatched modules they import (the standard
+    library's, say). Wall times: an import in the irradiance thread is slowed by the render beside it."""
+    out = Path(tempfile.mkdtemp(prefix="shadowgt-latency-imp-"))
+    r = subprocess.run([PY, "-X", "importtime", "-m", "shadowgt.cli", "render", str(request_path), "--out", str(out)],
+                       cwd=root, env=variant_env(root), capture_output=True, text=True, timeout=300)
+    shutil.rmtree(out, ignore_errors=True)
+    found: dict[str, float | None] = {m: None for m in IMPORT_WATCH}
+    # The log lists a module's imports before it, one indent deeper: read backwards, the stack holds a
+    # line's ancestors. A module's own time counts for the nearest watched package at or above it.
+    stack: list[tuple[int, str | None]] = []
+    for line in reversed(r.stderr.splitlines()):
+        m = re.match(r"import time:\s+(\d+) \|\s+\d+ \| (\s*)(\S+)$", line)
+        if not m:
+            continue
+        depth, top = len(m.group(2)), m.group(3).split(".")[0]
+        while stack and stack[-1][0] >= depth:
+            stack.pop()
+        owner = top if top in found else (stack[-1][1] if stack else None)
+        if owner is not None:
+            found[owner] = (found[owner] or 0.0) + int(m.group(1)) / 1000
+        stack.append((depth, owner))
+    return found
 
 
 def med(xs: list[float]) -> float:
@@ -360,6 +412,7 @@ def main() -> int:
         breakdown[k]["each_povray_s"] = runs[len(runs) // 2]["each_povray_s"]
         last_capture = cap
     res["povray"] = povray_phases(last_capture, 5)
+    res["imports"] = {k: import_costs(root, job_path) for k, root in variants.items()}
     res["breakdown"] = breakdown
     res["summary"] = {k: {m: (med(v) if v else None) for m, v in d.items()} for k, d in per.items()}
     res["raw"] = per
@@ -384,56 +437,104 @@ def _ms(x: float | None) -> str:
 
 def markdown(res: dict) -> str:
     s, names = res["summary"], list(res["variants"])
-    rows = []
-    for label, key in [("`shadowgt --help`, wall ms", "help"), ('`python -c "import shadowgt"`, wall ms', "import"),
-                       (f"`shadowgt render`, {FRAMES} frames: spawn → first mask file, ms", "first"),
-                       (f"`shadowgt render`, {FRAMES} frames: wall ms", "cli"),
-                       (f"`shadowgt.render` in a warm process, {FRAMES} frames: wall ms", "inproc")]:
-        rows.append([label] + [_ms(s[k][key]) for k in names])
-    rows.append(["CLI ÷ in process (frames/s of the CLI as a share of the API's)"]
-                + [f"{s[k]['inproc'] / s[k]['cli']:.2f}×" for k in names])
-    rows.append([f"lab preview, click → picture (the page polls every N ms), ms"]
-                + [f"{_ms(s[k]['preview'])} (N = {res['page_poll_ms'][k]})" for k in names])
-    rows.append(["  POST /v1/previews round trip, ms"] + [_ms(s[k]["post"]) for k in names])
-    rows.append(["  queued → running (RQ pickup, work horse fork), ms"] + [_ms(s[k]["queued"]) for k in names])
-    rows.append(["  running → finished (the worker's job), ms"] + [_ms(s[k]["running"]) for k in names])
-    table = md_table(["measure (median)"] + names, rows, "l" + "r" * len(names))
+    last = names[-1]
+    cols = lambda key: [_ms(s[k][key]) for k in names]  # noqa: E731
+    rows = [["`shadowgt --help`, wall ms", *cols("help")], ['`python -c "import shadowgt"`, wall ms', *cols("import")],
+            [f"`shadowgt render`, {FRAMES} frames: spawn → first mask file, ms", *cols("first")],
+            [f"`shadowgt render`, {FRAMES} frames: wall ms", *cols("cli")],
+            [f"`shadowgt.render` in a warm process, {FRAMES} frames: wall ms", *cols("inproc")],
+            ["CLI as a share of in process (frames/s)", *[f"{s[k]['inproc'] / s[k]['cli']:.2f}×" for k in names]],
+            ["lab preview, click → picture, ms", *cols("preview")],
+            ["  the page polls every, ms", *[str(res["page_poll_ms"][k]) for k in names]],
+            ["  POST /v1/previews round trip, ms", *cols("post")],
+            ["  queued → running (RQ's pickup, the work horse's fork), ms", *cols("queued")],
+            ["  running → finished (the worker's whole job), ms", *cols("running")]]
+    table = md_table(["measure (median)", *names], rows, "l" + "r" * len(names))
     b = res["breakdown"]
-    brow = []
-    for label, key in [("validate the request, plan every frame, pick one", "plan_s"), ("the scene", "scene_s"),
-                       ("before the first POV-Ray", "before_povray_s"),
-                       ("POV-Ray processes, first start → last end", "povray_s"),
-                       ("after the last POV-Ray (compose, PNG, write)", "after_povray_s"), ("render, in all", "render_s")]:
-        brow.append([label] + [_ms(b[k][key]) for k in names])
-    brow.append(["POV-Ray processes (each, s)"] + [f"{b[k]['processes']}: " + ", ".join(f"{x:.2f}" for x in b[k]["each_povray_s"])
-                                                 for k in names])
-    btable = md_table(["the preview's frame in process (median of 3), ms"] + names, brow, "l" + "r" * len(names))
+    brow = [[label, *[_ms(b[k][key]) for k in names]] for label, key in [
+        ("validate the request, plan every frame, pick one", "plan_s"), ("the scene", "scene_s"),
+        ("then to the first POV-Ray's start", "before_povray_s"), ("POV-Ray processes, first start → last end", "povray_s"),
+        ("after the last POV-Ray (compose, PNG, write)", "after_povray_s"), ("render, in all", "render_s")]]
+    brow.append(["POV-Ray processes: how many, each s", *[
+        f"{b[k]['processes']}: " + ", ".join(f"{x:.2f}" for x in b[k]["each_povray_s"]) for k in names]])
+    btable = md_table(["the preview's frame in a worker-like process (sandboxed POV-Ray), median of 3, ms", *names],
+                      brow, "l" + "r" * len(names))
     pov = res["povray"]
-    st = pov.get("strace")
-    pov_text = (f"POV-Ray 3.7 alone on that preview's mask pass ({pov['size']}, {pov['frames']} frame, no sandbox, "
-                f"median of {pov['rounds']}): its output is whole {_ms(pov['whole_s'])} ms after the spawn, and the "
-                f"process exits at {_ms(pov['exit_s'])} ms.")
-    if st:
-        pov_text += (f" Under strace (slower, the same order): the scene file is opened at {_ms(st['startup_s'])} ms "
-                     f"(start-up: the front end and back end trade messages, each side waking from 50 ms timed waits), "
-                     f"the output file at {_ms(st['parse_trace_s'])} ms (parse and trace), closed at "
-                     f"{_ms(st['written_s'])} ms, and the process ends at {_ms(st['exit_s'])} ms (shutdown: more timed "
-                     "waits and a 100 ms sleep).")
+    prow = []
+    for name, r in pov["passes"].items():
+        st = r.get("strace") or {}
+        prow.append([f"{name} pass, {r['size']}, {r['bits']}-bit, {r['frames']} frame", _ms(r["whole_s"]), _ms(r["exit_s"]),
+                     _ms(st.get("startup_s")), _ms(st.get("parse_trace_s")), _ms(st.get("written_s")), _ms(st.get("exit_s"))])
+    ptable = md_table(["POV-Ray 3.7 alone (no sandbox), median of " + str(pov["rounds"]), "output whole, ms", "exit, ms",
+                       "strace: scene opened", "output opened", "output closed", "exit"], prow, "lrrrrrr")
+    otable = md_table(["the buffer pass with", "output whole, ms", "exit, ms"],
+                      [[label, _ms(r["whole_s"]), _ms(r["exit_s"])] for label, r in pov["options"].items()], "lrr")
+    imp = res["imports"]
+    itable = md_table(["`python -X importtime` of `shadowgt render`: a package's modules (and the standard "
+                       "library's they import), ms", *names],
+                      [[m, *["—" if imp[k][m] is None else f"{imp[k][m]:.0f}" for k in names]] for m in IMPORT_WATCH],
+                      "l" + "r" * len(names))
+    buf = pov["passes"]["buffer"]
+    saved = (buf["exit_s"] - buf["whole_s"]) if buf["whole_s"] else None
+    before = names[0]
+    findings = [
+        f"- **`shadowgt --help` and `import shadowgt`** ({_ms(s[before]['help'])} → {_ms(s[last]['help'])} ms): "
+        "`shadowgt/__init__` imported the Python API, so every command line start paid for pydantic, pandas, pvlib and "
+        "scipy before argparse ran. The public names now resolve on first use (module `__getattr__`) and each "
+        "command imports what it needs when it runs (tests/test_startup.py fails when an eager import comes back).",
+        f"- **Before a job's first frame** ({_ms(s[before]['first'])} → {_ms(s[last]['first'])} ms): the sun imported "
+        "pvlib's package, and `import pvlib` imports every pvlib model and scipy, for two numpy functions of its SPA. "
+        "pvlib's `spa` and `atmosphere` modules now load without the package (the same numbers bit for bit); the frame "
+        "table's clear-sky columns, which do need pvlib's models, are computed in a thread while POV-Ray renders, and "
+        "the CLI reads a mesh file without the quota module (redis, RQ). What is left before the first POV-Ray is the "
+        "imports the request and the plan need (pandas, pydantic and pydantic-settings, numpy: the import table), "
+        "about 70 ms for the time-zone check (timezonefinder), and POV-Ray's own start-up.",
+        "- **POV-Ray 3.7 waits more than it works** on a small frame (the POV-Ray table): its front end and back end "
+        "trade messages through queues each side polls in 50 ms timed waits (`strace -f`: futex waits that time out, "
+        "50 ms sleeps at start and a 100 ms one at exit), so a 512×384 pass is 0.3 s of start-up, a little tracing, "
+        "and 0.3 s of shutdown after its file is written. No option shortens that (the options table: render "
+        "threads and block sizes change nothing but noise; `-D`, `-V`, `-GA` and `+WT1` are already set). So "
+        "shadowgt no longer waits for the exit: once every frame file holds its header and all its pixels the "
+        "process group is killed and the frames are read, the same bytes"
+        + (f", {_ms(saved)} ms sooner a process." if saved is not None else "."),
+        "- **Each extra frame of one POV-Ray process** costs about 0.4 s of the same waits. The preview's three "
+        "deferred-shading buffers were one three-frame animation, its critical path (the before column of the "
+        "preview table: two processes, the buffers' the long one); they now render as three processes side by side, "
+        "beside the mask pass. Jobs render them once (they are cached in the job's store).",
+        f"- **Worker pickup is immediate**: RQ's worker blocks in `BLPOP` on its queues (`rq.Queue.lpop`), so queued → "
+        f"running is {_ms(s[last]['queued'])} ms, the work horse's fork and RQ's bookkeeping; nothing to gain there.",
+        f"- **The page** polled the preview's status every {res['page_poll_ms'][before]} ms (half of that late on "
+        f"average); now every {res['page_poll_ms'][last]} ms for its first 5 s, then every 500 ms.",
+    ]
+    ratio = s[last]["inproc"] / s[last]["cli"]
+    targets = [
+        f"- `shadowgt --help` under 0.3 s: {_ms(s[last]['help'])} ms, {'met' if s[last]['help'] < 0.3 else 'not met'}.",
+        f"- A {FRAMES}-frame job through the CLI at ≥ 0.8× `shadowgt.render`: {ratio:.2f}×, "
+        + ("met." if ratio >= 0.8 else "not met: the CLI's own imports (pandas, pydantic, numpy; the table) and its "
+           "clear-sky columns' pvlib import cost more than the whole render in a warm process, which has them "
+           "already."),
+        f"- A lab preview under 1.5 s from click to picture: {_ms(s[last]['preview'])} ms at the loads above "
+        + ("(met)." if s[last]["preview"] < 1.5 else "(not met)."),
+    ]
     loads = ", ".join(f"{r['load']:.1f}" for r in res["per_round"])
-    return "\n".join([
-        BEGIN, "## M. Short sequences and the command line (issue 23)", "",
-        f"Written by `python3 bench/latency.py{' --baseline DIR' if len(names) > 1 else ''}` on {res['date_utc']} UTC "
-        f"in {res['minutes']:.1f} min, code at {res['machine']['git']}"
-        + (f"; **before** is {res['variants'].get('before')} (the code this work started from), **after** this tree"
-           if len(names) > 1 else "")
-        + f". `uptime` at start: `{res['uptime_start']}`; at end: `{res['uptime_end']}`; load average at each round's "
-        f"start: {loads} (2 cores shared with other engineers' tests and benchmarks). {res['rounds']} rounds, the "
-        "variants interleaved and their order rotated each round; medians. The 40-frame job: the paper's cylinder at "
-        "512×384, exact masks, no images, 15:00–19:52 every 450 s; the in-process figure is `shadowgt.render` of the "
-        "same request in a process that has rendered it once already. The preview: the paper's cylinder at 512×384 "
-        "through a real stack a variant (redis-server, one worker, the API), the status polled as the page polls it, "
-        "then the overlay PNG fetched.", "",
-        table, "", btable, "", pov_text, "", END])
+    head = (f"Written by `python3 bench/latency.py{' --baseline DIR' if len(names) > 1 else ''}` on {res['date_utc']} "
+            f"UTC in {res['minutes']:.1f} min, code at {res['machine']['git']}"
+            + (f"; **{before}** is the code this work started from (a `git archive` of it in {res['variants'][before]}), "
+               f"**{last}** this tree, both run by the same interpreter" if len(names) > 1 else "")
+            + f". `uptime` at start: `{res['uptime_start']}`; at end: `{res['uptime_end']}`; load average at each "
+            f"round's start: {loads} (2 cores, shared with other engineers' tests and benchmarks: not an idle machine). "
+            f"{res['rounds']} rounds, the variants interleaved and their order rotated each round; medians. The "
+            f"{FRAMES}-frame job: the paper's cylinder at 512×384, exact masks, no images, 15:00–19:52 every 450 s; "
+            "in process is `shadowgt.render` of the same request in a process that has rendered it once already. "
+            "The preview: the paper's cylinder at 512×384 (one frame, images on) through a real stack for each "
+            "variant (redis-server, one worker, the API), its status polled as the page polls it, then the overlay "
+            "PNG fetched.")
+    return "\n".join([BEGIN, "## M. Short sequences and the command line (issue 23)", "", head, "", table, "",
+                      "Where the time goes, and what changed:", "", *findings, "", "Against the issue's targets:", "",
+                      *targets, "", btable, "", ptable, "", otable, "", itable, "",
+                      f"In **{last}**, pvlib, scipy and h5py are imported by the thread that computes the clear-sky "
+                      "columns while POV-Ray renders (their wall time there is slowed by the render beside it); "
+                      "the rest is imported before the first POV-Ray starts.", "", END])
 
 
 if __name__ == "__main__":
