@@ -262,7 +262,7 @@ def test_later_chunks_read_the_buffers_instead_of_rendering_them(tmp_path):
         f.write_bytes(b"\x93NUMPY garbage")
     third = CountingRunner()
     FrameRenderer(req, plan, store, runner=third).render([1])
-    assert 3 in third.frames
+    assert third.frames == [1, 1, 1, 1]  # the buffers rendered again, and the mask
 
 
 # --- real scenes: buildings, a mesh, terrain, textures, clear-sky light ---------------------------
@@ -524,4 +524,3 @@ def test_supersample_must_be_odd_and_fit():
     gb = GBuffer.from_passes(z, z, z, supersample=3)
     with pytest.raises(ValueError):
         gb.compose([0.0, 1.0, 0.0], np.zeros((2, 2), bool))  # the mask is at the sub-samples
-    assert third.frames == [1, 1, 1, 1]  # the buffers rendered again, and the mask
