@@ -383,7 +383,12 @@ def test_build_context_holds_what_pyproject_installs():
                 if l.strip() and not l.startswith("#")]
     meta = tomllib.loads(PYPROJECT.read_text(encoding="utf-8"))
     needed = ["pyproject.toml", meta["project"]["readme"]]
-    for pkg in meta["tool"]["setuptools"]["packages"]:
+    from setuptools import find_packages
+
+    found_by = meta["tool"]["setuptools"]["packages"]["find"]  # what pip finds, as it finds it
+    packages = find_packages(str(ROOT), include=found_by["include"])
+    assert {"shadowgt", "service", "worker", "povtemplates"} <= set(packages), packages
+    for pkg in packages:
         d = ROOT / pkg.replace(".", "/")
         assert (d / "__init__.py").is_file() or d.is_dir(), pkg
         needed += [str(p.relative_to(ROOT)) for p in d.glob("*.py")]
