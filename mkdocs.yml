@@ -67,6 +67,7 @@ nav:
   - Getting started: getting-started.md
   - Guides:
       - The lab form: lab.md
+      - Footage as the input: footage-input.md
       - Real footage: footage.md
       - Scenes: scenes.md
       - Cameras: cameras.md
@@ -88,12 +89,14 @@ nav:
           - shadowgt.calibrate: reference/calibrate.md
           - shadowgt.pose: reference/pose.md
           - shadowgt.mask: reference/mask.md
+          - shadowgt.truth: reference/truth.md
+          - shadowgt.passes: reference/passes.md
+          - shadowgt.request: reference/request.md
+          - shadowgt.footage: reference/footage.md
           - shadowgt.errors: reference/errors.md
           - shadowgt.settings: reference/settings.md
   - Design:
       - The shape of the code: design.md
-      # Truth kinds (docs/design-truth.md, written by another engineer): add
-      #   - Truth kinds: design-truth.md
-      # here once that file is on this branch; a nav entry without its file fails --strict.
+      - Kinds of truth: design-truth.md
   - Benchmarks: BENCHMARKS.md
   - Reliability: RELIABILITY.md

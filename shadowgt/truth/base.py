@@ -125,6 +125,8 @@ class TruthKind(ABC):
     options : mapping, optional
         The renderer's knobs for kinds (``images_method``); each kind reads its own.
 
+    Notes
+    -----
     Every kind of the registry is bound to every renderer (binding is cheap: anything
     costly is done on first use); only the active ones render and write.
     """
