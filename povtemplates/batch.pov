@@ -16,7 +16,7 @@
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
 // Pass 10: instance ids (red = id / 65535). Pass 11: the exact-mask pass with only instance CasterId casting shadows.
 // Passes 12 and 13: passes 0 and 11 of several suns in one frame (shadowgt.mask.unpack_exact_mask_passes).
-// Passes 3-5: the sun-independent buffers of deferred shading (shadowgt.shading).
+// Passes 3-5: the sun-independent buffers of deferred shading (shadowgt.shading). Pass 20: depth (shadowgt.depth).
 #declare K = frame_number;
 #declare Pass = Passes[K];
 #declare SunDir = SunDirs[K];
@@ -91,6 +91,20 @@ camera {
   background { rgb 0 }
   #macro Surface(Paint)
     pigment { Paint }
+    finish { ambient 1 emission 0 diffuse 0 specular 0 phong 0 }
+  #end
+#elseif (Pass = 20)
+  // Depth: the distance t from the camera to the surface seen, unlit, in three 16-bit channels: red
+  // t / DepthPeriods[0], green and blue the fractions of t / DepthPeriods[1] and t / DepthPeriods[2]
+  // (shadowgt.depth puts them together); black where no surface is hit.
+  background { rgb 0 }
+  #declare DepthPeriods = array[3] { ${depth_periods} };
+  #macro Surface(Paint)
+    pigment { average pigment_map {
+      [1 onion color_map { [0 rgb 0] [1 rgb <3, 0, 0>] } scale DepthPeriods[0] translate <${cam_x}, ${cam_y}, ${cam_z}>]
+      [1 onion color_map { [0 rgb 0] [1 rgb <0, 3, 0>] } scale DepthPeriods[1] translate <${cam_x}, ${cam_y}, ${cam_z}>]
+      [1 onion color_map { [0 rgb 0] [1 rgb <0, 0, 3>] } scale DepthPeriods[2] translate <${cam_x}, ${cam_y}, ${cam_z}>]
+    } }
     finish { ambient 1 emission 0 diffuse 0 specular 0 phong 0 }
   #end
 #else

@@ -66,6 +66,8 @@ class Pass(IntEnum):
     sun ``j``'s :attr:`mask` red and green; blue = any surface (:func:`shadowgt.mask.unpack_exact_mask_passes`)."""
     caster_packed = 13
     """:attr:`caster` passes of several suns in one frame, packed as :attr:`mask_packed`."""
+    depth = 20
+    """The distance from the camera to the surface seen (:mod:`shadowgt.depth`), unlit; sun-independent."""
 
 
 class _Num(str):
@@ -518,6 +520,11 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
     )
 
 
+DEPTH_PERIODS = (2.0 ** 20, 2.0 ** 8, 2.0 ** -4)
+"""Periods of the depth pass's three channels, POV-Ray units (the scene spans about ``NORMALISED_RADIUS``):
+red holds distances up to 2^20 (10^4 scene radii) to 16 units, blue resolves 2^-4 / 65535, about 1e-6.
+Each period is 4096 times the next, 8 times what its 16-bit quantum needs to tell the next one's turns."""
+
 PACKED_BITS = (8, 16)
 """Output bits a channel a packed mask frame may be rendered at: it holds that many suns."""
 
@@ -572,6 +579,7 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
         sun_intensities=_Num(", ".join(_n(x) for x in sun_i)),
         sky_ambients=_Num(", ".join(_n(x) for x in sky_a)),
         sky_r=SKY_COLOR[0], sky_g=SKY_COLOR[1], sky_b=SKY_COLOR[2],
+        depth_periods=_Num(", ".join(_n(p) for p in DEPTH_PERIODS)),
         ground_material=_Num(scene.ground_material or _material(scene.ground_color)),
         textures=_Num(scene.textures_text),
         objects=_Num(scene.objects_text),
