@@ -17,6 +17,7 @@
 // Pass 10: instance ids (red = id / 65535). Pass 11: the exact-mask pass with only instance CasterId casting shadows.
 // Passes 12 and 13: passes 0 and 11 of several suns in one frame (shadowgt.mask.unpack_exact_mask_passes).
 // Passes 3-5: the sun-independent buffers of deferred shading (shadowgt.shading). Pass 20: depth (shadowgt.depth).
+// Pass 21: the nearest occluder (shadowgt.occluder): pass 10's colours seen by one ray a face of OccluderRays.
 #declare K = frame_number;
 #declare Pass = Passes[K];
 #declare SunDir = SunDirs[K];
@@ -33,6 +34,12 @@ global_settings {
   ambient_light rgb 1
 }
 
+${occluder_rays}
+#if (Pass = 21)
+  // A ray from each face's centroid along its normal (the winding makes it point at the sun); the
+  // image's pixel n (row-major) is what face n's ray meets first. Pixels beyond the faces stay black.
+  camera { mesh_camera { 1 0 mesh { OccluderRays } } }
+#else
 camera {
   perspective
   location <${cam_x}, ${cam_y}, ${cam_z}>
@@ -40,6 +47,7 @@ camera {
   right <${right_x}, ${right_y}, ${right_z}>
   up <${up_x}, ${up_y}, ${up_z}>
 }
+#end
 
 #if (Pass = 0 | Pass = 11 | Pass = 12 | Pass = 13)
   // Flat finish with brilliance 0: a channel is exactly 1 where its light
@@ -66,7 +74,7 @@ camera {
       #if (ObjId != CasterId) no_shadow #end
     #end
   #end
-#elseif (Pass = 10)
+#elseif (Pass = 10 | Pass = 21)
   // Unlit flat colour: a pixel's red is exactly the id of the object it sees (0: ground or sky).
   background { rgb 0 }
   #macro Surface(Paint)

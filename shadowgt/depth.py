@@ -19,7 +19,7 @@ import numpy as np
 
 from shadowgt.scene import DEPTH_PERIODS, PreparedScene
 
-__all__ = ["distances", "pixel_rays", "seen_points_enu"]
+__all__ = ["distances", "pixel_rays", "seen_points_enu", "seen_points_pov"]
 
 
 def distances(raw: np.ndarray) -> np.ndarray:
@@ -65,10 +65,15 @@ def pixel_rays(scene: PreparedScene, width_px: int, height_px: int) -> tuple[np.
     return origin, rays / np.linalg.norm(rays, axis=-1, keepdims=True)
 
 
-def seen_points_enu(scene: PreparedScene, raw: np.ndarray) -> np.ndarray:
-    """The ENU point (metres) each pixel sees, shape ``(H, W, 3)``; NaN where it sees nothing."""
+def seen_points_pov(scene: PreparedScene, raw: np.ndarray) -> np.ndarray:
+    """The point each pixel sees, POV-Ray axes and units, shape ``(H, W, 3)``; NaN where it sees nothing."""
     h, w = raw.shape[:2]
     origin, rays = pixel_rays(scene, w, h)
-    pov = origin + distances(raw)[..., None] * rays
+    return origin + distances(raw)[..., None] * rays
+
+
+def seen_points_enu(scene: PreparedScene, raw: np.ndarray) -> np.ndarray:
+    """The ENU point (metres) each pixel sees, shape ``(H, W, 3)``; NaN where it sees nothing."""
+    pov = seen_points_pov(scene, raw)
     tf = scene.transform
     return pov[..., [0, 2, 1]] / tf.scale + tf.offset

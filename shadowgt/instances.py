@@ -196,7 +196,7 @@ def nearer_to_receiver(points_a: np.ndarray, points_b: np.ndarray, sun_enu: np.n
 
 
 def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray], sun_enu: np.ndarray,
-                     mask: np.ndarray) -> np.ndarray:
+                     mask: np.ndarray, hits: np.ndarray | None = None) -> np.ndarray:
     """Per pixel, the id of the nearest object among those that block the sun there (uint16; 0 none).
 
     Parameters
@@ -210,6 +210,10 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
     mask : bool array (H, W)
         The frame's cast-shadow mask (all objects together): the result is
         non-zero exactly there.
+    hits : uint16 array (H, W), optional
+        Per pixel the instance a ray towards the sun meets first (:func:`shadowgt.occluder.nearest_hits`;
+        0 where none was shot). Where it names one of the instances blocking the pixel it decides, exactly;
+        elsewhere the order of hulls does.
     """
     ids = [k for k, b in blocked.items() if b.any()]
     out = np.zeros(mask.shape, np.uint16)
@@ -234,6 +238,9 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
         beaten[far] |= both
     for k in ids:
         out[blocked[k] & ~beaten[k] & (out == 0)] = k
+    if hits is not None:
+        for k in ids:
+            out[blocked[k] & (hits == k)] = k
     out[~mask] = 0
     # A pixel of the joint mask no single-caster pass found (an edge tie between passes): its neighbours' id.
     lost = mask & (out == 0)

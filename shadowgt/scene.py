@@ -68,6 +68,9 @@ class Pass(IntEnum):
     """:attr:`caster` passes of several suns in one frame, packed as :attr:`mask_packed`."""
     depth = 20
     """The distance from the camera to the surface seen (:mod:`shadowgt.depth`), unlit; sun-independent."""
+    occluder = 21
+    """What one ray a query point meets first towards the sun (:mod:`shadowgt.occluder`): the :attr:`objects`
+    colours, pixel ``n`` the ``n``-th ray's hit (``batch_scene_text``'s ``occluder_rays``)."""
 
 
 class _Num(str):
@@ -407,6 +410,33 @@ def _prism_pov(shell, holes, base_z: float, height: float, material: _Num, tf: S
     return _fill("prism", y0=y0, y1=y1, point_count=len(q), points=points, material=material)
 
 
+OCCLUDER_RAY_FACE = 4.0
+"""Size of a query ray's triangle, POV-Ray units: POV-Ray keeps mesh vertices in single precision, so its
+normal, the ray's direction, is good to about 1e-7 · NORMALISED_RADIUS / OCCLUDER_RAY_FACE rad."""
+
+
+def occluder_rays_text(origins_pov: np.ndarray, directions_pov: np.ndarray) -> _Num:
+    """The ``OccluderRays`` mesh of :attr:`Pass.occluder`: face ``n`` a triangle centred on ``origins_pov[n]``
+    whose normal is ``directions_pov[n]`` (unit vectors), POV-Ray axes and units.
+
+    POV-Ray's mesh camera shoots each face's ray from its centroid along ``-(v1 - v0) × (v2 - v0)`` (its
+    left-handed axes), so the vertices go round the direction clockwise seen from its head.
+    """
+    o = np.asarray(origins_pov, dtype=float).reshape(-1, 3)
+    d = np.asarray(directions_pov, dtype=float).reshape(-1, 3)
+    helper = np.where(np.abs(d[:, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
+    u = np.cross(d, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(d, u)
+    a = OCCLUDER_RAY_FACE / 2.0
+    corners = [o + a * u, o + a * (-0.5 * u + 0.75 ** 0.5 * v), o + a * (-0.5 * u - 0.75 ** 0.5 * v)]
+    # (c1 - c0) × (c2 - c0) is along +d for u, v, d right-handed: swap c1 and c2 for POV-Ray's -d.
+    verts = np.stack([corners[0], corners[2], corners[1]], axis=1).reshape(-1, 3)
+    faces = np.arange(len(verts), dtype=np.int64).reshape(-1, 3)
+    return _fill("occluder_rays", vertex_count=len(verts), vertices=_Num(", ".join(_numbers(verts, "%r"))),
+                 face_count=len(faces), faces=_Num(", ".join(_numbers(faces, "%d"))))
+
+
 def _mesh_pov(vertices_pov: np.ndarray, triangles: np.ndarray, material: _Num) -> _Num:
     """A ``mesh2`` from POV-Ray-unit vertices and integer triangles (numbers only)."""
     # 10 significant digits: 1e-8 of the ~100-unit normalised scene, far below a pixel.
@@ -531,7 +561,8 @@ PACKED_BITS = (8, 16)
 
 def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass],
                      casters: list[int] | None = None, *, sun_intensities=None, sky_ambients=None,
-                     packed_suns: list[np.ndarray] | None = None, packed_bits: int = 8) -> str:
+                     packed_suns: list[np.ndarray] | None = None, packed_bits: int = 8,
+                     occluder_rays: _Num | None = None) -> str:
     """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
     ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector);
     ``casters[k]`` is the one instance (its 1-based id) casting shadows in a ``Pass.caster`` frame;
@@ -540,6 +571,7 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
     A :attr:`Pass.mask_packed` or :attr:`Pass.caster_packed` frame ``k`` is lit by the suns
     ``packed_suns[k]`` (shape ``(m, 3)``, ENU unit vectors, ``1 <= m <= packed_bits``) instead, and
     must be rendered with ``packed_bits`` output bits a channel (``sun_dirs_enu[k]`` is not used).
+    A :attr:`Pass.occluder` frame shoots the rays ``occluder_rays`` (:func:`occluder_rays_text`).
     """
     if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
         raise ValueError("one sun direction per pass")
@@ -580,6 +612,7 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
         sky_ambients=_Num(", ".join(_n(x) for x in sky_a)),
         sky_r=SKY_COLOR[0], sky_g=SKY_COLOR[1], sky_b=SKY_COLOR[2],
         depth_periods=_Num(", ".join(_n(p) for p in DEPTH_PERIODS)),
+        occluder_rays=_Num("") if occluder_rays is None else occluder_rays,
         ground_material=_Num(scene.ground_material or _material(scene.ground_color)),
         textures=_Num(scene.textures_text),
         objects=_Num(scene.objects_text),

@@ -21,6 +21,7 @@ from typing import Iterator
 
 import numpy as np
 
+from shadowgt import depth, occluder
 from shadowgt import instances as inst
 from shadowgt.models import JobRequest, Output
 from shadowgt.passes import FramePass, SunPasses, SunSet
@@ -68,6 +69,7 @@ class Instances(TruthKind):
         self._object_ids: np.ndarray | None = None
         self._instance_solids: list | None = None
         self._hulls: dict[int, np.ndarray] | None = None
+        self._seen_points: np.ndarray | None = None
 
     @classmethod
     def active(cls, output: Output) -> bool:
@@ -128,11 +130,38 @@ class Instances(TruthKind):
                 out[i][s.caster] = hit
         return out
 
+    def seen_points(self) -> np.ndarray:
+        """The point each canvas pixel sees (POV-Ray units, NaN: sky), from one depth pass of the job."""
+        with self._ids_lock:
+            if self._seen_points is None:
+                [img] = self.job.render_static((Pass.depth,), cache=True)
+                raw = np.rint(img.astype(np.float64) * 65535.0)
+                self._seen_points = depth.seen_points_pov(self.job.scene, raw)
+            return self._seen_points
+
+    def occluder_hits(self, index: int, blocked: dict[int, np.ndarray]) -> np.ndarray | None:
+        """Where two or more instances block a pixel of frame ``index``, the one a ray from it towards the sun
+        meets first (:func:`shadowgt.occluder.nearest_hits`); 0 elsewhere. None when no shadows overlap."""
+        if len(blocked) < 2:
+            return None
+        count = sum(b.astype(np.uint16) for b in blocked.values())
+        both = count >= 2
+        if not both.any():
+            return None
+        pts = self.seen_points()[both]
+        ok = np.isfinite(pts).all(axis=1)
+        hits = np.zeros(both.shape, np.uint16)
+        ids = occluder.nearest_hits(self.job.runner, self.job.scene, self.job.plan.sun_direction_enu[index], pts[ok])
+        rows, cols = np.nonzero(both)
+        hits[rows[ok], cols[ok]] = ids
+        return hits
+
     def finish(self, frame: Frame) -> list[FileOut]:
         if self._hulls is None:
             self._hulls = {i.id: hull for i, hull, _ in self.instance_solids}
-        shadows = inst.nearest_occluder(frame.extras[self.name], self._hulls,
-                                        self.job.plan.sun_direction_enu[frame.index], frame.cast_shadow)
+        blocked = frame.extras[self.name]
+        shadows = inst.nearest_occluder(blocked, self._hulls, self.job.plan.sun_direction_enu[frame.index],
+                                        frame.cast_shadow, hits=self.occluder_hits(frame.index, blocked))
         warp = self.job.warp
         if warp is not None:
             shadows = warp.mask(shadows)
