@@ -16,15 +16,16 @@ Method. Per frame and instance ``k``, one exact-mask pass in which only ``k``
 casts shadows, traced only in ``k``'s shadow region (a feature's: from the
 bounds of its own polygons, so a city block of 40 features makes 40 small
 passes, not 40 over the whole image), gives the pixels ``k`` blocks. Where
-several instances block a pixel, the nearest is found from their order along
-the sun: two disjoint convex solids met by one line parallel to the sun are met
-in the same order by every such line (a plane separates them), so one line
-through the overlap of their shadows, cut with their convex hulls, orders them
-for the whole frame. Solids that are not convex (trees, concave prisms, meshes,
-building features: a footprint polygon, maybe concave, with courtyards, or
-several polygons) are ordered by their convex hulls; only a solid standing
-inside another one's hollow can then be misordered. Terrain is ground (0): a
-shadow the terrain casts on itself takes the id of the nearest shadow beside it.
+several instances block a pixel, POV-Ray is asked which one a ray from the
+pixel's point (the depth pass, :mod:`shadowgt.depth`) towards the sun meets
+first (:mod:`shadowgt.occluder`): exact for any solid, a box in an L's notch, a
+building in a courtyard, meshes hooked into each other. Only where that ray
+meets none of the blocking instances (an edge tie) does their order along the
+sun decide: two disjoint convex solids met by one line parallel to the sun are
+met in the same order by every such line, so one line through the overlap of
+their shadows, cut with their convex hulls, orders them for the whole frame.
+Terrain is ground (0): a shadow the terrain casts on itself takes the id of the
+nearest shadow beside it.
 
 ``annotations.json`` (SOBA's COCO style): ``images`` are frames, ``categories``
 1 = Object and 2 = Shadow, one object and one shadow annotation per (frame,

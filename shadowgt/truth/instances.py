@@ -10,8 +10,11 @@ method), and the job ``instances.csv`` (each id's object) and
 * ``shadows/``: for each instance, one set of sun passes in which only it casts
   shadows (:attr:`shadowgt.scene.Pass.caster`), for the batch's frames whose
   region of its shadow is seen, traced only there; where several instances block
-  a pixel of the frame's cast-shadow mask the nearest occluder takes it
-  (:func:`shadowgt.instances.nearest_occluder`).
+  a pixel of the frame's cast-shadow mask the nearest occluder takes it: the
+  instance a ray from the pixel's point towards the sun meets first, one small
+  :attr:`shadowgt.scene.Pass.occluder` render a frame over those pixels only,
+  their points from one static :attr:`shadowgt.scene.Pass.depth` pass
+  (:func:`shadowgt.instances.nearest_occluder`, :mod:`shadowgt.occluder`).
 """
 
 from __future__ import annotations
