@@ -37,7 +37,7 @@ global_settings {
 ${occluder_rays}
 #if (Pass = 21)
   // A ray from each face's centroid along its normal (the winding makes it point at the sun); the
-  // image's pixel n (row-major) is what face n's ray meets first. Pixels beyond the faces stay black.
+  // image's pixel n (one row) is what face n's ray meets first. Pixels beyond the faces stay black.
   camera { mesh_camera { 1 0 mesh { OccluderRays } } }
 #else
 camera {

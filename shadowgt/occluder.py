@@ -10,13 +10,11 @@ painted with its instance id (the :attr:`~shadowgt.scene.Pass.objects`
 colours). That is the nearest occluder by definition, for any solid: concave
 prisms, courtyards, meshes hooked into each other; no ordering of hulls.
 
-It costs one small POV-Ray render a frame that has overlapping shadows (one
-pixel a ray, ``OCCLUDER_RAYS_PER_ROW`` a row) and the one depth pass of the job.
+It costs one small POV-Ray render a frame that has overlapping shadows (an image
+of one row, a pixel a ray) and the one depth pass of the job.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -48,9 +46,13 @@ def nearest_hits(runner: PovrayRunner, scene: PreparedScene, sun_enu: np.ndarray
         return np.zeros(0, np.uint16)
     s = scene.transform.direction(np.asarray(sun_enu, dtype=float).reshape(1, 3))[0]
     s = s / np.linalg.norm(s)
-    rays = occluder_rays_text(pts + cfg.OCCLUDER_RAY_OFFSET_UNITS * s, np.broadcast_to(s, pts.shape))
-    w = min(n, cfg.OCCLUDER_RAYS_PER_ROW)
-    h = math.ceil(n / w)
-    text = batch_scene_text(scene, np.asarray(sun_enu, float).reshape(1, 3), [Pass.occluder], occluder_rays=rays)
-    [img] = runner.render_batch(text, 1, w, h, bits=16, antialias=False, extra_files=scene.files, raw=True)
-    return np.asarray(img[..., 0]).reshape(-1)[:n].astype(np.uint16)
+    origins = pts + cfg.OCCLUDER_RAY_OFFSET_UNITS * s
+    out = np.zeros(n, np.uint16)
+    for a in range(0, n, cfg.OCCLUDER_RAYS_PER_RENDER):
+        part = origins[a : a + cfg.OCCLUDER_RAYS_PER_RENDER]
+        rays = occluder_rays_text(part, np.broadcast_to(s, part.shape))
+        text = batch_scene_text(scene, np.asarray(sun_enu, float).reshape(1, 3), [Pass.occluder], occluder_rays=rays)
+        # One row: pixel n is face n (a second row would be numbered one short, see the setting).
+        [img] = runner.render_batch(text, 1, len(part), 1, bits=16, antialias=False, extra_files=scene.files, raw=True)
+        out[a : a + len(part)] = img[0, :, 0]
+    return out

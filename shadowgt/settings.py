@@ -234,8 +234,9 @@ OCCLUDER_RAY_OFFSET_UNITS = 1.0e-3
 """How far towards the sun a nearest-occluder query ray starts from the point seen, POV-Ray units (the
 scene spans about 100): clear of the receiver it starts on, whose point the depth pass gives to about
 1e-6 and POV-Ray's single-precision mesh vertices to about 1e-5 (shadowgt.occluder)."""
-OCCLUDER_RAYS_PER_ROW = 256
-"""Columns of a nearest-occluder pass's image: ray ``n`` is pixel ``(n // 256, n % 256)``."""
+OCCLUDER_RAYS_PER_RENDER = 65536
+"""Rays of one nearest-occluder render, its image one row of them: POV-Ray 3.7's mesh camera numbers
+the pixels of a second row one short (pixel (1, 0) shoots face W - 1), the first row exactly."""
 MASK_SUNS_PER_POVRAY_FRAME = 16
 """Suns whose exact-mask passes one POV-Ray frame holds (shadowgt.pipeline.render_mask_passes): each
 camera ray is traced once for all of them, each sun adds only its shadow rays. 1 renders a frame a sun.
