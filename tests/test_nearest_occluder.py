@@ -109,3 +109,17 @@ def test_two_interlocked_meshes(tmp_path):
               "height_px": 120}
     store = _render(tmp_path, camera, [mesh, dict(mesh)], meshes={0: ARCH, 1: RING})
     _check(store, camera, [*ARCH, *RING], [1] * len(ARCH) + [2] * len(RING))
+
+
+def test_the_fallback_hull_of_a_building_feature_is_its_own():
+    """Where no ray decides (an edge tie), features are ordered by their own hulls, not the whole object's."""
+    from shadowgt.instances import instance_solids
+    from tests.test_instances import L_TOWER_M, POST_M, _buildings_scene
+
+    request = JobRequest.model_validate(make_request(scene={"objects": _buildings_scene()[0]}))
+    solids = instance_solids(request)
+    for (inst, hull, _), (footprint, height) in zip(solids, ((L_TOWER_M, 2.0), (POST_M, 0.9))):
+        xy = np.asarray(footprint)
+        assert inst.feature is not None
+        assert np.allclose(hull[:, :2].min(axis=0), xy.min(axis=0)) and np.allclose(hull[:, :2].max(axis=0), xy.max(axis=0))
+        assert np.isclose(hull[:, 2].max(), height)
