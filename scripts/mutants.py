@@ -209,8 +209,8 @@ MUTANTS = [
            "where two objects block the sun, the one further from the receiver gets the pixel"),
     # Exact for any solid (issue 23): the overlap asked of POV-Ray pixel by pixel, not ordered by hulls
     Mutant("nearest-occluder-by-hulls", "shadowgt/truth/instances.py",
-           "frame.cast_shadow, hits=self.occluder_hits(frame.index, blocked))",
-           "frame.cast_shadow, hits=None)",
+           "        return {i: (out[i], nearest[i]) for i in indices}",
+           "        return {i: (out[i], None) for i in indices}",
            ("tests/test_nearest_occluder.py::test_a_box_in_an_l_shaped_buildings_notch",
             "tests/test_nearest_occluder.py::test_a_building_standing_in_a_courtyard",
             "tests/test_nearest_occluder.py::test_two_interlocked_meshes"),

@@ -10,8 +10,8 @@ painted with its instance id (the :attr:`~shadowgt.scene.Pass.objects`
 colours). That is the nearest occluder by definition, for any solid: concave
 prisms, courtyards, meshes hooked into each other; no ordering of hulls.
 
-It costs one small POV-Ray render a frame that has overlapping shadows (an image
-of one row, a pixel a ray) and the one depth pass of the job.
+It costs one small POV-Ray render a batch whose shadows overlap (an image of one
+row, a pixel a ray, the rays of all its frames) and the one depth pass of the job.
 """
 
 from __future__ import annotations
@@ -25,13 +25,14 @@ from shadowgt.scene import Pass, PreparedScene, batch_scene_text, occluder_rays_
 __all__ = ["nearest_hits"]
 
 
-def nearest_hits(runner: PovrayRunner, scene: PreparedScene, sun_enu: np.ndarray, points_pov: np.ndarray) -> np.ndarray:
-    """The instance id a ray from each point towards the sun meets first (uint16; 0: none, or the ground).
+def nearest_hits(runner: PovrayRunner, scene: PreparedScene, suns_enu: np.ndarray, points_pov: np.ndarray) -> np.ndarray:
+    """The instance id a ray from each point towards its sun meets first (uint16; 0: none, or the ground).
 
     Parameters
     ----------
-    sun_enu : numpy.ndarray, shape (3,)
-        Unit vector towards the sun, ENU.
+    suns_enu : numpy.ndarray, shape (3,) or (N, 3)
+        Unit vector(s) towards the sun, ENU: one for all points or one a point (the frames of a batch
+        share a render).
     points_pov : numpy.ndarray, shape (N, 3)
         The receiver points, POV-Ray axes and units (:func:`shadowgt.depth.seen_points_pov`), finite.
 
@@ -44,15 +45,17 @@ def nearest_hits(runner: PovrayRunner, scene: PreparedScene, sun_enu: np.ndarray
     n = len(pts)
     if n == 0:
         return np.zeros(0, np.uint16)
-    s = scene.transform.direction(np.asarray(sun_enu, dtype=float).reshape(1, 3))[0]
-    s = s / np.linalg.norm(s)
+    s = scene.transform.direction(np.broadcast_to(np.asarray(suns_enu, dtype=float), pts.shape))
+    s = s / np.linalg.norm(s, axis=1, keepdims=True)
     origins = pts + cfg.OCCLUDER_RAY_OFFSET_UNITS * s
     out = np.zeros(n, np.uint16)
     for a in range(0, n, cfg.OCCLUDER_RAYS_PER_RENDER):
-        part = origins[a : a + cfg.OCCLUDER_RAYS_PER_RENDER]
-        rays = occluder_rays_text(part, np.broadcast_to(s, part.shape))
-        text = batch_scene_text(scene, np.asarray(sun_enu, float).reshape(1, 3), [Pass.occluder], occluder_rays=rays)
+        part = slice(a, a + cfg.OCCLUDER_RAYS_PER_RENDER)
+        rays = occluder_rays_text(origins[part], s[part])
+        # The pass lights nothing: any sun fills the template's slot.
+        text = batch_scene_text(scene, np.array([[0.0, 0.0, 1.0]]), [Pass.occluder], occluder_rays=rays)
         # One row: pixel n is face n (a second row would be numbered one short, see the setting).
-        [img] = runner.render_batch(text, 1, len(part), 1, bits=16, antialias=False, extra_files=scene.files, raw=True)
-        out[a : a + len(part)] = img[0, :, 0]
+        [img] = runner.render_batch(text, 1, len(origins[part]), 1, bits=16, antialias=False,
+                                    extra_files=scene.files, raw=True)
+        out[part] = img[0, :, 0]
     return out

@@ -105,7 +105,16 @@ class Instances(TruthKind):
     def sun_passes(self, indices: list[int]) -> SunPasses:
         """One set an instance: the frames ``indices`` whose shadow of it can be seen, only it casting
         shadows, traced only in the union of that instance's shadow regions over them."""
+        if len(self.instance_solids) >= 2 and self._seen_points is None:
+            # The depth pass beside the one-caster passes, not after them: collect needs it where shadows overlap.
+            threading.Thread(target=self._prefetch_seen_points, daemon=True).start()
         return SunPasses(self._caster_sets(indices), parallel=CASTER_PROCESSES)
+
+    def _prefetch_seen_points(self) -> None:
+        try:
+            self.seen_points()
+        except Exception:  # noqa: BLE001 - only a head start: collect renders it again and raises there
+            pass
 
     def _caster_sets(self, indices: list[int]) -> Iterator[SunSet]:
         # A generator: each instance's processes start while the next instance's region is found.
@@ -125,13 +134,15 @@ class Instances(TruthKind):
                 region = None if region is None else region.scaled(job.canvas_scale)
                 yield SunSet(sun[frames], frames, region, caster=k)
 
-    def collect(self, indices, passes, masks) -> dict[int, dict[int, np.ndarray]]:
-        """Per frame and instance, where that instance alone casts a shadow (canvas pixels)."""
+    def collect(self, indices, passes, masks) -> dict[int, tuple[dict[int, np.ndarray], np.ndarray | None]]:
+        """Per frame: where each instance alone casts a shadow (instance → canvas pixels), and where those
+        overlap the nearest occluder's id (:meth:`occluder_hits`)."""
         out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
         for s, hits in zip(passes.sets, masks):
             for i, hit in zip(s.labels, hits):
                 out[i][s.caster] = hit
-        return out
+        nearest = self.occluder_hits(out)
+        return {i: (out[i], nearest[i]) for i in indices}
 
     def seen_points(self) -> np.ndarray:
         """The point each canvas pixel sees (POV-Ray units, NaN: sky), from one depth pass of the job."""
@@ -142,29 +153,40 @@ class Instances(TruthKind):
                 self._seen_points = depth.seen_points_pov(self.job.scene, raw)
             return self._seen_points
 
-    def occluder_hits(self, index: int, blocked: dict[int, np.ndarray]) -> np.ndarray | None:
-        """Where two or more instances block a pixel of frame ``index``, the one a ray from it towards the sun
-        meets first (:func:`shadowgt.occluder.nearest_hits`); 0 elsewhere. None when no shadows overlap."""
-        if len(blocked) < 2:
-            return None
-        count = sum(b.astype(np.uint16) for b in blocked.values())
-        both = count >= 2
-        if not both.any():
-            return None
-        pts = self.seen_points()[both]
-        ok = np.isfinite(pts).all(axis=1)
-        hits = np.zeros(both.shape, np.uint16)
-        ids = occluder.nearest_hits(self.job.runner, self.job.scene, self.job.plan.sun_direction_enu[index], pts[ok])
-        rows, cols = np.nonzero(both)
-        hits[rows[ok], cols[ok]] = ids
-        return hits
+    def occluder_hits(self, blocked: dict[int, dict[int, np.ndarray]]) -> dict[int, np.ndarray | None]:
+        """Per frame, where two or more instances block a pixel, the one a ray from it towards the sun meets
+        first (:func:`shadowgt.occluder.nearest_hits`), 0 elsewhere; None where no shadows overlap.
+        ``blocked`` is :meth:`collect`'s, frame → instance → pixels; all frames share one render."""
+        sun = self.job.plan.sun_direction_enu
+        where, suns, points = {}, [], []
+        for i, b in blocked.items():
+            both = sum(m.astype(np.uint16) for m in b.values()) >= 2 if len(b) >= 2 else None
+            if both is None or not both.any():
+                continue
+            pts = self.seen_points()[both]
+            ok = np.isfinite(pts).all(axis=1)
+            rows, cols = np.nonzero(both)
+            where[i] = (both.shape, rows[ok], cols[ok])
+            points.append(pts[ok])
+            suns.append(np.broadcast_to(sun[i], pts[ok].shape))
+        out: dict[int, np.ndarray | None] = {i: None for i in blocked}
+        if not where:
+            return out
+        ids = occluder.nearest_hits(self.job.runner, self.job.scene, np.vstack(suns), np.vstack(points))
+        a = 0
+        for i, (shape, rows, cols) in where.items():
+            hits = np.zeros(shape, np.uint16)
+            hits[rows, cols] = ids[a : a + len(rows)]
+            a += len(rows)
+            out[i] = hits
+        return out
 
     def finish(self, frame: Frame) -> list[FileOut]:
         if self._hulls is None:
             self._hulls = {i.id: hull for i, hull, _ in self.instance_solids}
-        blocked = frame.extras[self.name]
+        blocked, hits = frame.extras[self.name]
         shadows = inst.nearest_occluder(blocked, self._hulls, self.job.plan.sun_direction_enu[frame.index],
-                                        frame.cast_shadow, hits=self.occluder_hits(frame.index, blocked))
+                                        frame.cast_shadow, hits=hits)
         warp = self.job.warp
         if warp is not None:
             shadows = warp.mask(shadows)
