@@ -224,12 +224,17 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
     box = np.array([[r[0], r[-1], c[0], c[-1]] for r, c in
                     ((np.flatnonzero(blocked[k].any(axis=1)), np.flatnonzero(blocked[k].any(axis=0))) for k in ids)]
                    ).reshape(-1, 4)
+    # Pixels the rays decide need no order of hulls: a pair whose shared pixels are all decided is skipped.
+    decided = np.zeros(mask.shape, bool)
+    if hits is not None:
+        for k in ids:
+            decided |= blocked[k] & (hits == k)
     meet = ((box[:, None, 0] <= box[None, :, 1]) & (box[None, :, 0] <= box[:, None, 1])
             & (box[:, None, 2] <= box[None, :, 3]) & (box[None, :, 2] <= box[:, None, 3]))
     for i, j in np.argwhere(np.triu(meet, 1)):
         a, b = ids[i], ids[j]
         both = blocked[a] & blocked[b]
-        if not both.any():
+        if not (both & ~decided).any():
             continue
         which = nearer_to_receiver(hulls[a], hulls[b], sun_enu)
         if which is None:
