@@ -16,15 +16,16 @@ Method. Per frame and instance ``k``, one exact-mask pass in which only ``k``
 casts shadows, traced only in ``k``'s shadow region (a feature's: from the
 bounds of its own polygons, so a city block of 40 features makes 40 small
 passes, not 40 over the whole image), gives the pixels ``k`` blocks. Where
-several instances block a pixel, the nearest is found from their order along
-the sun: two disjoint convex solids met by one line parallel to the sun are met
-in the same order by every such line (a plane separates them), so one line
-through the overlap of their shadows, cut with their convex hulls, orders them
-for the whole frame. Solids that are not convex (trees, concave prisms, meshes,
-building features: a footprint polygon, maybe concave, with courtyards, or
-several polygons) are ordered by their convex hulls; only a solid standing
-inside another one's hollow can then be misordered. Terrain is ground (0): a
-shadow the terrain casts on itself takes the id of the nearest shadow beside it.
+several instances block a pixel, POV-Ray is asked which one a ray from the
+pixel's point (the depth pass, :mod:`shadowgt.depth`) towards the sun meets
+first (:mod:`shadowgt.occluder`): exact for any solid, a box in an L's notch, a
+building in a courtyard, meshes hooked into each other. Only where that ray
+meets none of the blocking instances (an edge tie) does their order along the
+sun decide: two disjoint convex solids met by one line parallel to the sun are
+met in the same order by every such line, so one line through the overlap of
+their shadows, cut with their convex hulls, orders them for the whole frame.
+Terrain is ground (0): a shadow the terrain casts on itself takes the id of the
+nearest shadow beside it.
 
 ``annotations.json`` (SOBA's COCO style): ``images`` are frames, ``categories``
 1 = Object and 2 = Shadow, one object and one shadow annotation per (frame,
@@ -196,7 +197,7 @@ def nearer_to_receiver(points_a: np.ndarray, points_b: np.ndarray, sun_enu: np.n
 
 
 def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray], sun_enu: np.ndarray,
-                     mask: np.ndarray) -> np.ndarray:
+                     mask: np.ndarray, hits: np.ndarray | None = None) -> np.ndarray:
     """Per pixel, the id of the nearest object among those that block the sun there (uint16; 0 none).
 
     Parameters
@@ -210,6 +211,10 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
     mask : bool array (H, W)
         The frame's cast-shadow mask (all objects together): the result is
         non-zero exactly there.
+    hits : uint16 array (H, W), optional
+        Per pixel the instance a ray towards the sun meets first (:func:`shadowgt.occluder.nearest_hits`;
+        0 where none was shot). Where it names one of the instances blocking the pixel it decides, exactly;
+        elsewhere the order of hulls does.
     """
     ids = [k for k, b in blocked.items() if b.any()]
     out = np.zeros(mask.shape, np.uint16)
@@ -219,12 +224,17 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
     box = np.array([[r[0], r[-1], c[0], c[-1]] for r, c in
                     ((np.flatnonzero(blocked[k].any(axis=1)), np.flatnonzero(blocked[k].any(axis=0))) for k in ids)]
                    ).reshape(-1, 4)
+    # Pixels the rays decide need no order of hulls: a pair whose shared pixels are all decided is skipped.
+    decided = np.zeros(mask.shape, bool)
+    if hits is not None:
+        for k in ids:
+            decided |= blocked[k] & (hits == k)
     meet = ((box[:, None, 0] <= box[None, :, 1]) & (box[None, :, 0] <= box[:, None, 1])
             & (box[:, None, 2] <= box[None, :, 3]) & (box[None, :, 2] <= box[:, None, 3]))
     for i, j in np.argwhere(np.triu(meet, 1)):
         a, b = ids[i], ids[j]
         both = blocked[a] & blocked[b]
-        if not both.any():
+        if not (both & ~decided).any():
             continue
         which = nearer_to_receiver(hulls[a], hulls[b], sun_enu)
         if which is None:
@@ -234,6 +244,9 @@ def nearest_occluder(blocked: dict[int, np.ndarray], hulls: dict[int, np.ndarray
         beaten[far] |= both
     for k in ids:
         out[blocked[k] & ~beaten[k] & (out == 0)] = k
+    if hits is not None:
+        for k in ids:
+            out[blocked[k] & (hits == k)] = k
     out[~mask] = 0
     # A pixel of the joint mask no single-caster pass found (an edge tie between passes): its neighbours' id.
     lost = mask & (out == 0)

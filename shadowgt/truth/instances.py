@@ -10,8 +10,11 @@ method), and the job ``instances.csv`` (each id's object) and
 * ``shadows/``: for each instance, one set of sun passes in which only it casts
   shadows (:attr:`shadowgt.scene.Pass.caster`), for the batch's frames whose
   region of its shadow is seen, traced only there; where several instances block
-  a pixel of the frame's cast-shadow mask the nearest occluder takes it
-  (:func:`shadowgt.instances.nearest_occluder`).
+  a pixel of the frame's cast-shadow mask the nearest occluder takes it: the
+  instance a ray from the pixel's point towards the sun meets first, one small
+  :attr:`shadowgt.scene.Pass.occluder` render a frame over those pixels only,
+  their points from one static :attr:`shadowgt.scene.Pass.depth` pass
+  (:func:`shadowgt.instances.nearest_occluder`, :mod:`shadowgt.occluder`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from typing import Iterator
 
 import numpy as np
 
+from shadowgt import depth, occluder
 from shadowgt import instances as inst
 from shadowgt.models import JobRequest, Output
 from shadowgt.passes import FramePass, SunPasses, SunSet
@@ -68,6 +72,7 @@ class Instances(TruthKind):
         self._object_ids: np.ndarray | None = None
         self._instance_solids: list | None = None
         self._hulls: dict[int, np.ndarray] | None = None
+        self._seen_points: np.ndarray | None = None
 
     @classmethod
     def active(cls, output: Output) -> bool:
@@ -100,7 +105,16 @@ class Instances(TruthKind):
     def sun_passes(self, indices: list[int]) -> SunPasses:
         """One set an instance: the frames ``indices`` whose shadow of it can be seen, only it casting
         shadows, traced only in the union of that instance's shadow regions over them."""
+        if len(self.instance_solids) >= 2 and self._seen_points is None:
+            # The depth pass beside the one-caster passes, not after them: collect needs it where shadows overlap.
+            threading.Thread(target=self._prefetch_seen_points, daemon=True).start()
         return SunPasses(self._caster_sets(indices), parallel=CASTER_PROCESSES)
+
+    def _prefetch_seen_points(self) -> None:
+        try:
+            self.seen_points()
+        except Exception:  # noqa: BLE001 - only a head start: collect renders it again and raises there
+            pass
 
     def _caster_sets(self, indices: list[int]) -> Iterator[SunSet]:
         # A generator: each instance's processes start while the next instance's region is found.
@@ -120,19 +134,59 @@ class Instances(TruthKind):
                 region = None if region is None else region.scaled(job.canvas_scale)
                 yield SunSet(sun[frames], frames, region, caster=k)
 
-    def collect(self, indices, passes, masks) -> dict[int, dict[int, np.ndarray]]:
-        """Per frame and instance, where that instance alone casts a shadow (canvas pixels)."""
+    def collect(self, indices, passes, masks) -> dict[int, tuple[dict[int, np.ndarray], np.ndarray | None]]:
+        """Per frame: where each instance alone casts a shadow (instance → canvas pixels), and where those
+        overlap the nearest occluder's id (:meth:`occluder_hits`)."""
         out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
         for s, hits in zip(passes.sets, masks):
             for i, hit in zip(s.labels, hits):
                 out[i][s.caster] = hit
+        nearest = self.occluder_hits(out)
+        return {i: (out[i], nearest[i]) for i in indices}
+
+    def seen_points(self) -> np.ndarray:
+        """The point each canvas pixel sees (POV-Ray units, NaN: sky), from one depth pass of the job."""
+        with self._ids_lock:
+            if self._seen_points is None:
+                [img] = self.job.render_static((Pass.depth,), cache=True)
+                raw = np.rint(img.astype(np.float64) * 65535.0)
+                self._seen_points = depth.seen_points_pov(self.job.scene, raw)
+            return self._seen_points
+
+    def occluder_hits(self, blocked: dict[int, dict[int, np.ndarray]]) -> dict[int, np.ndarray | None]:
+        """Per frame, where two or more instances block a pixel, the one a ray from it towards the sun meets
+        first (:func:`shadowgt.occluder.nearest_hits`), 0 elsewhere; None where no shadows overlap.
+        ``blocked`` is :meth:`collect`'s, frame → instance → pixels; all frames share one render."""
+        sun = self.job.plan.sun_direction_enu
+        where, suns, points = {}, [], []
+        for i, b in blocked.items():
+            both = sum(m.astype(np.uint16) for m in b.values()) >= 2 if len(b) >= 2 else None
+            if both is None or not both.any():
+                continue
+            pts = self.seen_points()[both]
+            ok = np.isfinite(pts).all(axis=1)
+            rows, cols = np.nonzero(both)
+            where[i] = (both.shape, rows[ok], cols[ok])
+            points.append(pts[ok])
+            suns.append(np.broadcast_to(sun[i], pts[ok].shape))
+        out: dict[int, np.ndarray | None] = {i: None for i in blocked}
+        if not where:
+            return out
+        ids = occluder.nearest_hits(self.job.runner, self.job.scene, np.vstack(suns), np.vstack(points))
+        a = 0
+        for i, (shape, rows, cols) in where.items():
+            hits = np.zeros(shape, np.uint16)
+            hits[rows, cols] = ids[a : a + len(rows)]
+            a += len(rows)
+            out[i] = hits
         return out
 
     def finish(self, frame: Frame) -> list[FileOut]:
         if self._hulls is None:
             self._hulls = {i.id: hull for i, hull, _ in self.instance_solids}
-        shadows = inst.nearest_occluder(frame.extras[self.name], self._hulls,
-                                        self.job.plan.sun_direction_enu[frame.index], frame.cast_shadow)
+        blocked, hits = frame.extras[self.name]
+        shadows = inst.nearest_occluder(blocked, self._hulls, self.job.plan.sun_direction_enu[frame.index],
+                                        frame.cast_shadow, hits=hits)
         warp = self.job.warp
         if warp is not None:
             shadows = warp.mask(shadows)
