@@ -26,14 +26,23 @@ a live process's folder.
 
 **Cancel.** A runner given a ``cancel`` event polls it while POV-Ray runs and
 kills the process group as soon as it is set (:class:`RenderCanceled`).
+
+**The last frame.** POV-Ray 3.7 takes about 0.3 s to shut down after it has
+closed its last frame's file (its threads poll for each other every 50 to 100
+ms); nothing it does then changes a frame. The runner watches the work folder
+(inotify) for each frame file's close, and once every frame is on disk in full
+it reads them and kills the process instead of waiting for it to exit.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import re
+import selectors
 import shutil
 import signal
+import struct
 import subprocess
 import tempfile
 import threading
@@ -255,7 +264,13 @@ class PovrayRunner:
                 "LANG": "C",
             }
             timeout = self.timeout_s + self.per_frame_timeout_s * frame_count
-            with (sandboxed(args, work_dir, binary) if self.sandbox == "bwrap" else nullcontext((args, ()))) as (args, fds):
+
+            def frames() -> list[np.ndarray]:
+                return [_read_frame(p, width_px, height_px, region, raw) for p in _frame_files(work_dir, frame_count)]
+
+            # Watched before POV-Ray starts, so that no frame's close is missed.
+            with _CloseWatch(work_dir) as watch, (
+                    sandboxed(args, work_dir, binary) if self.sandbox == "bwrap" else nullcontext((args, ()))) as (args, fds):
                 proc = subprocess.Popen(
                     args,
                     cwd=work_dir,
@@ -267,33 +282,118 @@ class PovrayRunner:
                     preexec_fn=_die_with_parent,
                     pass_fds=fds,  # the seccomp filter, read by bubblewrap
                 )
-            stderr = self._wait(proc, timeout)
+                try:
+                    stderr, early = self._wait(proc, timeout, watch, frame_count, frames)
+                finally:
+                    proc.stderr.close()
+            if early is not None:
+                return early
             err_text = stderr.decode("utf-8", "replace")[-_STDERR_TAIL_CHARS:]
             if proc.returncode != 0:
                 raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
-            files = _frame_files(work_dir, frame_count)
-            return [_read_frame(p, width_px, height_px, region, raw) for p in files]
+            return frames()
 
     def _raise_if_canceled(self) -> None:
         if self.cancel is not None and self.cancel.is_set():
             raise RenderCanceled("canceled")
 
-    def _wait(self, proc: subprocess.Popen, timeout_s: float) -> bytes:
-        """POV-Ray's stderr once it exits; kill its process group on timeout or cancel."""
+    def _wait(self, proc: subprocess.Popen, timeout_s: float, watch: "_CloseWatch", frame_count: int,
+              frames) -> tuple[bytes, list[np.ndarray] | None]:
+        """POV-Ray's stderr once it exits, and None; or, as soon as ``watch`` has seen every frame file
+        closed and ``frames()`` reads them all in full, the frames (POV-Ray is then killed, its shutdown
+        is only waits). Kills its process group on timeout or cancel."""
         deadline = time.monotonic() + timeout_s
-        # Without a cancel event one wait suffices; with one, wake up to look at it.
+        # Without a cancel event only the deadline and the frame files wake us; with one, look at it.
         step = CANCEL_POLL_S if self.cancel is not None else timeout_s
-        while True:
-            try:
-                _, stderr = proc.communicate(timeout=max(0.01, min(step, deadline - time.monotonic())))
-                return stderr or b""
-            except subprocess.TimeoutExpired:
+        chunks: list[bytes] = []
+        closed: set[str] = set()
+        with selectors.DefaultSelector() as sel:
+            sel.register(proc.stderr, selectors.EVENT_READ)
+            if watch.fd is not None:
+                sel.register(watch.fd, selectors.EVENT_READ)
+            while True:
+                left = deadline - time.monotonic()
+                for key, _ in sel.select(max(0.0, min(step, left))):
+                    if key.fileobj is proc.stderr:
+                        data = os.read(proc.stderr.fileno(), 65536)
+                        if not data:
+                            # stderr closes as POV-Ray (or bubblewrap) exits.
+                            try:
+                                proc.wait(timeout=max(0.01, deadline - time.monotonic()))
+                            except subprocess.TimeoutExpired:
+                                _kill_group(proc)
+                                raise PovrayTimeout(timeout_s) from None
+                            return b"".join(chunks), None
+                        chunks.append(data)
+                    else:
+                        closed |= {n for n in watch.closed() if _FRAME_FILE.fullmatch(n)}
+                        if len(closed) >= frame_count:
+                            try:
+                                done = frames()
+                            except PovrayOutputInvalid:
+                                continue  # not all in full yet: POV-Ray's exit will tell
+                            _kill_group(proc)
+                            return b"".join(chunks), done
                 canceled = self.cancel is not None and self.cancel.is_set()
                 if canceled or time.monotonic() >= deadline:
                     _kill_group(proc)
                     if canceled:
                         raise RenderCanceled("canceled while POV-Ray ran") from None
                     raise PovrayTimeout(timeout_s) from None
+
+
+_FRAME_FILE = re.compile(r"frame(\d*)\.ppm")
+"""The names POV-Ray gives the frames of ``+Oframe.ppm``: ``frame.ppm`` alone, ``frame00.ppm`` … in an animation."""
+
+
+class _CloseWatch:
+    """Names of files closed after writing in one folder (Linux inotify, ``IN_CLOSE_WRITE``).
+
+    Where inotify is unavailable (another system, no instances left) ``fd`` is None and nothing is
+    seen: the runner then waits for POV-Ray to exit, as it always may."""
+
+    _IN_CLOSE_WRITE, _IN_NONBLOCK, _IN_CLOEXEC = 0x8, 0o4000, 0o2000000
+    _libc = None
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        self.fd: int | None = None
+
+    def __enter__(self) -> "_CloseWatch":
+        try:
+            if _CloseWatch._libc is None:
+                _CloseWatch._libc = ctypes.CDLL(None, use_errno=True)
+            libc = _CloseWatch._libc
+            fd = libc.inotify_init1(self._IN_NONBLOCK | self._IN_CLOEXEC)
+        except (OSError, AttributeError):
+            return self
+        if fd < 0:
+            return self
+        if libc.inotify_add_watch(fd, os.fsencode(self.folder), self._IN_CLOSE_WRITE) < 0:
+            os.close(fd)
+            return self
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+    def closed(self) -> list[str]:
+        """The names closed since the last call (events of ``struct inotify_event``)."""
+        names: list[str] = []
+        while self.fd is not None:
+            try:
+                buf = os.read(self.fd, 65536)
+            except BlockingIOError:
+                break
+            at = 0
+            while at + 16 <= len(buf):
+                _, _, _, size = struct.unpack_from("iIII", buf, at)
+                names.append(os.fsdecode(buf[at + 16 : at + 16 + size].rstrip(b"\0")))
+                at += 16 + size
+        return names
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -330,7 +430,7 @@ def _useful_stderr(text: str) -> str:
 def _frame_files(work_dir: Path, frame_count: int) -> list[Path]:
     found = {}
     for p in work_dir.glob("frame*.ppm"):
-        m = re.fullmatch(r"frame(\d*)\.ppm", p.name)
+        m = _FRAME_FILE.fullmatch(p.name)
         if m:
             found[int(m.group(1) or 0)] = p
     if sorted(found) != list(range(frame_count)):
