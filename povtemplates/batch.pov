@@ -8,14 +8,17 @@
 #declare Casters = array[FrameCount] { ${casters} };
 #declare SunIntensities = array[FrameCount] { ${sun_intensities} };
 #declare SkyAmbients = array[FrameCount] { ${sky_ambients} };
-// Passes 12 and 13 (packed exact masks): frame K holds the passes of PackCounts[K] suns at once.
+// Passes 12 to 15 (packed exact masks): frame K holds the passes of PackCounts[K] suns at once.
 #declare PackWidth = ${pack_width};
 #declare PackCounts = array[FrameCount] { ${pack_counts} };
 #declare PackSuns = array[FrameCount][PackWidth] { ${pack_suns} };
+#declare PackBits = ${pack_bits};
 #declare PackMax = ${pack_max};
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
 // Pass 10: instance ids (red = id / 65535). Pass 11: the exact-mask pass with only instance CasterId casting shadows.
 // Passes 12 and 13: passes 0 and 11 of several suns in one frame (shadowgt.mask.unpack_exact_mask_passes).
+// Passes 14 and 15: only the cast shadows of passes 0 and 11, three times as many suns a frame
+// (shadowgt.mask.unpack_cast_shadow_bits).
 // Passes 3-5: the sun-independent buffers of deferred shading (shadowgt.shading).
 #declare K = frame_number;
 #declare Pass = Passes[K];
@@ -41,7 +44,7 @@ camera {
   up <${up_x}, ${up_y}, ${up_z}>
 }
 
-#if (Pass = 0 | Pass = 11 | Pass = 12 | Pass = 13)
+#if (Pass = 0 | Pass = 11 | Pass = 12 | Pass = 13 | Pass = 14 | Pass = 15)
   // Flat finish with brilliance 0: a channel is exactly 1 where its light
   // reaches a surface facing it and 0 elsewhere, whatever the sun's angle.
   // Red: the sun with shadows. Green: the same sun, shadowless. Blue: any surface.
@@ -49,6 +52,19 @@ camera {
   #if (Pass = 0 | Pass = 11)
     light_source { SunDir * ${light_distance} color rgb <1, 0, 0> parallel point_at <0, 0, 0> }
     light_source { SunDir * ${light_distance} color rgb <0, 1, 0> parallel point_at <0, 0, 0> shadowless }
+  #elseif (Pass = 14 | Pass = 15)
+    // PackCounts[K] suns, PackBits a channel: red holds suns 0 to PackBits - 1, green the next,
+    // blue the rest. Sun J's shadowless light adds 2^(J mod PackBits) / PackMax to its channel and
+    // the same light casting shadows takes it off again: a light adds its whole colour or nothing,
+    // and reaches only surfaces it faces, so bit J stays set exactly where pass 0's green is and
+    // its red is not (a surface that faces sun J and that sun J does not reach: its cast shadow).
+    #for (J, 0, PackCounts[K] - 1)
+      #declare PackChannel = div(J, PackBits);
+      #declare PackWeight = pow(2, J - PackChannel * PackBits) / PackMax;
+      #declare PackColour = PackWeight * <(PackChannel = 0 ? 1 : 0), (PackChannel = 1 ? 1 : 0), (PackChannel = 2 ? 1 : 0)>;
+      light_source { PackSuns[K][J] * ${light_distance} color rgb PackColour parallel point_at <0, 0, 0> shadowless }
+      light_source { PackSuns[K][J] * ${light_distance} color rgb -PackColour parallel point_at <0, 0, 0> }
+    #end
   #else
     // PackCounts[K] suns at once. Sun J's two lights weigh 2^J / PackMax, the output's largest
     // value: each light adds its whole colour or nothing, so red and green are integers in the
@@ -59,10 +75,11 @@ camera {
       light_source { PackSuns[K][J] * ${light_distance} color rgb <0, PackWeight, 0> parallel point_at <0, 0, 0> shadowless }
     #end
   #end
+  // Blue's ambient marks any surface, but in passes 14 and 15 blue holds suns.
   #macro Surface(Paint)
     pigment { rgb 1 }
-    finish { ambient rgb <0, 0, 1> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
-    #if (Pass = 11 | Pass = 13)
+    finish { ambient rgb <0, 0, (Pass < 14 ? 1 : 0)> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
+    #if (Pass = 11 | Pass = 13 | Pass = 15)
       #if (ObjId != CasterId) no_shadow #end
     #end
   #end

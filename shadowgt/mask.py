@@ -8,7 +8,8 @@ Two methods (CONTRACT.md ``output.mask_method``):
   red) is in a cast shadow. A surface facing away (no green) is in its own,
   attached shadow, which is not a cast shadow. No threshold, no material, no
   sun brightness enters.
-  :func:`unpack_exact_mask_passes` reads several suns' passes from one render.
+  :func:`unpack_exact_mask_passes` reads several suns' passes from one render,
+  :func:`unpack_cast_shadow_bits` three times as many suns' cast shadows alone.
 * :func:`difference_cast_shadow_mask` is the paper's method: the shadowless
   render minus the render with shadows, in linear light, thresholded.
 """
@@ -108,6 +109,66 @@ def unpack_exact_mask_passes(packed: np.ndarray, count: int) -> np.ndarray:
     out[..., 0] = (red[None] >> shifts) & 1
     out[..., 1] = (green[None] >> shifts) & 1
     out[..., 2] = packed[None, ..., 2] > 0
+    return out
+
+
+def unpack_cast_shadow_bits(packed: np.ndarray, count: int) -> np.ndarray:
+    """Cast-shadow masks of ``count`` suns from one render of their cast shadows alone.
+
+    A cast-shadow frame (:attr:`shadowgt.scene.Pass.cast`) gives sun ``j`` a
+    shadowless light of weight ``2**(j mod B)`` steps of the output (B bits a
+    channel) in channel ``j div B`` (red, green, blue) and the same light with
+    shadows at minus that weight. A light adds its whole colour or nothing, and
+    a light casting shadows reaches only surfaces its shadowless twin reaches
+    (both need the surface to face the sun), so bit ``j`` is set exactly where
+    a surface faces sun ``j`` and sun ``j`` does not reach it: where
+    :func:`exact_cast_shadow_mask` of sun ``j``'s exact-mask pass is True. One
+    camera ray a pixel serves up to ``3 B`` suns.
+
+    Parameters
+    ----------
+    packed : ndarray of uint8 or uint16, shape (H, W, 3)
+        The render's output values, unscaled.
+    count : int
+        Suns in the frame, 1 to three times the bits of ``packed``'s type.
+
+    Returns
+    -------
+    ndarray of bool, shape (count, H, W)
+        Each sun's cast-shadow mask.
+
+    Raises
+    ------
+    ValueError
+        When a bit of no sun is set: not a cast-shadow render of ``count`` suns.
+
+    Examples
+    --------
+    Twenty suns at 8 bits a channel: suns 1 (red's bit 1) and 17 (blue's bit 1) cast a shadow on
+    the first pixel; nothing is in a cast shadow at the second.
+
+    >>> px = np.array([[[0b10, 0, 0b10], [0, 0, 0]]], dtype=np.uint8)
+    >>> np.flatnonzero(unpack_cast_shadow_bits(px, 20)[:, 0, 0])
+    array([ 1, 17])
+    """
+    packed = np.asarray(packed)
+    if packed.dtype.kind != "u" or packed.ndim != 3 or packed.shape[2] != 3:
+        raise ValueError("packed must be an unsigned integer array of shape (H, W, 3)")
+    bits = packed.dtype.itemsize * 8
+    if not 1 <= count <= 3 * bits:
+        raise ValueError(f"a {bits}-bit cast-shadow render holds 1 to {3 * bits} suns, not {count}")
+    out = np.empty((count, *packed.shape[:2]), dtype=bool)
+    for c in range(3):
+        first, n = c * bits, min(bits, count - c * bits)
+        channel = packed[..., c]
+        if n <= 0:
+            if channel.any():
+                raise ValueError(f"bits above the {count} suns are set")
+            continue
+        if n < bits and (channel >> n).any():
+            raise ValueError(f"bits above the {count} suns are set")
+        shifts = np.arange(n, dtype=packed.dtype)[:, None, None]
+        np.not_equal((channel[None] >> shifts) & 1, 0, out=out[first : first + n])
     return out
 
 

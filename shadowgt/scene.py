@@ -66,6 +66,12 @@ class Pass(IntEnum):
     sun ``j``'s :attr:`mask` red and green; blue = any surface (:func:`shadowgt.mask.unpack_exact_mask_passes`)."""
     caster_packed = 13
     """:attr:`caster` passes of several suns in one frame, packed as :attr:`mask_packed`."""
+    cast = 14
+    """The cast shadows alone of several suns in one frame, three channels of them: bit ``j`` of the
+    output is set where sun ``j`` casts a shadow, sun ``j``'s :attr:`mask` green and not its red
+    (:func:`shadowgt.mask.unpack_cast_shadow_bits`). As a frame pass, the cast-shadow mask alone."""
+    caster_cast = 15
+    """:attr:`caster` passes' cast shadows alone, packed as :attr:`cast`."""
 
 
 class _Num(str):
@@ -519,7 +525,10 @@ def prepare_scene(request: JobRequest, camera: CameraFrame | None = None) -> Pre
 
 
 PACKED_BITS = (8, 16)
-"""Output bits a channel a packed mask frame may be rendered at: it holds that many suns."""
+"""Output bits a channel a packed mask frame may be rendered at: it holds that many suns, a
+:attr:`Pass.cast` frame three times as many."""
+CAST_PASSES = frozenset({Pass.cast, Pass.caster_cast})
+"""Packed passes that hold a sun's cast shadow alone, in any of the three channels."""
 
 
 def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass],
@@ -532,7 +541,8 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
 
     A :attr:`Pass.mask_packed` or :attr:`Pass.caster_packed` frame ``k`` is lit by the suns
     ``packed_suns[k]`` (shape ``(m, 3)``, ENU unit vectors, ``1 <= m <= packed_bits``) instead, and
-    must be rendered with ``packed_bits`` output bits a channel (``sun_dirs_enu[k]`` is not used).
+    must be rendered with ``packed_bits`` output bits a channel (``sun_dirs_enu[k]`` is not used);
+    a :attr:`Pass.cast` or :attr:`Pass.caster_cast` frame likewise, with ``m <= 3 * packed_bits``.
     """
     if len(passes) == 0 or len(passes) != len(sun_dirs_enu):
         raise ValueError("one sun direction per pass")
@@ -541,8 +551,9 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
     packed = [np.asarray(p, dtype=float).reshape(-1, 3) for p in packed_suns] if packed_suns is not None else None
     if packed is not None and len(packed) != len(passes):
         raise ValueError("one set of packed suns per pass")
-    if packed is not None and any(not 1 <= len(p) <= packed_bits for p in packed):
-        raise ValueError(f"a packed frame holds 1 to {packed_bits} suns")
+    if packed is not None and any(not 1 <= len(p) <= packed_bits * (3 if Pass(k) in CAST_PASSES else 1)
+                                  for p, k in zip(packed, passes)):
+        raise ValueError(f"a packed frame holds 1 to {packed_bits} suns, a cast-shadow frame 3 × {packed_bits}")
     casters = [0] * len(passes) if casters is None else [int(c) for c in casters]
     if len(casters) != len(passes):
         raise ValueError("one caster per pass")
@@ -564,6 +575,7 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
         pack_width=width,
         pack_counts=_Num(", ".join(str(len(r)) for r in rows)),
         pack_suns=_Num(pack_rows),
+        pack_bits=packed_bits,
         pack_max=(1 << packed_bits) - 1,
         passes=_Num(", ".join(str(int(Pass(p))) for p in passes)),
         casters=_Num(", ".join(str(c) for c in casters)),
