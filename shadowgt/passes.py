@@ -41,7 +41,7 @@ from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.daylight import sequence_exposure
 from shadowgt.distortion import DistortionWarp, build_warp
 from shadowgt.errors import PovrayOutputInvalid, StorageError
-from shadowgt.mask import exact_cast_shadow_mask, unpack_exact_mask_passes
+from shadowgt.mask import exact_cast_shadow_mask, unpack_cast_shadow_bits, unpack_exact_mask_passes
 from shadowgt.models import DistortionOutput, JobRequest, LightingModel
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
@@ -68,7 +68,8 @@ class FramePass:
     Attributes
     ----------
     kind : Pass
-        :attr:`Pass.mask` (the exact-mask pass), :attr:`Pass.image` or :attr:`Pass.shadowless`.
+        :attr:`Pass.cast` (the cast-shadow mask alone, bool), :attr:`Pass.mask` (the exact-mask pass),
+        :attr:`Pass.image` or :attr:`Pass.shadowless`.
     crop : bool
         Only its pixels where a cast shadow can fall matter: it may be traced in the batch's
         cast-shadow region alone (and not at all in a frame where no cast shadow can be seen; every
@@ -125,16 +126,30 @@ def merge_frame_passes(needs: list[FramePass], *, region_ok: bool, scale: int) -
     """The frame passes the kinds ask for, each once, grouped by how they are rendered.
 
     A pass is cropped when ``region_ok`` and every kind asking for it allows it, anti-aliased when any
-    asks for that; the passes of a group share a POV-Ray process (in the order first asked for).
+    asks for that; the passes of a group share a POV-Ray process (in the order first asked for). The
+    exact-mask pass holds the cast-shadow mask: when both are asked for, :attr:`Pass.cast` follows
+    :attr:`Pass.mask` in its group, rendered the way both allow, and is read from it
+    (:func:`rendered_passes`).
     """
     ways: dict[Pass, list[bool]] = {}
     for n in needs:
         crop, aa = ways.setdefault(n.kind, [True, False])
         ways[n.kind] = [crop and n.crop, aa or n.antialias]
+    derived = Pass.cast in ways and Pass.mask in ways
+    if derived:
+        (crop_c, aa_c), (crop_m, aa_m) = ways.pop(Pass.cast), ways[Pass.mask]
+        ways[Pass.mask] = [crop_c and crop_m, aa_c or aa_m]
     groups: dict[Way, list[Pass]] = {}
     for p, (crop, aa) in ways.items():
         groups.setdefault((region_ok and crop, aa, scale), []).append(p)
+        if derived and p is Pass.mask:
+            groups[(region_ok and crop, aa, scale)].append(Pass.cast)
     return groups
+
+
+def rendered_passes(group: list[Pass]) -> list[Pass]:
+    """The passes of a group POV-Ray renders: all but a :attr:`Pass.cast` read from the group's :attr:`Pass.mask`."""
+    return [p for p in group if not (p is Pass.cast and Pass.mask in group)]
 
 
 def window_scene(scene: PreparedScene, region: PixelRegion, width_px: int, height_px: int) -> PreparedScene:
@@ -206,6 +221,54 @@ def render_mask_passes(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu:
     return out
 
 
+def render_cast_shadows(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu: np.ndarray, width_px: int,
+                        height_px: int, *, region: PixelRegion | None = None, caster: int | None = None,
+                        suns_per_frame: int = cfg.MASK_SUNS_PER_POVRAY_FRAME) -> list[np.ndarray]:
+    """The cast-shadow mask of the scene under each sun, packed up to ``suns_per_frame`` suns to a POV-Ray frame.
+
+    The same masks as :func:`exact_cast_shadow_mask` of :func:`render_mask_passes`' passes, pixel for
+    pixel, but with nothing else of the pass: each sun needs one bit, not two, so a frame holds three
+    channels of suns (:attr:`Pass.cast`, :func:`shadowgt.mask.unpack_cast_shadow_bits`).
+
+    Parameters
+    ----------
+    sun_dirs_enu : ndarray, shape (n, 3)
+        Unit vectors towards each sun (ENU).
+    region : PixelRegion, optional
+        Trace only these pixels (the rest reads as no cast shadow).
+    caster : int, optional
+        Only this instance (1-based id) casts shadows.
+    suns_per_frame : int
+        1 renders a frame a sun (:attr:`Pass.mask`); up to 48 packs that many suns into one frame
+        (8-bit output up to 24 suns, else 16-bit).
+
+    Returns
+    -------
+    list of ndarray
+        One bool array a sun, shape ``(height_px, width_px)``: True in a cast shadow.
+    """
+    sun = np.asarray(sun_dirs_enu, dtype=float).reshape(-1, 3)
+    n = len(sun)
+    k = max(1, min(int(suns_per_frame), 3 * 16, n))
+    if k == 1:
+        return [exact_cast_shadow_mask(p) for p in render_mask_passes(runner, scene, sun, width_px, height_px,
+                                                                      region=region, caster=caster, suns_per_frame=1)]
+    bits = 8 if k <= 3 * 8 else 16
+    groups = [sun[j : j + k] for j in range(0, n, k)]
+    text = batch_scene_text(scene, np.array([g[0] for g in groups]),
+                            [Pass.cast if caster is None else Pass.caster_cast] * len(groups),
+                            None if caster is None else [caster] * len(groups), packed_suns=groups, packed_bits=bits)
+    out: list[np.ndarray] = []
+    images = runner.render_batch(text, len(groups), width_px, height_px, bits=bits, antialias=False, region=region,
+                                 extra_files=scene.files, raw=True)
+    for g, img in zip(groups, images):
+        try:
+            out.extend(unpack_cast_shadow_bits(img, len(g)))
+        except ValueError as e:
+            raise PovrayOutputInvalid(f"packed cast-shadow frame: {e}") from None
+    return out
+
+
 def _read_static_cache(path, shape: tuple[int, ...]) -> list[np.ndarray] | None:
     """The cached static renders (16-bit values as POV-Ray wrote them), or None when absent or unusable."""
     try:
@@ -248,7 +311,7 @@ class RenderJob:
         self.region_as_window = region_as_window
         self.max_windows = max(1, int(max_windows))
         self.convex_region = convex_region
-        self.suns_per_frame = max(1, min(16, int(suns_per_frame)))
+        self.suns_per_frame = max(1, min(cfg.MAX_SUNS_PER_POVRAY_FRAME, int(suns_per_frame)))
         self.ground_z = request.scene.ground.z_m
         # Each caster's (transformed) bounds: meshes as placed, each building, the terrain.
         self.bounds = shadow_casters(request)
@@ -375,9 +438,8 @@ class RenderJob:
         sets: list[SunSet] = []
 
         def one(s: SunSet, part: slice) -> list[np.ndarray]:
-            images = render_mask_passes(self.runner, self.scene, s.suns_enu[part], w, h, region=s.region,
-                                        caster=s.caster, suns_per_frame=self.suns_per_frame)
-            return [exact_cast_shadow_mask(img) for img in images]
+            return render_cast_shadows(self.runner, self.scene, s.suns_enu[part], w, h, region=s.region,
+                                       caster=s.caster, suns_per_frame=self.suns_per_frame)
 
         # Threads start as parts are submitted: never more than there are parts.
         with ThreadPoolExecutor(max_workers=max(1, passes.parallel or self.processes)) as pool:
@@ -428,6 +490,9 @@ class _FrameGroup:
     parts: dict[int, np.ndarray | None]
     out: dict[int, dict[Pass, np.ndarray]]
 
+    def __post_init__(self) -> None:
+        self.rendered = rendered_passes(self.group)
+
     def render(self) -> None:
         crop, antialias, scale = self.way
         cam = self.job.render_camera
@@ -436,29 +501,34 @@ class _FrameGroup:
         todo = list(self.indices)
         if crop:
             todo = [i for i in self.indices if self.regions[i] is not None]
-            blank = np.zeros((h, w, 3), dtype=np.float32)
             for i in self.indices:
                 if self.regions[i] is None:
                     # No cast shadow can be seen: every pass is known to be empty.
-                    self.out[i].update({p: blank for p in self.group})
+                    self.out[i].update({p: _blank(p, h, w) for p in self.group})
             for i in todo:
                 region = self.regions[i].union(region)
             if region is not None:
                 region = region.scaled(scale)
         if not todo:
             return
-        frames = [(i, p) for i in todo for p in self.group]
+        frames = [(i, p) for i in todo for p in self.rendered]
         if region is not None and self.job.region_as_window and not antialias:
             self._windowed(todo, frames, w, h, scale)
-            return
-        images = self._render(self.job.scene, todo, frames, w, h, region)
-        for (i, p), img in zip(frames, images):
-            self.out[i][p] = img
+        else:
+            images = self._render(self.job.scene, todo, frames, w, h, region)
+            for (i, p), img in zip(frames, images):
+                self.out[i][p] = img
+        if self.rendered != self.group:
+            for i in todo:
+                self.out[i][Pass.cast] = exact_cast_shadow_mask(self.out[i][Pass.mask])
 
     def _render(self, scene: PreparedScene, todo: list[int], frames: list[tuple[int, Pass]], width_px: int,
                 height_px: int, region: PixelRegion | None) -> list[np.ndarray]:
         job, sun = self.job, self.job.plan.sun_direction_enu
-        if self.group == [Pass.mask]:
+        if self.rendered == [Pass.cast]:
+            return render_cast_shadows(job.runner, scene, sun[todo], width_px, height_px, region=region,
+                                       suns_per_frame=job.suns_per_frame)
+        if self.rendered == [Pass.mask]:
             return render_mask_passes(job.runner, scene, sun[todo], width_px, height_px, region=region,
                                       suns_per_frame=job.suns_per_frame)
         sun_i, sky_a = job.lighting
@@ -474,8 +544,7 @@ class _FrameGroup:
         # box. POV-Ray's camera vectors span the screen whatever its resolution: ×scale samples
         # the same view finer.
         windows = self.job._windows(todo, self.parts, scale)
-        dtype = np.uint8 if self.group == [Pass.mask] else np.float32
-        full = {f: np.zeros((h, w, 3), dtype=dtype) for f in frames}
+        full = {(i, p): _blank(p, h, w, uint8=self.rendered == [Pass.mask]) for i, p in frames}
 
         def one(win: PixelRegion) -> None:
             rows, cols = win.row1 - win.row0 + 1, win.col1 - win.col0 + 1
@@ -491,3 +560,10 @@ class _FrameGroup:
                     fut.result()
         for (i, p), img in full.items():
             self.out[i][p] = img
+
+
+def _blank(p: Pass, h: int, w: int, *, uint8: bool = False) -> np.ndarray:
+    """Pass ``p`` of a frame where nothing was traced: no cast shadow, no surface, black."""
+    if p is Pass.cast:
+        return np.zeros((h, w), dtype=bool)
+    return np.zeros((h, w, 3), dtype=np.uint8 if uint8 else np.float32)

@@ -29,7 +29,9 @@ from shadowgt.passes import (  # noqa: F401  (CANVAS_SUPERSAMPLE … are importe
     GBUFFER_CACHE_DIR,
     RenderJob,
     merge_frame_passes,
+    render_cast_shadows,
     render_mask_passes,
+    rendered_passes,
     window_scene,
 )
 from shadowgt.plan import FramePlan
@@ -132,7 +134,9 @@ class FrameRenderer:
         self._write_order = sorted(self.kinds, key=lambda k: k.marks_done)
         self._needs = [n for k in self.kinds for n in k.frame_passes()]
         self.passes: list[Pass] = list(dict.fromkeys(n.kind for n in self._needs))
-        """The frame passes every daylight frame is rendered with."""
+        """The frame passes every daylight frame has."""
+        groups = merge_frame_passes(self._needs, region_ok=False, scale=1)
+        self._rendered = [p for g in groups.values() for p in rendered_passes(g)]
 
     def __getattr__(self, name: str):
         # Only reached when ordinary lookup fails: what FrameRenderer held before the kinds of truth had
@@ -208,14 +212,22 @@ class FrameRenderer:
         up = self.plan.sun_up
         night = [i for i in indices if not up[i]]
         day = [i for i in indices if up[i]]
-        # When every pass is an exact-mask pass (images deferred or off), k suns share a POV-Ray frame:
-        # a batch then holds whole packed frames, and frames_per_process counts POV-Ray frames.
-        k = self.job.suns_per_frame if self.passes == [Pass.mask] else 1
+        # When POV-Ray renders only cast shadows or exact-mask passes (images deferred or off), k suns
+        # share a POV-Ray frame: a batch then holds whole packed frames, and frames_per_process counts
+        # POV-Ray frames.
+        k = 1
+        if self._rendered == [Pass.cast]:
+            k = self.job.suns_per_frame
+        elif self._rendered == [Pass.mask]:
+            k = min(self.job.suns_per_frame, 16)
         n = self.frames_per_process * k
         # Enough batches to keep every process busy, each at most n frames; at least one packed frame
-        # each, since a POV-Ray process costs about as much CPU to start as a packed frame to trace.
-        per = max(k, -(-len(day) // self.processes))
-        per = max(1, min(n, -(-per // k) * k))
+        # each, since a POV-Ray process costs about as much CPU to start as a packed frame to trace,
+        # but a short job is spread over the CPUs (a process traces on one) while each batch keeps
+        # SPREAD_MIN_SUNS suns.
+        spread = max(1, min(cfg.usable_cpus(), len(day) // cfg.SPREAD_MIN_SUNS))
+        per = max(min(k, -(-len(day) // spread)), -(-len(day) // self.processes))
+        per = max(1, min(n, -(-per // k) * k if per >= k else per))
         return night, [day[j : j + per] for j in range(0, len(day), per)]
 
     def render(

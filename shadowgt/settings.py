@@ -230,11 +230,20 @@ spread over the processes first, so this bounds long sequences only. 24 rather t
 then starts once in a 301-frame sequence at 16 processes, 1.36× less CPU a mask frame
 (docs/BENCHMARKS.md, section H). When every pass is a mask pass, these are packed frames of
 MASK_SUNS_PER_POVRAY_FRAME suns each."""
-MASK_SUNS_PER_POVRAY_FRAME = 16
-"""Suns whose exact-mask passes one POV-Ray frame holds (shadowgt.pipeline.render_mask_passes): each
-camera ray is traced once for all of them, each sun adds only its shadow rays. 1 renders a frame a sun.
-16 (the most a 16-bit channel holds): masks alone 2.98× the frames/s of 1 on the paper's cylinder
-(docs/BENCHMARKS.md, section H), the urban week 7.4 min through the stack (section J)."""
+MASK_SUNS_PER_POVRAY_FRAME = 48
+"""Suns whose cast shadows one POV-Ray frame holds (``SHADOWGT_MASK_SUNS_PER_FRAME``): each camera ray
+is traced once for all of them, each sun adds only its shadow rays. 1 renders a frame a sun. A sun's
+cast shadow alone is one bit (shadowgt.passes.render_cast_shadows), so a frame holds 48 (three 16-bit
+channels); where the whole exact-mask pass is read (the attached-shadow mask), a sun takes two bits
+and a frame holds at most 16 (shadowgt.passes.render_mask_passes). 16 suns a frame gave masks alone
+2.98× the frames/s of 1 on the paper's cylinder (docs/BENCHMARKS.md, section H); 48 against 16: the
+same page, section M."""
+MAX_SUNS_PER_POVRAY_FRAME = 48
+"""The most suns a POV-Ray frame can hold: three channels of 16 bits, one bit a sun's cast shadow."""
+SPREAD_MIN_SUNS = 16
+"""A job's suns fit in fewer packed frames than there are CPUs (40 suns, 48 a frame): they are still
+spread over one POV-Ray process a CPU, as long as each gets this many (a process traces on one CPU,
+and starting one costs about as much CPU as tracing a 16-sun frame of the paper's cylinder)."""
 REGION_MAX_WINDOWS = 4
 """Most rectangles a batch's shadow region is cut into, each traced by a POV-Ray process of its own
 (``shadowgt.region.cover_rectangles``): on the urban block 4 trace 37 % fewer pixels than one box."""
@@ -258,13 +267,17 @@ SUN_INTENSITY = 0.8
 """Direct sun on a surface facing it, in the beauty images (linear)."""
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may use (containers, taskset)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
 def default_render_processes() -> int:
     """POV-Ray processes run at once: POV-Ray 3.7 mostly waits, so oversubscribe."""
-    try:
-        cpus = len(os.sched_getaffinity(0))  # the CPUs this process may use (containers, taskset)
-    except AttributeError:
-        cpus = os.cpu_count() or 1
-    return max(2, 8 * cpus)
+    return max(2, 8 * usable_cpus())
 
 
 class Settings(BaseSettings):
@@ -277,7 +290,7 @@ class Settings(BaseSettings):
     povray: str = Field(default="povray", alias="SHADOWGT_POVRAY")
     render_processes: int = Field(default_factory=default_render_processes, alias="SHADOWGT_RENDER_PROCESSES", ge=1, le=256)
     frames_per_process: int = Field(default=FRAMES_PER_POVRAY_PROCESS, alias="SHADOWGT_FRAMES_PER_PROCESS", ge=1, le=1000)
-    mask_suns_per_frame: int = Field(default=MASK_SUNS_PER_POVRAY_FRAME, alias="SHADOWGT_MASK_SUNS_PER_FRAME", ge=1, le=16)
+    mask_suns_per_frame: int = Field(default=MASK_SUNS_PER_POVRAY_FRAME, alias="SHADOWGT_MASK_SUNS_PER_FRAME", ge=1, le=MAX_SUNS_PER_POVRAY_FRAME)
     images_method: str = Field(default=IMAGES_METHOD, alias="SHADOWGT_IMAGES_METHOD", pattern="^(deferred|direct)$")
     povray_timeout_s: float = Field(default=POVRAY_TIMEOUT_S, alias="SHADOWGT_POVRAY_TIMEOUT_S", gt=0)
     api_keys: str | None = Field(default=None, alias="SHADOWGT_API_KEYS", description="comma-separated API keys")

@@ -8,7 +8,9 @@ Every job makes them (CONTRACT.md, ``mask``), by one of two methods
   cast shadow is where a surface faces the sun but the sun does not reach it
   (:func:`shadowgt.mask.exact_cast_shadow_mask`). It needs no threshold and does
   not depend on how bright the sun is; its pixels matter only where a cast shadow
-  can fall, so the pass is traced only there, packed many suns a POV-Ray frame.
+  can fall, so the pass is traced only there. This kind reads the cast shadow
+  alone (:attr:`shadowgt.scene.Pass.cast`): one bit a sun, 48 suns a POV-Ray
+  frame, unless another kind reads the whole exact-mask pass.
 * ``"difference"``: the paper's method renders the image with shadows and the
   shadowless one and thresholds the drop of the largest channel
   (:func:`shadowgt.mask.difference_cast_shadow_mask`); the default threshold is
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shadowgt.mask import default_difference_threshold, difference_cast_shadow_mask, encode_png, exact_cast_shadow_mask
+from shadowgt.mask import default_difference_threshold, difference_cast_shadow_mask, encode_png
 from shadowgt.models import JobRequest, MaskMethod, Output, Tree
 from shadowgt.passes import FramePass
 from shadowgt.scene import Pass
@@ -70,13 +72,13 @@ class CastShadow(TruthKind):
 
     def frame_passes(self) -> list[FramePass]:
         if self.exact:
-            return [FramePass(Pass.mask, crop=True)]
+            return [FramePass(Pass.cast, crop=True)]
         aa = self.job.request.output.antialias
         return [FramePass(Pass.image, crop=True, antialias=aa), FramePass(Pass.shadowless, crop=True, antialias=aa)]
 
     def finish(self, frame: Frame) -> list[FileOut]:
         if self.exact:
-            mask = exact_cast_shadow_mask(frame.passes[Pass.mask])
+            mask = frame.passes[Pass.cast]
         else:
             mask = difference_cast_shadow_mask(frame.passes[Pass.image], frame.passes[Pass.shadowless],
                                                threshold=self.threshold(frame.index))

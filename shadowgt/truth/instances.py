@@ -75,7 +75,7 @@ class Instances(TruthKind):
 
     def frame_passes(self) -> list[FramePass]:
         # The frame's cast-shadow mask (the cast-shadow kind's) bounds the shadow ids.
-        return [FramePass(Pass.mask, crop=True)]
+        return [FramePass(Pass.cast, crop=True)]
 
     def object_ids(self) -> np.ndarray:
         """The object seen at each pixel (1-based ids, 0 ground or sky), rendered once: the camera and scene are static."""
