@@ -29,12 +29,14 @@ def assert_matches_reference(mask, camera, objects, sun):
     return ref
 
 
-@pytest.mark.parametrize("method", ["exact", "difference"])
+@pytest.mark.parametrize("method", ["exact", "difference", "exact+attached"])
 @pytest.mark.parametrize("camera", [OBLIQUE, STRAIGHT_DOWN], ids=["oblique", "straight_down"])
 @pytest.mark.parametrize("obj", [CYLINDER, BOX], ids=["cylinder", "box"])
 def test_mask_matches_analytic_shadow(tmp_path, method, camera, obj):
-    req = make_request(camera=camera, scene={"ground": {"color": [0.6, 0.6, 0.6]}, "objects": [obj]},
-                       output={"mask_method": method, "images": False})
+    # exact+attached: the cast-shadow mask read from the whole exact-mask pass (16 suns a frame), not
+    # from the cast shadows alone (48).
+    output = {"mask_method": method.split("+")[0], "images": False, "attached_shadow_mask": "+attached" in method}
+    req = make_request(camera=camera, scene={"ground": {"color": [0.6, 0.6, 0.6]}, "objects": [obj]}, output=output)
     masks = render_known_suns(req, SUNS, tmp_path)
     for sun, mask in zip(SUNS, masks):
         assert_matches_reference(mask, camera, [obj], sun)

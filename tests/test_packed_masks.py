@@ -1,5 +1,7 @@
 """Packed exact-mask passes: several suns in one POV-Ray frame give, sun by sun, the very pass a
-frame of its own gives (shadowgt.pipeline.render_mask_passes, shadowgt.mask.unpack_exact_mask_passes)."""
+frame of its own gives (shadowgt.pipeline.render_mask_passes, shadowgt.mask.unpack_exact_mask_passes);
+packed cast shadows alone, three channels of suns, the very cast-shadow mask of that pass
+(shadowgt.passes.render_cast_shadows, shadowgt.mask.unpack_cast_shadow_bits)."""
 
 from __future__ import annotations
 
@@ -9,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shadowgt.mask import exact_cast_shadow_mask, unpack_exact_mask_passes
+from shadowgt import settings as cfg
+from shadowgt.mask import exact_cast_shadow_mask, unpack_cast_shadow_bits, unpack_exact_mask_passes
 from shadowgt.models import JobRequest
-from shadowgt.pipeline import FrameRenderer, FrameStatus, render_mask_passes
+from shadowgt.pipeline import FrameRenderer, FrameStatus, render_cast_shadows, render_mask_passes
 from shadowgt.povray import PovrayRunner
 from shadowgt.store import FrameStore
 from tests.conftest import known_sun_plan, make_request
@@ -66,6 +69,28 @@ def test_packed_passes_equal_a_frame_a_sun_on_the_urban_block(tmp_path):
             assert np.array_equal(packed[j], one[j]), (k, sun, int((packed[j] != one[j]).sum()))
 
 
+def test_cast_shadow_frames_equal_a_frame_a_sun_on_the_urban_block(tmp_path):
+    """Pass 14: 48 suns at 16 bits (red, green and blue full), 40 and 17 at 16, 24 and 10 at 8 bits: each
+    sun's mask is the cast-shadow mask of its own exact-mask pass, pixel for pixel."""
+    rng = np.random.default_rng(5)
+    suns = HARD_SUNS + [(float(rng.uniform(60, 300)), float(rng.uniform(1, 75))) for _ in range(41)]
+    plan = known_sun_plan(suns)
+    runner = CountingRunner()
+    fr = FrameRenderer(urban_request(), plan, FrameStore(tmp_path), runner=runner)
+    cam = fr.render_camera
+    args = (runner, fr.scene, plan.sun_direction_enu, cam.width_px, cam.height_px)
+    one = [exact_cast_shadow_mask(p) for p in render_mask_passes(*args, suns_per_frame=1)]
+    assert sum(int(m.sum()) > 100 for m in one) > 40
+    for k, frames in ((48, [1]), (40, [2]), (17, [3]), (24, [2]), (10, [5])):
+        runner.frames.clear()
+        packed = render_cast_shadows(*args, suns_per_frame=k)
+        assert runner.frames == frames, k
+        assert len(packed) == len(suns)
+        for j, sun in enumerate(suns):
+            assert packed[j].dtype == bool
+            assert np.array_equal(packed[j], one[j]), (k, sun, int((packed[j] != one[j]).sum()))
+
+
 def test_packed_caster_passes_equal_a_frame_a_sun(tmp_path):
     """Pass 13 (one instance casting) packs as pass 0 does."""
     objs = [{"type": "box", "center_m": [0.0, 0.0, 1.0], "size_m": [0.4, 0.4, 2.0], "yaw_deg": 25.0},
@@ -75,15 +100,18 @@ def test_packed_caster_passes_equal_a_frame_a_sun(tmp_path):
     req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": objs},
                                                  output={"mask_method": "exact", "images": False}))
     suns = [(250.0, 20.0), (200.0, 45.0), (135.0, 30.0), (90.0, 12.0), (300.0, 60.0), (60.0, 8.0), (180.0, 70.0)]
+    suns += [(30.0 + 17.0 * j, 5.0 + 4.0 * j) for j in range(13)]
     plan = known_sun_plan(suns)
     fr = FrameRenderer(req, plan, FrameStore(tmp_path))
     for caster in (1, 2):
         args = (fr.runner, fr.scene, plan.sun_direction_enu, 96, 72)
         one = render_mask_passes(*args, caster=caster, suns_per_frame=1)
         packed = render_mask_passes(*args, caster=caster, suns_per_frame=8)
+        cast = render_cast_shadows(*args, caster=caster, suns_per_frame=20)  # pass 15: 8 bits, three channels
         assert sum(int(exact_cast_shadow_mask(p).sum()) for p in one) > 200
         for j in range(len(suns)):
             assert np.array_equal(packed[j], one[j]), (caster, suns[j])
+            assert np.array_equal(cast[j], exact_cast_shadow_mask(one[j])), (caster, suns[j])
 
 
 def test_a_job_stores_the_same_files_packed_or_a_frame_a_sun(tmp_path):
@@ -124,6 +152,53 @@ def test_unpacking_reads_each_bit_as_its_sun():
     wide[0, 0] = [1 << 15, (1 << 15) | 1, 65535]
     p16 = unpack_exact_mask_passes(wide, 16)
     assert exact_cast_shadow_mask(p16[0])[0, 0] and not exact_cast_shadow_mask(p16[15])[0, 0]
+
+
+def test_cast_shadow_bits_are_read_channel_by_channel():
+    """Sun j is bit j mod B of channel j div B (red, green, blue), B the bits of the output."""
+    px = np.zeros((1, 4, 3), dtype=np.uint16)
+    px[0, 0] = [1 << 15, 0, 0]       # sun 15
+    px[0, 1] = [0, 1, 0]             # sun 16
+    px[0, 2] = [0, 0, 1 << 7]        # sun 39
+    px[0, 3] = [1, 1 << 15, 1 << 9]  # suns 0, 31, 41
+    masks = unpack_cast_shadow_bits(px, 42)
+    assert masks.shape == (42, 1, 4) and masks.dtype == bool
+    assert [np.flatnonzero(masks[:, 0, c]).tolist() for c in range(4)] == [[15], [16], [39], [0, 31, 41]]
+    eight = np.array([[[0, 0b1000_0000, 0b10]]], dtype=np.uint8)
+    assert np.flatnonzero(unpack_cast_shadow_bits(eight, 18)[:, 0, 0]).tolist() == [15, 17]
+
+
+@pytest.mark.parametrize("value, count, why", [
+    ([0, 0, 0b100], 18, "above"),     # blue's bit 2 is sun 18 at 8 bits: a frame of 18 suns holds 0 to 17
+    ([0, 1, 0], 8, "above"),          # green holds no sun in a frame of 8
+    ([0, 0, 0], 25, "1 to 24"),
+    ([0, 0, 0], 0, "1 to 24"),
+])
+def test_cast_shadow_unpacking_refuses_bits_of_no_sun(value, count, why):
+    with pytest.raises(ValueError, match=why):
+        unpack_cast_shadow_bits(np.array([[value]], dtype=np.uint8), count)
+
+
+def test_a_job_packs_its_cast_shadows_48_suns_a_frame_and_writes_the_same_masks(tmp_path):
+    """40 suns, masks alone: one POV-Ray frame of cast shadows a CPU (so the CPUs trace at once), the
+    mask files byte for byte those of a frame a sun."""
+    rng = np.random.default_rng(11)
+    suns = HARD_SUNS + [(float(rng.uniform(60, 300)), float(rng.uniform(1, 75))) for _ in range(33)]
+    plan = known_sun_plan(suns)
+    req = urban_request(96, 72)
+    files, frames = {}, {}
+    for name, k in (("one", 1), ("packed", cfg.MASK_SUNS_PER_POVRAY_FRAME)):
+        runner = CountingRunner()
+        res = FrameRenderer(req, plan, FrameStore(tmp_path / name), runner=runner, suns_per_frame=k,
+                            region_as_window=False).render(range(len(suns)))
+        assert all(r.status is FrameStatus.done for r in res), [r.error for r in res]
+        files[name] = {p.name: p.read_bytes() for p in sorted((tmp_path / name / "masks").glob("*.png"))}
+        frames[name] = runner.frames
+    assert cfg.MASK_SUNS_PER_POVRAY_FRAME == 48
+    cpus = max(1, min(cfg.usable_cpus(), len(suns) // cfg.SPREAD_MIN_SUNS))
+    assert sorted(frames["packed"]) == [1] * cpus, frames["packed"]
+    assert sum(frames["one"]) == len(suns)
+    assert len(files["one"]) == len(suns) and files["one"] == files["packed"]
 
 
 @pytest.mark.parametrize("red, green, count, why", [
