@@ -26,23 +26,14 @@ a live process's folder.
 
 **Cancel.** A runner given a ``cancel`` event polls it while POV-Ray runs and
 kills the process group as soon as it is set (:class:`RenderCanceled`).
-
-**The last frame.** POV-Ray 3.7 takes about 0.3 s to shut down after it has
-closed its last frame's file (its threads poll for each other every 50 to 100
-ms); nothing it does then changes a frame. The runner watches the work folder
-(inotify) for each frame file's close, and once every frame is on disk in full
-it reads them and kills the process instead of waiting for it to exit.
 """
 
 from __future__ import annotations
 
-import ctypes
 import os
 import re
-import selectors
 import shutil
 import signal
-import struct
 import subprocess
 import tempfile
 import threading
@@ -65,7 +56,7 @@ from shadowgt.errors import (
     SceneRejected,
 )
 from shadowgt.sandbox import SANDBOX_MODES, sandboxed
-from shadowgt.settings import CANCEL_POLL_S, POVRAY_FRAME_TIMEOUT_S, POVRAY_TIMEOUT_S
+from shadowgt.settings import CANCEL_POLL_S, POVRAY_FRAME_TIMEOUT_S, POVRAY_OUTPUT_POLL_S, POVRAY_TIMEOUT_S
 from shadowgt.region import PixelRegion
 
 _STDERR_TAIL_CHARS = 4000
@@ -264,13 +255,11 @@ class PovrayRunner:
                 "LANG": "C",
             }
             timeout = self.timeout_s + self.per_frame_timeout_s * frame_count
-
-            def frames() -> list[np.ndarray]:
-                return [_read_frame(p, width_px, height_px, region, raw) for p in _frame_files(work_dir, frame_count)]
-
-            # Watched before POV-Ray starts, so that no frame's close is missed.
-            with _CloseWatch(work_dir) as watch, (
-                    sandboxed(args, work_dir, binary) if self.sandbox == "bwrap" else nullcontext((args, ()))) as (args, fds):
+            # Death with the starting thread comes from an exec'd program (bubblewrap's --die-with-parent,
+            # else setpriv's --pdeathsig), never a preexec_fn: Python run in a child forked from a
+            # threaded process (the decoder's, the pipeline's) can deadlock there before exec.
+            sandbox = sandboxed(args, work_dir, binary) if self.sandbox == "bwrap" else nullcontext((_dying_with_parent(args), ()))
+            with sandbox as (args, fds):
                 proc = subprocess.Popen(
                     args,
                     cwd=work_dir,
@@ -279,61 +268,39 @@ class PovrayRunner:
                     stdout=subprocess.DEVNULL,
                     stderr=subprocess.PIPE,
                     start_new_session=True,
-                    preexec_fn=_die_with_parent,
                     pass_fds=fds,  # the seccomp filter, read by bubblewrap
                 )
-                try:
-                    stderr, early = self._wait(proc, timeout, watch, frame_count, frames)
-                finally:
-                    proc.stderr.close()
-            if early is not None:
-                return early
+            pixel_bytes = width_px * height_px * 3 * (bits // 8)
+            stderr, written = self._wait(proc, timeout, lambda: _frames_written(work_dir, frame_count, pixel_bytes))
             err_text = stderr.decode("utf-8", "replace")[-_STDERR_TAIL_CHARS:]
-            if proc.returncode != 0:
+            if proc.returncode != 0 and not written:
                 raise PovrayFailed(proc.returncode, _useful_stderr(err_text))
-            return frames()
+            files = _frame_files(work_dir, frame_count)
+            return [_read_frame(p, width_px, height_px, region, raw) for p in files]
 
     def _raise_if_canceled(self) -> None:
         if self.cancel is not None and self.cancel.is_set():
             raise RenderCanceled("canceled")
 
-    def _wait(self, proc: subprocess.Popen, timeout_s: float, watch: "_CloseWatch", frame_count: int,
-              frames) -> tuple[bytes, list[np.ndarray] | None]:
-        """POV-Ray's stderr once it exits, and None; or, as soon as ``watch`` has seen every frame file
-        closed and ``frames()`` reads them all in full, the frames (POV-Ray is then killed, its shutdown
-        is only waits). Kills its process group on timeout or cancel."""
+    def _wait(self, proc: subprocess.Popen, timeout_s: float, written=None) -> tuple[bytes, bool]:
+        """POV-Ray's stderr once it exits, and whether ``written()`` said every output was in place first.
+
+        When ``written()`` is true POV-Ray's process group is killed: its output is whole, and
+        POV-Ray 3.7 would spend about 0.3 s more polling between its own threads before exiting.
+        On timeout or cancel the group is killed too, and the error raised.
+        """
         deadline = time.monotonic() + timeout_s
-        # Without a cancel event only the deadline and the frame files wake us; with one, look at it.
+        # Without a cancel event or outputs to look at, one wait suffices; else wake up to look.
         step = CANCEL_POLL_S if self.cancel is not None else timeout_s
-        chunks: list[bytes] = []
-        closed: set[str] = set()
-        with selectors.DefaultSelector() as sel:
-            sel.register(proc.stderr, selectors.EVENT_READ)
-            if watch.fd is not None:
-                sel.register(watch.fd, selectors.EVENT_READ)
-            while True:
-                left = deadline - time.monotonic()
-                for key, _ in sel.select(max(0.0, min(step, left))):
-                    if key.fileobj is proc.stderr:
-                        data = os.read(proc.stderr.fileno(), 65536)
-                        if not data:
-                            # stderr closes as POV-Ray (or bubblewrap) exits.
-                            try:
-                                proc.wait(timeout=max(0.01, deadline - time.monotonic()))
-                            except subprocess.TimeoutExpired:
-                                _kill_group(proc)
-                                raise PovrayTimeout(timeout_s) from None
-                            return b"".join(chunks), None
-                        chunks.append(data)
-                    else:
-                        closed |= {n for n in watch.closed() if _FRAME_FILE.fullmatch(n)}
-                        if len(closed) >= frame_count:
-                            try:
-                                done = frames()
-                            except PovrayOutputInvalid:
-                                continue  # not all in full yet: POV-Ray's exit will tell
-                            _kill_group(proc)
-                            return b"".join(chunks), done
+        if written is not None:
+            step = min(step, POVRAY_OUTPUT_POLL_S)
+        while True:
+            try:
+                _, stderr = proc.communicate(timeout=max(0.005, min(step, deadline - time.monotonic())))
+                return stderr or b"", False
+            except subprocess.TimeoutExpired:
+                if written is not None and written():
+                    return _kill_group(proc), True
                 canceled = self.cancel is not None and self.cancel.is_set()
                 if canceled or time.monotonic() >= deadline:
                     _kill_group(proc)
@@ -342,62 +309,8 @@ class PovrayRunner:
                     raise PovrayTimeout(timeout_s) from None
 
 
-_FRAME_FILE = re.compile(r"frame(\d*)\.ppm")
-"""The names POV-Ray gives the frames of ``+Oframe.ppm``: ``frame.ppm`` alone, ``frame00.ppm`` … in an animation."""
-
-
-class _CloseWatch:
-    """Names of files closed after writing in one folder (Linux inotify, ``IN_CLOSE_WRITE``).
-
-    Where inotify is unavailable (another system, no instances left) ``fd`` is None and nothing is
-    seen: the runner then waits for POV-Ray to exit, as it always may."""
-
-    _IN_CLOSE_WRITE, _IN_NONBLOCK, _IN_CLOEXEC = 0x8, 0o4000, 0o2000000
-    _libc = None
-
-    def __init__(self, folder: Path):
-        self.folder = folder
-        self.fd: int | None = None
-
-    def __enter__(self) -> "_CloseWatch":
-        try:
-            if _CloseWatch._libc is None:
-                _CloseWatch._libc = ctypes.CDLL(None, use_errno=True)
-            libc = _CloseWatch._libc
-            fd = libc.inotify_init1(self._IN_NONBLOCK | self._IN_CLOEXEC)
-        except (OSError, AttributeError):
-            return self
-        if fd < 0:
-            return self
-        if libc.inotify_add_watch(fd, os.fsencode(self.folder), self._IN_CLOSE_WRITE) < 0:
-            os.close(fd)
-            return self
-        self.fd = fd
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
-
-    def closed(self) -> list[str]:
-        """The names closed since the last call (events of ``struct inotify_event``)."""
-        names: list[str] = []
-        while self.fd is not None:
-            try:
-                buf = os.read(self.fd, 65536)
-            except BlockingIOError:
-                break
-            at = 0
-            while at + 16 <= len(buf):
-                _, _, _, size = struct.unpack_from("iIII", buf, at)
-                names.append(os.fsdecode(buf[at + 16 : at + 16 + size].rstrip(b"\0")))
-                at += 16 + size
-        return names
-
-
-def _kill_group(proc: subprocess.Popen) -> None:
-    """SIGKILL the process group POV-Ray (or bubblewrap) leads, then reap it.
+def _kill_group(proc: subprocess.Popen) -> bytes:
+    """SIGKILL the process group POV-Ray (or bubblewrap) leads, then reap it; what it wrote on stderr.
 
     Under bubblewrap POV-Ray sits in its own session inside a PID namespace whose
     init is bubblewrap's child: killing bubblewrap kills the namespace's init, and
@@ -406,19 +319,15 @@ def _kill_group(proc: subprocess.Popen) -> None:
         os.killpg(proc.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
-    proc.communicate()
+    _, stderr = proc.communicate()
+    return stderr or b""
 
 
-def _die_with_parent() -> None:
-    """In the child before exec: get SIGKILL when the thread that started us dies, so a
-    killed worker leaves no POV-Ray running on (Linux; elsewhere a no-op)."""
-    try:
-        import ctypes
-
-        PR_SET_PDEATHSIG = 1
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except (OSError, AttributeError):
-        pass
+def _dying_with_parent(args: list[str]) -> list[str]:
+    """``args`` run so they get SIGKILL when the thread that started them dies, so a killed worker
+    leaves no POV-Ray running on (util-linux's setpriv; as they are where it is missing)."""
+    setpriv = shutil.which("setpriv")
+    return [setpriv, "--pdeathsig", "KILL", "--", *args] if setpriv else args
 
 
 def _useful_stderr(text: str) -> str:
@@ -427,10 +336,43 @@ def _useful_stderr(text: str) -> str:
     return "\n".join(lines[-25:])
 
 
+def _frames_written(work_dir: Path, frame_count: int, pixel_bytes: int) -> bool:
+    """Whether ``frame_count`` PPM files are in ``work_dir``, each its header and ``pixel_bytes`` long.
+
+    POV-Ray writes a frame's file once the frame is traced, front to back in one pass, so a file
+    of its full length is whole; animation frames come in order, so the last is looked at first."""
+    try:
+        names = [e.name for e in os.scandir(work_dir) if e.name.startswith("frame") and e.name.endswith(".ppm")]
+    except OSError:
+        return False
+    if len(names) != frame_count:
+        return False
+    names.sort(key=lambda n: (len(n), n), reverse=True)  # frame10.ppm after frame9.ppm
+    return all(_ppm_whole(work_dir / n, pixel_bytes) for n in names)
+
+
+def _ppm_whole(path: Path, pixel_bytes: int) -> bool:
+    try:
+        size = path.stat().st_size
+        if size <= pixel_bytes:
+            return False
+        with open(path, "rb") as fh:
+            header = _ppm_header_bytes(fh.read(64))
+    except OSError:
+        return False
+    return header is not None and size == header + pixel_bytes
+
+
+def _ppm_header_bytes(head: bytes) -> int | None:
+    """Length of a binary PPM's header (magic, width, height, maxval and one whitespace byte), or None."""
+    m = re.match(rb"P6\s+\d+\s+\d+\s+\d+\s", head)
+    return m.end() if m else None
+
+
 def _frame_files(work_dir: Path, frame_count: int) -> list[Path]:
     found = {}
     for p in work_dir.glob("frame*.ppm"):
-        m = _FRAME_FILE.fullmatch(p.name)
+        m = re.fullmatch(r"frame(\d*)\.ppm", p.name)
         if m:
             found[int(m.group(1) or 0)] = p
     if sorted(found) != list(range(frame_count)):

@@ -255,12 +255,24 @@ IMAGES_METHOD = "deferred"
 """How beauty images are made (``SHADOWGT_IMAGES_METHOD``): ``"deferred"`` composes them from buffers
 rendered once a sequence and each frame's exact mask (``shadowgt.shading``); ``"direct"`` renders two
 more POV-Ray passes a frame. Requests deferred shading cannot reproduce render directly either way."""
+IMAGES_SUPERSAMPLE = 3
+"""Sub-samples a pixel side of anti-aliased deferred images (``output.antialias``): the buffers and each
+frame's exact-mask pass are rendered this many times finer a side, composed sub-sample by sub-sample and
+box-filtered in linear light. Odd, so a pixel's centre sub-sample is the ray of its pixel centre and the
+exact mask is read from those, unchanged."""
+IMAGES_SUPERSAMPLED_MAX_SAMPLES = MAX_IMAGE_PIXELS
+"""Anti-aliased images are deferred up to this many sub-samples a frame (the canvas's pixels ×
+``IMAGES_SUPERSAMPLE``²: 1365 × 1024 images), so a frame's supersampled mask pass holds no more than
+the largest canvas's (and the buffers about 320 MB); larger ones render directly."""
 SANDBOX = "bwrap"
 """How POV-Ray is confined: ``"bwrap"`` (bubblewrap) or ``"off"`` (``SHADOWGT_SANDBOX``)."""
 SANDBOX_CHECK_TIMEOUT_S = 10.0
 """Limit of the trivial sandboxed command a worker runs at start."""
 CANCEL_POLL_S = 0.25
 """How often a running chunk looks whether its job was canceled (and POV-Ray waits look at that)."""
+POVRAY_OUTPUT_POLL_S = 0.01
+"""How often a POV-Ray wait looks whether every frame file is written in full: POV-Ray 3.7 then
+spends about 0.3 s more in timed polls between its threads before it exits, and is not waited for."""
 SKY_AMBIENT = 0.2
 """Share of a surface's albedo lit by the sky in the beauty images (linear)."""
 SUN_INTENSITY = 0.8

@@ -1,7 +1,8 @@
-"""The runner reads POV-Ray's frames once the last is on disk in full, and does not wait for POV-Ray's
+"""The runner reads POV-Ray's frames once every frame file is whole, and does not wait for POV-Ray's
 shutdown (about 0.3 s of its threads polling each other): it kills the process instead
-(shadowgt.povray, "The last frame"). A stand-in POV-Ray under the real sandbox writes its frames
-the way POV-Ray does and then sleeps, as POV-Ray's shutdown does, only far longer."""
+(shadowgt.povray.PovrayRunner._wait; tests/test_startup.py checks the same without the sandbox). A
+stand-in POV-Ray under the real sandbox writes its frames the way POV-Ray does and then sleeps, as
+POV-Ray's shutdown does, only far longer."""
 
 from __future__ import annotations
 
