@@ -6,6 +6,8 @@
   at the pixel centre) with no bounces: direct sun only, which one sample renders without noise;
 - Mitsuba 3 (``mitsuba``, LLVM): the ``direct`` integrator, 1 sample a pixel at pixel centres
   (``stratified`` sampler, no jitter), shading normals beside it (``aov``);
+- Mitsuba 3 through its own ray-casting API (``Scene.ray_intersect`` for the primary hits, once,
+  ``Scene.ray_test`` for the shadow rays of each sun): its fastest mode for a binary mask;
 - Embree (``embreex``): a vectorised ray cast, one primary and one shadow ray a pixel (and a
   variant that keeps the primary hits of the first frame: the practical limit).
 
@@ -44,12 +46,15 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 BEGIN, END = "<!-- peers:begin -->", "<!-- peers:end -->"
-SYSTEMS = ["shadowgt", "shadowgt_images", "blender", "mitsuba", "embree", "embree_cached"]
+SYSTEMS = ["shadowgt", "shadowgt_16", "shadowgt_images", "blender", "mitsuba", "mitsuba_rays", "embree",
+           "embree_cached"]
 LABELS = {
-    "shadowgt": "**shadowgt, exact mask** (POV-Ray 3.7, 16 processes)",
+    "shadowgt": "**shadowgt, exact mask** (POV-Ray 3.7, 48 suns a frame)",
+    "shadowgt_16": "shadowgt, exact mask, 16 suns a POV-Ray frame (the packing before 48)",
     "shadowgt_images": "shadowgt, exact mask + images (deferred shading)",
     "blender": "Blender Cycles (bpy), CPU, 1 spp, direct light only",
     "mitsuba": "Mitsuba 3, LLVM, direct integrator, 1 spp at pixel centres",
+    "mitsuba_rays": "Mitsuba 3, LLVM, ray_intersect once + ray_test a sun (visibility rays)",
     "embree": "Embree (embreex), 1 primary + 1 shadow ray a pixel",
     "embree_cached": "Embree, primary hits of frame 1 kept, 1 shadow ray a pixel",
 }
@@ -84,7 +89,7 @@ def sun_vector(az_deg: float, el_deg: float) -> np.ndarray:
 # --- the systems, each in a process of its own ----------------------------------------------------
 
 
-def run_shadowgt(req: dict, sun_list, images: bool):
+def run_shadowgt(req: dict, sun_list, images: bool, suns_per_frame: int | None = None):
     import shutil
 
     from shadowgt.models import JobRequest
@@ -98,13 +103,71 @@ def run_shadowgt(req: dict, sun_list, images: bool):
     plan = FramePlan.for_known_suns(sun_list)
     d = Path(tempfile.mkdtemp(prefix="shadowgt-peers-"))
     store = FrameStore(d)
-    fr = FrameRenderer(jr, plan, store)
+    fr = FrameRenderer(jr, plan, store, **({} if suns_per_frame is None else {"suns_per_frame": suns_per_frame}))
     fr.scene  # noqa: B018  (scene ready)
+    spans = _time_the_parts()
     yield "ready"
+    t0 = time.time()
     fr.render(range(len(plan)))
+    _spans_summary(spans, t0, time.time(), out=os.environ.get("PEERS_SPANS_FILE"))
     masks = [read_mask_png(store.frame_path(FileKind.mask, i)) for i in range(len(plan))]
     yield masks
     shutil.rmtree(d)
+
+
+def _time_the_parts() -> list[tuple[str, float, float, int]]:
+    """Wrap the calls a render's time goes to (each POV-Ray process, the unpacking, the PNG encoding,
+    the file writes), from any thread: (what, start, end, frames) each."""
+    import threading
+
+    import shadowgt.passes as passes
+    import shadowgt.povray as povray
+    import shadowgt.truth.cast as cast
+
+    spans: list[tuple[str, float, float, int]] = []
+    lock = threading.Lock()
+
+    def wrap(owner, name, what, frames=lambda a, k: 1):
+        f = getattr(owner, name)
+
+        def timed(*a, **k):
+            t = time.time()
+            try:
+                return f(*a, **k)
+            finally:
+                with lock:
+                    spans.append((what, t, time.time(), frames(a, k)))
+        setattr(owner, name, timed)
+
+    wrap(povray.PovrayRunner, "render_batch", "POV-Ray process (spawn to frames read)", lambda a, k: a[2])
+    wrap(passes, "unpack_cast_shadow_bits", "unpack a packed frame")
+    wrap(passes, "unpack_exact_mask_passes", "unpack a packed frame")
+    wrap(cast, "encode_png", "encode a mask PNG")
+    import shadowgt.pipeline as pipeline
+
+    wrap(pipeline, "atomic_write", "write a frame file")
+    return spans
+
+
+def _spans_summary(spans, t0: float, t1: float, out: str | None) -> None:
+    """Per part: calls, summed wall s, and the POV-Ray critical path: render start to the first
+    process's start, the first start to the last end, the last end to the render's end."""
+    if not out:
+        return
+    parts: dict[str, dict] = {}
+    for what, a, b, n in spans:
+        d = parts.setdefault(what, {"calls": 0, "wall_s": 0.0, "frames": 0})
+        d["calls"] += 1
+        d["wall_s"] += b - a
+        d["frames"] += n
+    pov = [(a, b) for what, a, b, _ in spans if what.startswith("POV-Ray")]
+    info = {"render_s": t1 - t0, "parts": parts}
+    if pov:
+        info.update(before_first_povray_s=min(a for a, _ in pov) - t0,
+                    povray_span_s=max(b for _, b in pov) - min(a for a, _ in pov),
+                    after_last_povray_s=t1 - max(b for _, b in pov),
+                    povray_each_s=sorted(b - a for a, b in pov))
+    Path(out).write_text(json.dumps(info))
 
 
 def _cylinder_mesh(base, radius, height, segments=CYL_SEGMENTS):
@@ -220,6 +283,49 @@ def run_mitsuba(req: dict, sun_list):
     yield masks
 
 
+def run_mitsuba_rays(req: dict, sun_list):
+    """Mitsuba's own ray casting: the primary hits once (the camera and scene are static), then one
+    occlusion ray (``ray_test``) a pixel that faces the sun, a frame a sun."""
+    if "DRJIT_LIBLLVM_PATH" not in os.environ and _llvm_path():
+        os.environ["DRJIT_LIBLLVM_PATH"] = _llvm_path()
+    import drjit as dr
+    import mitsuba as mi
+
+    from tests.analytic import camera_rays
+
+    mi.set_variant("llvm_ad_rgb")
+    cam, cyl = req["camera"], req["scene"]["objects"][0]
+    w, h = cam["width_px"], cam["height_px"]
+    T = mi.ScalarTransform4f
+    b = cyl["base_m"]
+    scn = mi.load_dict({
+        "type": "scene",
+        "ground": {"type": "rectangle", "to_world": T().scale([1e3, 1e3, 1.0])},
+        "cyl": {"type": "cylinder", "p0": [b[0], b[1], b[2] - 0.01], "p1": [b[0], b[1], b[2] + cyl["height_m"]],
+                "radius": cyl["radius_m"]},
+        "cap": {"type": "disk", "to_world": T().translate([b[0], b[1], b[2] + cyl["height_m"]]).scale(cyl["radius_m"])},
+    })
+    origin, dirs = camera_rays(cam["position_m"], cam["look_at_m"], cam["hfov_deg"], w, h)
+    dirs = dirs.reshape(-1, 3)
+    o = np.broadcast_to(np.asarray(origin, float), dirs.shape)
+    rays = mi.Ray3f(o=mi.Point3f(*(o[:, k].astype(np.float32) for k in range(3))),
+                    d=mi.Vector3f(*(dirs[:, k].astype(np.float32) for k in range(3))))
+    si = scn.ray_intersect(rays)
+    valid = si.is_valid()
+    n = dr.select(dr.dot(si.n, rays.d) < 0, si.n, -si.n)  # towards the camera
+    dr.eval(si, valid, n)
+    yield "ready"
+    masks = []
+    for az, el in sun_list:
+        s = sun_vector(az, el)
+        # Opaque: the sun is a kernel argument, so one compiled kernel serves every frame.
+        d = mi.Vector3f(*(dr.opaque(mi.Float, float(x)) for x in s))
+        facing = valid & (dr.dot(n, d) > 0)
+        occluded = scn.ray_test(si.spawn_ray(d), active=facing)
+        masks.append(np.array(facing & occluded).reshape(h, w))
+    yield masks
+
+
 def _any_up(s):
     return [0.0, 0.0, 1.0] if abs(s[2]) < 0.99 else [0.0, 1.0, 0.0]
 
@@ -309,10 +415,13 @@ def run_blender(req: dict, sun_list):
 
 def worker(name: str, req: dict, sun_list, out: Path, spawned_at: float) -> None:
     t_start = time.time()
+    os.environ["PEERS_SPANS_FILE"] = str(out.with_suffix(".spans.json"))
     gen = {"shadowgt": lambda: run_shadowgt(req, sun_list, False),
+           "shadowgt_16": lambda: run_shadowgt(req, sun_list, False, 16),
            "shadowgt_images": lambda: run_shadowgt(req, sun_list, True),
            "blender": lambda: run_blender(req, sun_list),
            "mitsuba": lambda: run_mitsuba(req, sun_list),
+           "mitsuba_rays": lambda: run_mitsuba_rays(req, sun_list),
            "embree": lambda: run_embree(req, sun_list, False),
            "embree_cached": lambda: run_embree(req, sun_list, True)}[name]()
     assert next(gen) == "ready"
@@ -320,8 +429,11 @@ def worker(name: str, req: dict, sun_list, out: Path, spawned_at: float) -> None
     masks = next(gen)
     t_end = time.time()
     np.savez_compressed(out, masks=np.stack(masks))
+    spans_path = out.with_suffix(".spans.json")
     info = {"startup_s": t_ready - spawned_at, "python_start_s": t_start - spawned_at, "render_s": t_end - t_ready,
             "frames": len(masks), "fps": len(masks) / (t_end - t_ready)}
+    if spans_path.exists():
+        info["spans"] = json.loads(spans_path.read_text())
     (out.with_suffix(".json")).write_text(json.dumps(info))
     gen.close()
 
@@ -384,9 +496,12 @@ def main() -> int:
               "rounds": rounds, "suns": sun_list, "size": f"{req['camera']['width_px']}×{req['camera']['height_px']}",
               "runs": runs, "errors": errors, "quick": a.quick}
     out_dir = ROOT / a.out
-    plot(result, out_dir / "peers.png")
-    publish(result, markdown(result), json_path=out_dir / "peers.json", page=out_dir / "BENCHMARKS.md",
-            markers=(BEGIN, END), default=float)
+    # 40 suns (the default) is section I; another count gets a section of its own beside it.
+    tag = "peers" if n_suns == 40 or a.quick else f"peers-{n_suns}"
+    result["tag"] = tag
+    plot(result, out_dir / f"{tag}.png")
+    publish(result, markdown(result), json_path=out_dir / f"{tag}.json", page=out_dir / "BENCHMARKS.md",
+            markers=_markers(tag), default=float)
     return 0
 
 
@@ -405,8 +520,16 @@ def summary(res: dict) -> list[dict]:
     return sorted(rows, key=lambda r: -r.get("fps", 0))
 
 
+def _markers(tag: str) -> tuple[str, str]:
+    return f"<!-- {tag}:begin -->", f"<!-- {tag}:end -->"
+
+
 def markdown(res: dict) -> str:
     from bench.common import md_table
+
+    tag = res.get("tag", "peers")
+    begin, end = _markers(tag)
+    title = "## I. Peers, same scene, one run" if tag == "peers" else f"### I, {len(res['suns'])} frames"
 
     rows = summary(res)
     base = next((r for r in rows if r["name"] == "shadowgt" and not r.get("failed")), None)
@@ -420,8 +543,9 @@ def markdown(res: dict) -> str:
                       f"{r['iou']:.4f}" if r["iou"] is not None else "—",
                       f"{r['wrong_px']:,} ({r['wrong_off_band_px']:,})" if r["wrong_px"] is not None else "—"])
     m = res["machine"]
+    split = time_split(res)
     lines = [
-        BEGIN, "## I. Peers, same scene, one run", "",
+        begin, title, "",
         f"Written by `python3 bench/peers.py` on {res['date_utc']} UTC in {res['minutes']:.1f} min, code at {m['git']} "
         f"(load average {res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} at end). "
         f"The paper's cylinder at {res['size']}, {len(res['suns'])} suns of its afternoon "
@@ -437,12 +561,47 @@ def markdown(res: dict) -> str:
         "and POV-Ray intersect the cylinder itself. Blender's cylinder is emissive (it lights nothing) and the mask is "
         "the ground that the sun does not reach; the others test “faces the sun and the sun does not reach it” like "
         "the exact mask. Every mask is sampled at the pixel centres (Blender: one sample through a 0.01 px box filter).",
-        "- Embree is embreex's `run` on one thread (it has no threading of its own); shadowgt runs 16 POV-Ray "
+        "- Embree is embreex's `run` on one thread (it has no threading of its own); shadowgt runs its default POV-Ray "
         "processes at once; Cycles and Mitsuba use both cores.",
         "",
-        "![frames/s and IoU of the peers](peers.png)",
-        "", END]
+        *split,
+        f"![frames/s and IoU of the peers]({tag}.png)",
+        "", end]
     return "\n".join(lines)
+
+
+def time_split(res: dict) -> list[str]:
+    """Where shadowgt's render time goes, per shadowgt system: medians over the rounds of the wrapped
+    calls (bench/peers.py, _time_the_parts); the calls run side by side, so their sums exceed the wall."""
+    from bench.common import md_table
+
+    rows = []
+    for name, rs in res["runs"].items():
+        sp = [x["spans"] for x in rs if "spans" in x]
+        if not sp:
+            continue
+
+        def med(f):
+            vals = [f(x) for x in sp]
+            vals = [v for v in vals if v is not None]
+            return statistics.median(vals) if vals else None
+
+        def part(key, field="wall_s"):
+            return lambda x: sum(v[field] for k, v in x["parts"].items() if k.startswith(key)) if x["parts"] else 0.0
+
+        pov_n = med(part("POV-Ray", "calls"))
+        rows.append([LABELS[name].replace("**", ""), f"{med(lambda x: x['render_s']):.3f}",
+                     f"{med(lambda x: x.get('before_first_povray_s')):.3f}", f"{med(lambda x: x.get('povray_span_s')):.3f}",
+                     f"{med(lambda x: x.get('after_last_povray_s')):.3f}", f"{pov_n:.0f}",
+                     f"{med(lambda x: statistics.median(x['povray_each_s'])):.3f}",
+                     f"{med(part('unpack')):.3f}", f"{med(part('encode')):.3f}", f"{med(part('write')):.3f}"])
+    if not rows:
+        return []
+    return ["Where shadowgt's render time goes (medians over the rounds; calls from several threads overlap, so the "
+            "sums of the last three columns are CPU-ish work, not wall):", "",
+            md_table(["system", "render s", "plan → 1st POV-Ray s", "POV-Ray span s", "last POV-Ray → done s",
+                      "POV-Ray processes", "each process s (median)", "unpack Σ s", "PNG encode Σ s", "file writes Σ s"],
+                     rows, "lrrrrrrrrr"), ""]
 
 
 def plot(res: dict, path: Path) -> None:
@@ -454,7 +613,8 @@ def plot(res: dict, path: Path) -> None:
     rows = [r for r in summary(res) if not r.get("failed")]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
     names = [LABELS[r["name"]].replace("**", "").split(" (")[0].split(",")[0] + (" +img" if r["name"] == "shadowgt_images" else "")
-             + (" cached" if r["name"] == "embree_cached" else "") for r in rows]
+             + {"embree_cached": " cached", "shadowgt_16": " 16 a frame", "mitsuba_rays": " rays"}.get(r["name"], "")
+             for r in rows]
     ax1.barh(names, [r["fps"] for r in rows], color=["tab:orange" if r["name"].startswith("shadowgt") else "tab:grey" for r in rows])
     ax1.set_xlabel("frames/s (median of rounds)")
     ax1.invert_yaxis()
