@@ -236,8 +236,8 @@ is traced once for all of them, each sun adds only its shadow rays. 1 renders a 
 cast shadow alone is one bit (shadowgt.passes.render_cast_shadows), so a frame holds 48 (three 16-bit
 channels); where the whole exact-mask pass is read (the attached-shadow mask), a sun takes two bits
 and a frame holds at most 16 (shadowgt.passes.render_mask_passes). 16 suns a frame gave masks alone
-2.98× the frames/s of 1 on the paper's cylinder (docs/BENCHMARKS.md, section H); 48 against 16: the
-same page, section M."""
+2.98× the frames/s of 1 on the paper's cylinder (docs/BENCHMARKS.md, section H); 48 gave 1.39× the
+frames/s of 16 on its 301 frames and par on 40 suns, in one run on a loaded machine (section I)."""
 MAX_SUNS_PER_POVRAY_FRAME = 48
 """The most suns a POV-Ray frame can hold: three channels of 16 bits, one bit a sun's cast shadow."""
 SPREAD_MIN_SUNS = 16
