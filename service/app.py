@@ -14,7 +14,7 @@ from service.params import strict_parameters
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
-from service.routes import camera_poses, footage, timezone
+from service.routes import camera_poses, footage, footage_inputs, timezone
 from service.routes import guide
 from shadowgt.settings import Settings, get_settings
 from shadowgt.store import DataDir
@@ -42,6 +42,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     add_exception_handlers(app)
     app.include_router(footage.router)  # before jobs: its /frames/{n}/footage-overlay.png is more specific
+    app.include_router(footage_inputs.router)
     app.include_router(jobs.router)
     app.include_router(assets.router)
     app.include_router(evaluate.router)

@@ -19,7 +19,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from shadowgt.errors import JobNotFound
 from shadowgt.queue import JobQueue, JobState
-from shadowgt.settings import MAX_DRAIN_BYTES, Settings
+from shadowgt.settings import FOOTAGE_UPLOAD_MIN_BYTES_PER_S, MAX_DRAIN_BYTES, Settings
 
 
 def owner_of_key(key: str) -> str:
@@ -80,13 +80,22 @@ class BodyGuard:
     timeout), so a client that sends the whole body before it reads (Python's urllib)
     sees the answer; the 401 reads nothing. Every refusal closes the connection. The slot is held until the app has answered, which
     bounds validation per key too.
+
+    Footage uploads (``POST /v1/footage``, up to ``max_footage_bytes``) are not buffered: the
+    body is handed to the app as it arrives (the route streams it to disk), counted on the way;
+    past the limit, or arriving slower than ``FOOTAGE_UPLOAD_MIN_BYTES_PER_S`` on average once
+    ``body_timeout_s`` has passed, the guard answers 413 or 408 itself and the app sees the
+    client go away.
     """
 
     def __init__(self, app: ASGIApp, settings: Settings, api_keys: list[str]):
         self.app = app
         self.max_bytes = settings.max_body_bytes
         # Upload endpoints take bigger bodies (multipart framing adds a little to the file itself).
-        self.path_limits = {"/v1/assets": (settings.max_asset_bytes + 64 * 1024, "max_asset_bytes")}
+        self.path_limits = {"/v1/assets": (settings.max_asset_bytes + 64 * 1024, "max_asset_bytes"),
+                            "/v1/footage": (settings.max_footage_bytes + 64 * 1024, "max_footage_bytes")}
+        self.streamed = {"/v1/footage"}
+        """Paths whose bodies go to the app as they arrive (it streams them to disk)."""
         self.timeout_s = settings.body_timeout_s
         self.max_total = settings.max_concurrent_uploads
         self.max_per_key = settings.max_uploads_per_key
@@ -140,12 +149,55 @@ class BodyGuard:
         self.in_flight[who] = self.in_flight.get(who, 0) + 1
         self.total += 1
         try:
-            await self._read_and_forward(scope, receive, send, deadline, limit, limit_name)
+            if scope.get("path", "") in self.streamed:
+                await self._stream_and_forward(scope, receive, send, limit, limit_name)
+            else:
+                await self._read_and_forward(scope, receive, send, deadline, limit, limit_name)
         finally:
             self.total -= 1
             self.in_flight[who] -= 1
             if not self.in_flight[who]:
                 del self.in_flight[who]
+
+    async def _stream_and_forward(self, scope: Scope, receive: Receive, send: Send, limit: int,
+                                  limit_name: str) -> None:
+        """Hand the body to the app as it arrives, counting it; answer 413 or 408 in its place when needed."""
+        start = anyio.current_time()
+        seen = 0
+        answered = started = False
+
+        async def refuse(status: int, detail: str) -> Message:
+            nonlocal answered
+            if not started:
+                answered = True
+                await _answer(send, status, detail)
+            return {"type": "http.disconnect"}
+
+        async def guarded_receive() -> Message:
+            nonlocal seen
+            if answered:
+                return {"type": "http.disconnect"}
+            allowed = start + self.timeout_s + seen / FOOTAGE_UPLOAD_MIN_BYTES_PER_S
+            try:
+                with anyio.fail_after(max(0.0, allowed - anyio.current_time())):
+                    msg = await receive()
+            except TimeoutError:
+                return await refuse(408, f"the upload arrived slower than {FOOTAGE_UPLOAD_MIN_BYTES_PER_S} bytes/s "
+                                         f"after {self.timeout_s:g} s (body_timeout_s)")
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > limit:
+                    return await refuse(413, f"request body over the limit of {limit} bytes ({limit_name})")
+            return msg
+
+        async def guarded_send(message: Message) -> None:
+            nonlocal started
+            if answered:
+                return  # the guard answered for the app
+            started = True
+            await send(message)
+
+        await self.app(scope, guarded_receive, guarded_send)
 
     async def _read_and_forward(self, scope: Scope, receive: Receive, send: Send, deadline: float,
                                 limit: int, limit_name: str) -> None:

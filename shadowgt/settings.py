@@ -206,6 +206,22 @@ FOOTAGE_DECODE_THREADS = 4
 so this bounds a worker's memory as much as its speed."""
 FOOTAGE_MAX_SEEK_RETRIES = 4
 """Keyframes a seek steps back when the demuxer lands past the wanted frame, before decoding from the start."""
+MAX_FOOTAGE_BYTES = 4 * 1024**3
+"""Largest ``POST /v1/footage`` upload (a video, or a zip of stills): streamed to the data directory,
+never held in memory (``SHADOWGT_MAX_FOOTAGE_BYTES``). An hour of 1080p H.264 at 2 Mbit/s is 0.9 GB."""
+FOOTAGE_UPLOAD_MIN_BYTES_PER_S = 256 * 1024
+"""Past ``body_timeout_s``, a footage upload must keep arriving at this rate on average (a 4 GiB
+video may take minutes; a byte trickled every second never ends): else a 408."""
+FOOTAGE_PROBE_CPU_S = 120.0
+"""CPU seconds one footage probe may use (a bounded process: an hour of 30 frames/s probes in ~4 s)."""
+FOOTAGE_PROBE_MEMORY_BYTES = 1024**3
+"""Address space a footage probe or frame decode may map on top of its imports, bytes."""
+FOOTAGE_PROBE_TIMEOUT_S = 240.0
+"""Wall-clock seconds one footage probe may take, the process's start included."""
+FOOTAGE_FRAME_TIMEOUT_S = 60.0
+"""Wall-clock (and CPU) seconds one frame decode for ``GET /v1/footage/{id}/frames/{n}.png`` may take."""
+FOOTAGE_PROBES_AT_ONCE = 2
+"""Bounded footage probes and frame decodes the API runs at once, all keys; more answer 503."""
 
 # --- sun ------------------------------------------------------------------
 DEFAULT_TEMPERATURE_C = 12.0
@@ -294,6 +310,14 @@ class Settings(BaseSettings):
                                     description="assets; 0 means no bound")
     max_asset_bytes_per_key: int = Field(default=MAX_ASSET_BYTES_PER_KEY, alias="SHADOWGT_MAX_ASSET_BYTES_PER_KEY",
                                          ge=0, description="bytes; 0 means no bound")
+    max_footage_bytes: int = Field(default=MAX_FOOTAGE_BYTES, alias="SHADOWGT_MAX_FOOTAGE_BYTES", gt=0,
+                                   description="bytes: the largest POST /v1/footage upload")
+    footage_probe_cpu_s: float = Field(default=FOOTAGE_PROBE_CPU_S, alias="SHADOWGT_FOOTAGE_PROBE_CPU_S", gt=0,
+                                       le=3600, allow_inf_nan=False)
+    footage_probe_memory_bytes: int = Field(default=FOOTAGE_PROBE_MEMORY_BYTES,
+                                            alias="SHADOWGT_FOOTAGE_PROBE_MEMORY_BYTES", gt=0)
+    footage_probe_timeout_s: float = Field(default=FOOTAGE_PROBE_TIMEOUT_S, alias="SHADOWGT_FOOTAGE_PROBE_TIMEOUT_S",
+                                           gt=0, le=3600, allow_inf_nan=False)
     asset_retention_days: float = Field(default=ASSET_RETENTION_DAYS, alias="SHADOWGT_ASSET_RETENTION_DAYS", ge=0,
                                         le=36500, allow_inf_nan=False, description="days; 0 keeps assets forever")
     body_timeout_s: float = Field(default=BODY_TIMEOUT_S, alias="SHADOWGT_BODY_TIMEOUT_S", gt=0, le=3600)

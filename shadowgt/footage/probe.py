@@ -109,6 +109,36 @@ def probe(path: str | PathLike, *, start=None, speedup: float = 1.0, interval_s:
     return _video_info(p, start_ns, speedup, zone, options)
 
 
+BOUNDED_PRELOAD = ("numpy", "pandas", "av", "PIL.Image", "shadowgt.footage.probe", "shadowgt.footage.decode")
+"""Modules the bounded processes' fork server imports once (when footage starts it)."""
+
+
+def probe_bounded(path: str | PathLike, *, cpu_s: float = cfg.FOOTAGE_PROBE_CPU_S,
+                  memory_bytes: int = cfg.FOOTAGE_PROBE_MEMORY_BYTES, timeout_s: float = cfg.FOOTAGE_PROBE_TIMEOUT_S,
+                  **options) -> FootageInfo:
+    """:func:`probe` in a bounded process (:func:`shadowgt.bounded.run_bounded`): what the API calls.
+
+    The probe of a hostile file may cost what its author wants: run in a child with ``cpu_s``
+    CPU seconds, ``memory_bytes`` of address space and ``timeout_s`` of wall-clock time, writing
+    no file, it costs the API's interpreter nothing. ``options`` are :func:`probe`'s.
+
+    Raises
+    ------
+    shadowgt.errors.FootageError
+        As :func:`probe`; and naming ``file`` when the probe crashed (a decoder that aborts).
+    shadowgt.errors.BoundedProcessError
+        A bound was reached (the API's 413: the footage costs more to probe than an upload may).
+    """
+    from shadowgt.bounded import run_bounded
+    from shadowgt.errors import BoundedProcessDied
+
+    try:
+        return run_bounded(probe, str(path), kwargs=options, cpu_s=cpu_s, memory_bytes=memory_bytes,
+                           timeout_s=timeout_s, file_bytes=0, preload=BOUNDED_PRELOAD, what="probing the footage")
+    except BoundedProcessDied as e:
+        raise FootageError("file", f"the footage cannot be read: {e}") from None
+
+
 def footage_times(path: str | PathLike, start=None, speedup: float = 1.0, interval_s: float | None = None,
                   timezone: str | None = None) -> pd.DataFrame:
     """The instant of every frame of a video or of a set of stills, at the footage's own clock.
