@@ -129,6 +129,11 @@ class SunFrame(BaseModel):
     dni_w_m2: float | None = Field(default=None, description="clear-sky direct normal irradiance (Ineichen), W/m²")
     dhi_w_m2: float | None = Field(default=None, description="clear-sky diffuse horizontal irradiance, W/m²")
     ghi_w_m2: float | None = Field(default=None, description="clear-sky global horizontal irradiance, W/m²")
+    footage_frame: int | None = Field(default=None, description="a footage-timed time: the frame's number in the "
+                                                                "footage")
+    footage_time_utc: str | None = Field(default=None, description="a footage-timed time: that frame's instant on "
+                                                                   "the footage's own clock (time_utc is it + "
+                                                                   "clock_offset_s)")
 
 
 class Health(BaseModel):
@@ -443,3 +448,41 @@ class PosePublic(BaseModel):
     outliers: list[int] = Field(description="indices of the points RANSAC left out")
     method: str = Field(description="solvePnP SQPnP + LM refinement, with RANSAC from 8 points")
     camera: PoseCamera = Field(description="paste into a job's camera (it carries rotation_matrix; no look_at_m)")
+
+
+class FootagePublic(BaseModel):
+    """Footage uploaded as an input (``POST /v1/footage``, ``GET /v1/footage/{id}``): what it holds and its clock."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "id": EXAMPLE_ID, "kind": "video", "frames": 7500, "width_px": 1280, "height_px": 720,
+        "start_utc": "2012-06-23T20:00:03Z", "end_utc": "2012-06-23T20:05:02.960000Z", "time_source": "container",
+        "fps": 25.0, "variable_frame_rate": False, "rotation_deg": 0, "warnings": [], "filename": "cam.mp4",
+        "created_at": "2026-12-12T08:00:00.000Z", "size_bytes": 18874368}]})
+    id: str = Field(description="the footage's id: a job's time.footage, and the path below /v1/footage/")
+    kind: str = Field(description='"video" or "stills" (a zip of JPEG, PNG or TIFF stills)')
+    frames: int = Field(description="frames in the footage, numbered 0 to frames - 1 in presentation order (stills: by time)")
+    width_px: int = Field(description="each frame's width as decoded (after the display rotation or EXIF orientation)")
+    height_px: int
+    start_utc: str = Field(description="the first frame's instant, UTC")
+    end_utc: str = Field(description="the last frame's instant, UTC")
+    time_source: str = Field(description='"container" (creation_time + pts), "exif" (DateTimeOriginal …) or '
+                                         '"given" (the start field)')
+    fps: float | None = Field(description="a video's mean frame rate (frames − 1 over the first-to-last span); null "
+                                          "for stills and one-frame videos")
+    variable_frame_rate: bool
+    rotation_deg: int = Field(default=0, description="counter-clockwise display rotation applied (0, 90, 180, 270)")
+    warnings: list[WarningItem] = Field(default_factory=list, description="accepted, but worth knowing (loc, msg)")
+    filename: str | None = Field(default=None, description="the uploaded file's name")
+    created_at: str
+    size_bytes: int = Field(description="bytes kept for it (the file, its frame table, decoded frames): they count "
+                                        "to the key's quota_bytes_per_key")
+
+
+class FootageTime(BaseModel):
+    """One row of a footage's frame table (``GET /v1/footage/{id}/times``)."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{"frame": 0, "pts_s": 0.0,
+                                                               "time_utc": "2012-06-23T20:00:03.000000000Z"}]})
+    frame: int = Field(description="the frame's number (0-based, presentation order)")
+    pts_s: float = Field(description="video time from the first frame, seconds (before speedup); stills: real seconds")
+    time_utc: str = Field(description="the frame's instant, UTC, to the nanosecond")
