@@ -11,6 +11,7 @@ is vectorised: tens of thousands of frames plan in a fraction of a second.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -41,6 +42,10 @@ class FramePlan:
     """The place (for the clear-sky irradiance); None for plans of chosen suns."""
     linke_turbidity: float | None = None
     """Linke turbidity of the clear sky; None: pvlib's monthly climatology at the place."""
+    footage_frame: np.ndarray | None = None
+    """A footage-timed plan: each frame's number in its footage (int64); None otherwise."""
+    footage_time_ns: np.ndarray | None = None
+    """And that footage frame's instant on the footage's own clock, int64 ns since 1970 UTC."""
 
     def __len__(self) -> int:
         return len(self.times_utc)
@@ -87,7 +92,7 @@ class FramePlan:
     def select(self, keep: np.ndarray) -> "FramePlan":
         """The frames where ``keep`` (a boolean or index array) says so."""
         scalars = ("location", "linke_turbidity")
-        return FramePlan(**{f: getattr(self, f) if f in scalars else getattr(self, f)[keep]
+        return FramePlan(**{f: getattr(self, f) if f in scalars or getattr(self, f) is None else getattr(self, f)[keep]
                             for f in self.__dataclass_fields__})
 
     @classmethod
@@ -115,7 +120,14 @@ class FramePlan:
             "magnetic_declination_deg": round(float(self.magnetic_declination_deg[i]), 6),
             "sun_azimuth_scene_deg": round(float(self.sun_azimuth_scene_deg[i]), 6),
             **sky,
+            **self._footage_row(i),
         }
+
+    def _footage_row(self, i: int) -> dict:
+        if self.footage_frame is None:
+            return {"footage_frame": None, "footage_time_utc": None}
+        return {"footage_frame": int(self.footage_frame[i]),
+                "footage_time_utc": _iso_utc(pd.Timestamp(int(self.footage_time_ns[i]), unit="ns", tz="UTC"))}
 
 
 IRRADIANCE_COLUMNS = ["dni_w_m2", "dhi_w_m2", "ghi_w_m2"]
@@ -133,6 +145,8 @@ SUN_COLUMNS = [
     "magnetic_declination_deg",
     "sun_azimuth_scene_deg",
     *IRRADIANCE_COLUMNS,
+    "footage_frame",
+    "footage_time_utc",
 ]
 
 
@@ -206,13 +220,6 @@ def footage_frames(time: TimeFootage, time_utc_ns: np.ndarray, location: Locatio
     return frames
 
 
-def _footage_ns(footage, time: TimeFootage):
-    if footage is None:
-        raise ValueError("a footage-timed time needs its footage's frame times (footage=: a FootageInfo)")
-    ns = np.asarray(footage.time_utc_ns, dtype=np.int64)
-    return ns
-
-
 def form_instants(location: Location, time, footage=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """A ``time``'s instants before the daily window: UTC nanoseconds with ``clock_offset_s`` added,
     and for footage each one's frame number and footage-clock instant.
@@ -234,7 +241,10 @@ def form_instants(location: Location, time, footage=None) -> tuple[np.ndarray, n
     elif isinstance(time, TimeInstants):
         ns = instants_utc_ns(location, time)
     else:
-        all_ns = _footage_ns(footage, time)
+        if footage is None:
+            raise ValueError("a footage-timed time needs its footage's frame times: footage= (a FootageInfo; "
+                             "shadowgt.footage.reference.local_footage finds it)")
+        all_ns = np.asarray(footage.time_utc_ns, dtype=np.int64)
         frames = footage_frames(time, all_ns, location)
         own = all_ns[frames]
         ns = own
@@ -319,12 +329,14 @@ def plan_sun(location: Location, time_range, *, max_frames: int = limits.MAX_FRA
     RequestFieldError
         When the plan has more than ``max_frames`` frames (names ``time``).
     """
-    times_utc, times_local = plan_times(location, time_range, footage)
-    if len(times_utc) > max_frames:
+    sel = select_instants(location, time_range, footage)
+    if len(sel) > max_frames:
         raise RequestFieldError(
-            ("time",), f"the request makes {len(times_utc)} frames; at most {max_frames} are allowed per job"
+            ("time",), f"the request makes {len(sel)} frames; at most {max_frames} are allowed per job"
         )
-    plan = plan_at_times(location, times_utc, times_local)
+    plan = plan_at_times(location, sel.times_utc, sel.times_local)
+    if sel.footage_frame is not None:
+        plan = dataclasses.replace(plan, footage_frame=sel.footage_frame, footage_time_ns=sel.footage_time_ns)
     if time_range.skip_night:
         plan = plan.select(plan.sun_up)
     return plan

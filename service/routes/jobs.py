@@ -26,6 +26,8 @@ from service.schemas import BAD_BODY, FrameWithAttached, JobAccepted, JobPublic,
 from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind, iter_zip
 from shadowgt import instances as inst
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus, attached_path, instance_path, penumbra_path
+from shadowgt.footage.reference import footage_for
+from shadowgt.footage.store import FootageStore
 from shadowgt.timeline import Timeline, planned_selection, table_rows, write_timeline
 from shadowgt.timezones import request_warnings
 from shadowgt.overlay import FOOTAGE_DIR, find_footage, overlay_path
@@ -78,9 +80,11 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
                settings: SettingsDep) -> JobAccepted:
     """Validate a job request, plan its frames and enqueue its first chunks (the rest are fed as chunks end)."""
 
+    footage_store = FootageStore(queue.redis, data.root)
     try:
         check_assets(job, AssetStore.in_data_dir(data.root), owner)  # meshes and textures exist for this key
-        times = planned_selection(job)
+        footage = footage_for(job, footage_store, owner)  # a footage-timed job: this key's, the camera's size
+        times = planned_selection(job, footage=footage and footage.info)
     except RequestFieldError as e:
         raise field_error_response(e)
     active = queue.active_jobs(owner)
@@ -107,6 +111,8 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
         shutil.rmtree(store.root, ignore_errors=True)
         raise field_error_response(RequestFieldError((), str(e)))
     asset_claims.touch(queue.redis, owner, referenced_assets(job))  # their retention starts again
+    if footage is not None:
+        footage_store.use(footage.footage_id, job_id)  # kept while the job runs
     if settings.retention_days or settings.asset_retention_days:
         queue.schedule_sweep(settings.sweep_interval_s)
     url = f"/v1/jobs/{job_id}"

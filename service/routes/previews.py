@@ -25,6 +25,8 @@ from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic
 from shadowgt.store import FileKind
+from shadowgt.footage.reference import footage_for
+from shadowgt.footage.store import FootageStore
 from shadowgt.plan import plan_frames
 from shadowgt import asset_claims
 from shadowgt.assets import AssetNotFound, AssetStore, is_asset_id, referenced_assets
@@ -81,7 +83,8 @@ def create_preview(body: PreviewBody, queue: QueueDep, data: DataDirDep, owner: 
     """Validate a job request, pick one planned frame and enqueue a small render of it."""
     try:
         check_assets(body.request, AssetStore.in_data_dir(data.root), owner)  # meshes and textures exist for this key
-        plan = plan_frames(body.request)
+        footage = footage_for(body.request, FootageStore(queue.redis, data.root), owner)
+        plan = plan_frames(body.request, footage=footage and footage.info)
     except RequestFieldError as e:
         raise _invalid(("request", *e.loc), e.msg)
     n = len(plan)
@@ -93,7 +96,8 @@ def create_preview(body: PreviewBody, queue: QueueDep, data: DataDirDep, owner: 
         _check_backdrop(data.root, body.backdrop, owner, body.request.camera.width_px, body.request.camera.height_px)
     used = referenced_assets(body.request) | ({body.backdrop} if body.backdrop else set())
     asset_claims.touch(queue.redis, owner, used)  # their retention starts again
-    warnings = [{**w, "loc": ["request", *w["loc"]]} for w in request_warnings(body.request)]
+    first = plan.times_utc[0].to_pydatetime()
+    warnings = [{**w, "loc": ["request", *w["loc"]]} for w in request_warnings(body.request, first)]
     request_json = body.request.model_dump(mode="json")
     w, h = preview_image_size(body.request.camera.width_px, body.request.camera.height_px)
     sx, sy = w / body.request.camera.width_px, h / body.request.camera.height_px

@@ -8,6 +8,9 @@ from fastapi import APIRouter, Response
 
 from service.auth import CallerDep
 from service.body import SunBody, body_schema
+from service.deps import DataDirDep, QueueDep
+from shadowgt.footage.reference import footage_for
+from shadowgt.footage.store import FootageStore
 from shadowgt.models import RequestFieldError, first_instant, time_warnings
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, SunFrame, SunRequest
@@ -25,16 +28,19 @@ MAX_SUN_FRAMES = 100_000
                                                                    200: {"description": "the frame table", "headers": {
                                                                        WARNINGS_HEADER: {"description": "JSON list of warnings [{loc, msg, suggested}], when there are any",
                                                                                          "schema": {"type": "string"}}}},
-                                                                   401: {"description": "an API key is required"}},
+                                                                   401: {"description": "an API key is required"},
+                                                                   503: {"description": "Redis is unreachable (a "
+                                                                                        "footage-timed time is looked up there)"}},
             openapi_extra=body_schema(SunRequest))
-def sun(body: SunBody, owner: CallerDep, response: Response) -> list[dict]:
+def sun(body: SunBody, owner: CallerDep, response: Response, queue: QueueDep, data: DataDirDep) -> list[dict]:
     """The frame table's time and sun columns for a place and time; nothing is rendered.
 
     Warnings (``[{"loc", "msg", "suggested"}]``: a time zone that does not match the
     coordinates) come in the ``X-Shadowgt-Warnings`` header as JSON, since the body is the v1 list.
     """
     try:
-        plan = plan_sun(body.location, body.time_form, max_frames=MAX_SUN_FRAMES)
+        footage = footage_for(body, FootageStore(queue.redis, data.root), owner, camera=False)
+        plan = plan_sun(body.location, body.time_form, max_frames=MAX_SUN_FRAMES, footage=footage and footage.info)
     except RequestFieldError as e:
         raise field_error_response(e)
     first = plan.times_utc[0].to_pydatetime() if len(plan) else first_instant(body.location, body.time_form)
