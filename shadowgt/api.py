@@ -90,10 +90,18 @@ def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFr
     ------
     pydantic.ValidationError, shadowgt.models.RequestFieldError
         When the request is not valid or cannot be planned.
+
+    Notes
+    -----
+    A footage-timed request's ``time.footage`` may be a video's or a stills zip's path: it is
+    probed here, and the table gains ``footage_frame`` and ``footage_time_utc``.
     """
+    from shadowgt.footage.reference import local_footage
     from shadowgt.plan import SUN_COLUMNS, plan_frames
 
-    plan = plan_frames(as_request(request))
+    request = as_request(request)
+    footage = local_footage(request, camera=False)
+    plan = plan_frames(request, footage=footage and footage.info)
     rows = [plan.row(i) for i in range(len(plan))]
     return _frame(rows, SUN_COLUMNS)
 
@@ -164,12 +172,18 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
     A frame that fails to render is recorded in the frame table with status
     ``failed`` and its error; the others are still written (see
     :attr:`RenderResult.failed`).
+
+    A footage-timed request (``time: {"footage": "cam.mp4", "every_s": 60}``) may name a file: it
+    is probed here, the camera must have its size, and each frame also gets ``footage/000000.jpg``
+    (the footage frame) and ``overlays/000000.png`` (the shadows over it), then ``overlay.mp4``.
     """
+    from shadowgt.footage.reference import local_footage
     from shadowgt.pipeline import FrameStatus
     from shadowgt.plan import plan_frames
 
     request = as_request(request)
-    plan = plan_frames(request)
+    footage = local_footage(request)
+    plan = plan_frames(request, footage=footage and footage.info)
     if progress is True:
         from shadowgt.progress import Progress
 
@@ -177,12 +191,15 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
         on_result = lambda r: bar.update(r.status is FrameStatus.failed)  # noqa: E731
     else:
         on_result = progress or None
-    return render_plan(request, plan, out_dir, on_result=on_result, processes=processes)
+    return render_plan(request, plan, out_dir, on_result=on_result, processes=processes, footage=footage)
 
 
 def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Callable[[Any], None] | None = None,
-                processes: int | None = None) -> RenderResult:
-    """Render an already planned sequence (:func:`render` after planning; the CLI plans first to report errors)."""
+                processes: int | None = None, footage=None) -> RenderResult:
+    """Render an already planned sequence (:func:`render` after planning; the CLI plans first to report errors).
+
+    With ``footage`` (a :class:`~shadowgt.footage.reference.FootageRef`) and a footage-timed ``plan``,
+    each rendered frame's footage frame is decoded and its overlay written, then ``overlay.mp4``."""
     from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, frame_table_rows
     from shadowgt.povray import PovrayRunner
     from shadowgt.settings import get_settings
@@ -196,11 +213,23 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     results = renderer.render(range(len(plan)), on_result=on_result)
     rows = frame_table_rows(plan, {r.index: r for r in results})
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
+    if footage is not None and plan.footage_frame is not None and len(plan):
+        _footage_overlays(store, request, plan, footage, runner)
     if request.output.instances:
         from shadowgt.pipeline import FrameStatus, write_instance_files
 
         write_instance_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
     return RenderResult(out_dir=Path(out_dir), frames=_frame(rows, FRAME_TABLE_COLUMNS))
+
+
+def _footage_overlays(store, request: JobRequest, plan, footage, runner) -> None:
+    from shadowgt.footage.overlays import default_fps, job_objects, write_overlay_video, write_overlays
+
+    frames = {i: int(n) for i, n in enumerate(plan.footage_frame.tolist())}
+    write_overlays(store, footage, frames, job_objects(store, request, runner))
+    cam = request.camera
+    write_overlay_video(store.root, len(plan), (cam.width_px, cam.height_px),
+                        default_fps(footage.info.pts_s[plan.footage_frame]))
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 ::
 
     shadowgt render REQUEST.json --out DIR   render the whole sequence into DIR (archive layout)
+        [--footage VIDEO [--every-s S | --every-frames N]]   ... at a footage's own frames, overlays too
     shadowgt sun REQUEST.json                print the frame table's time and sun columns as CSV
     shadowgt evaluate TRUTH_DIR PREDICTED_DIR   score predicted masks against ground truth
     shadowgt footage probe FOOTAGE           print a video's or stills' frame table (frame, pts_s, time_utc) as CSV
@@ -29,8 +30,21 @@ EXIT_BAD_SETTINGS = 4
 """An unknown SHADOWGT_* environment variable: the process refuses to start."""
 
 
-def load_request(path: str) -> JobRequest:
-    """Read and validate a request file; print the errors and exit 2 when it is bad."""
+def footage_time(time: dict | None, footage: str, every_s: float | None, every_frames: int | None) -> dict:
+    """``time`` replaced by ``{"footage": footage, ...}`` (``--footage``); a ``clock_offset_s``,
+    ``daily_window`` or ``skip_night`` the request's time had is kept."""
+    kept = {k: v for k, v in (time or {}).items() if k in ("clock_offset_s", "daily_window", "skip_night")}
+    out = {"footage": str(Path(footage).expanduser().resolve()), **kept}
+    if every_s is not None:
+        out["every_s"] = every_s
+    if every_frames is not None:
+        out["every_frames"] = every_frames
+    return out
+
+
+def load_request(path: str, footage: tuple | None = None) -> JobRequest:
+    """Read and validate a request file; print the errors and exit 2 when it is bad. ``footage``:
+    ``(path, every_s, every_frames)`` times it by that footage (:func:`footage_time`)."""
     try:
         text = sys.stdin.read() if path == "-" else Path(path).read_text(encoding="utf-8")
     except OSError as e:
@@ -41,6 +55,8 @@ def load_request(path: str) -> JobRequest:
     except json.JSONDecodeError as e:
         print(f"shadowgt: {path} is not JSON: {e}", file=sys.stderr)
         sys.exit(EXIT_BAD_REQUEST)
+    if footage is not None and isinstance(data, dict):
+        data["time"] = footage_time(data.get("time") if isinstance(data.get("time"), dict) else None, *footage)
     try:
         # A mesh object's asset may be a file path here, relative to the request file (never on the API).
         from shadowgt.assets import path_mesh_loader
@@ -62,11 +78,14 @@ def print_warnings(request: JobRequest) -> None:
         print(f"shadowgt: warning: {'.'.join(map(str, w['loc']))}: {w['msg']}", file=sys.stderr)
 
 
-def _plan_or_exit(request: JobRequest, path: str):
+def _plan_or_exit(request: JobRequest, path: str, camera: bool = True):
+    """The request's plan and its footage (a footage-timed request's file, probed here; else None)."""
+    from shadowgt.footage.reference import local_footage
     from shadowgt.plan import plan_frames
 
     try:
-        return plan_frames(request)
+        footage = local_footage(request, camera=camera)
+        return plan_frames(request, footage=footage and footage.info), footage
     except (RequestFieldError, ValueError) as e:
         print(f"shadowgt: {path}: the request is not valid:\n  {e}", file=sys.stderr)
         sys.exit(EXIT_BAD_REQUEST)
@@ -77,13 +96,20 @@ def cmd_render(args: argparse.Namespace) -> int:
     from shadowgt.pipeline import FrameStatus
     from shadowgt.progress import Progress
 
-    request = load_request(args.request)
+    if (args.every_s is not None or args.every_frames is not None) and not args.footage:
+        print("shadowgt: --every-s and --every-frames sample a footage: give --footage too", file=sys.stderr)
+        return EXIT_BAD_REQUEST
+    if args.every_s is not None and args.every_frames is not None:
+        print("shadowgt: give --every-s or --every-frames, not both", file=sys.stderr)
+        return EXIT_BAD_REQUEST
+    footage = (args.footage, args.every_s, args.every_frames) if args.footage else None
+    request = load_request(args.request, footage)
     print_warnings(request)
-    plan = _plan_or_exit(request, args.request)
+    plan, ref = _plan_or_exit(request, args.request)
     progress = Progress(len(plan))
     if len(plan) == 0:
         print("shadowgt: no frames to render (the range, window or night leave none)", file=sys.stderr)
-    result = render_plan(request, plan, args.out, processes=args.processes,
+    result = render_plan(request, plan, args.out, processes=args.processes, footage=ref,
                          on_result=lambda r: progress.update(r.status is FrameStatus.failed))
     failed = result.failed
     for index, row in failed.head(5).iterrows():
@@ -97,7 +123,7 @@ def cmd_sun(args: argparse.Namespace) -> int:
 
     request = load_request(args.request)
     print_warnings(request)
-    plan = _plan_or_exit(request, args.request)
+    plan, _ = _plan_or_exit(request, args.request, camera=False)
     w = csv.DictWriter(sys.stdout, fieldnames=SUN_COLUMNS, lineterminator="\n")
     w.writeheader()
     for i in range(len(plan)):
@@ -144,6 +170,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("request", help="job request JSON file, or - for standard input")
     r.add_argument("--out", required=True, help="output folder (masks/, images/, shadowless/, frames.csv, request.json)")
     r.add_argument("--processes", type=int, default=None, help="POV-Ray processes at once")
+    r.add_argument("--footage", metavar="VIDEO", help="time the frames by a footage (a video, a zip or folder of "
+                                                      "stills): replaces the request's time (its clock_offset_s, "
+                                                      "daily_window and skip_night are kept); writes overlays too")
+    r.add_argument("--every-s", type=float, help="with --footage: one frame every S seconds of the footage's clock")
+    r.add_argument("--every-frames", type=int, help="with --footage: every N-th frame")
     r.set_defaults(func=cmd_render)
 
     s = sub.add_parser("sun", help="print the frame table (time and sun) as CSV, no rendering")

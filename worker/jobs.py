@@ -40,7 +40,11 @@ from shadowgt.overlay import footage_key
 from shadowgt.povray import PovrayRunner
 from shadowgt.task import TaskKind, TaskStore
 from shadowgt.timeline import Timeline, table_rows
+from shadowgt.footage.overlays import video_key
+from shadowgt.footage.store import FootageStore
+from shadowgt.models import TimeFootage
 from worker.cancel import CancelWatch
+from worker.footage_timed import chunk_overlays, enqueue_video
 
 log = logging.getLogger("shadowgt.worker")
 
@@ -128,7 +132,8 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
     settings = get_settings()
     request = load_job_request(job_id)
     store = DataDir(settings.data_dir).job_store(job_id)
-    plan = Timeline(store, request.location, request).plan_slice(first, stop)
+    timeline = Timeline(store, request.location, request)
+    plan = timeline.plan_slice(first, stop)
     watch = CancelWatch(q.redis, job_id)
     renderer = _renderer(job_id, request, plan, cancel=watch.event)
     done = q.frame_results(job_id, first, stop)
@@ -155,6 +160,8 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
         if not should_stop():
             with watch:
                 renderer.render(todo, on_result=on_result, should_stop=should_stop)
+        if not should_stop():  # a footage-timed job: its frames' overlays, from the footage itself
+            chunk_overlays(q.redis, job_id, request, store, timeline, first, stop, renderer.runner, should_stop)
     except RenderCanceled:
         pass  # canceled (or failed elsewhere) while rendering: POV-Ray is already gone
     except StorageError as e:
@@ -206,6 +213,11 @@ def finish_job(q: JobQueue, job_id: str) -> None:
         q.set_status(job_id, JobStatus.failed, f"{missing} frames were never rendered")
     else:
         q.set_status(job_id, JobStatus.finished)
+    if timeline.footage_timed and isinstance(request.time, TimeFootage):
+        footage = FootageStore(q.redis, get_settings().data_dir)
+        footage.touch(request.time.footage)  # its retention counts from the job's end
+        if q.status(job_id) is JobStatus.finished:
+            enqueue_video(q, job_id)
 
 
 def on_chunk_failure(job, connection, exc_type, exc_value, traceback) -> None:
@@ -232,7 +244,7 @@ def remove_job_files(job_id: str, connection: redis.Redis | None = None) -> bool
     store = DataDir(get_settings().data_dir).job_store(job_id)
     existed = store.root.exists()
     shutil.rmtree(store.root, ignore_errors=True)
-    (connection or _queue().redis).delete(footage_key(job_id))
+    (connection or _queue().redis).delete(footage_key(job_id), video_key(job_id))
     return existed
 
 
@@ -263,11 +275,28 @@ def sweep_assets(q: JobQueue, now_s: float) -> int:
     return released
 
 
+def sweep_footage(q: JobQueue, now_s: float) -> int:
+    """Remove footage inputs unused for ``retention_days`` (their bytes go back to the key), except those
+    a queued or running job uses (kept, and touched); and upload folders a crash left. How many went."""
+    s = get_settings()
+    store = FootageStore(q.redis, s.data_dir)
+    removed = 0
+    if s.retention_days:
+        for footage_id in store.unused_since(now_s - s.retention_days * 86400):
+            if any(q.status(j) in (JobStatus.queued, JobStatus.running) for j in store.users(footage_id)):
+                store.touch(footage_id)
+                continue
+            removed += store.remove(footage_id)
+    for folder in store.orphans(cfg.ORPHAN_GRACE_S, now_s):
+        shutil.rmtree(folder, ignore_errors=True)
+    return removed
+
+
 def sweep(now_s: float | None = None) -> dict:
     """Purge ended jobs older than the retention, and job folders that have no job (left by
     a purge that a running chunk outlived) once they are ``ORPHAN_GRACE_S`` old; release expired
     asset claims (:func:`sweep_assets`); remove calibrations' and evaluations' folders past their
-    TTL, giving their bytes back."""
+    TTL, giving their bytes back; remove footage unused for the retention (:func:`sweep_footage`)."""
     s = get_settings()
     q = _queue()
     now_s = time.time() if now_s is None else now_s
@@ -276,6 +305,7 @@ def sweep(now_s: float | None = None) -> dict:
         assets = sweep_assets(q, now_s)
     tasks = TaskStore(q.redis, s.data_dir)
     pruned = sum(tasks.prune_old(kind) for kind in TaskKind)
+    footage = sweep_footage(q, now_s)
     if s.retention_days:
         cutoff = now_s - s.retention_days * 86400
         for job_id in q.ended_before(cutoff, limit=100_000):
@@ -298,4 +328,5 @@ def sweep(now_s: float | None = None) -> dict:
                     orphans += 1
             except (OSError, ValueError):
                 continue
-    return {"purged": purged, "orphans": orphans, "assets_released": assets, "tasks_pruned": pruned}
+    return {"purged": purged, "orphans": orphans, "assets_released": assets, "tasks_pruned": pruned,
+            "footage_removed": footage}

@@ -22,7 +22,7 @@ import shutil
 import threading
 from collections import Counter
 
-from fastapi import APIRouter, File, HTTPException, UploadFile, status
+from fastapi import APIRouter, File, HTTPException, Query, UploadFile, status
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field
 from rq.job import Callback
@@ -50,8 +50,9 @@ _lock = threading.Lock()
 
 RESPONSES = {**BAD_BODY, **STORAGE, 404: {"description": "no job with that id"},
              401: {"description": "an API key is required (when the service has keys)"},
-             409: {"description": "the job is still queued or running (overlays need its masks), or another footage "
-                                  "upload of this job is being stored"},
+             409: {"description": "the job is still queued or running (overlays need its masks), another footage "
+                                  "upload of this job is being stored, or the job is timed by footage (its "
+                                  "overlays come from it)"},
              413: {"description": "the upload is over max_body_bytes (SHADOWGT_MAX_BODY_BYTES)"},
              422: {"description": "not a zip, a zip bomb (a frame inflating over 200:1, the frames over 256 MiB "
                                   "uncompressed, a frame over 64 MiB), a name not like 000000.png/.jpg, a duplicate "
@@ -143,6 +144,9 @@ async def upload_footage(job_id: str, queue: QueueDep, data: DataDirDep, owner: 
     state = await run_in_threadpool(owned_job, queue, job_id, owner)
     if state.status in (JobStatus.queued, JobStatus.running):
         raise HTTPException(status_code=409, detail=f"the job is {state.status.value}: upload footage once it has ended")
+    if isinstance(state.request.get("time"), dict) and "footage" in state.request["time"]:
+        raise HTTPException(status_code=409, detail="the job is timed by footage: its overlays are made from that "
+                                                    "footage (GET /v1/jobs/{id}/frames/{n}/footage-overlay.png)")
     cam = state.request["camera"]
     with _lock:
         if _in_flight[owner] >= CHECKS_PER_KEY:
@@ -201,3 +205,61 @@ def objects_file(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDe
     if not path.is_file():
         raise JobNotFound("not made yet")
     return FileResponse(path, media_type="image/png")
+
+
+VIDEO_ANSWERS = {404: {"description": "no job with that id, or the job is not timed by footage"},
+                 401: {"description": "an API key is required (when the service has keys)"},
+                 200: {"content": {"video/mp4": {}}, "description": "H.264 in MP4: the job's overlays, one video "
+                                                                     "frame a job frame"},
+                 409: {"description": "the video is not made yet (the job is queued or running, or its video is "
+                                      "being encoded: retry after Retry-After), or it could not be made (the reason)"},
+                 422: {"description": "fps is not a number in (0, 240]"}}
+
+
+@router.get("/{job_id}/overlay.mp4", response_class=FileResponse, responses=VIDEO_ANSWERS)
+def overlay_video(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep, settings: SettingsDep,
+                  fps: float | None = Query(None, gt=0, le=240, description="playback rate, frames a second, in (0, 240]; default "
+                                                             "the footage's sampled rate, from 1 to 30")):
+    """A footage-timed job's overlays as a video: the truth played over the footage.
+
+    Encoded by a worker when the job ends (``overlay.mp4``, at the default rate); another ``fps``
+    re-times its packets (no re-encoding) in a bounded process."""
+    from shadowgt.footage.overlays import VIDEO_FILE, video_key
+
+    state = owned_job(queue, job_id, owner)
+    if not (isinstance(state.request.get("time"), dict) and "footage" in state.request["time"]):
+        raise JobNotFound("the job is not timed by footage: it has no overlay video")
+    st = {k.decode(): v.decode() for k, v in queue.redis.hgetall(video_key(job_id)).items()}
+    path = data.job_store(job_id).root / VIDEO_FILE
+    if st.get("status") != "finished" or not path.is_file():
+        if st.get("status") == "failed":
+            raise HTTPException(status_code=409, detail=f"the overlay video could not be made: {st.get('error', '')}")
+        what = f"the job is {state.status.value}" if state.status in (JobStatus.queued, JobStatus.running) else \
+            f"the overlay video is {st.get('status', 'queued')}"
+        raise HTTPException(status_code=409, detail=f"not made yet ({what}): retry", headers={"Retry-After": "5"})
+    if fps is None or abs(fps - float(st.get("fps") or 0)) < 1e-9:
+        return FileResponse(path, media_type="video/mp4")
+    return retimed_video(path, fps, settings)
+
+
+def retimed_video(path, fps: float, settings):
+    """The video at another playback rate: its packets re-timed in a bounded process, sent, then removed."""
+    import os
+    import tempfile
+
+    from starlette.background import BackgroundTask
+
+    from shadowgt.bounded import run_bounded
+    from shadowgt.errors import BoundedProcessError
+    from shadowgt.footage.overlays import remux_fps
+
+    fd, tmp = tempfile.mkstemp(prefix=".overlay-", suffix=".mp4", dir=path.parent)
+    os.close(fd)
+    try:
+        run_bounded(remux_fps, str(path), tmp, fps, cpu_s=settings.footage_probe_cpu_s,
+                    memory_bytes=settings.footage_probe_memory_bytes, timeout_s=settings.footage_probe_timeout_s,
+                    file_bytes=2 * path.stat().st_size + (1 << 20), what="re-timing the video")
+    except (BoundedProcessError, OSError, ValueError) as e:
+        os.unlink(tmp)
+        raise HTTPException(status_code=409, detail=f"the video cannot be re-timed: {e}") from None
+    return FileResponse(tmp, media_type="video/mp4", background=BackgroundTask(os.unlink, tmp))
