@@ -263,6 +263,8 @@ PREDICTION_LIMITS = ZipLimits(max_member_bytes=MAX_MEMBER_BYTES, max_ratio=MAX_M
 """The rules of :mod:`shadowgt.archive` for a predictions zip."""
 ZIP_METHODS = archive.ZIP_METHODS
 _MEMBER_NAME = re.compile(r"(?:masks/)?([0-9]{6})\.png")  # ASCII digits: \d takes Arabic-Indic ones
+_FOOTAGE_MEMBER_NAME = re.compile(r"(?:masks/)?footage_([0-9]{6})\.png")
+"""A mask named by its footage frame (a footage-timed job's hand-labelled frames): ``footage_000123.png``."""
 
 
 def _as_evaluation_error(e: ArchiveError) -> EvaluationError:
@@ -280,8 +282,8 @@ def open_predictions(source, label: str = "predictions") -> zipfile.ZipFile:
         raise _as_evaluation_error(e) from None
 
 
-def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_bytes: int | None = None
-                       ) -> dict[int, zipfile.ZipInfo]:
+def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_bytes: int | None = None,
+                       footage_frames=None) -> dict[int, zipfile.ZipInfo]:
     """Frame index → zip member, checked from the zip's directory alone (nothing is inflated).
 
     Names must be ``masks/000000.png`` or ``000000.png``, once each, one for every
@@ -291,20 +293,23 @@ def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_byt
     inside the archive (``archive_bytes``), all of them together within
     :data:`MAX_PREDICTIONS_UNCOMPRESSED_BYTES`).
 
+    For a footage-timed job (``footage_frames``: each job frame's footage frame number, in job
+    order) the masks may instead be named by footage frame, ``footage_000123.png`` (hand-labelled
+    frames of the footage): then any of the job's rendered frames may be given, each once, and
+    none other; the two kinds of name are not mixed.
+
     Raises
     ------
     EvaluationError
         Naming the member (or the frame) and the reason.
     """
     out: dict[int, zipfile.ZipInfo] = {}
+    by_footage = ({int(n): k for k, n in enumerate(footage_frames)} if footage_frames is not None else None)
+    kinds = set()
     try:
         for info in archive.safe_members(zf, PREDICTION_LIMITS, archive_bytes):
             name = info.filename[:200]
-            m = _MEMBER_NAME.fullmatch(info.filename)
-            if m is None:
-                raise EvaluationError(name, f"{name!r} is not a mask name: use masks/000000.png or 000000.png "
-                                            "(six-digit frame index)")
-            i = int(m.group(1))
+            i = _member_index(info.filename, name, by_footage, kinds)
             if i in out:
                 raise EvaluationError(name, f"frame {i} is in the zip twice ({out[i].filename} and {name})")
             out[i] = info
@@ -314,7 +319,7 @@ def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_byt
         raise _as_evaluation_error(e) from None
     done = sorted(rendered)
     missing = [i for i in done if i not in out]
-    if missing:
+    if missing and kinds != {"footage"}:
         more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
         first = f"{missing[0]:06d}.png"
         raise EvaluationError(first, f"no predicted mask for frame {missing[0]} ({first}); {len(missing)} rendered "
@@ -325,6 +330,28 @@ def prediction_members(zf: zipfile.ZipFile, rendered: Iterable[int], archive_byt
         raise EvaluationError(out[extra[0]].filename, f"frame {extra[0]} ({out[extra[0]].filename}) has no rendered "
                                                       f"ground truth in this job ({len(done)} frames are done)")
     return out
+
+
+def _member_index(filename: str, name: str, by_footage: dict[int, int] | None, kinds: set) -> int:
+    """The job frame a member's name gives (a job index, or a footage frame mapped to one)."""
+    m = _MEMBER_NAME.fullmatch(filename)
+    f = _FOOTAGE_MEMBER_NAME.fullmatch(filename) if m is None and by_footage is not None else None
+    if m is None and f is None:
+        also = " or footage_000123.png (a footage frame)" if by_footage is not None else ""
+        raise EvaluationError(name, f"{name!r} is not a mask name: use masks/000000.png or 000000.png "
+                                    f"(six-digit frame index){also}")
+    kinds.add("index" if m is not None else "footage")
+    if len(kinds) > 1:
+        raise EvaluationError(name, f"{name}: name every mask by the job's frame index (000000.png) or every mask "
+                                    "by its footage frame (footage_000123.png), not both")
+    if m is not None:
+        return int(m.group(1))
+    n = int(f.group(1))
+    if n not in by_footage:
+        taken = ", ".join(map(str, sorted(by_footage)[:5]))
+        raise EvaluationError(name, f"footage frame {n} is not one of this job's frames (it takes footage frames "
+                                    f"{taken}{', …' if len(by_footage) > 5 else ''})")
+    return by_footage[n]
 
 
 def read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> bytes:

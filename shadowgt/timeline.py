@@ -137,6 +137,14 @@ def write_timeline(store: FrameStore, times: "pd.DatetimeIndex | TimeSelection")
     atomic_write(timeline_path(store), _npy(np.asarray(times_utc.asi8, dtype=np.int64)))
 
 
+def stored_footage_frames(store: FrameStore) -> np.ndarray | None:
+    """A footage-timed job's frames' footage frame numbers (int64, in job order); None for another job."""
+    path = store.root / FOOTAGE_FRAMES_FILE
+    if not path.is_file():
+        return None
+    return np.array(np.load(path, mmap_mode="r", allow_pickle=False)[:, 0], dtype=np.int64)
+
+
 def _npy(a: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, a, allow_pickle=False)

@@ -22,11 +22,19 @@ from shadowgt.pipeline import penumbra_path
 from shadowgt.settings import get_settings
 from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind
 from shadowgt.task import INPUT_DIR, PARAMS_FILE, TaskKind
+from shadowgt.timeline import stored_footage_frames
 from worker.tasks import task_store
 
 log = logging.getLogger("shadowgt.worker")
 KIND = TaskKind.evaluation
 PREDICTIONS_FILE = "predictions.zip"
+
+
+def member_name(filename: str, index: int) -> str:
+    """A frame's name in the report: its mask's name (``000000.png``), or the footage frame's a
+    footage-named mask gave (``footage_000123.png``)."""
+    base = filename.rsplit("/", 1)[-1]
+    return base if base.startswith("footage_") else FRAME_FILE_FORMAT.format(index)
 
 
 def run_evaluation(evaluation_id: str) -> dict:
@@ -48,9 +56,9 @@ def run_evaluation(evaluation_id: str) -> dict:
             check_penumbra_files([penumbra_path(truth, i) for i in sorted(rendered)])
         zip_path = folder / INPUT_DIR / PREDICTIONS_FILE
         with open_predictions(zip_path) as zf:
-            members = prediction_members(zf, rendered, zip_path.stat().st_size)
+            members = prediction_members(zf, rendered, zip_path.stat().st_size, stored_footage_frames(truth))
             pairs = [FramePair(
-                name=FRAME_FILE_FORMAT.format(i), index=i,
+                name=member_name(members[i].filename, i), index=i,
                 truth=lambda i=i: decode_mask(truth.frame_path(FileKind.mask, i), f"ground truth of frame {i}"),
                 predicted=lambda size, info=members[i]: decode_mask(read_member(zf, info), info.filename, size),
                 ignore=(lambda size, i=i: penumbra_ignore(penumbra_path(truth, i), size)) if ignore_penumbra else None,

@@ -2,7 +2,9 @@
 
 The body is multipart with one file, ``predictions``: a zip of predicted masks
 named like the job's (``masks/000000.png`` or ``000000.png``), one for every
-rendered frame. The API checks the zip (its directory: names, methods, sizes,
+rendered frame; for a footage-timed job they may instead be named by footage
+frame (``footage_000123.png``, hand-labelled frames of the footage): any of the
+job's rendered frames, each once. The API checks the zip (its directory: names, methods, sizes,
 ratios, by the rules of :mod:`shadowgt.archive`; then every member inflated once
 against its CRC, off the event loop and bounded by
 ``MAX_PREDICTIONS_UNCOMPRESSED_BYTES``), so a corrupt or hostile zip
@@ -39,6 +41,7 @@ from shadowgt.pipeline import FrameStatus
 from shadowgt.queue import JobStatus
 from shadowgt.quota import check_room, writing
 from shadowgt.task import INPUT_DIR, PARAMS_FILE, TaskKind, TaskStore
+from shadowgt.timeline import stored_footage_frames
 
 router = APIRouter(prefix="/v1/jobs", tags=["evaluation"])
 
@@ -52,7 +55,8 @@ RESPONSES = {
     409: {"description": "the job is still queued or running, or has no rendered frame"},
     413: {"description": "the upload is over max_body_bytes (SHADOWGT_MAX_BODY_BYTES)"},
     422: {"description": "the zip cannot be read (truncated, corrupt deflate or LZMA data, a bad CRC, an unsupported "
-                         "compression method, a zip bomb), a name does not match masks/000000.png or 000000.png, a "
+                         "compression method, a zip bomb), a name does not match masks/000000.png or 000000.png (or, "
+                         "for a footage-timed job, footage_000123.png: one of its footage frames), a "
                          "rendered frame has no prediction, or a prediction has no rendered frame; the error names "
                          "the member; ignore_penumbra for a job rendered without output.penumbra (or not a boolean)"},
     429: {"description": "this key has max_active_evaluations_per_key evaluations queued or running"},
@@ -107,11 +111,13 @@ async def evaluate_job(job_id: str, response: Response, queue: QueueDep, data: D
                             min_free_disk_bytes=settings.min_free_disk_bytes, incoming_bytes=size,
                             what="this evaluation's zip")
 
+    footage_frames = await run_in_threadpool(stored_footage_frames, data.job_store(job_id))
+
     def check() -> None:
         f = predictions.file
         f.seek(0)
         with open_predictions(f) as zf:
-            members = prediction_members(zf, done, size)
+            members = prediction_members(zf, done, size, footage_frames)
             check_predictions(zf, members)
 
     # The slot first: a key at its limit cannot make the API inflate zips either.
