@@ -111,6 +111,7 @@ class _VideoDecoder:
         self.packet_pos = -1  # decode position of the last packet fed to the decoder
         self.last = -1  # frame number of the last picture out of the decoder
         self.pictures = 0  # pictures decoded in all (what seeking saves)
+        self._reformatter = None
 
     def frames(self, wanted: list[int]) -> Iterator[tuple[int, np.ndarray]]:
         try:
@@ -118,6 +119,7 @@ class _VideoDecoder:
                 picture = self._in_order(w) if self.index.reordered else self._frame(w)
                 yield w, self._to_rgb(picture)
         finally:
+            self._reformatter = None  # freed here, while its threads run (see _to_rgb)
             if self.container is not None:
                 self.container.close()
 
@@ -206,6 +208,14 @@ class _VideoDecoder:
         return n
 
     def _to_rgb(self, picture) -> np.ndarray:
-        rgb = picture.to_ndarray(format="rgb24")
+        # The decoder's own reformatter, not PyAV's per-thread one (frame.to_ndarray(format=...)): that
+        # one outlives the decode, and a child forked later by another thread that runs Python before
+        # exec (subprocess's preexec_fn: POV-Ray's) frees it there, where swscale's slice threads are
+        # gone, and hangs in pthread_cond_destroy.
+        from av.video.reformatter import VideoReformatter
+
+        if self._reformatter is None:
+            self._reformatter = VideoReformatter()
+        rgb = self._reformatter.reformat(picture, format="rgb24").to_ndarray()
         quarter = self.index.rotation_deg // 90
         return np.ascontiguousarray(np.rot90(rgb, k=quarter)) if quarter else rgb
