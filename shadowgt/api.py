@@ -62,7 +62,8 @@ def as_request(request: JobRequest | Mapping[str, Any] | str | Path) -> JobReque
     return JobRequest.model_validate(request, context={"mesh_loader": path_mesh_loader(base)})
 
 
-def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFrame:
+def sun_table(request: JobRequest | Mapping[str, Any] | str | Path, *, footage_options: dict | None = None
+              ) -> pd.DataFrame:
     """The planned frames and the sun at each: the planning columns of ``frames.csv``.
 
     Frames are planned in UTC from the request's time range, daily window and
@@ -73,6 +74,9 @@ def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFr
     ----------
     request : JobRequest, dict, str or pathlib.Path
         The job request (see :func:`as_request`).
+    footage_options : dict, optional
+        How a footage-timed request's file is probed (:func:`shadowgt.footage.probe`'s
+        ``start``, ``speedup``, ``interval_s``, ``timezone``).
 
     Returns
     -------
@@ -100,7 +104,7 @@ def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFr
     from shadowgt.plan import SUN_COLUMNS, plan_frames
 
     request = as_request(request)
-    footage = local_footage(request, camera=False)
+    footage = local_footage(request, camera=False, probe_options=footage_options)
     plan = plan_frames(request, footage=footage and footage.info)
     rows = [plan.row(i) for i in range(len(plan))]
     return _frame(rows, SUN_COLUMNS)
@@ -140,7 +144,8 @@ class RenderResult:
 
 
 def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | Path, *,
-           progress: bool | Callable[[Any], None] = False, processes: int | None = None) -> RenderResult:
+           progress: bool | Callable[[Any], None] = False, processes: int | None = None,
+           footage_options: dict | None = None) -> RenderResult:
     """Render a request's whole sequence into ``out_dir``, as ``shadowgt render`` does.
 
     Parameters
@@ -155,6 +160,9 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
         frame's :class:`~shadowgt.pipeline.FrameResult` as it ends.
     processes : int, optional
         POV-Ray processes at once (default: ``SHADOWGT_RENDER_PROCESSES``).
+    footage_options : dict, optional
+        How a footage-timed request's file is probed: :func:`shadowgt.footage.probe`'s ``start``,
+        ``speedup`` (a time-lapse video), ``interval_s``, ``timezone``.
 
     Returns
     -------
@@ -182,7 +190,7 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
     from shadowgt.plan import plan_frames
 
     request = as_request(request)
-    footage = local_footage(request)
+    footage = local_footage(request, probe_options=footage_options)
     plan = plan_frames(request, footage=footage and footage.info)
     if progress is True:
         from shadowgt.progress import Progress

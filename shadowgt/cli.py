@@ -78,13 +78,13 @@ def print_warnings(request: JobRequest) -> None:
         print(f"shadowgt: warning: {'.'.join(map(str, w['loc']))}: {w['msg']}", file=sys.stderr)
 
 
-def _plan_or_exit(request: JobRequest, path: str, camera: bool = True):
+def _plan_or_exit(request: JobRequest, path: str, camera: bool = True, probe_options: dict | None = None):
     """The request's plan and its footage (a footage-timed request's file, probed here; else None)."""
     from shadowgt.footage.reference import local_footage
     from shadowgt.plan import plan_frames
 
     try:
-        footage = local_footage(request, camera=camera)
+        footage = local_footage(request, camera=camera, probe_options=probe_options)
         return plan_frames(request, footage=footage and footage.info), footage
     except (RequestFieldError, ValueError) as e:
         print(f"shadowgt: {path}: the request is not valid:\n  {e}", file=sys.stderr)
@@ -105,7 +105,9 @@ def cmd_render(args: argparse.Namespace) -> int:
     footage = (args.footage, args.every_s, args.every_frames) if args.footage else None
     request = load_request(args.request, footage)
     print_warnings(request)
-    plan, ref = _plan_or_exit(request, args.request)
+    options = {k: v for k, v in {"start": args.footage_start, "speedup": args.speedup, "interval_s": args.interval_s,
+                                 "timezone": args.footage_timezone}.items() if v is not None}
+    plan, ref = _plan_or_exit(request, args.request, probe_options=options)
     progress = Progress(len(plan))
     if len(plan) == 0:
         print("shadowgt: no frames to render (the range, window or night leave none)", file=sys.stderr)
@@ -175,6 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                       "daily_window and skip_night are kept); writes overlays too")
     r.add_argument("--every-s", type=float, help="with --footage: one frame every S seconds of the footage's clock")
     r.add_argument("--every-frames", type=int, help="with --footage: every N-th frame")
+    r.add_argument("--speedup", type=float, help="with --footage: real seconds a second of video (a time-lapse)")
+    r.add_argument("--footage-start", help="with --footage: its first frame's instant (ISO 8601 with an offset)")
+    r.add_argument("--interval-s", type=float, help="with --footage of stills without EXIF: seconds between them")
+    r.add_argument("--footage-timezone", help="with --footage: the IANA zone of EXIF times without an offset")
     r.set_defaults(func=cmd_render)
 
     s = sub.add_parser("sun", help="print the frame table (time and sun) as CSV, no rendering")

@@ -72,9 +72,12 @@ def footage_for(request, store, owner: str, *, camera: bool = True) -> FootageRe
     return FootageRef(info, store.source(time.footage), time.footage)
 
 
-def local_footage(request, *, data_dir: Path | str | None = None, camera: bool = True) -> FootageRef | None:
-    """The footage of a footage-timed request in Python or the CLI: a file path, probed here; or a footage
-    id stored in ``data_dir`` (default ``SHADOWGT_DATA_DIR``). None for a request timed otherwise.
+def local_footage(request, *, data_dir: Path | str | None = None, camera: bool = True,
+                  probe_options: dict | None = None) -> FootageRef | None:
+    """The footage of a footage-timed request in Python or the CLI: a file path, probed here (with
+    ``probe_options``: :func:`shadowgt.footage.probe`'s ``start``, ``speedup``, ``interval_s``,
+    ``timezone``); or a footage id stored in ``data_dir`` (default ``SHADOWGT_DATA_DIR``). None for a
+    request timed otherwise.
 
     Raises
     ------
@@ -91,7 +94,7 @@ def local_footage(request, *, data_dir: Path | str | None = None, camera: bool =
     path = Path(time.footage).expanduser()
     if path.exists():
         try:
-            ref = FootageRef(probe(path), path)
+            ref = FootageRef(probe(path, **(probe_options or {})), path)
         except FootageError as e:
             raise RequestFieldError(("time", "footage"), f"{path}: {e}") from None
     elif is_footage_id(time.footage):
