@@ -23,7 +23,7 @@ from service.responses import insufficient_storage_body
 
 from shadowgt.assets import AssetError
 from shadowgt.errors import InsufficientStorage, JobNotFound, StorageError
-from shadowgt.models import RequestFieldError
+from shadowgt.request.error_text import plain_errors
 from shadowgt.quota import is_disk_full
 from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED
 from shadowgt.task import TaskLimitReached
@@ -51,18 +51,12 @@ def _clip(text: str, limit: int) -> str:
 
 
 def validation_errors(exc: RequestValidationError) -> list[dict]:
-    """The 422's ``detail``: each error's loc, msg, type and an excerpt of its input."""
+    """The 422's ``detail``: each error's loc, msg, type and an excerpt of its input, in the contract's
+    field paths and plain words (:func:`shadowgt.request.error_text.plain_errors`)."""
     out = []
-    errors = exc.errors()
+    errors = plain_errors(exc.errors())
     for err in errors[:MAX_ERRORS_REPORTED]:
-        err = dict(err)
-        inner = (err.get("ctx") or {}).get("error")
-        if isinstance(inner, RequestFieldError):
-            err["loc"] = [*err.get("loc", ()), *inner.loc]
-            err["msg"] = inner.msg
-        elif isinstance(err.get("msg"), str) and err["msg"].startswith("Value error, "):
-            err["msg"] = err["msg"][len("Value error, "):]
-        err.pop("ctx", None)
+        err["loc"] = list(err["loc"])
         err.pop("url", None)
         if "input" in err:
             err["input"] = input_excerpt(err["input"])

@@ -208,10 +208,11 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
 
     With ``footage`` (a :class:`~shadowgt.footage.reference.FootageRef`) and a footage-timed ``plan``,
     each rendered frame's footage frame is decoded and its overlay written, then ``overlay.mp4``."""
-    from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, frame_table_rows
+    from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameStatus, frame_table_rows
     from shadowgt.povray import PovrayRunner
     from shadowgt.settings import get_settings
     from shadowgt.store import FrameStore
+    from shadowgt.truth import write_job_files
 
     settings = get_settings()
     store = FrameStore(out_dir)
@@ -223,10 +224,7 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
     if footage is not None and plan.footage_frame is not None and len(plan):
         _footage_overlays(store, request, plan, footage, runner)
-    if request.output.instances:
-        from shadowgt.pipeline import FrameStatus, write_instance_files
-
-        write_instance_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
+    write_job_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
     return RenderResult(out_dir=Path(out_dir), frames=_frame(rows, FRAME_TABLE_COLUMNS))
 
 

@@ -23,7 +23,8 @@ One module a part, each named after what it holds:
 - ``scene``: :class:`Scene`;
 - ``output``: :class:`Output`;
 - ``job``: the whole request, :class:`JobRequest`;
-- ``assets``: the checks of the assets a request names against an asset store.
+- ``assets``: the checks of the assets a request names against an asset store;
+- ``error_text``: validation errors in the contract's terms (field paths, plain words).
 """
 
 from shadowgt.request.assets import check_assets, check_mesh_assets, check_texture_assets, textured_surfaces

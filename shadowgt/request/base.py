@@ -149,16 +149,6 @@ def format_validation_errors(exc) -> list[str]:
     the model's path, so the line names the field, e.g.
     ``time.end: must not be before time.start``.
     """
-    lines = []
-    for err in exc.errors():
-        loc = [str(x) for x in err.get("loc", ())]
-        msg = err.get("msg", "")
-        ctx = err.get("ctx") or {}
-        inner = ctx.get("error")
-        if isinstance(inner, RequestFieldError):
-            loc = loc + [str(x) for x in inner.loc]
-            msg = inner.msg
-        elif msg.startswith("Value error, "):
-            msg = msg[len("Value error, ") :]
-        lines.append(f"{'.'.join(loc) or '(body)'}: {msg}")
-    return lines
+    from shadowgt.request.error_text import plain_errors  # pydantic's branch names and phrasing gone
+
+    return [f"{'.'.join(map(str, e['loc'])) or '(body)'}: {e['msg']}" for e in plain_errors(exc.errors())]
