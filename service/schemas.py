@@ -229,6 +229,9 @@ class FrameWithAttached(FramePublic):
     attached_url: str | None = Field(default=None, description="the self (attached) shadow mask, when the job asked for it")
     penumbra_url: str | None = Field(default=None, description="the penumbra (255 × the share of the solar disc hidden), "
                                                                "when the job asked for output.penumbra")
+    footage_url: str | None = Field(default=None, description="a job timed by footage: the footage frame (JPEG)")
+    footage_overlay_url: str | None = Field(default=None, description="a job timed by footage: the footage frame "
+                                                                      "with the cast shadows over it")
 
 
 class IntrinsicsOut(BaseModel):

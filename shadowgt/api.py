@@ -207,7 +207,8 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     """Render an already planned sequence (:func:`render` after planning; the CLI plans first to report errors).
 
     With ``footage`` (a :class:`~shadowgt.footage.reference.FootageRef`) and a footage-timed ``plan``,
-    each rendered frame's footage frame is decoded and its overlay written, then ``overlay.mp4``."""
+    each frame's footage frame is decoded and its overlay written (:mod:`shadowgt.truth.overlay`), then
+    ``overlay.mp4``."""
     from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameStatus, frame_table_rows
     from shadowgt.povray import PovrayRunner
     from shadowgt.settings import get_settings
@@ -218,21 +219,20 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     store = FrameStore(out_dir)
     store.write_request(request.model_dump(mode="json"))
     runner = PovrayRunner(povray=settings.povray, timeout_s=settings.povray_timeout_s)
-    renderer = FrameRenderer(request, plan, store, runner=runner, processes=processes or settings.render_processes)
+    renderer = FrameRenderer(request, plan, store, runner=runner, processes=processes or settings.render_processes,
+                             footage=footage)
     results = renderer.render(range(len(plan)), on_result=on_result)
     rows = frame_table_rows(plan, {r.index: r for r in results})
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
     if footage is not None and plan.footage_frame is not None and len(plan):
-        _footage_overlays(store, request, plan, footage, runner)
+        _footage_video(store, request, plan, footage)
     write_job_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
     return RenderResult(out_dir=Path(out_dir), frames=_frame(rows, FRAME_TABLE_COLUMNS))
 
 
-def _footage_overlays(store, request: JobRequest, plan, footage, runner) -> None:
-    from shadowgt.footage.overlays import default_fps, job_objects, write_overlay_video, write_overlays
+def _footage_video(store, request: JobRequest, plan, footage) -> None:
+    from shadowgt.footage.overlays import default_fps, write_overlay_video
 
-    frames = {i: int(n) for i, n in enumerate(plan.footage_frame.tolist())}
-    write_overlays(store, footage, frames, job_objects(store, request, runner))
     cam = request.camera
     write_overlay_video(store.root, len(plan), (cam.width_px, cam.height_px),
                         default_fps(footage.info.pts_s[plan.footage_frame]))

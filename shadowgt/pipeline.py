@@ -93,6 +93,9 @@ class FrameRenderer:
         False keeps every caster's whole shadow volume in the region, convex or not (the benchmark's knob).
     suns_per_frame : int
         Suns whose exact-mask passes share one POV-Ray frame (:func:`render_mask_passes`; 1: a frame a sun).
+    footage : FootageRef, optional
+        A footage-timed request's footage (:mod:`shadowgt.truth.overlay` decodes its frames); None finds
+        it from the request (a file path, or an id in the data directory).
 
     The job's rendering state (:attr:`job`: scene, canvas, lighting, knobs) and the kinds' own
     (``images_method``, ``gbuffer``, ``object_ids``, ``disc_radius_deg`` …) read through the renderer.
@@ -114,6 +117,7 @@ class FrameRenderer:
         max_windows: int = cfg.REGION_MAX_WINDOWS,
         convex_region: bool = True,
         suns_per_frame: int = cfg.MASK_SUNS_PER_POVRAY_FRAME,
+        footage=None,
     ):
         self.request = request
         self.plan = plan
@@ -125,8 +129,8 @@ class FrameRenderer:
                              trace_only_shadow_region=trace_only_shadow_region, exposure=exposure,
                              region_as_window=region_as_window, max_windows=max_windows,
                              convex_region=convex_region, suns_per_frame=suns_per_frame)
-        self._bound = [kind(self.job, {"images_method": images_method}) for kind in truth.KINDS]
-        self.kinds: list[TruthKind] = [k for k in self._bound if k.active(request.output)]
+        self._bound = [kind(self.job, {"images_method": images_method, "footage": footage}) for kind in truth.KINDS]
+        self.kinds: list[TruthKind] = [k for k in self._bound if type(k).active_for(request)]
         """The kinds of truth the request asks for, in registry order."""
         # Files of the kind that marks a frame done go last.
         self._write_order = sorted(self.kinds, key=lambda k: k.marks_done)
@@ -236,7 +240,13 @@ class FrameRenderer:
             When the runner's ``cancel`` event was set: POV-Ray was killed, the
             remaining frames are not rendered.
         """
-        indices = list(indices)
+        try:
+            return self._render(list(indices), on_result, should_stop)
+        finally:
+            for kind in self.kinds:
+                kind.close()
+
+    def _render(self, indices: list[int], on_result, should_stop) -> list[FrameResult]:
         reuse = self.reuse_map(indices)
         night, batches = self.batches([i for i in indices if i not in reuse])
         results: list[FrameResult] = []

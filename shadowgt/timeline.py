@@ -189,6 +189,7 @@ class PlanSlice:
         self.sun_elevation_deg = _Shifted(plan.sun_elevation_deg, first)
         self.sun_azimuth_deg = _Shifted(plan.sun_azimuth_deg, first)
         self.sun_azimuth_scene_deg = _Shifted(plan.sun_azimuth_scene_deg, first)
+        self.footage_frame = None if plan.footage_frame is None else _Shifted(plan.footage_frame, first)
 
     def __len__(self) -> int:
         return self.stop
@@ -248,6 +249,9 @@ class Timeline:
         plan = plan_at_times(self.location, times)
         if self.linke_turbidity is not None:
             plan = dataclasses.replace(plan, linke_turbidity=self.linke_turbidity)
+        if self._footage is not None:
+            pairs = np.array(self._footage[first:stop], dtype=np.int64).reshape(-1, 2)
+            plan = dataclasses.replace(plan, footage_frame=pairs[:, 0], footage_time_ns=pairs[:, 1])
         return PlanSlice(plan, first)
 
     def rows(self, first: int, stop: int) -> list[dict]:

@@ -94,6 +94,11 @@ def test_a_footage_timed_job_renders_at_the_footage_frames_and_overlays_them(sta
     assert [pd.Timestamp(row["footage_time_utc"]) for row in rows] == [pd.Timestamp(own[n]["time_utc"]) for n in TAKEN]
     assert [row["time_utc"] for row in rows] == [row["time_utc"] for row in other]
     assert all(row["footage_frame"] is None for row in other)
+    assert all(row["footage_overlay_url"] is None and row["footage_url"] is None for row in other)
+    assert [row["footage_overlay_url"] for row in rows] == [f"/v1/jobs/{job}/frames/{i}/footage-overlay.png"
+                                                            for i in range(len(TAKEN))]
+    photo = client.get(rows[1]["footage_url"])
+    assert photo.status_code == 200 and photo.headers["content-type"] == "image/jpeg"
     masks = []
     for i in range(len(TAKEN)):
         a = png_array(client.get(f"/v1/jobs/{job}/frames/{i}/mask.png").content)
@@ -292,3 +297,35 @@ def test_decoding_footage_leaves_nothing_that_hangs_a_later_render(tmp_path):
     except subprocess.TimeoutExpired:
         pytest.fail("a render after a decode hung (a forked child freeing PyAV's per-thread reformatter)")
     assert p.returncode == 0 and "rendered 2" in p.stdout, p.stderr[-2000:]
+
+
+def test_the_overlay_kind_makes_day_night_and_reused_frames_from_their_own_footage(tmp_path):
+    """The footage-overlay kind of truth, through the library, on stills: every frame's overlay is its own
+    footage frame (decoded here) away from its shadow; night frames too; a frame reusing an earlier one's
+    mask (``output.reuse_tolerance_px``) still shows its own footage."""
+    import shadowgt
+
+    from tests.footage_media import still, zip_of
+
+    clock = ["12:00:00", "12:00:20", "12:00:40", "12:01:00", "16:00:00", "22:00:00", "23:30:00"]
+    stills = zip_of(tmp_path / "lapse.zip", {f"{k}.jpg": still(k, size=(W, H), date_time=f"2012:06:23 {t}",
+                                                               offset="-05:00") for k, t in enumerate(clock)})
+    req = footage_request({"footage": str(stills)})
+    req["output"]["reuse_tolerance_px"] = 10.0
+    result = shadowgt.render(req, tmp_path / "out")
+    table = result.frames
+    assert (table["status"] == "done").all() and table["footage_frame"].tolist() == list(range(len(clock)))
+    night = table["sun_apparent_elevation_deg"] <= 0
+    reused = table["reused_from"].notna()
+    assert night.sum() == 2 and reused.any(), table[["sun_apparent_elevation_deg", "reused_from"]]
+    footage = dict(iter_frames(stills, range(len(clock)), info=probe(stills)))
+    objects = png_array((tmp_path / "out" / "objects.png").read_bytes()) > 0
+    for i, row in table.iterrows():
+        n = int(row["footage_frame"])
+        overlay = png_array((tmp_path / "out" / "overlays" / f"{i:06d}.png").read_bytes())
+        mask = png_array(result.mask_path(i).read_bytes()) > 0
+        away = ~binary_dilation(mask | objects, iterations=1)
+        assert np.array_equal(overlay[away], footage[n][away]), (i, n, row["reused_from"])
+        assert mask.any() != night[i]
+        photo = np.asarray(Image.open(tmp_path / "out" / "footage" / f"{i:06d}.jpg"))
+        assert psnr(photo, footage[n]) > 30, i

@@ -1,9 +1,9 @@
-"""The worker's side of footage-timed jobs: each chunk's overlays, and the overlay video at the job's end.
+"""The worker's side of footage-timed jobs: the overlay video at the job's end.
 
-A chunk of a job timed by footage (``time: {"footage": id}``), once its masks are rendered,
-decodes its frames' footage frames (in frame order, seeking by pts) and writes each one's
-``footage/000000.jpg`` and ``overlays/000000.png`` (:mod:`shadowgt.footage.overlays`), counting
-their bytes to the job's key. The chunk that finishes the job enqueues
+A chunk of a job timed by footage (``time: {"footage": id}``) writes each frame's
+``footage/000000.jpg`` and ``overlays/000000.png`` with its masks: a kind of truth
+(:mod:`shadowgt.truth.overlay`), whose bytes count to the key with the frame's. The chunk that
+finishes the job enqueues
 :func:`make_overlay_video`, which encodes the overlays into ``overlay.mp4`` (H.264, one video frame
 a job frame, at :func:`shadowgt.footage.overlays.default_fps`). Its state is the Redis hash
 ``shadowgt:job:<id>:video`` (:func:`video_key`): ``status`` (queued, running, finished, failed),
@@ -17,16 +17,15 @@ import logging
 import redis
 from rq.job import Callback
 
-from shadowgt.errors import FootageError, StorageError
-from shadowgt.footage.overlays import (VIDEO_FILE, default_fps, job_objects, video_key, write_overlay_video,
-                                      write_overlays)
+from shadowgt.errors import StorageError
+from shadowgt.footage.overlays import VIDEO_FILE, default_fps, video_key, write_overlay_video
 from shadowgt.footage.reference import FootageRef
 from shadowgt.footage.store import FootageNotFound, FootageStore
 from shadowgt.models import JobRequest, TimeFootage
 from shadowgt.quota import charge_job
 from shadowgt.queue import utc_now_iso
 from shadowgt.settings import get_settings
-from shadowgt.store import DataDir, FrameStore
+from shadowgt.store import DataDir
 from shadowgt.timeline import Timeline
 
 log = logging.getLogger("shadowgt.footage")
@@ -45,34 +44,6 @@ def footage_ref(connection: redis.Redis, request: JobRequest) -> FootageRef | No
     except (FootageNotFound, StorageError) as e:
         log.warning("the footage %s of a footage-timed job is gone (%s): no overlays", request.time.footage, e)
         return None
-
-
-def chunk_overlays(connection: redis.Redis, job_id: str, request: JobRequest, store: FrameStore, timeline: Timeline,
-                   first: int, stop: int, runner, should_stop) -> int:
-    """Overlays (and footage frames) for the rendered frames ``first…stop - 1`` of a footage-timed job that
-    have none yet; their bytes are counted to the job's key. How many were written.
-
-    A footage that is gone, or a frame that cannot be decoded, leaves frames without overlays
-    (logged); the masks stay."""
-    if not timeline.footage_timed:
-        return 0
-    ref = footage_ref(connection, request)
-    if ref is None:
-        return 0
-    from shadowgt.overlay import overlay_path
-
-    numbers = timeline.footage_frames(first, stop).tolist()
-    frames = {first + k: n for k, n in enumerate(numbers) if not overlay_path(store.root, first + k).is_file()}
-    if not frames:
-        return 0
-    try:
-        objects = job_objects(store, request, runner)
-        written = write_overlays(store, ref, frames, objects, should_stop=should_stop)
-    except FootageError as e:
-        log.warning("job %s: footage frames %d-%d cannot be decoded: %s", job_id, first, stop - 1, e)
-        return 0
-    charge_job(connection, job_id, sum(written.values()))
-    return len(written)
 
 
 def enqueue_video(queue, job_id: str) -> None:

@@ -44,7 +44,7 @@ from shadowgt.footage.overlays import video_key
 from shadowgt.footage.store import FootageStore
 from shadowgt.models import TimeFootage
 from worker.cancel import CancelWatch
-from worker.footage_timed import chunk_overlays, enqueue_video
+from worker.footage_timed import enqueue_video
 
 log = logging.getLogger("shadowgt.worker")
 
@@ -161,8 +161,6 @@ def render_chunk(job_id: str, first: int, stop: int) -> dict:
         if not should_stop():
             with watch:
                 renderer.render(todo, on_result=on_result, should_stop=should_stop)
-        if not should_stop():  # a footage-timed job: its frames' overlays, from the footage itself
-            chunk_overlays(q.redis, job_id, request, store, timeline, first, stop, renderer.runner, should_stop)
     except RenderCanceled:
         pass  # canceled (or failed elsewhere) while rendering: POV-Ray is already gone
     except StorageError as e:

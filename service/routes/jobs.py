@@ -157,9 +157,11 @@ def frame_pages(queue: JobQueue, data: DataDir, state: JobState, first: int, sto
     meta = queue.meta(state.id)
     # Each kind's URL column: None where the job did not ask for the kind.
     active = set(truth.frame_files(meta.get("output")))
+    timeline = timeline_of(queue, data, state.id, meta)
+    if timeline.footage_timed:  # the footage overlays' kind asks for more than the output block
+        active |= set(truth.FootageOverlay.files)
     urls = [(f.url_column, f.served_as, f in active) for f in truth.frame_files() if f.url_column]
     base = f"/v1/jobs/{state.id}/frames"
-    timeline = timeline_of(queue, data, state.id, meta)
     for a, b in timeline.blocks(first, stop):
         fr = queue.frame_arrays(state.id, a, b)
         rows = table_rows(timeline.rows(a, b), fr.status, fr.shadow_pixels, fr.reused_from, fr.errors)
@@ -206,13 +208,15 @@ def list_frames(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep
 @router.get(
     "/{job_id}/frames/{index}/{name}",
     response_class=FileResponse,
-    responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}}, "description": "the PNG"}},
+    responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}, "image/jpeg": {}},
+                                                  "description": "the PNG (footage.jpg: a JPEG)"}},
 )
 def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``; ``attached.png`` (the self-shadow
     mask) when the job asked for ``output.attached_shadow_mask``; ``penumbra.png`` (255 × the share of
     the solar disc hidden) with ``output.penumbra``; ``objects.png`` and ``shadows.png`` (16-bit instance
-    ids) with ``output.instances``."""
+    ids) with ``output.instances``; ``footage.jpg`` (the footage frame) and ``footage-overlay.png`` for a
+    job timed by footage."""
     owned_summary(queue, job_id, owner)
     served = truth.served_file(name)
     if served is None or index < 0:
@@ -220,7 +224,7 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
     path = served.path(data.job_store(job_id), index)
     if not path.is_file():
         raise JobNotFound("frame file not rendered")
-    return FileResponse(path, media_type="image/png")
+    return FileResponse(path, media_type="image/jpeg" if path.suffix == ".jpg" else "image/png")
 
 
 @router.get(

@@ -219,3 +219,55 @@ class _VideoDecoder:
         rgb = self._reformatter.reformat(picture, format="rgb24").to_ndarray()
         quarter = self.index.rotation_deg // 90
         return np.ascontiguousarray(np.rot90(rgb, k=quarter)) if quarter else rgb
+
+
+class FrameReader:
+    """Frames of one footage by number, asked for one at a time in any order; thread-safe.
+
+    A video's decoder stays open between reads: a frame after the last one read continues from it
+    (no keyframe between) or seeks to its keyframe, one before it seeks back. What a kind of truth
+    decoding frame by frame as the renders finish needs (:mod:`shadowgt.truth.overlay`). Call
+    :meth:`close` when done (from the thread that owns the reader's user, not from a forked child).
+
+    Parameters
+    ----------
+    path : str or path-like
+    info : FootageInfo
+        The probe's answer.
+    """
+
+    def __init__(self, path: str | PathLike, info: FootageInfo):
+        import threading
+
+        self.path, self.info = Path(path), info
+        self._lock = threading.Lock()
+        self._video = _VideoDecoder(self.path, info.index) if isinstance(info.index, VideoIndex) else None
+
+    def read(self, n: int) -> np.ndarray:
+        """Frame ``n``: (height_px, width_px, 3) uint8 RGB, upright.
+
+        Raises
+        ------
+        IndexError
+            ``n`` outside ``[0, frames)``.
+        shadowgt.errors.FootageError
+            Naming ``file`` when the frame cannot be decoded.
+        """
+        n = int(n)
+        if not 0 <= n < self.info.frames:
+            raise IndexError(f"frame {n} is not in the footage (frames 0 to {self.info.frames - 1})")
+        with self._lock:
+            if self._video is None:
+                [(_, rgb)] = list(_iter_stills(self.path, self.info.index, [n], self.info))
+                return rgb
+            dec = self._video
+            picture = dec._in_order(n) if dec.index.reordered else dec._frame(n)
+            return dec._to_rgb(picture)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._video is not None:
+                self._video._reformatter = None
+                if self._video.container is not None:
+                    self._video.container.close()
+                    self._video.container = self._video._packets = None

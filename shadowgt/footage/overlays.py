@@ -1,42 +1,25 @@
-"""Truth over a footage-timed job's own footage: an overlay for every frame, and a video of them.
+"""A footage-timed job's overlays as a video: ``overlay.mp4``, and the same at another playback rate.
 
-A job timed by footage (``time: {"footage": ...}``) renders its masks at the footage's frames'
-instants, in the footage's pixel grid. For each rendered frame the worker (and
-:func:`shadowgt.render`) decodes that footage frame, one chunk of frames at a time in frame order
-(:func:`shadowgt.footage.iter_frames`, seeking by pts), and writes, in the job's folder::
-
-    footage/000000.jpg     the footage frame (JPEG, quality FOOTAGE_JPEG_QUALITY): the archive's footage/
-    overlays/000000.png    today's overlay (shadowgt.overlay.footage_overlay): cast shadows tinted and
-                           outlined, the objects outlined, every other pixel the footage's own
-    objects.png            255 where an object is seen (one render of the scene in flat red, once a job)
-
-Once the job's frames are done, :func:`write_overlay_video` encodes the overlays into
-``overlay.mp4`` (H.264 through :func:`shadowgt.footage.write_mp4`), one video frame a job frame, at
-:func:`default_fps`.
+Each frame of a job timed by footage gets ``overlays/000000.png``, its cast shadows over the footage
+frame it was rendered at (a kind of truth, :mod:`shadowgt.truth.overlay`). Once the job's frames are
+done, :func:`write_overlay_video` encodes them into ``overlay.mp4`` (H.264 through
+:func:`shadowgt.footage.write_mp4`), one video frame a job frame, at :func:`default_fps`;
+:func:`remux_fps` copies it at another rate, re-timing its packets (nothing is decoded).
 """
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Iterable
 
 import numpy as np
 
-from shadowgt.footage.decode import iter_frames
-from shadowgt.footage.reference import FootageRef
-from shadowgt.mask import encode_png, read_mask_png
-from shadowgt.overlay import OBJECTS_FILE, footage_overlay, footage_path, objects_request, objects_silhouette, overlay_path
-from shadowgt.store import FileKind, FrameStore, atomic_write
+from shadowgt.overlay import overlay_path
 
-FOOTAGE_JPEG_QUALITY = 92
-"""JPEG quality of the footage frames kept with a footage-timed job (the source is lossy video anyway)."""
 VIDEO_FILE = "overlay.mp4"
 """The job's overlay video, in its folder."""
 MAX_DEFAULT_FPS = 30.0
 MIN_DEFAULT_FPS = 1.0
-OBJECTS_SUN = (180.0, 45.0)
-"""(scene azimuth, elevation) of the sun in the silhouette render: any sun above the horizon would do."""
 
 
 def video_key(job_id: str) -> str:
@@ -65,76 +48,6 @@ def default_fps(pts_s: np.ndarray) -> float:
         return MAX_DEFAULT_FPS
     rate = (len(pts) - 1) / float(pts[-1] - pts[0])
     return float(min(MAX_DEFAULT_FPS, max(MIN_DEFAULT_FPS, rate)))
-
-
-def objects_mask(request, work_dir: Path | str, runner) -> np.ndarray:
-    """Where the request's objects are seen: ``(H, W)`` bool, from one render of
-    :func:`shadowgt.overlay.objects_request` (ground black, objects red) with ``runner`` (a PovrayRunner)."""
-    from PIL import Image
-
-    from shadowgt.models import JobRequest
-    from shadowgt.pipeline import FrameRenderer, FrameStatus
-    from shadowgt.plan import FramePlan
-
-    red = JobRequest.model_validate(objects_request(request.model_dump(mode="json")))
-    store = FrameStore(work_dir)
-    [result] = FrameRenderer(red, FramePlan.for_known_suns([OBJECTS_SUN]), store, runner=runner,
-                             processes=1).render([0])
-    if result.status is not FrameStatus.done:
-        raise RuntimeError(f"the objects' silhouette could not be rendered: {result.error}")
-    with Image.open(store.frame_path(FileKind.image, 0)) as im:
-        return objects_silhouette(np.asarray(im.convert("RGB")))
-
-
-def job_objects(store: FrameStore, request, runner) -> np.ndarray:
-    """The job's objects' silhouette, rendered once and kept as ``objects.png`` (racing chunks may
-    both render it: the same picture)."""
-    import shutil
-    import tempfile
-
-    path = store.root / OBJECTS_FILE
-    if path.is_file():
-        return read_mask_png(path)
-    work = Path(tempfile.mkdtemp(prefix=".objects-", dir=store.root))
-    try:
-        mask = objects_mask(request, work, runner)
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-    atomic_write(path, encode_png(mask.astype(np.uint8) * 255))
-    return mask
-
-
-def jpeg(rgb: np.ndarray) -> bytes:
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(rgb).save(buf, format="JPEG", quality=FOOTAGE_JPEG_QUALITY)
-    return buf.getvalue()
-
-
-def write_overlays(store: FrameStore, ref: FootageRef, frames: dict[int, int], objects: np.ndarray | None, *,
-                   should_stop: Callable[[], bool] = lambda: False) -> dict[int, int]:
-    """Decode the footage frames of job frames ``frames`` (job index → footage frame) and write each one's
-    footage JPEG and overlay; the bytes written for each job frame.
-
-    A job frame without its mask (not rendered) gets neither. Footage frames are decoded in ascending
-    order, one at a time (memory holds one frame and the decoder's references).
-    """
-    by_footage: dict[int, list[int]] = {}
-    for i, n in frames.items():
-        if store.frame_path(FileKind.mask, i).is_file():
-            by_footage.setdefault(int(n), []).append(int(i))
-    written: dict[int, int] = {}
-    for n, rgb in iter_frames(ref.source, sorted(by_footage), info=ref.info):
-        for i in by_footage[n]:
-            mask = read_mask_png(store.frame_path(FileKind.mask, i))
-            photo, over = jpeg(rgb), encode_png(footage_overlay(rgb, mask, objects))
-            atomic_write(footage_path(store.root, i, "jpg"), photo)
-            atomic_write(overlay_path(store.root, i), over)
-            written[i] = len(photo) + len(over)
-        if should_stop():
-            break
-    return written
 
 
 def overlay_frames(job_root: Path | str, count: int, size: tuple[int, int]) -> Iterable[np.ndarray]:

@@ -12,7 +12,8 @@ files (the worker, the HTTP routes) know them only through this registry.
 * :class:`AttachedShadow` (``output.attached_shadow_mask``): ``attached/``;
 * :class:`Penumbra` (``output.penumbra``): ``penumbra/``;
 * :class:`Instances` (``output.instances``): ``objects/``, ``shadows/``, and per job
-  ``annotations.json`` and ``instances.csv``.
+  ``annotations.json`` and ``instances.csv``;
+* :class:`FootageOverlay` (a ``time`` timed by footage): ``footage/`` (JPEG), ``overlays/``.
 """
 
 from __future__ import annotations
@@ -26,12 +27,13 @@ from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind
 from shadowgt.truth.cast import CastShadow
 from shadowgt.truth.images import Images
 from shadowgt.truth.instances import Instances
+from shadowgt.truth.overlay import FootageOverlay
 from shadowgt.truth.penumbra import Penumbra
 
-__all__ = ["KINDS", "AttachedShadow", "CastShadow", "FileOut", "Frame", "FrameFile", "Images", "Instances",
-           "Penumbra", "TruthKind", "active_kinds", "frame_files", "served_file", "write_job_files"]
+__all__ = ["KINDS", "AttachedShadow", "CastShadow", "FileOut", "FootageOverlay", "Frame", "FrameFile", "Images",
+           "Instances", "Penumbra", "TruthKind", "active_kinds", "frame_files", "served_file", "write_job_files"]
 
-KINDS: tuple[type[TruthKind], ...] = (CastShadow, Images, AttachedShadow, Penumbra, Instances)
+KINDS: tuple[type[TruthKind], ...] = (CastShadow, Images, AttachedShadow, Penumbra, Instances, FootageOverlay)
 """Every kind of truth, in the order frames are finished and files listed (the archive's, the frame
 listing's URL columns). The cast-shadow mask comes first: the kinds after it read its mask."""
 

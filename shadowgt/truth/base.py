@@ -145,6 +145,12 @@ class TruthKind(ABC):
     def active(cls, output: Output) -> bool:
         """Whether a request with this ``output`` block asks for this kind."""
 
+    @classmethod
+    def active_for(cls, request: JobRequest) -> bool:
+        """Whether the whole request asks for this kind: :meth:`active` of its ``output`` block, unless
+        the kind depends on more of it (footage overlays: a ``time`` timed by footage)."""
+        return cls.active(request.output)
+
     def frame_passes(self) -> list[FramePass]:
         """The passes it needs a frame, under each frame's sun (the same for every batch of the job)."""
         return []
@@ -182,6 +188,10 @@ class TruthKind(ABC):
             except OSError as e:
                 raise StorageError(f"cannot read {src.name}: {e.strerror or e}") from e
             atomic_write(f.path(store, target), data)
+
+    def close(self) -> None:
+        """Let go of what it holds open across frames (a footage decoder): the renderer calls it when its
+        ``render`` ends."""
 
     @classmethod
     def write_job_files(cls, store: FrameStore, request: JobRequest, plan, done: list[int]) -> None:
