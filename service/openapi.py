@@ -18,8 +18,9 @@ from service.deps import get_data_dir, get_queue
 KEY = {401: "an API key is required (when the service has keys): X-API-Key or Authorization: Bearer"}
 BODY = {
     400: "the body could not be read (not UTF-8 JSON, or a Content-Length that is not a number)",
-    408: "the body did not arrive within body_timeout_s",
-    413: "the body is over its limit (max_body_bytes; max_asset_bytes for POST /v1/assets)",
+    408: "the body did not arrive within body_timeout_s (a footage upload: then at 256 KiB/s on average)",
+    413: "the body is over its limit (max_body_bytes; max_asset_bytes for POST /v1/assets, max_footage_bytes for "
+         "POST /v1/footage)",
     429: "this key has max_uploads_per_key requests with a body in flight",
     503: "the API is reading max_concurrent_uploads bodies; retry after Retry-After",
 }
@@ -80,7 +81,13 @@ LINKS = {
         "GetFootageOverlay": ("get", "/v1/jobs/{job_id}/frames/{index}/footage-overlay.png", _JOB),
         "GetObjects": ("get", "/v1/jobs/{job_id}/objects.png", _JOB),
         "Evaluate": ("post", "/v1/jobs/{job_id}/evaluate", _JOB),
+        "GetOverlayVideo": ("get", "/v1/jobs/{job_id}/overlay.mp4", _JOB),
         "CancelJob": ("delete", "/v1/jobs/{job_id}", _JOB),
+    },
+    ("post", "/v1/footage", "201"): {
+        "GetFootageInput": ("get", "/v1/footage/{footage_id}", {"footage_id": "$response.body#/id"}),
+        "GetFootageTimes": ("get", "/v1/footage/{footage_id}/times", {"footage_id": "$response.body#/id"}),
+        "GetFootageFrame": ("get", "/v1/footage/{footage_id}/frames/{index}.png", {"footage_id": "$response.body#/id"}),
     },
     ("post", "/v1/jobs/{job_id}/footage", "202"): {
         "GetFootage": ("get", "/v1/jobs/{job_id}/footage", {"job_id": "$response.body#/job_id"}),

@@ -1,6 +1,7 @@
 """One of each of the API's objects, made for real through the API by one key (a worker must run):
 a rendered job with every kind of frame file, its footage and overlays, an evaluation, a preview
-with a backdrop, a calibration, an image and a mesh asset. The walks over the OpenAPI document
+with a backdrop, a calibration, an image and a mesh asset, footage uploaded as an input and a job
+timed by it (with its overlays and overlay video). The walks over the OpenAPI document
 (tests/test_key_isolation.py, tests/test_schemathesis.py) call every route with them.
 """
 
@@ -50,6 +51,23 @@ def multipart_bodies() -> dict[tuple[str, str], dict]:
             ("post", "/v1/jobs/{job_id}/evaluate"): {"files": {"predictions": ("p.zip", predictions, "application/zip")}}}
 
 
+def small_video() -> bytes:
+    """A 3-frame H.264 MP4 of the small requests' camera size, with a creation time."""
+    import tempfile
+    from pathlib import Path
+
+    from tests.footage_media import write_video
+
+    with tempfile.TemporaryDirectory() as d:
+        return write_video(Path(d) / "v.mp4", 3, size=(W, H), creation_time="2012-06-23T20:00:00Z").read_bytes()
+
+
+def footage_timed_request(footage_id: str) -> dict:
+    req = small_request()
+    req["time"] = {"footage": footage_id}
+    return req
+
+
 def ended(client, url: str, what: str, done=("finished",), headers=None) -> dict:
     st = wait_for(lambda: (lambda s: s if s["status"] in (*done, "failed", "canceled") else None)(
         client.get(url, headers=headers).json()), 240, what=what)
@@ -69,6 +87,12 @@ def make_objects(client, headers: dict) -> dict[str, str]:
                                                    instances=True), headers=headers)
     assert r.status_code == 202, r.text
     ids["job"] = r.json()["id"]
+    r = client.post("/v1/footage", files={"file": ("v.mp4", small_video())}, headers=headers)
+    assert r.status_code == 201, r.text
+    ids["footage"] = r.json()["id"]
+    r = client.post("/v1/jobs", json=footage_timed_request(ids["footage"]), headers=headers)
+    assert r.status_code == 202, r.text
+    ids["footage_job"] = r.json()["id"]
     r = client.post("/v1/previews", json={"request": small_request(), "frame_index": 0, "backdrop": ids["image"]},
                     headers=headers)
     assert r.status_code == 202, r.text
@@ -90,4 +114,7 @@ def make_objects(client, headers: dict) -> dict[str, str]:
     ended(client, f"/v1/previews/{ids['preview']}", "the preview", headers=headers)
     ended(client, f"/v1/calibrations/{ids['calibration']}", "the calibration", done=("finished", "failed"),
           headers=headers)
+    ended(client, f"/v1/jobs/{ids['footage_job']}", "the footage-timed job", headers=headers)
+    wait_for(lambda: client.get(f"/v1/jobs/{ids['footage_job']}/overlay.mp4", headers=headers).status_code == 200,
+             240, what="the overlay video")
     return ids

@@ -26,8 +26,10 @@ pytestmark = pytest.mark.timeout(600)  # the module's fixture renders, overlays,
 A, B = {"X-API-Key": "key-a"}, {"X-API-Key": "key-b"}
 
 PATH_OBJECTS = {"job_id": "job", "evaluation_id": "evaluation", "preview_id": "preview",
-                "calibration_id": "calibration", "asset_id": "image", "index": "frame"}
+                "calibration_id": "calibration", "asset_id": "image", "index": "frame", "footage_id": "footage"}
 """Path parameter → which of A's objects fills it (a maker below makes each)."""
+ROUTE_OBJECTS = {"/v1/jobs/{job_id}/overlay.mp4": {"job_id": "footage_job"}}
+"""Routes whose parameter takes another of A's objects than PATH_OBJECTS says (the video of a footage-timed job)."""
 FILE_NAMES = {
     "/v1/jobs/{job_id}/frames/{index}/{name}": ["mask.png", "image.png", "shadowless.png", "attached.png",
                                                 "penumbra.png", "objects.png", "shadows.png"],
@@ -72,7 +74,7 @@ def urls(path: str, ids: dict) -> list[str]:
         if name not in PATH_OBJECTS:
             pytest.fail(f"{path}: no maker for the path parameter {{{name}}}: add the object it names to "
                         "PATH_OBJECTS (and make one in the world fixture)")
-        out = out.replace("{" + name + "}", ids[PATH_OBJECTS[name]])
+        out = out.replace("{" + name + "}", ids[ROUTE_OBJECTS.get(path, PATH_OBJECTS)[name]])
     if "{name}" not in out:
         return [out]
     if path not in FILE_NAMES:
@@ -108,10 +110,18 @@ def body_references(doc: dict, schema: dict, seen=None, component=None):
         yield from body_references(doc, prop, seen, component)
 
 
+SOURCES = {"/v1/assets": "no such asset", "/v1/footage": "no such footage"}
+"""Where a body's id comes from → the words of the 422 another key gets for it."""
+
+
 def body_with_reference(path: str, component: str, field: str, ids: dict) -> dict:
     """A valid body for ``path`` whose ``component.field`` holds A's object; fails when none is known."""
     req, extra = small_request(), {}
-    if (component, field) == ("Mesh", "asset"):
+    if (component, field) == ("TimeFootage", "footage"):
+        req["time"] = {"footage": ids["footage"]}
+        if path == "/v1/sun":
+            return {"location": req["location"], "time": req["time"]}
+    elif (component, field) == ("Mesh", "asset"):
         req["scene"]["objects"].append({"type": "mesh", "asset": ids["mesh"], "position_m": [0.5, 0.5, 0], "scale": 0.2})
     elif (component, field) == ("Texture", "asset"):
         req["scene"]["ground"] = {"texture": {"asset": ids["image"], "size_m": [1.0, 1.0]}}
@@ -169,7 +179,9 @@ def test_another_key_gets_404_for_every_route_that_takes_an_id(world, doc):
     assert {("get", "/v1/jobs/{job_id}/frames/{index}/footage-overlay.png"), ("post", "/v1/jobs/{job_id}/evaluate"),
             ("get", "/v1/jobs/{job_id}/evaluations/{evaluation_id}"), ("get", "/v1/assets/{asset_id}"),
             ("get", "/v1/calibrations/{calibration_id}"), ("get", "/v1/previews/{preview_id}/{name}"),
-            ("delete", "/v1/jobs/{job_id}")} <= tried, tried
+            ("delete", "/v1/jobs/{job_id}"), ("get", "/v1/footage/{footage_id}"), ("get", "/v1/footage/{footage_id}/times"),
+            ("get", "/v1/footage/{footage_id}/frames/{index}.png"), ("delete", "/v1/footage/{footage_id}"),
+            ("get", "/v1/jobs/{job_id}/overlay.mp4")} <= tried, tried
 
 
 def test_another_key_cannot_use_an_object_from_a_body(world, doc):
@@ -179,17 +191,18 @@ def test_another_key_cannot_use_an_object_from_a_body(world, doc):
         content = op.get("requestBody", {}).get("content", {})
         for kind, body in content.items():
             for component, field, source in body_references(doc, body["schema"]):
-                assert source == "/v1/assets", f"{component}.{field} refers to {source}: add a maker for it"
+                assert source in SOURCES, f"{component}.{field} refers to {source}: add a maker for it"
                 payload = body_with_reference(path, component, field, ids)
                 r = client.request(method.upper(), path, json=payload, headers=B)
                 assert r.status_code == 422, (path, component, field, r.status_code, r.text[:300])
                 [err] = r.json()["detail"]
-                assert err["loc"][0] == "body" and err["loc"][-1] == field and "no such asset" in err["msg"], err
+                assert err["loc"][0] == "body" and err["loc"][-1] == field and SOURCES[source] in err["msg"], err
                 mine = client.request(method.upper(), path, json=payload, headers=A)
-                assert mine.status_code == 202, (path, component, field, "A cannot use its own asset", mine.text[:300])
+                assert mine.status_code in (200, 202), (path, component, field, "A cannot use its own", mine.text[:300])
                 found.append((path, component, field))
     assert {("/v1/jobs", "Mesh", "asset"), ("/v1/jobs", "Texture", "asset"), ("/v1/previews", "PreviewCreate", "backdrop"),
-            ("/v1/previews", "Mesh", "asset")} <= set(found), found
+            ("/v1/previews", "Mesh", "asset"), ("/v1/jobs", "TimeFootage", "footage"),
+            ("/v1/sun", "TimeFootage", "footage"), ("/v1/previews", "TimeFootage", "footage")} <= set(found), found
 
 
 def test_another_key_sees_none_of_a_keys_ids_in_any_listing(world, doc):

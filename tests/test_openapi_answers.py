@@ -82,7 +82,8 @@ def test_with_redis_down_every_answer_is_documented_and_no_5xx_but_503(tmp_path,
 
 
 def test_a_body_over_its_limit_is_413_as_documented(redis_server, tmp_path, doc):
-    c = app_client(tmp_path, REDIS_URL=redis_server.url, SHADOWGT_MAX_BODY_BYTES=4096, SHADOWGT_MAX_ASSET_BYTES=4096)
+    c = app_client(tmp_path, REDIS_URL=redis_server.url, SHADOWGT_MAX_BODY_BYTES=4096, SHADOWGT_MAX_ASSET_BYTES=4096,
+                   SHADOWGT_MAX_FOOTAGE_BYTES=4096)
     with_body = [(p, m) for p, m, op in operations(doc) if "requestBody" in op]
     assert len(with_body) >= 8 and {p for p, *_ in json_bodies(doc)} <= {p for p, _ in with_body}
     for path, method in with_body:

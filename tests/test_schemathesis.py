@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from schemathesis.generation.meta import TestPhase
 
 from shadowgt.settings import Settings
-from tests.objects import H, W, make_objects, multipart_bodies, png, small_request
+from tests.objects import H, W, make_objects, multipart_bodies, png, small_request, small_video
 from tests.stack import stack_env, start_worker, stop_process
 
 pytestmark = pytest.mark.timeout(900)  # the per-operation run alone takes ~3 min on two busy cores
@@ -37,14 +37,15 @@ generated as negative elsewhere (a header, the query) would count as accepted ne
 negative data is the per-operation run's to check."""
 
 FILE_NAMES = ["mask.png", "image.png", "shadowless.png", "attached.png", "penumbra.png", "objects.png", "shadows.png",
-              "overlay.png", "backdrop-overlay.png"]
+              "overlay.png", "backdrop-overlay.png", "footage.jpg", "footage-overlay.png"]
 
 
 def seeded_path_parameters(ids: dict[str, str]) -> dict[str, list]:
     """Path parameter → real values to draw from beside the generated one."""
-    return {"job_id": [ids["job"]], "evaluation_id": [ids["evaluation"]], "preview_id": [ids["preview"]],
-            "calibration_id": [ids["calibration"]], "asset_id": [ids["image"], ids["mesh"]], "index": [0, 1],
-            "name": FILE_NAMES}
+    return {"job_id": [ids["job"], ids["footage_job"]], "evaluation_id": [ids["evaluation"]],
+            "preview_id": [ids["preview"]], "calibration_id": [ids["calibration"]],
+            "asset_id": [ids["image"], ids["mesh"]], "index": [0, 1], "name": FILE_NAMES,
+            "footage_id": [ids["footage"]]}
 
 
 def valid_bodies() -> dict[tuple[str, str], dict]:
@@ -58,6 +59,7 @@ def valid_bodies() -> dict[tuple[str, str], dict]:
     return {("POST", "/v1/jobs"): small_request(),
             ("POST", "/v1/previews"): {"request": small_request(), "frame_index": 0},
             ("POST", "/v1/assets"): {"file": image},
+            ("POST", "/v1/footage"): {"file": small_video()},
             ("POST", "/v1/calibrations"): {"files": [png(np.full((48, 64), 40 * k, np.uint8)) for k in range(3)],
                                            "pattern_cols": 7, "pattern_rows": 5, "square_size_m": 0.03},
             ("POST", "/v1/jobs/{job_id}/footage"): files[("post", "/v1/jobs/{job_id}/footage")],
