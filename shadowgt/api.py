@@ -17,6 +17,7 @@ References
 from __future__ import annotations
 
 import json
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -221,7 +222,9 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     runner = PovrayRunner(povray=settings.povray, timeout_s=settings.povray_timeout_s)
     renderer = FrameRenderer(request, plan, store, runner=runner, processes=processes or settings.render_processes,
                              footage=footage)
+    sky = _irradiance_meanwhile(plan)
     results = renderer.render(range(len(plan)), on_result=on_result)
+    sky.join()
     rows = frame_table_rows(plan, {r.index: r for r in results})
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
     if footage is not None and plan.footage_frame is not None and len(plan):
@@ -236,6 +239,23 @@ def _footage_video(store, request: JobRequest, plan, footage) -> None:
     cam = request.camera
     write_overlay_video(store.root, len(plan), (cam.width_px, cam.height_px),
                         default_fps(footage.info.pts_s[plan.footage_frame]))
+
+
+def _irradiance_meanwhile(plan) -> threading.Thread:
+    """Compute the frame table's clear-sky columns while POV-Ray renders, not after: they need
+    pvlib's clear-sky models, whose first import (scipy, h5py) is a second of a command line
+    render. Only a warm-up: a failure here is met again, and raised, when the table is written."""
+
+    def warm() -> None:
+        try:
+            if len(plan):
+                plan.row(0)  # the models' import and the first block of frames (as the table reads them)
+        except Exception:  # noqa: BLE001
+            pass
+
+    t = threading.Thread(target=warm, name="shadowgt-irradiance", daemon=True)
+    t.start()
+    return t
 
 
 @dataclass(frozen=True)

@@ -15,14 +15,16 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from pydantic import ValidationError
+if TYPE_CHECKING:
+    from shadowgt.request import JobRequest
 
-from shadowgt.models import JobRequest, RequestFieldError, format_validation_errors
+# Each command imports what it needs when it runs: `shadowgt --help` and the parser load no
+# pydantic, numpy, pandas or pvlib (tests/test_startup.py), and `render` reaches its first
+# frame without the modules only other commands use.
 
 EXIT_BAD_REQUEST = 2
 EXIT_FRAMES_FAILED = 3
@@ -45,6 +47,12 @@ def footage_time(time: dict | None, footage: str, every_s: float | None, every_f
 def load_request(path: str, footage: tuple | None = None) -> JobRequest:
     """Read and validate a request file; print the errors and exit 2 when it is bad. ``footage``:
     ``(path, every_s, every_frames)`` times it by that footage (:func:`footage_time`)."""
+    import json
+
+    from pydantic import ValidationError
+
+    from shadowgt.request import JobRequest, format_validation_errors
+
     try:
         text = sys.stdin.read() if path == "-" else Path(path).read_text(encoding="utf-8")
     except OSError as e:
@@ -82,6 +90,7 @@ def _plan_or_exit(request: JobRequest, path: str, camera: bool = True, probe_opt
     """The request's plan and its footage (a footage-timed request's file, probed here; else None)."""
     from shadowgt.footage.reference import local_footage
     from shadowgt.plan import plan_frames
+    from shadowgt.request import RequestFieldError
 
     try:
         footage = local_footage(request, camera=camera, probe_options=probe_options)
@@ -121,6 +130,8 @@ def cmd_render(args: argparse.Namespace) -> int:
 
 
 def cmd_sun(args: argparse.Namespace) -> int:
+    import csv
+
     from shadowgt.plan import SUN_COLUMNS
 
     request = load_request(args.request)
@@ -134,6 +145,8 @@ def cmd_sun(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+
     from shadowgt.evaluation import EvaluationError, evaluate, format_summary, pair_folders, precision_recall_plot_png
 
     try:
