@@ -955,6 +955,14 @@ MUTANTS = [
            "    if len(names) != frame_count:\n        return False\n", "    if not names:\n        return False\n",
            ("tests/test_startup.py::test_every_frame_of_a_batch_must_be_whole_before_povray_is_left",),
            "POV-Ray is killed once its first frame is whole, before the rest of the batch"),
+    Mutant("footage-preview-planned-without-its-footage", "worker/preview.py",
+           "plan = plan_frames(request, footage=footage and footage.info)", "plan = plan_frames(request)",
+           ("tests/test_lab_browser.py::test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video",),
+           "a footage-timed preview's worker plans without the footage's frame times: every such preview fails"),
+    Mutant("lab-preview-not-over-its-footage-frame", "service/static/js/preview.js",
+           "const refused = await footageBackdrop(state.sunRows[frame_index]);", "const refused = null;",
+           ("tests/test_lab_browser.py::test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video",),
+           "the lab's footage-timed preview draws its shadows over the first footage frame, not the one it renders"),
 ]
 
 

@@ -1406,3 +1406,89 @@ def test_axe_finds_no_violations_on_the_form_and_the_job_page(browser, stack, ap
             assert axe_violations(pg) == [], f"the job page at {w} px"
         finally:
             ctx.close()
+
+
+# ---------------------------------------------------------------------------- footage first (issue 21, item 5)
+
+
+def test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video(page, api, tmp_path):
+    """A real H.264 video made with PyAV: dropped on the form it is probed (frames, rate, first instant, size), its
+    first frame is the backdrop pose points are clicked on, the camera takes its size and the job its clock in a
+    click each; a preview draws the shadows over the very footage frame it renders; the job page scrubs the
+    footage, truth and mask side by side and plays overlay.mp4."""
+    from playwright.sync_api import expect
+
+    from tests.footage_media import write_video
+
+    video = write_video(tmp_path / "cam.mp4", 4, size=(96, 72), rate=1, creation_time="2012-06-23T20:00:00Z")
+    open_form(page)
+    small_cylinder(page)
+    page.set_input_files("#footage-file", str(video))
+    probe = page.locator("#footage-probe")
+    expect(probe).to_contain_text("4", timeout=30_000)
+    for text in ("cam.mp4 (video)", "1.000 fps", "2012-06-23T20:00:00", "96×72 px", "container"):
+        expect(probe).to_contain_text(text)
+    expect(page.locator("#backdrop-status")).to_contain_text("96×72")  # its first frame is the backdrop
+    page.wait_for_function("document.querySelector('#backdrop-img').naturalWidth === 96")
+    assert page.evaluate("state.backdrop.footageFrame") == 0
+    page.click("#footage-use-size")
+    assert field(page, "camera.width_px").input_value() == "96" and field(page, "camera.height_px").input_value() == "72"
+    expect(page.locator("#footage-use-size")).to_be_hidden()
+    page.click("#footage-use-time")
+    assert page.locator("input[name=time-mode][value=footage]").is_checked()
+    footage_id = field(page, "time.footage").input_value()
+    assert re.fullmatch(r"[0-9a-f]{32}", footage_id), footage_id
+    expect(field(page, "time.step_s")).to_be_hidden()
+    field(page, "time.every_s").fill("2")
+    wait_summary_fresh(page)
+    expect(page.locator("#frame-count")).to_have_text("2")
+    expect(page.locator("#footage-every-note")).to_contain_text("4 footage frames")
+    expect(page.locator("#footage-every-note")).to_contain_text("one every 2 s takes 2")
+    # The sun plot's rows are the footage's own frames at its clock.
+    rows = page.evaluate("state.sunRows.map((r) => [r.footage_frame, r.time_utc])")
+    assert [r[0] for r in rows] == [0, 2] and rows[1][1].startswith("2012-06-23T20:00:02"), rows
+    # A pose point is clicked on the footage's frame.
+    img = page.locator("#backdrop-img")
+    box = img.bounding_box()
+    img.click(position={"x": box["width"] / 2, "y": box["height"] / 2})
+    expect(page.locator("#pose-points tr")).to_have_count(1)
+    # The preview of frame 1 renders footage frame 2 and draws its shadows over that frame.
+    page.fill("#preview-index", "1")
+    page.dispatch_event("#preview-index", "input")
+    page.click("#preview-btn")
+    expect(page.locator("#preview-status")).to_contain_text("rendered in", timeout=60_000)
+    assert page.evaluate("[state.backdrop.footage, state.backdrop.footageFrame]") == [footage_id, 2]
+    expect(page.locator("#preview-img")).to_have_attribute("src", re.compile(r"/backdrop-overlay\.png$"))
+    expect(page.locator("#pose-points tr")).to_have_count(1)  # the same camera: its points stay
+    # The job: timed by the footage, its frames' footage and overlays side by side, and the video.
+    page.click("#submit-btn")
+    page.wait_for_url(re.compile(r"/jobs/[0-9a-f]{32}$"))
+    job_id = page.url.rsplit("/", 1)[1]
+    sent = api.get(f"/v1/jobs/{job_id}").json()["request"]["time"]
+    assert (sent["footage"], sent["every_s"]) == (footage_id, 2) and "step_s" not in sent, sent
+    page.wait_for_selector("body[data-job-status='finished']", timeout=JOB_TIMEOUT_MS)
+    expect(page.locator("#job-meta")).to_contain_text(f"footage {footage_id[:12]}… one frame every 2 s")
+    expect(page.locator("#footage-side")).to_be_visible()
+    for mode in ("footage_overlay", "mask", "footage"):
+        page.wait_for_function(f"document.querySelector('#side-{mode}').width === 96")
+    page.select_option("#view-mode", "footage_overlay")
+    page.wait_for_function("document.querySelector('#frame-canvas').width === 96")
+    frames = api.get(f"/v1/jobs/{job_id}/frames").json()
+    assert [f["footage_frame"] for f in frames] == [0, 2]
+    # The footage with the truth on the page is the API's footage-overlay.png of that frame (the slider's: the last).
+    page.wait_for_function("document.querySelector('#side-footage_overlay').dataset.index === '1'")
+    shown = page.evaluate("""() => { const c = document.querySelector('#side-footage_overlay');
+        return Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data); }""")
+    served = np.asarray(Image.open(io.BytesIO(api.get(frames[1]["footage_overlay_url"]).content)).convert("RGBA"))
+    assert np.abs(np.array(shown, dtype=int).reshape(72, 96, 4) - served.astype(int)).max() <= 2
+    link = page.locator("#overlay-video-link")
+    expect(link).to_be_visible()
+    assert link.get_attribute("href") == f"/v1/jobs/{job_id}/overlay.mp4"
+    page.wait_for_function("document.querySelector('#overlay-video').getAttribute('src')", timeout=60_000)
+    page.wait_for_function("(v => v.readyState >= 1 && v.videoWidth === 96)(document.querySelector('#overlay-video'))")
+    r = api.get(f"/v1/jobs/{job_id}/overlay.mp4")
+    assert r.status_code == 200 and r.headers["content-type"] == "video/mp4"
+    import av
+
+    with av.open(io.BytesIO(r.content)) as v:
+        assert sum(1 for _ in v.decode(video=0)) == 2

@@ -51,6 +51,8 @@ def render_preview(preview_id: str) -> dict:
 def _render(conn: redis.Redis, preview_id: str, state: dict) -> dict:
     from shadowgt.models import JobRequest
     from shadowgt.pipeline import FrameRenderer, FrameStatus
+    from shadowgt.footage.reference import footage_for
+    from shadowgt.footage.store import FootageStore
     from shadowgt.plan import plan_frames
     from shadowgt.povray import PovrayRunner
 
@@ -62,10 +64,17 @@ def _render(conn: redis.Redis, preview_id: str, state: dict) -> dict:
         store = preview_store(s.data_dir, preview_id)
         request = JobRequest.model_validate(json.loads(store.request_path.read_text(encoding="utf-8")))
         index = int(state["frame_index"])
-        plan = plan_frames(request)
+        # A footage-timed request plans its footage's frames; the preview's camera is scaled, so no size check.
+        footage = footage_for(request, FootageStore(conn, s.data_dir), state.get("owner", ""), camera=False)
+        plan = plan_frames(request, footage=footage and footage.info)
         if not 0 <= index < len(plan):
             raise ValueError(f"frame_index {index} is not among the {len(plan)} planned frames")
         one = plan.select(np.array([index]))
+        if footage is not None:
+            # The frame at its planned instant and no more: the preview draws its shadows over a backdrop
+            # of its own (at the preview's size), never the job's footage overlays.
+            request = JobRequest.model_validate({**request.model_dump(mode="json"),
+                                                 "time": {"instants": [one.times_utc[0].isoformat()]}})
         runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s, sandbox=s.sandbox)
         renderer = FrameRenderer(request, one, store, runner=runner, processes=1)
         [result] = renderer.render([0])

@@ -18,6 +18,7 @@
  *   estimate.js      the time estimate
  *   preview.js       the frame picker, one-frame previews
  *   backdrop.js      the backdrop frame: upload, size note, its copy in the draft
+ *   footage.js       footage as an input: upload, its probe, its frames as the backdrop, time from it
  *   sunplot.js       the sun over the range: frame count, the plot (click or keys)
  *   zone.js          the time zone at the coordinates, offered in one click
  *   enu.js           map coordinates to the scene's metres (as shadowgt/geo.py)

@@ -57,9 +57,13 @@ export function updateNote() {
 
 function useSize() {
   const b = state.backdrop;
-  if (!b) return;
-  $("[data-field='camera.width_px']").value = b.width_px;
-  $("[data-field='camera.height_px']").value = b.height_px;
+  if (b) useCameraSize(b.width_px, b.height_px);
+}
+
+/** The camera takes this size (a backdrop's, a footage's), as if typed. */
+export function useCameraSize(width_px, height_px) {
+  $("[data-field='camera.width_px']").value = width_px;
+  $("[data-field='camera.height_px']").value = height_px;
   for (const p of ["camera.width_px", "camera.height_px"]) {
     setSlot($(`[data-error-for='${p}']`), []);
     $(`[data-field='${p}']`).closest(".field")?.classList.remove("invalid");
@@ -70,32 +74,39 @@ function useSize() {
 
 async function uploadBackdrop() {
   const file = $("#backdrop-file").files[0];
+  if (file) await useAsBackdrop(file, file.name);
+}
+
+/** Upload an image (a file, a footage frame's blob) as an asset and make it the backdrop; false when refused.
+ * `extra` rides on state.backdrop (a footage frame's {footage: id, footageFrame: n}); `keepPoints` keeps the pose points. */
+export async function useAsBackdrop(file, name, {extra = {}, keepPoints = false} = {}) {
   const status = $("#backdrop-status");
   setSlot($("[data-error-for='backdrop']"), []);
-  if (!file) return;
   status.textContent = "uploading…";
   const fd = new FormData();
-  fd.append("file", file, file.name);
+  fd.append("file", file, name);
   const r = await fetch("/v1/assets", {method: "POST", body: fd, headers: authHeaders()});
   const data = await r.json().catch(() => ({}));
   if (!r.ok) {
     status.textContent = "";
     const d = Array.isArray(data.detail) ? data.detail.map((e) => e.msg).join("; ") : data.detail;
     setSlot($("[data-error-for='backdrop']"), [`not usable as a backdrop: ${d}`]);
-    return;
+    return false;
   }
-  if (data.kind !== "image") { status.textContent = ""; setSlot($("[data-error-for='backdrop']"), ["the file is not an image"]); return; }
+  if (data.kind !== "image") { status.textContent = ""; setSlot($("[data-error-for='backdrop']"), ["the file is not an image"]); return false; }
   if (state.backdrop?.url?.startsWith("blob:")) URL.revokeObjectURL(state.backdrop.url);
-  show({id: data.id, width_px: data.width_px, height_px: data.height_px, name: file.name, url: URL.createObjectURL(file), dataUrl: null});
-  emit("backdrop:changed");
+  show({id: data.id, width_px: data.width_px, height_px: data.height_px, name, url: URL.createObjectURL(file), dataUrl: null, ...extra});
+  emit("backdrop:changed", {keepPoints});
   state.backdrop.dataUrl = await smallCopy(file);
   emit("backdrop:changed", {keepPoints: true});  // the draft takes the small copy
+  return true;
 }
 
 /** What the draft keeps of the backdrop (null when there is none). */
 export function backdropDraft() {
   const b = state.backdrop;
-  return b ? {id: b.id, width_px: b.width_px, height_px: b.height_px, name: b.name || "", dataUrl: b.dataUrl || null} : null;
+  return b ? {id: b.id, width_px: b.width_px, height_px: b.height_px, name: b.name || "", dataUrl: b.dataUrl || null,
+               footage: b.footage || null, footageFrame: b.footageFrame ?? null} : null;
 }
 
 /** A draft's backdrop: previews use its id again, its small copy is shown. */

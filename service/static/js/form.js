@@ -34,6 +34,17 @@ export function setOrientMode(mode) {
   for (const m of ["look_at", "rotation", "matrix"]) $$(`.orient-${m}`).forEach((e) => (e.hidden = mode !== m));
 }
 
+/** "range" (start, end, step_s) or "footage" (time.footage: the footage's own clock). */
+export function timeMode() {
+  return $("input[name=time-mode]:checked").value;
+}
+
+export function setTimeMode(mode) {
+  $(`input[name=time-mode][value=${mode}]`).checked = true;
+  $$(".time-range").forEach((e) => (e.hidden = mode !== "range"));
+  $$(".time-footage").forEach((e) => (e.hidden = mode !== "footage"));
+}
+
 // ------------------------------------------------------------------ switching modes converts the values
 
 function setNum(path, v) {
@@ -109,7 +120,7 @@ export function rawFields() {
     const ins = f.matches("input, select, textarea") ? [f] : $$("input, select, textarea", f);
     fields[f.dataset.field] = ins.map((i) => (i.type === "checkbox" ? i.checked : i.value));
   }
-  return {fields, lens: lensMode(), orient: orientMode()};
+  return {fields, lens: lensMode(), orient: orientMode(), time: timeMode()};
 }
 
 /** Put back what rawFields() read (fields the page no longer has are skipped). */
@@ -125,6 +136,7 @@ export function applyRawFields(raw) {
   }
   if (raw.lens) setLensMode(raw.lens);
   if (raw.orient) setOrientMode(raw.orient);
+  if (raw.time) setTimeMode(raw.time);
   updateDerived();
 }
 
@@ -133,10 +145,11 @@ const MODE_FIELDS = {
   lens: {fov: ["camera.hfov_deg"], sensor: ["camera.sensor_width_mm", "camera.focal_length_mm"],
          intrinsics: ["camera.intrinsics."]},
   orient: {look_at: ["camera.look_at_m", "camera.up_m"], rotation: ["camera.rotation_deg."], matrix: ["camera.rotation_matrix"]},
+  time: {range: ["time.start", "time.end", "time.step_s"], footage: ["time.footage", "time.every_s"]},
 };
 
 function leftOut(path) {
-  for (const [group, mode] of [["lens", lensMode()], ["orient", orientMode()]]) {
+  for (const [group, mode] of [["lens", lensMode()], ["orient", orientMode()], ["time", timeMode()]]) {
     for (const [m, paths] of Object.entries(MODE_FIELDS[group])) {
       if (m !== mode && paths.some((p) => path === p || (p.endsWith(".") && path.startsWith(p)))) return true;
     }
@@ -262,6 +275,7 @@ export function fillForm(req) {
   setLensMode(cam.intrinsics ? "intrinsics" :
     cam.hfov_deg == null && (cam.sensor_width_mm != null || cam.focal_length_mm != null) ? "sensor" : "fov");
   setOrientMode(cam.rotation_matrix ? "matrix" : cam.rotation_deg ? "rotation" : "look_at");
+  setTimeMode(req.time && typeof req.time === "object" && "footage" in req.time ? "footage" : "range");
   state.base = JSON.parse(JSON.stringify(req));
   clearErrors();
   updateDerived();

@@ -41,6 +41,43 @@ function stopJobPolling() {
   if (state.job?.timer) clearTimeout(state.job.timer);
 }
 
+const FOOTAGE_MODES = [["footage_overlay", "footage with the truth"], ["footage", "footage"]];
+
+const footageTimed = (req) => !!(req?.time && typeof req.time === "object" && "footage" in req.time);
+
+/** A job timed by footage: its view modes, the footage, truth and mask side by side, the overlay video; gone for another job. */
+function showFootageParts(on) {
+  const sel = $("#view-mode");
+  for (const [value, label] of FOOTAGE_MODES) {
+    const opt = sel.querySelector(`option[value='${value}']`);
+    if (on && !opt) sel.append(el("option", {value, text: label}));
+    if (!on && opt) { if (sel.value === value) sel.value = "overlay"; opt.remove(); }
+  }
+  $("#footage-side").hidden = !on;
+  $("#overlay-video-link").hidden = !on;
+  if (!on) { $("#overlay-video-box").hidden = true; $("#overlay-video").removeAttribute("src"); }
+}
+
+/** Once a footage-timed job has ended: its overlay.mp4 (encoded after the last frame) in the player and the link. */
+async function loadOverlayVideo(j) {
+  const url = `/v1/jobs/${j.id}/overlay.mp4`, status = $("#overlay-video-status");
+  $("#overlay-video-box").hidden = false;
+  for (let tries = 0; tries < 120 && state.job === j; tries++) {
+    const r = await fetch(url, {headers: {...authHeaders(), Range: "bytes=0-0"}});
+    if (state.job !== j) return;
+    if (r.ok) {
+      // A key cannot ride on <video src>: then the file comes as a blob.
+      $("#overlay-video").src = apiKey() ? URL.createObjectURL(await (await fetch(url, {headers: authHeaders()})).blob()) : url;
+      status.textContent = "";
+      return;
+    }
+    const detail = (await r.json().catch(() => ({}))).detail;
+    if (r.status !== 409 || /could not be made/.test(detail || "")) { status.textContent = `no overlay video: ${detail || `HTTP ${r.status}`}`; return; }
+    status.textContent = "the overlay video is being made…";
+    await new Promise((res) => setTimeout(res, 1000 * Math.min(5, Number(r.headers.get("Retry-After")) || 2)));
+  }
+}
+
 /** Leave the job page: stop following the job. */
 export function closeJob() {
   stopJobPolling();
@@ -63,6 +100,8 @@ export function showJob(id) {
   $("#download-link").href = `/v1/jobs/${id}/archive.zip`;
   $("#download-istd").href = `/v1/jobs/${id}/archive.zip?layout=istd`;
   $("#download-istd-test").href = `/v1/jobs/${id}/archive.zip?layout=istd&split=test`;
+  $("#overlay-video-link").href = `/v1/jobs/${id}/overlay.mp4`;
+  showFootageParts(false);
   $("#job-warnings").hidden = true;
   $("#failed-frames").hidden = true;
   setProgress(0, 0, 0);
@@ -154,7 +193,9 @@ function firstFramesDue(job, rates) {
 
 function describeRequest(req) {
   const loc = req.location || {}, t = req.time || {}, cam = req.camera || {}, n = (req.scene?.objects || []).length;
-  return `${loc.latitude_deg}°, ${loc.longitude_deg}° (${loc.timezone}) · ${t.start} → ${t.end} every ${t.step_s} s` +
+  const when = footageTimed(req) ? `footage ${String(t.footage).slice(0, 12)}… ${t.every_s ? `one frame every ${t.every_s} s` : t.every_frames ? `every ${t.every_frames}th frame` : "every frame"}` :
+    t.instants ? `${t.instants.length} instants` : `${t.start} → ${t.end} every ${t.step_s} s`;
+  return `${loc.latitude_deg}°, ${loc.longitude_deg}° (${loc.timezone}) · ${when}` +
     `${t.daily_window ? `, ${t.daily_window[0]}–${t.daily_window[1]}` : ""} · ${cam.width_px}×${cam.height_px} px · ` +
     `${n} object${n === 1 ? "" : "s"} · ${req.output?.mask_method || "exact"} mask`;
 }
@@ -174,7 +215,9 @@ async function pollJob() {
   const job = r.data;
   const statusChanged = j.status !== job.status;
   j.status = job.status;
+  if (!j.request && footageTimed(job.request)) showFootageParts(true);
   j.request = job.request;
+  if (statusChanged && job.status === "finished" && footageTimed(job.request)) loadOverlayVideo(j);
   if (statusChanged) {
     const b = Object.assign(badge(job.status), {id: "job-status"});
     b.setAttribute("role", "status");
@@ -277,12 +320,18 @@ async function showSliderFrame() {
     ph.textContent = f.status === "failed" ? `frame ${i} failed: ${f.error}` : "not rendered yet";
     return;
   }
+  if (f.footage_url) paintSideBySide(f);
   try {
     await paint(canvas, f, $("#view-mode").value);
     if (Number($("#frame-slider").value) === i) { canvas.hidden = false; ph.hidden = true; }
   } catch (e) {
     canvas.hidden = true; ph.hidden = false; ph.textContent = e.message;
   }
+}
+
+/** The slider's frame as the footage with the truth, the mask and the footage, side by side. */
+function paintSideBySide(f) {
+  for (const mode of ["footage_overlay", "mask", "footage"]) paint($(`#side-${mode}`), f, mode).catch(() => {});
 }
 
 async function cancelJob() {

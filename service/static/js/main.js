@@ -7,7 +7,8 @@ import {$, el} from "./dom.js";
 import {restoreDraft, wireDraft} from "./draft.js";
 import {linkErrors, setSlot} from "./errors.js";
 import {loadRates, updateEstimate} from "./estimate.js";
-import {formEdited, lensMode, orientMode, switchLensMode, switchOrientMode, updateDerived} from "./form.js";
+import {formEdited, lensMode, orientMode, setTimeMode, switchLensMode, switchOrientMode, timeMode, updateDerived} from "./form.js";
+import {wireFootage} from "./footage.js";
 import {closeJob, showJob, wireJob} from "./job.js";
 import {wirePose} from "./pose.js";
 import {PRESETS, loadPreset, wirePresets} from "./presets.js";
@@ -65,6 +66,7 @@ function wireForm() {
     // A mode switch converts the values shown (field of view ↔ intrinsics, target ↔ rotation), never leaves blanks.
     if (ev.target.name === "lens-mode") { switchLensMode(lensMode()); updateDerived(); }
     if (ev.target.name === "orient-mode") switchOrientMode(orientMode());
+    if (ev.target.name === "time-mode") { setTimeMode(timeMode()); refreshSun(); }
     formEdited();
     if (ev.target.closest("[data-field^='time.'], [data-field^='location.']")) refreshSun();
   });
@@ -79,6 +81,7 @@ function wire() {
   wireSunPlot();
   wirePreview();
   wireBackdrop();
+  wireFootage();
   wireZone();
   wireSketch();
   wirePose();

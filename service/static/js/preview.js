@@ -5,6 +5,7 @@ import {emit, on} from "./bus.js";
 import {$, $$} from "./dom.js";
 import {ClientError, clearErrors, describeDetail, setSlot, showApiErrors, showFormError} from "./errors.js";
 import {loadRates} from "./estimate.js";
+import {footageBackdrop} from "./footage.js";
 import {collectRequest, requestJson} from "./form.js";
 import {state} from "./state.js";
 
@@ -86,6 +87,10 @@ async function runPreview() {
   const frame_index = Number($("#preview-index").value) || 0;
   $("#preview-btn").disabled = true;
   status.textContent = "sending…";
+  // Timed by footage: the shadows are drawn over the footage frame this preview renders.
+  const refused = await footageBackdrop(state.sunRows[frame_index]);
+  if (refused) { status.textContent = refused; $("#preview-btn").disabled = false; return; }
+  if (seq !== previewSeq) return;
   const body = {request, frame_index};
   if (state.backdrop) body.backdrop = state.backdrop.id;
   const sentJson = previewKey();

@@ -6,5 +6,6 @@ export const state = {
   job: null,              // the job page: its status, frames, timers (job.js)
   base: {},               // the request last loaded (preset, job, import, draft): fields the form has no input for survive (form.js, draft.js)
   cleanJson: null,        // the form's request right after it was filled: edits since make it "dirty" (form.js, draft.js)
-  backdrop: null,         // {id, width_px, height_px, url} of the uploaded backdrop frame (preview.js)
+  backdrop: null,         // {id, width_px, height_px, url} of the uploaded backdrop frame (preview.js); a footage frame's has footage, footageFrame
+  footage: null,          // GET /v1/footage/{id}: the probe of the footage uploaded or named by time.footage (footage.js)
 };
