@@ -963,6 +963,10 @@ MUTANTS = [
            "const refused = await footageBackdrop(state.sunRows[frame_index]);", "const refused = null;",
            ("tests/test_lab_browser.py::test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video",),
            "the lab's footage-timed preview draws its shadows over the first footage frame, not the one it renders"),
+    Mutant("lab-time-from-footage-keeps-the-range", "service/static/js/form.js",
+           'time: {range: ["time.start", "time.end", "time.step_s"], footage:', 'time: {range: [], footage:',
+           ("tests/test_lab_browser.py::test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video",),
+           "time from footage still sends the range's start, end and step_s: every footage-timed request is refused"),
 ]
 
 
