@@ -765,7 +765,6 @@ MUTANTS = [
            ("tests/test_claims_difference.py::test_explicit_thresholds_on_a_coloured_ground_take_the_largest_channel[red-0.33]",
             "tests/test_claims_difference.py::test_explicit_thresholds_on_a_coloured_ground_take_the_largest_channel[red-0.38]"),
            "output.threshold is accepted and the default threshold used instead"),
-    # issue 21: the forms of time, clock_offset_s
     Mutant("zip-ratio-unchecked", "shadowgt/archive.py",
            "        if info.file_size > limits.max_ratio * max(info.compress_size, 1):", "        if False:",
            ("tests/test_footage.py::test_a_footage_zip_bomb_is_refused_from_the_directory",
@@ -876,8 +875,8 @@ MUTANTS = [
            "ENOSPC answers 503 'unavailable' instead of the README's 507 naming data_dir (both mappings go)",
            also=(("service/errors.py", "    if is_disk_full(exc.__cause__):", "    if False:"),)),
     Mutant("asset-body-bounded-by-the-body-limit", "service/auth.py",
-           '        self.path_limits = {"/v1/assets": (settings.max_asset_bytes + 64 * 1024, "max_asset_bytes")}',
-           "        self.path_limits = {}",
+           '        self.path_limits = {"/v1/assets": (settings.max_asset_bytes + 64 * 1024, "max_asset_bytes"),\n',
+           "        self.path_limits = {\n",
            ("tests/test_body_guard.py::test_an_asset_body_is_bounded_by_max_asset_bytes_before_it_is_read",),
            "assets get max_body_bytes (8 MiB) before reading, not max_asset_bytes"),
     Mutant("bounded-memory-unlimited", "shadowgt/bounded.py",
@@ -910,6 +909,7 @@ MUTANTS = [
            '(not on one line): {e}") from None',
            ("tests/test_pose_conditioning.py::test_opencv_failing_is_a_plain_pose_error",),
            "OpenCV's assertion text reaches the caller of POST /v1/camera-poses"),
+    # issue 21: the forms of time, clock_offset_s
     Mutant("instants-in-microseconds", "shadowgt/request/time.py",
            'ns[aware] = pd.to_datetime([given[k] for k in aware], utc=True).as_unit("ns").asi8',
            'ns[aware] = pd.to_datetime([given[k] for k in aware], utc=True).asi8',
@@ -1009,6 +1009,18 @@ MUTANTS = [
            "    if len(names) != frame_count:\n        return False\n", "    if not names:\n        return False\n",
            ("tests/test_startup.py::test_every_frame_of_a_batch_must_be_whole_before_povray_is_left",),
            "POV-Ray is killed once its first frame is whole, before the rest of the batch"),
+    Mutant("footage-preview-planned-without-its-footage", "worker/preview.py",
+           "plan = plan_frames(request, footage=footage and footage.info)", "plan = plan_frames(request)",
+           ("tests/test_lab_browser.py::test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video",),
+           "a footage-timed preview's worker plans without the footage's frame times: every such preview fails"),
+    Mutant("lab-preview-not-over-its-footage-frame", "service/static/js/preview.js",
+           "const refused = await footageBackdrop(state.sunRows[frame_index]);", "const refused = null;",
+           ("tests/test_lab_browser.py::test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video",),
+           "the lab's footage-timed preview draws its shadows over the first footage frame, not the one it renders"),
+    Mutant("lab-time-from-footage-keeps-the-range", "service/static/js/form.js",
+           'time: {range: ["time.start", "time.end", "time.step_s"], footage:', 'time: {range: [], footage:',
+           ("tests/test_lab_browser.py::test_footage_upload_probe_backdrop_time_preview_job_overlays_and_video",),
+           "time from footage still sends the range's start, end and step_s: every footage-timed request is refused"),
 ]
 
 

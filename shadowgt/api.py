@@ -63,7 +63,8 @@ def as_request(request: JobRequest | Mapping[str, Any] | str | Path) -> JobReque
     return JobRequest.model_validate(request, context={"mesh_loader": path_mesh_loader(base)})
 
 
-def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFrame:
+def sun_table(request: JobRequest | Mapping[str, Any] | str | Path, *, footage_options: dict | None = None
+              ) -> pd.DataFrame:
     """The planned frames and the sun at each: the planning columns of ``frames.csv``.
 
     Frames are planned in UTC from the request's time range, daily window and
@@ -74,6 +75,9 @@ def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFr
     ----------
     request : JobRequest, dict, str or pathlib.Path
         The job request (see :func:`as_request`).
+    footage_options : dict, optional
+        How a footage-timed request's file is probed (:func:`shadowgt.footage.probe`'s
+        ``start``, ``speedup``, ``interval_s``, ``timezone``).
 
     Returns
     -------
@@ -91,10 +95,18 @@ def sun_table(request: JobRequest | Mapping[str, Any] | str | Path) -> pd.DataFr
     ------
     pydantic.ValidationError, shadowgt.models.RequestFieldError
         When the request is not valid or cannot be planned.
+
+    Notes
+    -----
+    A footage-timed request's ``time.footage`` may be a video's or a stills zip's path: it is
+    probed here, and the table gains ``footage_frame`` and ``footage_time_utc``.
     """
+    from shadowgt.footage.reference import local_footage
     from shadowgt.plan import SUN_COLUMNS, plan_frames
 
-    plan = plan_frames(as_request(request))
+    request = as_request(request)
+    footage = local_footage(request, camera=False, probe_options=footage_options)
+    plan = plan_frames(request, footage=footage and footage.info)
     rows = [plan.row(i) for i in range(len(plan))]
     return _frame(rows, SUN_COLUMNS)
 
@@ -133,7 +145,8 @@ class RenderResult:
 
 
 def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | Path, *,
-           progress: bool | Callable[[Any], None] = False, processes: int | None = None) -> RenderResult:
+           progress: bool | Callable[[Any], None] = False, processes: int | None = None,
+           footage_options: dict | None = None) -> RenderResult:
     """Render a request's whole sequence into ``out_dir``, as ``shadowgt render`` does.
 
     Parameters
@@ -148,6 +161,9 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
         frame's :class:`~shadowgt.pipeline.FrameResult` as it ends.
     processes : int, optional
         POV-Ray processes at once (default: ``SHADOWGT_RENDER_PROCESSES``).
+    footage_options : dict, optional
+        How a footage-timed request's file is probed: :func:`shadowgt.footage.probe`'s ``start``,
+        ``speedup`` (a time-lapse video), ``interval_s``, ``timezone``.
 
     Returns
     -------
@@ -165,12 +181,18 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
     A frame that fails to render is recorded in the frame table with status
     ``failed`` and its error; the others are still written (see
     :attr:`RenderResult.failed`).
+
+    A footage-timed request (``time: {"footage": "cam.mp4", "every_s": 60}``) may name a file: it
+    is probed here, the camera must have its size, and each frame also gets ``footage/000000.jpg``
+    (the footage frame) and ``overlays/000000.png`` (the shadows over it), then ``overlay.mp4``.
     """
+    from shadowgt.footage.reference import local_footage
     from shadowgt.pipeline import FrameStatus
     from shadowgt.plan import plan_frames
 
     request = as_request(request)
-    plan = plan_frames(request)
+    footage = local_footage(request, probe_options=footage_options)
+    plan = plan_frames(request, footage=footage and footage.info)
     if progress is True:
         from shadowgt.progress import Progress
 
@@ -178,12 +200,16 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
         on_result = lambda r: bar.update(r.status is FrameStatus.failed)  # noqa: E731
     else:
         on_result = progress or None
-    return render_plan(request, plan, out_dir, on_result=on_result, processes=processes)
+    return render_plan(request, plan, out_dir, on_result=on_result, processes=processes, footage=footage)
 
 
 def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Callable[[Any], None] | None = None,
-                processes: int | None = None) -> RenderResult:
-    """Render an already planned sequence (:func:`render` after planning; the CLI plans first to report errors)."""
+                processes: int | None = None, footage=None) -> RenderResult:
+    """Render an already planned sequence (:func:`render` after planning; the CLI plans first to report errors).
+
+    With ``footage`` (a :class:`~shadowgt.footage.reference.FootageRef`) and a footage-timed ``plan``,
+    each frame's footage frame is decoded and its overlay written (:mod:`shadowgt.truth.overlay`), then
+    ``overlay.mp4``."""
     from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameRenderer, FrameStatus, frame_table_rows
     from shadowgt.povray import PovrayRunner
     from shadowgt.settings import get_settings
@@ -194,14 +220,25 @@ def render_plan(request: JobRequest, plan, out_dir: str | Path, *, on_result: Ca
     store = FrameStore(out_dir)
     store.write_request(request.model_dump(mode="json"))
     runner = PovrayRunner(povray=settings.povray, timeout_s=settings.povray_timeout_s)
-    renderer = FrameRenderer(request, plan, store, runner=runner, processes=processes or settings.render_processes)
+    renderer = FrameRenderer(request, plan, store, runner=runner, processes=processes or settings.render_processes,
+                             footage=footage)
     sky = _irradiance_meanwhile(plan)
     results = renderer.render(range(len(plan)), on_result=on_result)
     sky.join()
     rows = frame_table_rows(plan, {r.index: r for r in results})
     store.write_frames_csv(FRAME_TABLE_COLUMNS, rows)
+    if footage is not None and plan.footage_frame is not None and len(plan):
+        _footage_video(store, request, plan, footage)
     write_job_files(store, request, plan, [r.index for r in results if r.status is FrameStatus.done])
     return RenderResult(out_dir=Path(out_dir), frames=_frame(rows, FRAME_TABLE_COLUMNS))
+
+
+def _footage_video(store, request: JobRequest, plan, footage) -> None:
+    from shadowgt.footage.overlays import default_fps, write_overlay_video
+
+    cam = request.camera
+    write_overlay_video(store.root, len(plan), (cam.width_px, cam.height_px),
+                        default_fps(footage.info.pts_s[plan.footage_frame]))
 
 
 def _irradiance_meanwhile(plan) -> threading.Thread:

@@ -137,6 +137,14 @@ def write_timeline(store: FrameStore, times: "pd.DatetimeIndex | TimeSelection")
     atomic_write(timeline_path(store), _npy(np.asarray(times_utc.asi8, dtype=np.int64)))
 
 
+def stored_footage_frames(store: FrameStore) -> np.ndarray | None:
+    """A footage-timed job's frames' footage frame numbers (int64, in job order); None for another job."""
+    path = store.root / FOOTAGE_FRAMES_FILE
+    if not path.is_file():
+        return None
+    return np.array(np.load(path, mmap_mode="r", allow_pickle=False)[:, 0], dtype=np.int64)
+
+
 def _npy(a: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, a, allow_pickle=False)
@@ -181,6 +189,7 @@ class PlanSlice:
         self.sun_elevation_deg = _Shifted(plan.sun_elevation_deg, first)
         self.sun_azimuth_deg = _Shifted(plan.sun_azimuth_deg, first)
         self.sun_azimuth_scene_deg = _Shifted(plan.sun_azimuth_scene_deg, first)
+        self.footage_frame = None if plan.footage_frame is None else _Shifted(plan.footage_frame, first)
 
     def __len__(self) -> int:
         return self.stop
@@ -240,6 +249,9 @@ class Timeline:
         plan = plan_at_times(self.location, times)
         if self.linke_turbidity is not None:
             plan = dataclasses.replace(plan, linke_turbidity=self.linke_turbidity)
+        if self._footage is not None:
+            pairs = np.array(self._footage[first:stop], dtype=np.int64).reshape(-1, 2)
+            plan = dataclasses.replace(plan, footage_frame=pairs[:, 0], footage_time_ns=pairs[:, 1])
         return PlanSlice(plan, first)
 
     def rows(self, first: int, stop: int) -> list[dict]:

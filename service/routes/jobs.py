@@ -27,6 +27,8 @@ from shadowgt.store import FRAME_FILE_FORMAT, DataDir, FileKind, iter_zip
 from shadowgt import truth
 from shadowgt.instances import ANNOTATIONS_JSON
 from shadowgt.pipeline import FRAME_TABLE_COLUMNS, FrameStatus
+from shadowgt.footage.reference import footage_for
+from shadowgt.footage.store import FootageStore
 from shadowgt.timeline import Timeline, planned_selection, table_rows, write_timeline
 from shadowgt.timezones import request_warnings
 from shadowgt.overlay import FOOTAGE_DIR, find_footage, overlay_path
@@ -75,9 +77,11 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
                settings: SettingsDep) -> JobAccepted:
     """Validate a job request, plan its frames and enqueue its first chunks (the rest are fed as chunks end)."""
 
+    footage_store = FootageStore(queue.redis, data.root)
     try:
         check_assets(job, AssetStore.in_data_dir(data.root), owner)  # meshes and textures exist for this key
-        times = planned_selection(job)
+        footage = footage_for(job, footage_store, owner)  # a footage-timed job: this key's, the camera's size
+        times = planned_selection(job, footage=footage and footage.info)
     except RequestFieldError as e:
         raise field_error_response(e)
     active = queue.active_jobs(owner)
@@ -104,6 +108,8 @@ def create_job(job: JobBody, response: Response, queue: QueueDep, data: DataDirD
         shutil.rmtree(store.root, ignore_errors=True)
         raise field_error_response(RequestFieldError((), str(e)))
     asset_claims.touch(queue.redis, owner, referenced_assets(job))  # their retention starts again
+    if footage is not None:
+        footage_store.use(footage.footage_id, job_id)  # kept while the job runs
     if settings.retention_days or settings.asset_retention_days:
         queue.schedule_sweep(settings.sweep_interval_s)
     url = f"/v1/jobs/{job_id}"
@@ -151,9 +157,11 @@ def frame_pages(queue: JobQueue, data: DataDir, state: JobState, first: int, sto
     meta = queue.meta(state.id)
     # Each kind's URL column: None where the job did not ask for the kind.
     active = set(truth.frame_files(meta.get("output")))
+    timeline = timeline_of(queue, data, state.id, meta)
+    if timeline.footage_timed:  # the footage overlays' kind asks for more than the output block
+        active |= set(truth.FootageOverlay.files)
     urls = [(f.url_column, f.served_as, f in active) for f in truth.frame_files() if f.url_column]
     base = f"/v1/jobs/{state.id}/frames"
-    timeline = timeline_of(queue, data, state.id, meta)
     for a, b in timeline.blocks(first, stop):
         fr = queue.frame_arrays(state.id, a, b)
         rows = table_rows(timeline.rows(a, b), fr.status, fr.shadow_pixels, fr.reused_from, fr.errors)
@@ -200,13 +208,15 @@ def list_frames(job_id: str, queue: QueueDep, data: DataDirDep, owner: CallerDep
 @router.get(
     "/{job_id}/frames/{index}/{name}",
     response_class=FileResponse,
-    responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}}, "description": "the PNG"}},
+    responses={**NOT_FOUND, **UNAVAILABLE, 200: {"content": {"image/png": {}, "image/jpeg": {}},
+                                                  "description": "the PNG (footage.jpg: a JPEG)"}},
 )
 def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDirDep, owner: CallerDep):
     """A frame's ``mask.png``, ``image.png`` or ``shadowless.png``; ``attached.png`` (the self-shadow
     mask) when the job asked for ``output.attached_shadow_mask``; ``penumbra.png`` (255 × the share of
     the solar disc hidden) with ``output.penumbra``; ``objects.png`` and ``shadows.png`` (16-bit instance
-    ids) with ``output.instances``."""
+    ids) with ``output.instances``; ``footage.jpg`` (the footage frame) and ``footage-overlay.png`` for a
+    job timed by footage."""
     owned_summary(queue, job_id, owner)
     served = truth.served_file(name)
     if served is None or index < 0:
@@ -214,7 +224,7 @@ def frame_file(job_id: str, index: int, name: str, queue: QueueDep, data: DataDi
     path = served.path(data.job_store(job_id), index)
     if not path.is_file():
         raise JobNotFound("frame file not rendered")
-    return FileResponse(path, media_type="image/png")
+    return FileResponse(path, media_type="image/jpeg" if path.suffix == ".jpg" else "image/png")
 
 
 @router.get(
