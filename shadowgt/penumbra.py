@@ -3,13 +3,24 @@
 The sun is a disc of angular radius ``r = asin(R_sun / d)`` (about 0.2666° at
 1 AU), with ``d`` the frame's Earth–Sun distance from NREL's SPA
 (:func:`pvlib.solarposition.nrel_earthsun_distance`). The disc is taken as
-uniformly bright (no limb darkening) and sampled at ``N`` directions: two
-thirds spread evenly over its area (a sunflower, Vogel's spiral [1]_), which
-give the hidden fraction as their share in a cast shadow, and one third evenly
-on its rim, which weigh nothing in the fraction but bound the umbra and the
-fully lit set (a pixel is 0 only when no sample is shadowed, 255 only when all
-are). Each sample is an exact cast-shadow mask pass with a parallel sun along
-that direction. The binary mask stays the disc centre's.
+uniformly bright (no limb darkening). Each sample is an exact cast-shadow mask
+pass with a parallel sun along one direction of the disc; the binary mask stays
+the disc centre's.
+
+The renderer samples the disc adaptively (:func:`coarse_disc_offsets`,
+:func:`rim_refinement_offsets`, :func:`rim_hull_fraction`): a first pass of
+``N // 3`` samples evenly on the rim and ``N // 6`` over the area (a sunflower,
+Vogel's spiral [1]_) everywhere a shadow can fall; then, only at the pixels
+where two neighbouring rim samples disagree, ``RIM_REFINE`` more rim samples
+between them, which find where the shadow's edge crosses the rim to 1/4 of the
+first pass's spacing. The hidden fraction is the area of the disc bounded by
+the hidden rim arcs and the chords joining them, exact for a straight edge
+(two crossings: a circular segment; four: a strip); where the edge crosses the
+rim four times or more the area samples pick whether the chords close the
+hidden or the lit arcs. A pixel is 0 only when no sample is hidden and 255 only
+when all are, so the lit set and the umbra stay as exact as the samples.
+:func:`disc_samples` is the plain sampling (two thirds over the area, one third
+on the rim weighing nothing) kept for comparison (``bench/penumbra_error.py``).
 
 References
 ----------
@@ -31,11 +42,16 @@ SUN_RADIUS_KM = 695_700.0
 ASTRONOMICAL_UNIT_KM = 149_597_870.7
 """IAU 2012 Resolution B2."""
 DEFAULT_SAMPLES = 96
-"""Disc samples a frame (``output.penumbra_samples``); the benchmark measures the error against N → ∞."""
+"""The first pass's budget a frame (``output.penumbra_samples``): 32 rim and 16 area samples, then at most
+96 more rim samples in the penumbra band (``bench/penumbra_error.py`` measures the error)."""
+RIM_REFINE = 3
+"""Rim samples added between two neighbouring first-pass rim samples that disagree at a pixel: the edge's
+crossing is then known to a quarter of their spacing (the fraction to about 2 / (4 · N / 3) at worst)."""
 GOLDEN_ANGLE_RAD = math.pi * (3.0 - math.sqrt(5.0))
 
 __all__ = ["solar_disc_radius_deg", "sunflower_disc_offsets", "disc_samples", "disc_sample_directions",
-           "penumbra_png_values",
+           "disc_directions", "coarse_disc_offsets", "rim_refinement_offsets", "refined_rim_states",
+           "rim_hull_fraction", "penumbra_png_values", "RIM_REFINE",
            "SUN_RADIUS_KM", "DEFAULT_SAMPLES"]
 
 
@@ -132,6 +148,17 @@ def disc_sample_directions(sun_enu: np.ndarray, radius_deg: float, n: int) -> np
         Unit vectors at angular distance ``radius · rho_k`` from the centre
         (the points of :func:`disc_samples`), exactly.
     """
+    off, _ = disc_samples(n)
+    return disc_directions(sun_enu, radius_deg, off)
+
+
+def disc_directions(sun_enu: np.ndarray, radius_deg: float, offsets: np.ndarray) -> np.ndarray:
+    """Unit directions to the points ``offsets`` (shape ``(k, 2)``, unit disc) of the solar disc.
+
+    A point at radius ``rho`` and angle ``phi`` of the unit disc is the direction at angular distance
+    ``radius_deg · rho`` from ``sun_enu``, turned ``phi`` from the disc's first axis (horizontal, the
+    cross product of up and the sun) towards its second.
+    """
     s = np.asarray(sun_enu, dtype=float)
     s = s / np.linalg.norm(s)
     # Any unit vector not parallel to s spans the disc's plane with it.
@@ -139,11 +166,135 @@ def disc_sample_directions(sun_enu: np.ndarray, radius_deg: float, n: int) -> np
     u = np.cross(helper, s)
     u /= np.linalg.norm(u)
     v = np.cross(s, u)
-    off, _ = disc_samples(n)
+    off = np.asarray(offsets, dtype=float).reshape(-1, 2)
     ang = math.radians(radius_deg) * np.hypot(off[:, 0], off[:, 1])
     phi = np.arctan2(off[:, 1], off[:, 0])
     d = (np.cos(ang)[:, None] * s + np.sin(ang)[:, None] * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v))
     return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def coarse_disc_offsets(n: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """The first pass of the adaptive sampling for a budget of ``n``: ``rim`` points evenly on the rim, then
+    the area points.
+
+    Returns
+    -------
+    rim : int
+        ``max(4, n // 3)`` rim points, point ``j`` at angle ``2π j / rim``; they come first in ``offsets``.
+    offsets : numpy.ndarray, shape (rim + m, 2)
+        The rim points, then ``m = max(1, n // 6)`` area points (:func:`sunflower_disc_offsets`).
+    weights : numpy.ndarray, shape (m,)
+        The area points' share of the disc, ``1 / m`` each.
+
+    Examples
+    --------
+    >>> rim, off, w = coarse_disc_offsets(96)
+    >>> rim, len(off), float(w.sum())
+    (32, 48, 1.0)
+    """
+    rim = max(4, n // 3)
+    m = max(1, n // 6)
+    phi = 2 * math.pi * np.arange(rim) / rim
+    offsets = np.concatenate([np.stack([np.cos(phi), np.sin(phi)], axis=-1), sunflower_disc_offsets(m)])
+    return rim, offsets, np.full(m, 1.0 / m)
+
+
+def rim_refinement_offsets(rim: int, intervals, refine: int = RIM_REFINE) -> np.ndarray:
+    """The rim points added in the first-pass intervals ``intervals`` (interval ``j`` runs from rim point
+    ``j`` to ``j + 1``): ``refine`` a interval, evenly between its ends, interval by interval; shape
+    ``(len(intervals) · refine, 2)``."""
+    j = np.repeat(np.asarray(list(intervals), dtype=float), refine)
+    q = np.tile(np.arange(1, refine + 1, dtype=float), len(j) // refine if refine else 0)
+    phi = 2 * math.pi * (j + q / (refine + 1)) / rim
+    return np.stack([np.cos(phi), np.sin(phi)], axis=-1).reshape(-1, 2)
+
+
+def refined_rim_states(rim_hidden: np.ndarray, added: dict[int, np.ndarray], refine: int = RIM_REFINE) -> np.ndarray:
+    """The rim at ``refine + 1`` times the first pass's resolution, shape ``(P, rim · (refine + 1))``.
+
+    Parameters
+    ----------
+    rim_hidden : numpy.ndarray of bool, shape (P, rim)
+        The first pass's rim samples at ``P`` pixels.
+    added : dict
+        Interval ``j`` → its ``refine`` added samples at those pixels, shape ``(P, refine)``; read only where
+        rim points ``j`` and ``j + 1`` disagree (elsewhere they may not have been traced).
+
+    Where the ends of an interval agree its added points take their state: an edge is taken to cross the
+    rim only between first-pass samples that disagree.
+    """
+    p, rim = rim_hidden.shape
+    fine = np.repeat(rim_hidden, refine + 1, axis=1)
+    nxt = np.roll(rim_hidden, -1, axis=1)
+    for j, states in added.items():
+        differ = rim_hidden[:, j] != nxt[:, j]
+        a = j * (refine + 1) + 1
+        fine[:, a : a + refine] = np.where(differ[:, None], states, fine[:, a : a + refine])
+    return fine
+
+
+def rim_hull_fraction(rim_hidden: np.ndarray, area_hidden: np.ndarray, area_offsets: np.ndarray,
+                      area_weights: np.ndarray) -> np.ndarray:
+    """The hidden share of the disc from its rim (shape ``(P, F)``, ``F`` evenly spaced points) and its area
+    samples (shape ``(P, m)`` at ``area_offsets``, weights ``area_weights``), at ``P`` pixels.
+
+    Where the rim changes state the edge is taken to cross it half-way between the two points, and the
+    hidden set to be the disc bounded by the hidden arcs and the chords from each to the next: its area
+    is ``½ (Σ hidden arcs α + Σ lit arcs sin β)``, exact for a straight edge. The other way to close
+    four crossings or more (chords across the hidden arcs: two occluders each cutting a segment) is
+    taken where fewer area samples contradict it. A pixel whose rim does not change state gets the area
+    samples' weighted share.
+
+    Examples
+    --------
+    >>> rim = np.array([[True] * 8 + [False] * 8])   # a straight edge through the centre
+    >>> float(rim_hull_fraction(rim, np.zeros((1, 1), bool), np.zeros((1, 2)), np.ones(1))[0])
+    0.5
+    """
+    rim_hidden = np.asarray(rim_hidden, dtype=bool)
+    area_hidden = np.asarray(area_hidden, dtype=bool)
+    p, f = rim_hidden.shape
+    out = area_hidden.astype(float) @ np.asarray(area_weights, dtype=float)
+    change = rim_hidden != np.roll(rim_hidden, -1, axis=1)
+    rows = np.flatnonzero(change.any(axis=1))
+    if not len(rows):
+        return out
+    pix, k = np.nonzero(change[rows])
+    _, first, count = np.unique(pix, return_index=True, return_counts=True)
+    nxt = np.arange(len(k)) + 1
+    last = first + count - 1
+    nxt[last] = first
+    step = 2 * math.pi / f
+    length = ((k[nxt] - k) % f) * step
+    hidden = rim_hidden[rows[pix], (k + 1) % f]
+    mid = (k + 0.5) * step + length / 2
+    hull_hidden = 0.5 * np.add.reduceat(np.where(hidden, length, np.sin(length)), first)
+    hull_lit = math.pi - 0.5 * np.add.reduceat(np.where(hidden, np.sin(length), length), first)
+    # Which area samples each arc's cap (the disc beyond its chord) surely holds, and which it may: the
+    # chords are known to about half a rim step, so samples closer to one than that are left out.
+    xy = np.asarray(area_offsets, dtype=float)
+    proj = np.cos(mid)[:, None] * xy[:, 0] + np.sin(mid)[:, None] * xy[:, 1] - np.cos(length / 2)[:, None]
+    margin = 2 * math.sin(step / 2)
+    inside, maybe = proj > margin, proj >= -margin
+
+    def any_of(cap, arcs):
+        return np.add.reduceat((cap & arcs[:, None]).astype(np.int32), first, axis=0) > 0
+
+    seen = area_hidden[rows]
+    # Chords closing the lit arcs (one convex occluder): hidden outside every lit cap ...
+    hull = (hull_hidden, ~any_of(maybe, ~hidden), any_of(inside, ~hidden))
+    # ... or closing the hidden arcs (occluders each cutting a segment): hidden inside a hidden cap.
+    caps = (hull_lit, any_of(inside, hidden), ~any_of(maybe, hidden))
+    wrong = [((sure_hidden & ~seen) | (sure_lit & seen)).sum(axis=1) for _, sure_hidden, sure_lit in (hull, caps)]
+    use_caps = (count >= 4) & (wrong[1] < wrong[0])
+    area, sure_hidden, sure_lit = (np.where(use_caps.reshape((-1,) + (1,) * (np.ndim(h) - 1)), c, h)
+                                   for h, c in zip(hull, caps))
+    # An area sample the closing contradicts (a curved edge, an occluder thinner than the rim's spacing)
+    # moves the fraction by its weight.
+    w = np.asarray(area_weights, dtype=float)
+    frac = area / math.pi + (seen & sure_lit) @ w - (~seen & sure_hidden) @ w
+    out[rows] = np.clip(frac, 0.0, 1.0)
+    return out
 
 
 def penumbra_png_values(hidden_fraction: np.ndarray, hidden_samples: np.ndarray, n: int) -> np.ndarray:

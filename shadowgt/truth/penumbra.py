@@ -4,10 +4,15 @@ With ``output.penumbra`` (exact method only) each frame also gets, at every
 pixel, how much of the sun's disc is hidden from it: 0 fully lit, 255 umbra
 (:func:`shadowgt.penumbra.penumbra_png_values`). The disc's angular radius
 comes from the frame's Earth–Sun distance (:func:`shadowgt.penumbra.solar_disc_radius_deg`)
-and it is sampled at ``output.penumbra_samples`` directions
-(:func:`shadowgt.penumbra.disc_sample_directions`): each sample is an exact-mask
-pass under a parallel sun along it. A batch's samples are one set of sun
-passes, traced only in the union of the samples' cast-shadow regions, packed
+and it is sampled adaptively, each sample an exact-mask pass under a parallel
+sun along it: a first pass of ``output.penumbra_samples // 3`` rim and ``// 6``
+area samples (:func:`shadowgt.penumbra.coarse_disc_offsets`), each frame's
+traced in its own cast-shadow region, then ``RIM_REFINE`` more rim samples
+between each pair of neighbouring rim samples that disagree somewhere, traced
+only in the window around the pixels where they do (the penumbra band). The
+fraction is the area the hidden rim arcs and their chords bound
+(:func:`shadowgt.penumbra.rim_hull_fraction`); the umbra (every first-pass
+sample hidden) and the lit set (none) are as before. Passes are packed
 ``suns_per_frame`` a POV-Ray frame and spread over processes of
 ``PENUMBRA_PACKED_FRAMES_PER_PROCESS`` packed frames each. The binary mask stays
 the disc centre's (the cast-shadow kind's).
@@ -20,7 +25,9 @@ import numpy as np
 from shadowgt.mask import encode_png
 from shadowgt.models import Output
 from shadowgt.passes import SunPasses, SunSet
-from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png_values, solar_disc_radius_deg
+from shadowgt.penumbra import (RIM_REFINE, coarse_disc_offsets, disc_directions, penumbra_png_values,
+                               refined_rim_states, rim_hull_fraction, rim_refinement_offsets, solar_disc_radius_deg)
+from shadowgt.region import PixelRegion
 from shadowgt.store import FrameStore
 from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind
 
@@ -64,50 +71,79 @@ class Penumbra(TruthKind):
         return self._disc_radius
 
     def sun_passes(self, indices: list[int]) -> SunPasses:
-        """Every disc sample of the frames ``indices`` that can see a cast shadow, as one set."""
+        """The first pass of disc samples of each frame of ``indices`` that can see a cast shadow: a set a
+        frame, traced in the union of that frame's samples' shadow regions."""
         job = self.job
-        n = job.request.output.penumbra_samples
+        _, offsets, _ = coarse_disc_offsets(job.request.output.penumbra_samples)
         sun = job.plan.sun_direction_enu
-        dirs = {i: disc_sample_directions(sun[i], float(self.disc_radius_deg[i]), n) for i in indices}
-        region = None
-        todo = list(indices)
-        if job.trace_only_shadow_region:
-            todo = []
-            for i in indices:
-                rs = [r for r in (job.shadow_region(d) for d in dirs[i]) if r is not None]
-                if rs:
-                    todo.append(i)
-                    for r in rs:
-                        region = r.union(region)
-            if region is not None:
+        sets = []
+        for i in indices:
+            dirs = disc_directions(sun[i], float(self.disc_radius_deg[i]), offsets)
+            region = None
+            if job.trace_only_shadow_region:
+                rs = [r for r in (job.shadow_region(d) for d in dirs) if r is not None]
+                if not rs:
+                    continue
+                for r in rs:
+                    region = r.union(region)
                 region = region.scaled(job.canvas_scale)
-        if not todo:
-            return SunPasses()
-        labels = [(i, k) for i in todo for k in range(n)]
+            sets.append(SunSet(dirs, [(i, k) for k in range(len(dirs))], region, suns_per_process=self._per_process))
+        return SunPasses(sets)
+
+    @property
+    def _per_process(self) -> int:
         # POV-Ray waits about a quarter of a second between animation frames whatever their work: the
         # samples go to several processes at once, each with a few packed frames.
-        per = job.suns_per_frame * PENUMBRA_PACKED_FRAMES_PER_PROCESS
-        return SunPasses([SunSet(np.array([dirs[i][k] for i, k in labels]), labels, region, suns_per_process=per)])
+        return self.job.suns_per_frame * PENUMBRA_PACKED_FRAMES_PER_PROCESS
 
     def collect(self, indices, passes, masks) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-        """Per frame, the share of the solar disc (weighted samples) that finds each canvas pixel in a cast
-        shadow, and how many samples (rim ones too) do."""
+        """Per frame, the hidden share of the solar disc at each canvas pixel, and how many first-pass samples
+        are hidden there; the rim is refined first where its samples disagree (:meth:`_refine`)."""
         w, h = self.job.canvas_size
-        _, weights = disc_samples(self.job.request.output.penumbra_samples)
-        counts = {i: (np.zeros((h, w), dtype=np.float64), np.zeros((h, w), dtype=np.uint16)) for i in indices}
-        # Summed in sample order, whatever order the processes end in: the same fractions every run.
-        for s, hits in zip(passes.sets, masks):
-            for (i, k), hit in zip(s.labels, hits):
-                counts[i][0][hit] += weights[k]
-                counts[i][1][hit] += 1
-        return counts
+        n = self.job.request.output.penumbra_samples
+        rim, offsets, weights = coarse_disc_offsets(n)
+        out = {i: (np.zeros((h, w)), np.zeros((h, w), dtype=np.uint16)) for i in indices}
+        first = {s.labels[0][0]: np.stack(hits) for s, hits in zip(passes.sets, masks)}
+        added = self._refine(first, rim)
+        for i, hits in first.items():
+            count = hits.sum(axis=0, dtype=np.uint16)
+            band = (count > 0) & (count < len(offsets))
+            frac = (count == len(offsets)).astype(float)
+            if band.any():
+                fine = refined_rim_states(hits[:rim, band].T, {j: a[:, band].T for j, a in added.get(i, {}).items()})
+                frac[band] = rim_hull_fraction(fine, hits[rim:, band].T, offsets[rim:], weights)
+            out[i] = (frac, count)
+        return out
+
+    def _refine(self, first: dict[int, np.ndarray], rim: int) -> dict[int, dict[int, np.ndarray]]:
+        """The added rim samples of each frame: ``RIM_REFINE`` in each interval between first-pass rim samples
+        that disagree at some pixel, traced in the box around the pixels where some do; by frame, then
+        interval, shape ``(RIM_REFINE, h, w)``."""
+        job, sun, sets = self.job, self.job.plan.sun_direction_enu, []
+        for i, hits in first.items():
+            differ = hits[:rim] != np.roll(hits[:rim], -1, axis=0)
+            intervals = np.flatnonzero(differ.any(axis=(1, 2)))
+            if not len(intervals):
+                continue
+            rows, cols = np.nonzero(differ.any(axis=0))
+            region = PixelRegion(int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max()))
+            dirs = disc_directions(sun[i], float(self.disc_radius_deg[i]), rim_refinement_offsets(rim, intervals))
+            labels = [(i, int(j)) for j in intervals for _ in range(RIM_REFINE)]
+            sets.append(SunSet(dirs, labels, region, suns_per_process=self._per_process))
+        added: dict[int, dict[int, np.ndarray]] = {}
+        if sets:
+            for s, hits in zip(sets, job.render_sun_passes(SunPasses(sets))):
+                for q in range(0, len(hits), RIM_REFINE):
+                    i, j = s.labels[q]
+                    added.setdefault(i, {})[j] = np.stack(hits[q : q + RIM_REFINE])
+        return added
 
     def finish(self, frame: Frame) -> list[FileOut]:
         fraction, samples = frame.extras[self.name]
         warp = self.job.warp
         if warp is not None:
             fraction, samples = warp.mask(fraction), warp.mask(samples)
-        png = penumbra_png_values(fraction, samples, self.job.request.output.penumbra_samples)
+        png = penumbra_png_values(fraction, samples, len(coarse_disc_offsets(self.job.request.output.penumbra_samples)[1]))
         return [(PENUMBRA_FILE, encode_png(png))]
 
     def night(self, index: int) -> list[FileOut]:
