@@ -44,14 +44,19 @@ ASTRONOMICAL_UNIT_KM = 149_597_870.7
 DEFAULT_SAMPLES = 96
 """The first pass's budget a frame (``output.penumbra_samples``): 32 rim and 16 area samples, then at most
 96 more rim samples in the penumbra band (``bench/penumbra_error.py`` measures the error)."""
-RIM_REFINE = 3
+RIM_REFINE = 5
 """Rim samples added between two neighbouring first-pass rim samples that disagree at a pixel: the edge's
-crossing is then known to a quarter of their spacing (the fraction to about 2 / (4 · N / 3) at worst)."""
+crossing is then known to a sixth of their spacing (a straight edge's fraction to about 0.01 at worst and
+0.003 on average at N = 96, measured over every slope)."""
+RIM_PHASE = 1.0 / (4 * (RIM_REFINE + 1))
+"""Rim point 0 lies this many first-pass steps from the disc's first (horizontal) axis: a quarter of the
+refined step, so that no edge parallel or square to the horizon is a mirror axis of the rim's points (whose
+crossings would both be off the same way)."""
 GOLDEN_ANGLE_RAD = math.pi * (3.0 - math.sqrt(5.0))
 
 __all__ = ["solar_disc_radius_deg", "sunflower_disc_offsets", "disc_samples", "disc_sample_directions",
            "disc_directions", "coarse_disc_offsets", "rim_refinement_offsets", "refined_rim_states",
-           "rim_hull_fraction", "penumbra_png_values", "RIM_REFINE",
+           "rim_hull_fraction", "penumbra_png_values", "RIM_REFINE", "RIM_PHASE",
            "SUN_RADIUS_KM", "DEFAULT_SAMPLES"]
 
 
@@ -180,7 +185,7 @@ def coarse_disc_offsets(n: int) -> tuple[int, np.ndarray, np.ndarray]:
     Returns
     -------
     rim : int
-        ``max(4, n // 3)`` rim points, point ``j`` at angle ``2π j / rim``; they come first in ``offsets``.
+        ``max(4, n // 3)`` rim points, point ``j`` at angle ``2π (j + RIM_PHASE) / rim``; they come first.
     offsets : numpy.ndarray, shape (rim + m, 2)
         The rim points, then ``m = max(1, n // 6)`` area points (:func:`sunflower_disc_offsets`).
     weights : numpy.ndarray, shape (m,)
@@ -194,7 +199,7 @@ def coarse_disc_offsets(n: int) -> tuple[int, np.ndarray, np.ndarray]:
     """
     rim = max(4, n // 3)
     m = max(1, n // 6)
-    phi = 2 * math.pi * np.arange(rim) / rim
+    phi = 2 * math.pi * (np.arange(rim) + RIM_PHASE) / rim
     offsets = np.concatenate([np.stack([np.cos(phi), np.sin(phi)], axis=-1), sunflower_disc_offsets(m)])
     return rim, offsets, np.full(m, 1.0 / m)
 
@@ -205,7 +210,7 @@ def rim_refinement_offsets(rim: int, intervals, refine: int = RIM_REFINE) -> np.
     ``(len(intervals) · refine, 2)``."""
     j = np.repeat(np.asarray(list(intervals), dtype=float), refine)
     q = np.tile(np.arange(1, refine + 1, dtype=float), len(j) // refine if refine else 0)
-    phi = 2 * math.pi * (j + q / (refine + 1)) / rim
+    phi = 2 * math.pi * (j + RIM_PHASE + q / (refine + 1)) / rim
     return np.stack([np.cos(phi), np.sin(phi)], axis=-1).reshape(-1, 2)
 
 
@@ -234,9 +239,10 @@ def refined_rim_states(rim_hidden: np.ndarray, added: dict[int, np.ndarray], ref
 
 
 def rim_hull_fraction(rim_hidden: np.ndarray, area_hidden: np.ndarray, area_offsets: np.ndarray,
-                      area_weights: np.ndarray) -> np.ndarray:
-    """The hidden share of the disc from its rim (shape ``(P, F)``, ``F`` evenly spaced points) and its area
-    samples (shape ``(P, m)`` at ``area_offsets``, weights ``area_weights``), at ``P`` pixels.
+                      area_weights: np.ndarray, start_rad: float = 0.0) -> np.ndarray:
+    """The hidden share of the disc from its rim (shape ``(P, F)``, ``F`` evenly spaced points from the
+    angle ``start_rad``) and its area samples (shape ``(P, m)`` at ``area_offsets``, weights
+    ``area_weights``), at ``P`` pixels.
 
     Where the rim changes state the edge is taken to cross it half-way between the two points, and the
     hidden set to be the disc bounded by the hidden arcs and the chords from each to the next: its area
@@ -267,11 +273,11 @@ def rim_hull_fraction(rim_hidden: np.ndarray, area_hidden: np.ndarray, area_offs
     step = 2 * math.pi / f
     length = ((k[nxt] - k) % f) * step
     hidden = rim_hidden[rows[pix], (k + 1) % f]
-    mid = (k + 0.5) * step + length / 2
+    mid = start_rad + (k + 0.5) * step + length / 2
     hull_hidden = 0.5 * np.add.reduceat(np.where(hidden, length, np.sin(length)), first)
     hull_lit = math.pi - 0.5 * np.add.reduceat(np.where(hidden, np.sin(length), length), first)
     # Which area samples each arc's cap (the disc beyond its chord) surely holds, and which it may: the
-    # chords are known to about half a rim step, so samples closer to one than that are left out.
+    # chords are known to about half a rim step, so samples closer to one than that count for neither way.
     xy = np.asarray(area_offsets, dtype=float)
     proj = np.cos(mid)[:, None] * xy[:, 0] + np.sin(mid)[:, None] * xy[:, 1] - np.cos(length / 2)[:, None]
     margin = 2 * math.sin(step / 2)
@@ -287,12 +293,16 @@ def rim_hull_fraction(rim_hidden: np.ndarray, area_hidden: np.ndarray, area_offs
     caps = (hull_lit, any_of(inside, hidden), ~any_of(maybe, hidden))
     wrong = [((sure_hidden & ~seen) | (sure_lit & seen)).sum(axis=1) for _, sure_hidden, sure_lit in (hull, caps)]
     use_caps = (count >= 4) & (wrong[1] < wrong[0])
-    area, sure_hidden, sure_lit = (np.where(use_caps.reshape((-1,) + (1,) * (np.ndim(h) - 1)), c, h)
-                                   for h, c in zip(hull, caps))
-    # An area sample the closing contradicts (a curved edge, an occluder thinner than the rim's spacing)
-    # moves the fraction by its weight.
+    frac = np.where(use_caps, hull_lit, hull_hidden) / math.pi
+    # Where three area samples or more contradict the closing (an edge curved within the disc: the rounded
+    # end of a thin pole's shadow; an occluder thinner than the rim's spacing), each moves the fraction by
+    # its weight. One or two are within the closing's error at a gently curved edge, where following them
+    # doubled the worst error (1/16 a sample at N = 96).
     w = np.asarray(area_weights, dtype=float)
-    frac = area / math.pi + (seen & sure_lit) @ w - (~seen & sure_hidden) @ w
+    sure_hidden, sure_lit = (np.where(use_caps[:, None], c, h) for h, c in zip(hull[1:], caps[1:]))
+    against_hidden, against_lit = ~seen & sure_hidden, seen & sure_lit
+    moved = (against_hidden | against_lit).sum(axis=1) >= 3
+    frac = np.where(moved, frac + against_lit @ w - against_hidden @ w, frac)
     out[rows] = np.clip(frac, 0.0, 1.0)
     return out
 

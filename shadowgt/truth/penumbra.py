@@ -25,7 +25,7 @@ import numpy as np
 from shadowgt.mask import encode_png
 from shadowgt.models import Output
 from shadowgt.passes import SunPasses, SunSet
-from shadowgt.penumbra import (RIM_REFINE, coarse_disc_offsets, disc_directions, penumbra_png_values,
+from shadowgt.penumbra import (RIM_PHASE, RIM_REFINE, coarse_disc_offsets, disc_directions, penumbra_png_values,
                                refined_rim_states, rim_hull_fraction, rim_refinement_offsets, solar_disc_radius_deg)
 from shadowgt.region import PixelRegion
 from shadowgt.store import FrameStore
@@ -111,7 +111,8 @@ class Penumbra(TruthKind):
             frac = (count == len(offsets)).astype(float)
             if band.any():
                 fine = refined_rim_states(hits[:rim, band].T, {j: a[:, band].T for j, a in added.get(i, {}).items()})
-                frac[band] = rim_hull_fraction(fine, hits[rim:, band].T, offsets[rim:], weights)
+                frac[band] = rim_hull_fraction(fine, hits[rim:, band].T, offsets[rim:], weights,
+                                               2 * np.pi * RIM_PHASE / rim)
             out[i] = (frac, count)
         return out
 
