@@ -123,8 +123,8 @@ def markdown(res: dict) -> str:
         "- Instances: one flat id pass a sequence, then per frame one exact-mask pass per instance in which only it "
         "casts shadows, traced in its own shadow region: the cost grows with the number of instances (37 on the "
         "urban block), not with pixels.",
-        "- Penumbra: 96 disc samples a frame (64 over the area, 32 on the rim), each an exact-mask pass, all of a batch "
-        "in one POV-Ray process, traced in the union of the samples' shadow regions.",
+        "- Penumbra: 96 (`output.penumbra_samples`) a frame: 32 rim and 16 area samples in each frame's own shadow "
+        "region, then 5 rim samples between two that disagree, in the penumbra band only (section K.1).",
         "- Clear-sky daylight changes only the images' lighting; such images render directly (deferred shading "
         "reproduces the flat sun and sky only), so compare it with the row above.", "", END])
 

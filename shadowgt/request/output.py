@@ -71,9 +71,11 @@ class Output(_Strict):
         a cast shadow hides at the pixel, 0 lit, 255 umbra (``"exact"`` only;
         not with ``reuse_tolerance_px``).
     penumbra_samples : int, default 96
-        Directions sampled on the solar disc for ``penumbra``, 8 to 1024: two
-        thirds evenly over its area (they give the fraction), one third on its
-        rim (they bound the umbra and the lit set).
+        The solar disc's sampling for ``penumbra``, 8 to 1024: a first pass of
+        a third of it on the rim and a sixth over the area (they bound the
+        umbra and the lit set), then 5 rim samples between two rim samples
+        that disagree, in the penumbra band only (the fraction is the area the
+        hidden rim arcs and their chords bound).
     """
 
     _schema_summary = False  # the contract's schema has no description for it
@@ -122,7 +124,7 @@ class Output(_Strict):
         ge=8,
         le=1024,
         strict=True,
-        description="directions sampled on the solar disc for output.penumbra: two thirds evenly over its area (they give the fraction), one third on its rim (they bound the umbra and the lit set)",
+        description="the solar disc's sampling for output.penumbra: a first pass of a third of it on the rim and a sixth over the area (they bound the umbra and the lit set), then 5 rim samples between two rim samples that disagree, in the penumbra band only",
     )
 
     @model_validator(mode="after")
