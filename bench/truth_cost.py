@@ -124,7 +124,7 @@ def markdown(res: dict) -> str:
         "casts shadows, traced in its own shadow region: the cost grows with the number of instances (37 on the "
         "urban block), not with pixels.",
         "- Penumbra: 96 (`output.penumbra_samples`) a frame: 32 rim and 16 area samples in each frame's own shadow "
-        "region, then 5 rim samples between two that disagree, in the penumbra band only (section K.1).",
+        "region, then 4 rim samples between two that disagree, in the penumbra band only (section K.1).",
         "- Clear-sky daylight changes only the images' lighting; such images render directly (deferred shading "
         "reproduces the flat sun and sky only), so compare it with the row above.", "", END])
 

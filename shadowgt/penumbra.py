@@ -12,7 +12,7 @@ The renderer samples the disc adaptively (:func:`coarse_disc_offsets`,
 ``N // 3`` samples evenly on the rim and ``N // 6`` over the area (a sunflower,
 Vogel's spiral [1]_) everywhere a shadow can fall; then, only at the pixels
 where two neighbouring rim samples disagree, ``RIM_REFINE`` more rim samples
-between them, which find where the shadow's edge crosses the rim to 1/4 of the
+between them, which find where the shadow's edge crosses the rim to 1/5 of the
 first pass's spacing. The hidden fraction is the area of the disc bounded by
 the hidden rim arcs and the chords joining them, exact for a straight edge
 (two crossings: a circular segment; four: a strip); where the edge crosses the
@@ -44,10 +44,11 @@ ASTRONOMICAL_UNIT_KM = 149_597_870.7
 DEFAULT_SAMPLES = 96
 """The first pass's budget a frame (``output.penumbra_samples``): 32 rim and 16 area samples, then at most
 96 more rim samples in the penumbra band (``bench/penumbra_error.py`` measures the error)."""
-RIM_REFINE = 5
+RIM_REFINE = 4
 """Rim samples added between two neighbouring first-pass rim samples that disagree at a pixel: the edge's
-crossing is then known to a sixth of their spacing (a straight edge's fraction to about 0.01 at worst and
-0.003 on average at N = 96, measured over every slope)."""
+crossing is then known to a fifth of their spacing (a straight edge's fraction to 0.012 at worst and
+0.0028 on average at N = 96 over every slope, before the PNG's rounding; 5 an interval did 0.010 and 0.0023
+for a quarter more samples in the band)."""
 RIM_PHASE = 1.0 / (4 * (RIM_REFINE + 1))
 """Rim point 0 lies this many first-pass steps from the disc's first (horizontal) axis: a quarter of the
 refined step, so that no edge parallel or square to the horizon is a mirror axis of the rim's points (whose

@@ -73,7 +73,7 @@ class Output(_Strict):
     penumbra_samples : int, default 96
         The solar disc's sampling for ``penumbra``, 8 to 1024: a first pass of
         a third of it on the rim and a sixth over the area (they bound the
-        umbra and the lit set), then 5 rim samples between two rim samples
+        umbra and the lit set), then 4 rim samples between two rim samples
         that disagree, in the penumbra band only (the fraction is the area the
         hidden rim arcs and their chords bound).
     """
@@ -124,7 +124,7 @@ class Output(_Strict):
         ge=8,
         le=1024,
         strict=True,
-        description="the solar disc's sampling for output.penumbra: a first pass of a third of it on the rim and a sixth over the area (they bound the umbra and the lit set), then 5 rim samples between two rim samples that disagree, in the penumbra band only",
+        description="the solar disc's sampling for output.penumbra: a first pass of a third of it on the rim and a sixth over the area (they bound the umbra and the lit set), then 4 rim samples between two rim samples that disagree, in the penumbra band only",
     )
 
     @model_validator(mode="after")
