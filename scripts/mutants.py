@@ -221,7 +221,8 @@ MUTANTS = [
            "        fine[:, a : a + refine] = np.where(differ[:, None], states, fine[:, a : a + refine])",
            "        fine[:, a : a + refine] = fine[:, a : a + refine]",
            ("tests/test_penumbra.py::test_a_straight_edge_s_penumbra_is_the_exact_disc_segment",
-            "tests/test_penumbra.py::test_a_cylinder_s_penumbra_is_the_disc_integral[side]"),
+            "tests/test_penumbra.py::test_a_cylinder_s_penumbra_is_the_disc_integral[side]",
+            "tests/test_penumbra.py::test_a_cylinder_s_penumbra_is_the_disc_integral[tip]"),
            "the added rim samples in the penumbra band are traced but not used: the edge's crossing is known to "
            "the first pass's spacing only"),
     Mutant("penumbra-refines-the-wrong-interval", "shadowgt/truth/penumbra.py",
@@ -235,6 +236,12 @@ MUTANTS = [
            ("tests/test_penumbra.py::test_a_straight_edge_s_penumbra_is_the_exact_disc_segment",
             "tests/test_penumbra.py::test_a_cylinder_s_penumbra_is_the_disc_integral[side]"),
            "the added rim samples are traced in half the band's window: the rest of the band reads them as lit"),
+    Mutant("penumbra-area-samples-never-correct", "shadowgt/penumbra.py",
+           "    moved = (against_hidden | against_lit).sum(axis=1) >= 3",
+           "    moved = (against_hidden | against_lit).sum(axis=1) >= 99",
+           ("tests/test_penumbra.py::test_penumbra_matches_the_disc_integrated_reference",),
+           "the chords between the rim's crossings stand even where the area samples show the edge curved within "
+           "the disc (a thin mast's rounded shadow tip)"),
     Mutant("penumbra-arc-share-not-area", "shadowgt/penumbra.py",
            "    hull_hidden = 0.5 * np.add.reduceat(np.where(hidden, length, np.sin(length)), first)",
            "    hull_hidden = 0.5 * np.add.reduceat(np.where(hidden, length, 0.0), first)",
