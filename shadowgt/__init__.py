@@ -13,6 +13,7 @@ The Python API::
     result = shadowgt.render(req, "out/")         # masks/, images/, shadowless/, frames.csv
     shadowgt.evaluate("out/", "predicted/")       # precision, recall, IoU, BER
     shadowgt.footage_times("cam.mp4")             # frame, pts_s, time_utc of a video or stills (shadowgt.footage)
+    shadowgt.fit(req, "labels/", free={"camera.rotation_deg.yaw": [-5, 5]})   # register the scene to footage
 
 The package is the domain; ``service`` (HTTP) and ``worker`` (RQ) import it and
 never each other.
@@ -28,7 +29,8 @@ Exceptions (:mod:`shadowgt.errors`)::
     │   └── SceneRejected
     ├── StorageError
     ├── JobNotFound
-    └── FootageError
+    ├── FootageError
+    └── FitError
 
 References
 ----------
@@ -39,6 +41,7 @@ References
 
 from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
 from shadowgt.errors import (
+    FitError,
     FootageError,
     JobNotFound,
     PovrayFailed,
@@ -63,6 +66,13 @@ def __getattr__(name: str):
         from shadowgt.footage.probe import footage_times
 
         return footage_times
+    if name in ("fit", "FitResult"):
+        # shadowgt.fit is the fit package, itself callable as the fit function (shadowgt.fit.fit), so
+        # that shadowgt.fit(...) and its modules (shadowgt.fit.labels, ...) are both at hand.
+        import importlib
+
+        module = importlib.import_module("shadowgt.fit")
+        return module if name == "fit" else module.FitResult
     raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
 
 
@@ -86,4 +96,7 @@ __all__ = [
     "JobNotFound",
     "footage_times",
     "FootageError",
+    "fit",
+    "FitResult",
+    "FitError",
 ]

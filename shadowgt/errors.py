@@ -14,7 +14,8 @@
     ├── StorageError                a job's files could not be written or read
     ├── SettingsError               an unknown SHADOWGT_* environment variable (a typo)
     ├── JobNotFound                 no job has that id (for this caller)
-    └── FootageError                footage (a video, stills) or its options cannot be used; names the field
+    ├── FootageError                footage (a video, stills) or its options cannot be used; names the field
+    └── FitError                    a fit's input (labels, free parameters, limits) cannot be used; names the field
 
 Request validation errors are pydantic's ``ValidationError``; checks that span
 fields raise :class:`shadowgt.models.RequestFieldError`, which names the field.
@@ -101,6 +102,24 @@ class FootageError(ShadowgtError, ValueError):
         return (type(self), (self.field, self.msg))
 
 
+class FitError(ShadowgtError, ValueError):
+    """A fit (:func:`shadowgt.fit`) that cannot run as asked; ``loc`` names the input at fault.
+
+    ``loc`` is a path in the fit's body (``POST /v1/fits``): ``("labels", 3, "mask")``,
+    ``("free", "camera.rotation_deg.yaw")``, ``("holdout", 0)``, ``("max_renders",)``; ``msg`` says
+    what is wrong and what to do.
+    """
+
+    def __init__(self, loc: tuple, msg: str):
+        super().__init__(f"{'.'.join(map(str, loc))}: {msg}" if loc else msg)
+        self.loc = tuple(loc)
+        self.msg = msg
+
+    def __reduce__(self):
+        # Raised in a bounded subprocess and re-raised in the API: pickle (loc, msg), not args.
+        return (type(self), (self.loc, self.msg))
+
+
 __all__ = [
     "ShadowgtError",
     "RenderError",
@@ -115,4 +134,5 @@ __all__ = [
     "SettingsError",
     "JobNotFound",
     "FootageError",
+    "FitError",
 ]

@@ -122,6 +122,18 @@ MAX_ACTIVE_EVALUATIONS_PER_KEY = 2
 """Queued or running evaluations one key may have."""
 MAX_ACTIVE_PREVIEWS_PER_KEY = 4
 """Queued or running lab previews one key may have (a person checks one frame at a time)."""
+# --- fits (POST /v1/fits, shadowgt.fit) --------------------------------------
+MAX_ACTIVE_FITS_PER_KEY = 2
+"""Queued or running fits one key may have (a fit keeps a worker busy for minutes)."""
+MAX_FIT_RENDERS = 3000
+"""Most candidate renders (each: every labelled frame of one candidate scene) a fit may spend, the
+default and the most a fit may ask for (``max_renders``); ``SHADOWGT_MAX_FIT_RENDERS``."""
+MIN_FIT_RENDERS = 20
+"""Fewest renders a fit may be given: the probe, the before and after, and a search."""
+MAX_FIT_LABELS = 64
+"""Labelled frames a fit may take."""
+MAX_FIT_PARAMETERS = 12
+"""Free parameters a fit may have."""
 # --- camera pose from footage (POST /v1/camera-poses) ----------------------
 POSE_MIN_POINTS = 4
 """Fewest 2D–3D points a pose is solved from (SQPnP needs 3; a fourth removes the ambiguity)."""
@@ -248,6 +260,9 @@ class Settings(BaseSettings):
                                                 alias="SHADOWGT_MAX_ACTIVE_EVALUATIONS_PER_KEY", ge=1)
     max_active_previews_per_key: int = Field(default=MAX_ACTIVE_PREVIEWS_PER_KEY,
                                              alias="SHADOWGT_MAX_ACTIVE_PREVIEWS_PER_KEY", ge=1)
+    max_active_fits_per_key: int = Field(default=MAX_ACTIVE_FITS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_FITS_PER_KEY", ge=1)
+    max_fit_renders: int = Field(default=MAX_FIT_RENDERS, alias="SHADOWGT_MAX_FIT_RENDERS", ge=MIN_FIT_RENDERS,
+                                 description="most candidate renders one fit of a key may spend")
     sandbox: Literal["bwrap", "off"] = Field(default=SANDBOX, alias="SHADOWGT_SANDBOX")
     max_active_jobs_per_key: int = Field(default=MAX_ACTIVE_JOBS_PER_KEY, alias="SHADOWGT_MAX_ACTIVE_JOBS_PER_KEY", ge=1)
     max_asset_bytes: int = Field(default=MAX_ASSET_BYTES, alias="SHADOWGT_MAX_ASSET_BYTES", gt=0)

@@ -1,0 +1,304 @@
+"""The fit's search: derivative-free, global then local, coarse to fine; one free parameter exactly.
+
+The objective (:mod:`shadowgt.fit.objective`) is a sum of pixel counts: flat
+between the steps where an edge crosses a pixel centre, with no gradient to
+follow. So the search never asks for one:
+
+* **several parameters**, ``method="cmaes"`` (the default, chosen by measurement:
+  ``bench/fit.py``, docs/BENCHMARKS.md): CMA-ES (``cma``) at each resolution
+  level in turn, from the coarsest, each level started at the best candidate of
+  the one before with a step size it has shrunk to; a generation's candidates
+  render at once. ``method="de-powell"``: SciPy's differential evolution at the
+  coarsest level, then Powell's method at each finer one.
+* **one parameter** (a clock offset, say): a grid over the bounds at the
+  coarsest level, the bracket around its best narrowed on a 5-point grid at each
+  finer level, then golden-section search on a fine grid (``span × 1e-4``) at
+  the finest, ending with every grid point left in the bracket.
+
+Parameters are searched in ``[0, 1]`` (their bounds mapped linearly), and
+nowhere outside their bounds.
+
+Uncertainty (:func:`profile`): at the fitted values each parameter is stepped
+both ways, the step grown until the objective rises clearly above its noise,
+and a parabola through the three values gives the curvature ``c``; the
+uncertainty is ``sqrt(2 Δ / c)``, the change that raises the objective by its
+noise ``Δ``. The noise treats each frame's mismatched pixels ``M`` (of a union
+``U``) as counts: ``Δ = sqrt(Σ M_k / U_k²) / K`` over the ``K`` frames, the
+square root of a count being its chance spread. A parameter whose steps to its
+bounds leave the objective within the noise is not identifiable from the
+labels: it has no uncertainty, and the fit warns.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from shadowgt.fit.objective import BudgetSpent, Objective
+from shadowgt.fit.parameters import ParameterSpace
+
+METHODS = ("cmaes", "de-powell")
+GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+GRID_POINTS_1D = 13
+"""Points of the 1-D search's first grid, over the bounds."""
+FINE_GRID = 1.0e-4
+"""The 1-D search's last grid step, a fraction of the bounds' span."""
+CMA_SIGMA0 = 0.2
+"""CMA-ES's first step size, a fraction of each parameter's bounds."""
+CMA_TOLX = (2e-3, 1e-3, 2.5e-4)
+"""CMA-ES's stopping step size at the first, second and later levels (fractions of the bounds)."""
+CMA_MAX_ITERATIONS = (60, 40, 30)
+"""CMA-ES's most generations at the first, second and later levels."""
+LEVEL_SHARE = (0.5, 0.6, 1.0)
+"""The share of the renders left that a level may spend (the first, second, later)."""
+PROFILE_STEP0 = 0.002
+"""The profile's first step, a fraction of the bounds (grown ×4 until the objective rises)."""
+PROFILE_RISE = 3.0
+"""A step counts once it raises the objective by this many times its noise."""
+
+
+@dataclass
+class SearchReport:
+    """What the search did: the method, its levels, its stops, the renders each level spent."""
+
+    method: str
+    levels: list = field(default_factory=list)
+    stops: list = field(default_factory=list)
+    budget_spent: bool = False
+
+
+def default_levels(width_px: int, height_px: int, *, supersample: bool = False) -> tuple[float, ...]:
+    """Resolution levels for labels of ``width_px`` × ``height_px``: quarter and half size while the
+    coarse image keeps at least 40 px across, the labels' size, then (``supersample``) twice it."""
+    levels = [s for s in (0.25, 0.5) if min(width_px, height_px) * s >= 30]
+    levels.append(1.0)
+    if supersample and width_px * height_px * 4 <= 2048 * 1536:
+        levels.append(2.0)
+    return tuple(levels)
+
+
+def _values(space: ParameterSpace, active: Sequence[int], base: Sequence[float], z) -> list[float]:
+    v = list(base)
+    for i, zi in zip(active, z):
+        v[i] = space.params[i].value(zi)
+    return v
+
+
+def _normalised(space: ParameterSpace, active: Sequence[int], values: Sequence[float]) -> np.ndarray:
+    return np.array([space.params[i].normalise(values[i]) for i in active])
+
+
+def _best(obj: Objective, scale: float, fallback: Sequence[float]) -> list[float]:
+    return list(obj.best[scale][1]) if scale in obj.best else list(fallback)
+
+
+def _middle_of_minimum(fs: Sequence[float]) -> int:
+    """The index of the minimum; among equal minima, the middle of the longest run of them."""
+    fs = np.asarray(fs)
+    low = fs.min()
+    runs, start = [], None
+    for k, v in enumerate(np.append(fs, np.inf)):
+        if v == low and start is None:
+            start = k
+        elif v != low and start is not None:
+            runs.append((k - start, start, k - 1))
+            start = None
+    _, a, b = max(runs)
+    return (a + b) // 2
+
+
+def search_1d(obj: Objective, space: ParameterSpace, i: int, base: Sequence[float], levels: Sequence[float],
+              report: SearchReport) -> list[float]:
+    """One free parameter (see the module): grid, bracket, golden section on a fine grid."""
+    p = space.params[i]
+
+    def at(x: float) -> list[float]:
+        v = list(base)
+        v[i] = float(min(p.high, max(p.low, x)))
+        return v
+
+    xs = np.linspace(p.low, p.high, GRID_POINTS_1D)
+    lo, hi = p.low, p.high
+    try:
+        for n, scale in enumerate(levels[:-1]):
+            if n:
+                xs = np.linspace(lo, hi, 5)
+            fs = obj.evaluate([at(x) for x in xs], scale)
+            k = _middle_of_minimum(fs)
+            lo, hi = xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]
+            report.levels.append({"scale": scale, "renders": obj.renders, "objective": float(min(fs))})
+        scale = levels[-1]
+        step = p.span * FINE_GRID
+        n = max(1, int(math.ceil((hi - lo) / step)))
+        grid = lo + step * np.arange(n + 1)
+        grid[-1] = hi
+
+        def f(k: int) -> float:
+            return obj.evaluate([at(grid[k])], scale)[0]
+
+        a, b = 0, n
+        c, d = b - int(round(GOLDEN * (b - a))), a + int(round(GOLDEN * (b - a)))
+        fc, fd = f(c), f(d)
+        while b - a > 3:
+            if fc <= fd:
+                b, d, fd = d, c, fc
+                c = b - int(round(GOLDEN * (b - a)))
+                if c == d:
+                    c -= 1
+                fc = f(c)
+            else:
+                a, c, fc = c, d, fd
+                d = a + int(round(GOLDEN * (b - a)))
+                if d == c:
+                    d += 1
+                fd = f(d)
+        fs = obj.evaluate([at(grid[k]) for k in range(a, b + 1)], scale)
+        report.levels.append({"scale": scale, "renders": obj.renders, "objective": float(min(fs))})
+    except BudgetSpent:
+        report.budget_spent = True
+    for scale in reversed(levels):
+        if scale in obj.best:
+            return list(obj.best[scale][1])
+    return list(base)
+
+
+def search_cmaes(obj: Objective, space: ParameterSpace, active: Sequence[int], base: Sequence[float],
+                 levels: Sequence[float], report: SearchReport, *, seed: int = 1,
+                 popsize: int | None = None) -> list[float]:
+    """CMA-ES at each level in turn (see the module)."""
+    import cma
+
+    current = list(base)
+    sigma = CMA_SIGMA0
+    for n, scale in enumerate(levels):
+        start = obj.renders
+        share = LEVEL_SHARE[min(n, len(LEVEL_SHARE) - 1)]
+        level_budget = max(1, int(share * (obj.max_renders - start)))
+        opts = {"bounds": [0.0, 1.0], "seed": seed + n, "verbose": -9,
+                "tolx": CMA_TOLX[min(n, len(CMA_TOLX) - 1)], "tolfun": 1e-6, "tolflatfitness": 4,
+                "maxiter": CMA_MAX_ITERATIONS[min(n, len(CMA_MAX_ITERATIONS) - 1)]}
+        if popsize:
+            opts["popsize"] = popsize
+        es = cma.CMAEvolutionStrategy(_normalised(space, active, current).tolist(), sigma, opts)
+        stop = {}
+        try:
+            while not es.stop():
+                if obj.renders - start >= level_budget:
+                    stop = {"level_budget": level_budget}
+                    break
+                zs = es.ask()
+                fs = obj.evaluate([_values(space, active, current, z) for z in zs], scale)
+                es.tell(zs, fs)
+            stop = stop or dict(es.stop())
+        except BudgetSpent:
+            report.budget_spent = True
+            stop = {"max_renders": obj.max_renders}
+        current = _best(obj, scale, current)
+        report.levels.append({"scale": scale, "renders": obj.renders - start, "generations": es.countiter,
+                              "objective": obj.best.get(scale, (math.nan,))[0], "sigma": float(es.sigma)})
+        report.stops.append({k: str(v) for k, v in stop.items()})
+        if report.budget_spent:
+            break
+        # The next level starts where this one ended, a little wider than it ended.
+        sigma = float(min(0.1, max(5 * CMA_TOLX[min(n + 1, len(CMA_TOLX) - 1)], 3.0 * es.sigma)))
+    return current
+
+
+def search_de_powell(obj: Objective, space: ParameterSpace, active: Sequence[int], base: Sequence[float],
+                     levels: Sequence[float], report: SearchReport, *, seed: int = 1) -> list[float]:
+    """Differential evolution at the coarsest level, then Powell's method at each finer one."""
+    from scipy.optimize import differential_evolution, minimize
+
+    current = list(base)
+    bounds = [(0.0, 1.0)] * len(active)
+    try:
+        scale = levels[0]
+        start = obj.renders
+
+        def batch(zs: np.ndarray) -> np.ndarray:
+            return np.array(obj.evaluate([_values(space, active, current, z) for z in np.atleast_2d(zs.T)], scale))
+
+        res = differential_evolution(batch, bounds, x0=_normalised(space, active, current), seed=seed,
+                                     popsize=max(4, 16 // len(active)), maxiter=40, tol=1e-3, polish=False,
+                                     vectorized=True, updating="deferred", init="sobol")
+        current = _best(obj, scale, current)
+        report.levels.append({"scale": scale, "renders": obj.renders - start, "objective": float(res.fun)})
+        for n, scale in enumerate(levels[1:], start=1):
+            start = obj.renders
+            tol = CMA_TOLX[min(n, len(CMA_TOLX) - 1)]
+            z0 = _normalised(space, active, current)
+            minimize(lambda z: obj.evaluate([_values(space, active, current, z)], scale)[0], z0, method="Powell",
+                     bounds=bounds, options={"xtol": tol, "ftol": 1e-6, "maxfev": 60 * len(active)})
+            current = _best(obj, scale, current)
+            report.levels.append({"scale": scale, "renders": obj.renders - start,
+                                  "objective": obj.best.get(scale, (math.nan,))[0]})
+    except BudgetSpent:
+        report.budget_spent = True
+        for scale in reversed(levels):
+            if scale in obj.best:
+                current = list(obj.best[scale][1])
+                break
+    return current
+
+
+def probe(obj: Objective, space: ParameterSpace, nominal: Sequence[float], scale: float = 1.0) -> list[bool]:
+    """Which parameters move the objective at all: each at its low and its high bound, the others
+    nominal, at the labels' size. One whose renders score exactly as the nominal's at both bounds
+    moves no labelled pixel (an object whose shadow is in no label): not identifiable."""
+    pts = [list(nominal)]
+    for i, p in enumerate(space.params):
+        for b in (p.low, p.high):
+            v = list(nominal)
+            v[i] = b
+            pts.append(v)
+    fs = obj.evaluate(pts, scale, budget=False)
+    f0 = fs[0]
+    return [not (fs[1 + 2 * i] == f0 and fs[2 + 2 * i] == f0) for i in range(len(space.params))]
+
+
+def profile(obj: Objective, space: ParameterSpace, values: Sequence[float], active: Sequence[int],
+            scale: float) -> dict[int, float | None]:
+    """Each active parameter's uncertainty at ``values`` (see the module); None where not identifiable."""
+    f0 = obj.evaluate([values], scale, budget=False)[0]
+    noise = obj.noise(values, scale)
+    steps = {i: PROFILE_STEP0 for i in active}
+    out: dict[int, float | None] = {}
+    while steps:
+        pts, where = [], []
+        for i, h in steps.items():
+            p = space.params[i]
+            for sign in (-1.0, 1.0):
+                v = list(values)
+                v[i] = min(p.high, max(p.low, values[i] + sign * h * p.span))
+                pts.append(v)
+            where.append(i)
+        fs = obj.evaluate(pts, scale, budget=False)
+        grow = {}
+        for k, i in enumerate(where):
+            p = space.params[i]
+            fm, fp = fs[2 * k], fs[2 * k + 1]
+            hm, hp = values[i] - pts[2 * k][i], pts[2 * k + 1][i] - values[i]
+            if max(fm, fp) - f0 < PROFILE_RISE * noise and (hm < p.span or hp < p.span) and steps[i] < 1.0:
+                grow[i] = steps[i] * 4.0
+                continue
+            out[i] = _parabola_sigma(f0, fm, fp, hm, hp, noise)
+        steps = grow
+    return out
+
+
+def _parabola_sigma(f0: float, fm: float, fp: float, hm: float, hp: float, noise: float) -> float | None:
+    """``sqrt(2 Δ / c)`` for the parabola through (−hm, fm), (0, f0), (hp, fp); None when flat or curved down."""
+    if max(fm, fp) - f0 < PROFILE_RISE * noise:
+        return None
+    if hm <= 0 or hp <= 0:
+        # At a bound: one side only, the rise as if quadratic from the fitted value.
+        h, f = (hp, fp) if hm <= 0 else (hm, fm)
+        c = 2.0 * (f - f0) / (h * h)
+    else:
+        c = 2.0 * (hm * (fp - f0) + hp * (fm - f0)) / (hp * hm * (hp + hm))
+    if not c > 0:
+        return None
+    return math.sqrt(2.0 * noise / c)
