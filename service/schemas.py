@@ -432,3 +432,144 @@ class PosePublic(BaseModel):
     outliers: list[int] = Field(description="indices of the points RANSAC left out")
     method: str = Field(description="solvePnP SQPnP + LM refinement, with RANSAC from 8 points")
     camera: PoseCamera = Field(description="paste into a job's camera (it carries rotation_matrix; no look_at_m)")
+
+
+# --- fits: register the scene to labelled frames (POST /v1/fits) --------------------------
+
+from typing import Literal  # noqa: E402
+
+from shadowgt import settings as _limits  # noqa: E402
+
+
+class CocoRle(BaseModel):
+    """COCO run-length encoding of a mask: ``size`` [height, width], ``counts`` runs (or COCO's compressed text)."""
+
+    model_config = ConfigDict(extra="forbid")
+    size: list[Count] = Field(min_length=2, max_length=2, description="[height, width]: the camera's")
+    counts: list[Count] | str = Field(description="run lengths from a 0 run, column by column (COCO's order), "
+                                                  "or COCO's compressed RLE text")
+
+
+CocoPolygons = list[list[Number]]
+"""COCO polygons: each a flat list [x1, y1, x2, y2, ...] in pixels."""
+
+
+class FitLabel(BaseModel):
+    """One labelled frame: its instant (``time`` or ``footage_frame``), its cast-shadow mask (``mask``,
+    ``polygons`` or ``labelme``) and optionally what not to score (``ignore`` or ``ignore_polygons``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    time: str | None = Field(default=None, max_length=64,
+                             description="ISO 8601, as the camera's clock shows it (before any clock_offset_s); "
+                                         "without an offset, local time in location.timezone")
+    footage_frame: Count | None = Field(default=None, ge=0, description="or: the frame's index in the request's frame "
+                                                                        "table (a footage-timed request's footage frame)")
+    mask: str | None = Field(default=None, max_length=64,
+                             description="an image asset's id (POST /v1/assets): a binary PNG of the camera's size, "
+                                         "255 where there is cast shadow, 0 elsewhere")
+    polygons: CocoPolygons | CocoRle | None = Field(
+        default=None, description="or: COCO segmentation, polygons [[x1, y1, x2, y2, ...], ...] in pixels (a pixel "
+                                  "is inside when its centre is) or RLE")
+    labelme: dict | None = Field(default=None, description="or: a LabelMe document (the JSON LabelMe saves): shapes "
+                                                          "labelled 'shadow' are cast shadow, 'ignore' not scored")
+    ignore: str | None = Field(default=None, max_length=64,
+                               description="an image asset's id (POST /v1/assets): a binary PNG of the pixels not "
+                                           "scored (255), such as people and cars")
+    ignore_polygons: CocoPolygons | CocoRle | None = Field(default=None, description="or: the pixels not scored, "
+                                                                                   "as COCO segmentation")
+
+
+EXAMPLE_FIT = {
+    "request": EXAMPLE_REQUEST,
+    "labels": [{"time": "2012-06-23T16:00:00",
+                "polygons": [[262, 236, 300, 232, 300, 244, 262, 246]]},
+               {"time": "2012-06-23T17:30:00",
+                "polygons": [[262, 236, 320, 226, 322, 240, 262, 246]]}],
+    "free": {"time.clock_offset_s": [-600, 600], "scene.objects[0].height_m": [0.8, 1.2]},
+    "holdout": [],
+}
+
+
+class FitCreate(BaseModel):
+    """``POST /v1/fits``: a job request, labelled frames, the free parameters and their bounds."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [EXAMPLE_FIT]})
+    request: JobRequest
+    labels: list[FitLabel] = Field(min_length=1, max_length=_limits.MAX_FIT_LABELS)
+    free: dict[str, list[Number]] = Field(
+        min_length=1, max_length=_limits.MAX_FIT_PARAMETERS,
+        description="path in the request → [low, high] in that field's unit, around the request's value: "
+                    "camera.rotation_deg.yaw (.pitch, .roll), camera.position_m[0], camera.hfov_deg, "
+                    "camera.intrinsics.fx_px, time.clock_offset_s, scene.objects[3].height_m, "
+                    "scene.objects[2].yaw_deg, scene.objects[k].height_scale (buildings), ...")
+    holdout: list[Count] = Field(default_factory=list, max_length=_limits.MAX_FIT_LABELS,
+                                 description="label indices scored but not fitted")
+    max_renders: Count | None = Field(default=None, ge=1, description="most candidate renders the fit may spend "
+                                                                      "(default and at most max_fit_renders)")
+    method: Literal["cmaes", "de-powell"] = Field(default="cmaes", description="the search for two or more free "
+                                                                               "parameters (one is searched exactly)")
+
+
+class FitScores(BaseModel):
+    iou: float | None = Field(description="TP / (TP + FP + FN)")
+    precision: float | None = Field(description="TP / (TP + FP)")
+    recall: float | None = Field(description="TP / (TP + FN)")
+    f_beta: float | None = Field(description="(1 + β²) P R / (β² P + R), β² = 0.3")
+
+
+class FitBeforeAfter(BaseModel):
+    before: FitScores
+    after: FitScores
+
+
+class FitFrame(FitBeforeAfter):
+    label: int = Field(description="the label's index")
+    name: str
+    holdout: bool
+    time_utc: str = Field(description="the sun's instant of the label: its time plus the fitted clock offset")
+
+
+class FitOverall(BaseModel):
+    fitted: FitBeforeAfter | None = Field(description="from the counts summed over the fitted labels")
+    holdout: FitBeforeAfter | None = Field(description="the same over the held-out labels (null without)")
+
+
+class FitParameter(BaseModel):
+    name: str = Field(description="the free parameter's path")
+    nominal: float
+    fitted: float
+    uncertainty: float | None = Field(description="in the field's unit: the change that raises the objective by its "
+                                                  "noise (null: not identifiable)")
+    low: float
+    high: float
+    at_bound: bool
+    identifiable: bool
+
+
+class FitResultPublic(BaseModel):
+    request: dict = Field(description="the fitted request: POST it to /v1/jobs")
+    parameters: list[FitParameter]
+    frames: list[FitFrame]
+    overall: FitOverall
+    objective: dict = Field(description="1 − mean IoU over the fitted labels, before and after, at the finest level")
+    warnings: list[WarningItem]
+    renders: int = Field(description="candidate renders spent (each: all fitted labels of one candidate)")
+    elapsed_s: float
+    search: dict = Field(description="the method, its resolution levels and what each spent")
+    plot_url: str = Field(description="precision and recall per label, before and after (PNG)")
+
+
+class FitProgress(BaseModel):
+    stage: str = Field(description="probe, search, profile or score")
+    renders: int
+    max_renders: int
+    fraction: float = Field(description="renders / max_renders (the search may end well before)")
+    best_objective: float | None
+
+
+class FitStatus(TaskStatus):
+    """``GET /v1/fits/{id}``."""
+
+    status: str = Field(description="queued, running, finished, failed or canceled")
+    progress: FitProgress | None = None
+    result: FitResultPublic | None = Field(default=None, description="once finished")

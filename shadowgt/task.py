@@ -1,16 +1,18 @@
-"""Calibrations and evaluations as queued tasks: state in Redis, files in the data dir, a bound per key.
+"""Calibrations, evaluations and fits as queued tasks: state in Redis, files in the data dir, a bound per key.
 
 The API never calibrates or scores: it checks what is cheap to check, stores the
 upload under ``SHADOWGT_DATA_DIR/<kind>s/<id>/`` and enqueues the task on
 :data:`ANALYSIS_QUEUE`; a worker (``worker/calibrations.py``,
 ``worker/evaluations.py``) reads the files, does the work and writes
 ``result.json`` beside them. ``GET`` on the task's status URL answers its state
-and, once finished, the result.
+and, once finished, the result. A fit (``worker/fits.py``) also reports its
+``progress`` and may be canceled (:meth:`TaskStore.cancel`).
 
-Keys (``{kind}`` is ``calibration`` or ``evaluation``, ``{id}`` 32 hex digits)::
+Keys (``{kind}`` is ``calibration``, ``evaluation`` or ``fit``, ``{id}`` 32 hex digits)::
 
     shadowgt:{kind}:{id}                hash: status, owner, job_id, created_at, started_at,
-                                        finished_at, error, errors (JSON list of {loc, msg})
+                                        finished_at, error, errors (JSON list of {loc, msg}),
+                                        progress (JSON, fits)
     shadowgt:{kind}s:active:{owner}     set: the owner's queued or running task ids
 
 A task's state and files expire after :data:`TASK_TTL_S`. At most
@@ -41,16 +43,19 @@ RESULT_FILE = "result.json"
 INPUT_DIR = "input"
 PARAMS_FILE = "params.json"
 ACTIVE = ("queued", "running")
+CANCELED = "canceled"
 
 
 class TaskKind(str, Enum):
     calibration = "calibration"
     evaluation = "evaluation"
+    fit = "fit"
 
     @property
     def entry_point(self) -> str:
         return {"calibration": "worker.calibrations.run_calibration",
-                "evaluation": "worker.evaluations.run_evaluation"}[self.value]
+                "evaluation": "worker.evaluations.run_evaluation",
+                "fit": "worker.fits.run_fit"}[self.value]
 
     @property
     def failure_callback(self) -> str:
@@ -146,13 +151,13 @@ class TaskStore:
         pipe.execute()
         shutil.rmtree(self.folder(kind, task_id), ignore_errors=True)
 
-    def enqueue(self, kind: TaskKind, task_id: str, *args) -> None:
+    def enqueue(self, kind: TaskKind, task_id: str, *args, job_timeout_s: float = TASK_JOB_TIMEOUT_S) -> None:
         from rq import Queue
         from rq.job import Callback
 
         Queue(ANALYSIS_QUEUE, connection=self.redis).enqueue(
             kind.entry_point, task_id, *args,
-            job_id=f"{kind.value}-{task_id}", job_timeout=TASK_JOB_TIMEOUT_S, result_ttl=600,
+            job_id=f"{kind.value}-{task_id}", job_timeout=int(job_timeout_s), result_ttl=600,
             failure_ttl=TASK_TTL_S, on_failure=Callback(kind.failure_callback),
         )
 
@@ -179,7 +184,17 @@ class TaskStore:
             "errors": json.loads(st["errors"]) if st.get("errors") else [],
             "result": result,
             **({"job_id": st["job_id"]} if st.get("job_id") else {}),
+            **({"progress": json.loads(st["progress"])} if st.get("progress") else {}),
         }
+
+    def cancel(self, kind: TaskKind, task_id: str, owner: str) -> str:
+        """Cancel a queued or running task of ``owner`` (a worker running it stops within about
+        ``CANCEL_POLL_S``); its status afterwards. JobNotFound when it is unknown or another key's."""
+        status = self.get(kind, task_id, owner)["status"]
+        if status in ACTIVE:
+            self._end(kind, task_id, CANCELED)
+            return CANCELED
+        return status
 
     # -- the worker side ------------------------------------------------------
 
@@ -189,6 +204,10 @@ class TaskStore:
 
     def start(self, kind: TaskKind, task_id: str) -> None:
         self.redis.hset(task_key(kind, task_id), mapping={"status": "running", "started_at": utc_now_iso()})
+
+    def report(self, kind: TaskKind, task_id: str, progress: dict) -> None:
+        """Store a running task's progress (JSON) where ``GET`` reads it."""
+        self.redis.hset(task_key(kind, task_id), "progress", json.dumps(progress, allow_nan=False))
 
     def finish(self, kind: TaskKind, task_id: str, result: dict) -> None:
         atomic_write(self.folder(kind, task_id) / RESULT_FILE, json.dumps(result, allow_nan=False).encode())

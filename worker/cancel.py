@@ -25,24 +25,29 @@ STOPPING = {JobStatus.canceled.value.encode(), JobStatus.failed.value.encode()}
 
 
 class CancelWatch:
-    """Context manager: ``event`` is set once job ``job_id`` is canceled or failed."""
+    """Context manager: ``event`` is set once job ``job_id`` is canceled or failed.
 
-    def __init__(self, connection: redis.Redis, job_id: str, poll_s: float = CANCEL_POLL_S):
+    ``key`` and ``stopping`` watch another hash's ``status`` (a fit's task state) for other values.
+    """
+
+    def __init__(self, connection: redis.Redis, job_id: str, poll_s: float = CANCEL_POLL_S, *,
+                 key: str | None = None, stopping: set[bytes] | None = None):
         self.connection = connection
         self.job_id = job_id
         self.poll_s = poll_s
+        self.key = key or job_key(job_id)
+        self.stopping = STOPPING if stopping is None else stopping
         self.event = threading.Event()
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"cancel-watch-{job_id[:8]}", daemon=True)
 
     def _run(self) -> None:
-        key = job_key(self.job_id)
         while not self._done.wait(self.poll_s):
             try:
-                status = self.connection.hget(key, "status")
+                status = self.connection.hget(self.key, "status")
             except redis.RedisError:
                 continue  # Redis away for a moment: the chunk's own calls will notice too
-            if status in STOPPING:
+            if status in self.stopping:
                 log.warning("job %s is %s: stopping its POV-Ray processes", self.job_id, status.decode())
                 self.event.set()
                 return

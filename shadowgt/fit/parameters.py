@@ -168,17 +168,8 @@ class ParameterSpace:
             raise FitError(("free",), f"at most {limits.MAX_FIT_PARAMETERS} free parameters a fit")
         self.nominal_request = request
         self.context = dict(context or {})
-        base = request.model_dump(mode="json")
-        if any(p.startswith("camera.rotation_deg.") for p in free) and request.camera.rotation_deg is None:
-            # A look_at (or matrix) camera turns through yaw, pitch and roll from where it looks.
-            how = "look_at_m" if request.camera.look_at_m is not None else "rotation_matrix"
-            base["camera"].update(rotation_deg=_rotation_deg_of(request), look_at_m=None, up_m=None,
-                                  rotation_matrix=None)
-            self.converted_from = how
-        else:
-            self.converted_from = None
-        self.base = base
-        self.has_clock_field = isinstance(base.get("time"), dict) and "clock_offset_s" in base["time"]
+        self.base, self.converted_from = base_json(request, list(free))
+        self.has_clock_field = isinstance(self.base.get("time"), dict) and "clock_offset_s" in self.base["time"]
         self.params = [self._parameter(name, bounds) for name, bounds in free.items()]
         for p in self.params:
             for bound in (p.low, p.high):
@@ -208,32 +199,12 @@ class ParameterSpace:
         low, high = float(bounds[0]), float(bounds[1])
         if not low < high:
             raise FitError(loc, f"bounds [{low:g}, {high:g}] must have low < high")
-        nominal = self._nominal(name, keys)
+        nominal = nominal_value(self.base, name, keys)
         if not low <= nominal <= high:
             how = f" (from {self.converted_from})" if self.converted_from and name.startswith("camera.rotation_deg.") else ""
             raise FitError(loc, f"bounds [{low:g}, {high:g}] exclude the request's value {nominal:.6g}{how}: "
                                 "bounds are values of the field, around the request's own")
         return FreeParameter(name=name, keys=keys, low=low, high=high, nominal=nominal)
-
-    def _nominal(self, name: str, keys: tuple) -> float:
-        loc = ("free", name)
-        if name == CLOCK:
-            v = _get(self.base, keys)
-            return float(v) if _is_number(v) else 0.0
-        if keys[-1] == HEIGHT_SCALE and len(keys) == 4 and keys[:2] == ("scene", "objects"):
-            obj = _get(self.base, keys[:3])
-            if not isinstance(obj, dict) or obj.get("type") != "buildings":
-                raise FitError(loc, "height_scale is a buildings object's factor on its heights; this object is "
-                                    + (f"a {obj.get('type')}" if isinstance(obj, dict) else "not in the scene"))
-            return 1.0
-        v = _get(self.base, keys)
-        if v is None:
-            raise FitError(loc, "the request has no such field (or it is not set): name a number the request "
-                                "holds, e.g. camera.rotation_deg.yaw or scene.objects[0].height_m")
-        if not _is_number(v):
-            raise FitError(loc, f"is not a number of the request (it holds {type(v).__name__}); name one number, "
-                                "a vector's element as [n]")
-        return float(v)
 
     def request_json(self, values: Sequence[float]) -> dict:
         """The request's JSON with every free parameter at ``values`` (the clock left out: see
@@ -282,6 +253,41 @@ class ParameterSpace:
             else:
                 _shift_time_range(d, self.nominal_request, offset)
         return self.validate(d)
+
+
+def nominal_value(base: dict, name: str, keys: tuple | None = None) -> float:
+    """The request's value of a free parameter (its JSON as :func:`base_json` makes it); FitError naming it."""
+    keys = parse_path(name) if keys is None else keys
+    loc = ("free", name)
+    if name == CLOCK:
+        v = _get(base, keys)
+        return float(v) if _is_number(v) else 0.0
+    if keys[-1] == HEIGHT_SCALE and len(keys) == 4 and keys[:2] == ("scene", "objects"):
+        obj = _get(base, keys[:3])
+        if not isinstance(obj, dict) or obj.get("type") != "buildings":
+            raise FitError(loc, "height_scale is a buildings object's factor on its heights; this object is "
+                                + (f"a {obj.get('type')}" if isinstance(obj, dict) else "not in the scene"))
+        return 1.0
+    v = _get(base, keys)
+    if v is None:
+        raise FitError(loc, "the request has no such field (or it is not set): name a number the request "
+                            "holds, e.g. camera.rotation_deg.yaw or scene.objects[0].height_m")
+    if not _is_number(v):
+        raise FitError(loc, f"is not a number of the request (it holds {type(v).__name__}); name one number, "
+                            "a vector's element as [n]")
+    return float(v)
+
+
+def base_json(request: JobRequest, names: Sequence[str]) -> tuple[dict, str | None]:
+    """The request's JSON the free parameters ``names`` are set in, and what its camera was converted from:
+    a camera whose ``camera.rotation_deg.*`` is free and that looks by ``look_at_m`` or ``rotation_matrix``
+    turns through yaw, pitch and roll from where it looks (None: not converted)."""
+    base = request.model_dump(mode="json")
+    if any(p.startswith("camera.rotation_deg.") for p in names) and request.camera.rotation_deg is None:
+        how = "look_at_m" if request.camera.look_at_m is not None else "rotation_matrix"
+        base["camera"].update(rotation_deg=_rotation_deg_of(request), look_at_m=None, up_m=None, rotation_matrix=None)
+        return base, how
+    return base, None
 
 
 def nominal_clock_offset_s(request: JobRequest) -> float:
