@@ -2,9 +2,8 @@
 
 The footage is the nominal scene with a perturbation (yaw +2.0°, pitch −1.0°,
 clock +90 s, building A 8 % taller), its exact masks on 8 frames over 3 hours at
-320 × 240 with label noise (edges moved by ±1 px: each 16-px block of a mask
-dilated or eroded by one pixel at random; then 1 % of the image's pixels
-flipped). The fit starts from the nominal scene with 4 free parameters, 6
+320 × 240 with label noise (every edge moved in or out by up to 1 px, a smooth
+random amount along it; then 1 % of the image's pixels flipped). The fit starts from the nominal scene with 4 free parameters, 6
 labels fitted and 2 held out. The fitted request is then rendered as a job
 (:func:`shadowgt.render`, its own planned frames) and scored against the clean
 truth (before the noise) on all 8 frames.
@@ -69,16 +68,25 @@ def true_request() -> dict:
 
 
 def noisy(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Label noise: each block's edges moved out or in by one pixel, then 1 % of the pixels flipped."""
+    """Label noise: every edge moved in or out by up to 1 px (a smooth random amount along it), then 1 % of the
+    image's pixels flipped.
+
+    The edge moves with a random field, uniform in [−1, 1] px on a 16-px grid and bilinear between, added to
+    the mask's signed distance to its edge (pixel centres; positive inside): what a hand tracing the edge a
+    pixel either side of it would draw.
+    """
     import cv2
 
-    k = np.ones((3, 3), np.uint8)
     m = mask.astype(np.uint8)
-    grown, shrunk = cv2.dilate(m, k).astype(bool), cv2.erode(m, k).astype(bool)
+    inside = cv2.distanceTransform(m, cv2.DIST_L2, 5)
+    outside = cv2.distanceTransform(1 - m, cv2.DIST_L2, 5)
+    # Distances to the nearest pixel of the other side, less half a pixel: to the edge between them.
+    sdf = np.where(m > 0, inside - 0.5, -(outside - 0.5))
     h, w = mask.shape
-    pick = rng.integers(0, 2, size=(-(-h // EDGE_BLOCK_PX), -(-w // EDGE_BLOCK_PX))).astype(bool)
-    pick = np.kron(pick, np.ones((EDGE_BLOCK_PX, EDGE_BLOCK_PX), bool))[:h, :w]
-    out = np.where(pick, grown, shrunk)
+    grid = rng.uniform(-1.0, 1.0, size=(-(-h // EDGE_BLOCK_PX) + 1, -(-w // EDGE_BLOCK_PX) + 1)).astype(np.float32)
+    field = cv2.resize(grid, ((grid.shape[1] - 1) * EDGE_BLOCK_PX, (grid.shape[0] - 1) * EDGE_BLOCK_PX),
+                       interpolation=cv2.INTER_LINEAR)[:h, :w]
+    out = sdf + field > 0
     flip = np.zeros(mask.size, bool)
     flip[rng.choice(mask.size, int(round(FLIP_FRACTION * mask.size)), replace=False)] = True
     return out ^ flip.reshape(mask.shape)
@@ -115,20 +123,21 @@ def clock_request(request: dict, offset_s: float) -> dict:
     return space.fitted_request([offset_s]).model_dump(mode="json")
 
 
-def run_one(method: str, labels: list[dict], truth: list[np.ndarray], before: dict, work: Path, seed: int) -> dict:
+def run_one(method: str, labels: list[dict], truth: list[np.ndarray], before: dict, work: Path, seed: int,
+            objective: str = "mismatch") -> dict:
     import shadowgt
 
     cpu = TreeCpu()
     c0, t0 = cpu.seconds(), time.perf_counter()
     load0 = os.getloadavg()
-    result = shadowgt.fit(NOMINAL, labels, free=FREE, holdout=HOLDOUT, method=method, seed=seed)
+    result = shadowgt.fit(NOMINAL, labels, free=FREE, holdout=HOLDOUT, method=method, seed=seed, objective=objective)
     wall = time.perf_counter() - t0
     c1 = cpu.seconds()
     after_masks = render_masks(result.request.model_dump(mode="json"), work / f"after-{method}")
     after = scores_against(truth, after_masks)
     fitted = {p["name"]: p for p in result.parameters}
     errors = {k: fitted[k]["fitted"] - v for k, v in TRUE.items()}
-    return {"method": method, "wall_s": wall, "cpu_s": None if c0 is None or c1 is None else c1 - c0,
+    return {"method": method, "objective": objective, "wall_s": wall, "cpu_s": None if c0 is None or c1 is None else c1 - c0,
             "load_start": load0, "load_end": os.getloadavg(), "renders": result.renders, "result": result.as_dict(),
             "errors": errors, "within": {k: abs(errors[k]) <= TOLERANCE[k] for k in TRUE},
             "truth_before": before, "truth_after": after, "plot_png": result.plot_png()}
@@ -138,8 +147,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--method", default="cmaes", choices=["cmaes", "de-powell", "both"])
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--objective", default="mismatch", choices=["mismatch", "iou", "both"])
     ap.add_argument("--out", default="docs", help="where BENCHMARKS.md and fit_bench.json go (default docs/)")
-    ap.add_argument("--no-publish", action="store_true")
+    ap.add_argument("--no-publish", action="store_true", help="write the figures to --json only")
+    ap.add_argument("--json", default=None, help="with --no-publish: where the figures go (default /tmp/fit_bench.json)")
     a = ap.parse_args(argv)
     import subprocess
 
@@ -157,17 +168,18 @@ def main(argv=None) -> int:
         labels = [{"time": t.isoformat(), "mask": noisy(m, rng)} for t, m in zip(times, truth)]
         label_vs_truth = scores_against(truth, [lab["mask"] for lab in labels])
         methods = ["cmaes", "de-powell"] if a.method == "both" else [a.method]
+        objectives = ["mismatch", "iou"] if a.objective == "both" else [a.objective]
         runs = []
-        for m in methods:
-            log(f"fitting with {m}")
-            runs.append(run_one(m, labels, truth, before, work, a.seed))
+        for m, o in [(m, o) for o in objectives for m in methods]:
+            log(f"fitting with {m}, objective {o}")
+            runs.append(run_one(m, labels, truth, before, work, a.seed, o))
             r = runs[-1]
             log(f"{m}: {r['wall_s']:.1f} s, {r['renders']} renders, errors {r['errors']}, IoU {r['truth_after']['iou']:.4f}")
     res = {"date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "uptime_start": uptime,
            "git": _git(), "labels_vs_truth": label_vs_truth, "runs": [{k: v for k, v in r.items() if k != "plot_png"}
                                                                     for r in runs]}
     if a.no_publish:
-        print(json.dumps(res, indent=2, default=str)[:4000])
+        Path("/tmp/fit_bench.json" if a.json is None else a.json).write_text(json.dumps(res, indent=2, default=str))
         return 0
     out = ROOT / a.out
     PLOT.parent.mkdir(parents=True, exist_ok=True)
@@ -223,8 +235,8 @@ def markdown(res: dict) -> str:
         f"{res['uptime_start']}). Synthetic \"real\" footage: the nominal scene (two buildings, a pole, a kiosk, "
         "a tree; Querétaro, 23 June 2012, 8 frames 16:00 to 19:00 local) with a perturbation the fit is not told "
         "(yaw +2.0°, pitch −1.0°, clock +90 s, building A 8 % taller), its exact masks at 320 × 240 with label "
-        "noise (each 16-px block of a mask dilated or eroded by 1 px at random, then 1 % of the image's pixels "
-        "flipped). Fitted from the nominal scene with 4 free parameters (±5°, ±5°, ±600 s, ±20 %), 6 labels "
+        "noise (every edge moved in or out by up to 1 px, a smooth random amount along it, then 1 % of the "
+        "image's pixels flipped). Fitted from the nominal scene with 4 free parameters (±5°, ±5°, ±600 s, ±20 %), 6 labels "
         "fitted and labels 2 and 5 held out; the fitted request is then rendered as a job and scored against "
         "the clean truth on all 8 frames (summed counts, the evaluation's conventions).", "",
         table, "", scores_table, "",

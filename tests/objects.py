@@ -1,6 +1,6 @@
 """One of each of the API's objects, made for real through the API by one key (a worker must run):
 a rendered job with every kind of frame file, its footage and overlays, an evaluation, a preview
-with a backdrop, a calibration, an image and a mesh asset. The walks over the OpenAPI document
+with a backdrop, a calibration, a fit, an image (and a label mask) and a mesh asset. The walks over the OpenAPI document
 (tests/test_key_isolation.py, tests/test_schemathesis.py) call every route with them.
 """
 
@@ -42,6 +42,23 @@ def small_request(**output) -> dict:
                         output={"mask_method": "exact", "images": True, **output})
 
 
+def label_mask() -> np.ndarray:
+    """A binary label of the small request's camera: a block of cast shadow, rows 8 to 15, columns 4 to 11."""
+    m = np.zeros((H, W), np.uint8)
+    m[8:16, 4:12] = 255
+    return m
+
+
+LABEL_POLYGON = [16.0, 8.0, 28.0, 8.0, 28.0, 16.0, 16.0, 16.0]
+"""A labelled shadow as a COCO polygon, beside the label mask's."""
+
+
+def fit_body(label_id: str, request: dict | None = None, **label) -> dict:
+    """A small fit of ``small_request`` (or ``request``) to one label (``label_id``'s mask unless ``label`` says)."""
+    return {"request": request or small_request(), "labels": [label or {"footage_frame": 0, "mask": label_id}],
+            "free": {"scene.objects[0].height_m": [0.5, 1.5]}, "max_renders": 200}
+
+
 def multipart_bodies() -> dict[tuple[str, str], dict]:
     """(method, path) → a valid multipart body for each operation that takes one (for the objects below)."""
     frames = zip_of({f"{i:06d}.png": png(np.full((H, W, 3), 90 + i, np.uint8)) for i in range(2)})
@@ -61,6 +78,7 @@ def make_objects(client, headers: dict) -> dict[str, str]:
     """One of each object, made with ``headers`` (the key), each ended; their ids (``frame``: a frame index)."""
     ids = {"frame": "0"}
     for kind, (name, blob) in {"image": ("b.png", png(np.full((H, W, 3), 120, np.uint8))),
+                               "label": ("label.png", png(label_mask())),
                                "mesh": ("box.obj", BOX_OBJ)}.items():
         r = client.post("/v1/assets", files={"file": (name, blob)}, headers=headers)
         assert r.status_code == 201, r.text
@@ -78,6 +96,9 @@ def make_objects(client, headers: dict) -> dict[str, str]:
                     data={"pattern_cols": "7", "pattern_rows": "5", "square_size_m": "0.03"})
     assert r.status_code == 202, r.text
     ids["calibration"] = r.json()["id"]
+    r = client.post("/v1/fits", json=fit_body(ids["label"]), headers=headers)
+    assert r.status_code == 202, r.text
+    ids["fit"] = r.json()["id"]
     ended(client, f"/v1/jobs/{ids['job']}", "the job", headers=headers)
     bodies = multipart_bodies()
     r = client.post(f"/v1/jobs/{ids['job']}/footage", headers=headers, **bodies[("post", "/v1/jobs/{job_id}/footage")])
@@ -90,4 +111,5 @@ def make_objects(client, headers: dict) -> dict[str, str]:
     ended(client, f"/v1/previews/{ids['preview']}", "the preview", headers=headers)
     ended(client, f"/v1/calibrations/{ids['calibration']}", "the calibration", done=("finished", "failed"),
           headers=headers)
+    ended(client, f"/v1/fits/{ids['fit']}", "the fit", headers=headers)
     return ids

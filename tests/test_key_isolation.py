@@ -1,7 +1,7 @@
 """A key sees only its own objects, on every route (issue 24, item 1): a walk over the OpenAPI document.
 
 Key A makes one of each object for real (a rendered job with every kind of frame file, its footage
-and overlays, an evaluation, a preview with a backdrop, a calibration, image and mesh assets);
+and overlays, an evaluation, a preview with a backdrop, a calibration, a fit, image and mesh assets);
 then every operation that takes an id, in its path, its query or its body, is called by key B
 with A's ids. B gets the documented not-found answer (404; a 422 naming the field for an asset
 referred to from a body) and never A's data, while A gets its object from the same call. The
@@ -17,7 +17,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from shadowgt.settings import Settings
-from tests.objects import make_objects, multipart_bodies, small_request
+from tests.objects import LABEL_POLYGON, fit_body, make_objects, multipart_bodies, small_request
 from tests.stack import stack_env, start_worker, stop_process
 from tests.openapi_walk import operations, resolve
 
@@ -26,7 +26,7 @@ pytestmark = pytest.mark.timeout(600)  # the module's fixture renders, overlays,
 A, B = {"X-API-Key": "key-a"}, {"X-API-Key": "key-b"}
 
 PATH_OBJECTS = {"job_id": "job", "evaluation_id": "evaluation", "preview_id": "preview",
-                "calibration_id": "calibration", "asset_id": "image", "index": "frame"}
+                "calibration_id": "calibration", "fit_id": "fit", "asset_id": "image", "index": "frame"}
 """Path parameter → which of A's objects fills it (a maker below makes each)."""
 FILE_NAMES = {
     "/v1/jobs/{job_id}/frames/{index}/{name}": ["mask.png", "image.png", "shadowless.png", "attached.png",
@@ -47,8 +47,9 @@ def world(redis_server, tmp_path_factory):
     redis_server.client().flushall()
     tmp = tmp_path_factory.mktemp("keys")
     data = tmp / "data"
+    # The body walk queues four fits of A's (no worker runs them then): room for them all.
     client = TestClient(create_app(Settings(REDIS_URL=redis_server.url, SHADOWGT_DATA_DIR=data,
-                                            SHADOWGT_API_KEYS="key-a,key-b")))
+                                            SHADOWGT_API_KEYS="key-a,key-b", SHADOWGT_MAX_ACTIVE_FITS_PER_KEY=8)))
     worker = start_worker(stack_env(redis_server.url, data), log=tmp / "worker.log")
     try:
         ids = make_objects(client, A)
@@ -111,6 +112,10 @@ def body_references(doc: dict, schema: dict, seen=None, component=None):
 def body_with_reference(path: str, component: str, field: str, ids: dict) -> dict:
     """A valid body for ``path`` whose ``component.field`` holds A's object; fails when none is known."""
     req, extra = small_request(), {}
+    if (component, field) == ("FitLabel", "mask"):
+        return fit_body(ids["label"])
+    if (component, field) == ("FitLabel", "ignore"):
+        return fit_body(ids["label"], footage_frame=0, polygons=[LABEL_POLYGON], ignore=ids["label"])
     if (component, field) == ("Mesh", "asset"):
         req["scene"]["objects"].append({"type": "mesh", "asset": ids["mesh"], "position_m": [0.5, 0.5, 0], "scale": 0.2})
     elif (component, field) == ("Texture", "asset"):
@@ -123,6 +128,9 @@ def body_with_reference(path: str, component: str, field: str, ids: dict) -> dic
         return req
     if path == "/v1/previews":
         return {"request": req, "frame_index": 0, **extra}
+    if path == "/v1/fits" and not extra:
+        # A's label for the fit; B's request names A's mesh or texture first, and is refused for it.
+        return fit_body(ids["label"], request=req)
     pytest.fail(f"{path}: body_with_reference does not know how to wrap {component}.{field} for this route")
 
 
@@ -189,7 +197,8 @@ def test_another_key_cannot_use_an_object_from_a_body(world, doc):
                 assert mine.status_code == 202, (path, component, field, "A cannot use its own asset", mine.text[:300])
                 found.append((path, component, field))
     assert {("/v1/jobs", "Mesh", "asset"), ("/v1/jobs", "Texture", "asset"), ("/v1/previews", "PreviewCreate", "backdrop"),
-            ("/v1/previews", "Mesh", "asset")} <= set(found), found
+            ("/v1/previews", "Mesh", "asset"), ("/v1/fits", "FitLabel", "mask"), ("/v1/fits", "FitLabel", "ignore"),
+            ("/v1/fits", "Mesh", "asset")} <= set(found), found
 
 
 def test_another_key_sees_none_of_a_keys_ids_in_any_listing(world, doc):
@@ -203,11 +212,11 @@ def test_another_key_sees_none_of_a_keys_ids_in_any_listing(world, doc):
 
 
 def test_a_route_the_walk_cannot_make_an_object_for_fails_it():
-    """Tomorrow's ``/v1/fits/{fit_id}`` or a new id in a body must fail the walk, naming what to add."""
+    """Tomorrow's ``/v1/widgets/{widget_id}`` or a new id in a body must fail the walk, naming what to add."""
     with pytest.raises(pytest.fail.Exception, match="PATH_OBJECTS"):
-        urls("/v1/fits/{fit_id}", {})
+        urls("/v1/widgets/{widget_id}", {})
     with pytest.raises(pytest.fail.Exception, match="FILE_NAMES"):
         urls("/v1/fits/{job_id}/{name}", {"job": "x"})
     with pytest.raises(pytest.fail.Exception, match="body_with_reference"):
         body_with_reference("/v1/fits", "FitCreate", "labels", {})
-    assert id_query_parameters({"parameters": [{"in": "query", "name": "fit_id"}]}) == ["fit_id"]
+    assert id_query_parameters({"parameters": [{"in": "query", "name": "widget_id"}]}) == ["widget_id"]

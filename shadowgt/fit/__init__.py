@@ -67,7 +67,8 @@ def min_renders(n_free: int) -> int:
 
 def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[Mapping | Label] | str | Path, *,
         free: Mapping[str, Sequence[float]], holdout: Sequence[int] = (), max_renders: int | None = None,
-        method: str = "cmaes", levels: Sequence[float] | None = None, parallel: int | None = None,
+        method: str = "cmaes", objective: str = "mismatch", levels: Sequence[float] | None = None,
+        parallel: int | None = None,
         runner=None, progress: Callable[[dict], None] | None = None, should_stop: Callable[[], bool] | None = None,
         seed: int = 1, scratch_dir: str | Path | None = None, source=None) -> FitResult:
     """Fit a request's free parameters to labelled frames.
@@ -89,6 +90,9 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
         Most candidate renders to spend (default ``SHADOWGT_MAX_FIT_RENDERS``).
     method : {"cmaes", "de-powell"}
         The search for two or more parameters (one is searched exactly).
+    objective : {"mismatch", "iou"}
+        What a frame costs (:mod:`shadowgt.fit.objective`): its mismatched pixels over its labelled
+        shadow, or ``1 − IoU``; the objective is their mean over the fitted labels.
     levels : sequence of float, optional
         Resolution levels, fractions of the labels' size, coarse to fine (default
         :func:`shadowgt.fit.search.default_levels`).
@@ -140,7 +144,7 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
                       "best_objective": None if math.isnan(best) else round(best, 6)})
 
     obj = Objective(space, labels, instants, fitted, renderer, max_renders=max_renders - renders_reserved(len(space)),
-                    should_stop=should_stop, on_render=on_render)
+                    should_stop=should_stop, on_render=on_render, kind=objective)
     moves = probe(obj, space, space.nominal)
     active = [i for i, m in enumerate(moves) if m]
     if not active:
@@ -290,7 +294,7 @@ def _result(space, labels, fitted, instants, values, moves, sigmas, before, afte
     final = levels[-1]
     objective = {"before": obj.evaluate([space.nominal], final, budget=False)[0],
                  "after": obj.evaluate([values], final, budget=False)[0], "scale": final}
-    search = {"method": report.method, "levels": list(levels), "per_level": report.levels, "stops": report.stops,
+    search = {"method": report.method, "objective": obj.kind, "levels": list(levels), "per_level": report.levels, "stops": report.stops,
               "failed_renders": obj.failures}
     return FitResult(request=space.fitted_request(values), parameters=params, frames=frames, overall=overall,
                      warnings=warnings, renders=obj.renders, elapsed_s=elapsed_s, search=search, objective=objective,

@@ -109,6 +109,15 @@ def rasterize_coco(segmentation: Any, width_px: int, height_px: int, loc: tuple)
     Polygons: a list of ``[x1, y1, x2, y2, …]`` (at least three points each), pixels.
     RLE: ``{"size": [height, width], "counts": list of int | str}``; its size must be the camera's.
     """
+    import warnings
+
+    with warnings.catch_warnings():
+        # pycocotools 2.0's decode passes copy=False to numpy 2's __array__ (a DeprecationWarning, no harm).
+        warnings.simplefilter("ignore", DeprecationWarning)
+        return _rasterize_coco(segmentation, width_px, height_px, loc)
+
+
+def _rasterize_coco(segmentation: Any, width_px: int, height_px: int, loc: tuple) -> np.ndarray:
     from pycocotools import mask as mask_utils
 
     if isinstance(segmentation, Mapping):

@@ -32,8 +32,9 @@ from shadowgt.fit.render import MaskRenderer, level_size, masks_only_json, scale
 
 log = logging.getLogger("shadowgt.fit")
 
-INFEASIBLE = 2.0
-"""The objective of a candidate that cannot be rendered (1 − IoU is at most 1)."""
+INFEASIBLE = 1.0e6
+"""The objective of a candidate that cannot be rendered (worse than any render)."""
+OBJECTIVES = ("mismatch", "iou")
 
 
 class BudgetSpent(Exception):
@@ -87,17 +88,25 @@ class Level:
                         for lab in labels)
         return cls(scale, w, h, 1, targets)
 
-    def compare(self, k: int, rendered: np.ndarray) -> tuple[float, float]:
-        """(intersection, union) of label ``k`` and a render at this level (weighted pixels)."""
+    def compare(self, k: int, rendered: np.ndarray) -> tuple[float, float, float]:
+        """(intersection, union, label's shadow) of label ``k`` and a render at this level (weighted pixels)."""
         p = rendered.astype(np.float32)
         if self.supersample > 1:
             p = block_mean(p, self.supersample)
         y, w = self.targets[k]
-        return float(np.sum(w * np.minimum(p, y))), float(np.sum(w * np.maximum(p, y)))
+        return float(np.sum(w * np.minimum(p, y))), float(np.sum(w * np.maximum(p, y))), float(np.sum(w * y))
 
 
 def iou_of(inter: float, union: float) -> float:
     return 1.0 if union <= 0.0 else inter / union
+
+
+def frame_cost(kind: str, inter: float, union: float, shadow: float) -> float:
+    """One frame's term of the objective: ``1 − IoU`` (``"iou"``), or the mismatched pixels over the label's
+    shadow, ``(FP + FN) / (TP + FN)`` (``"mismatch"``); a frame with no shadow in label nor render costs 0."""
+    if kind == "iou":
+        return 1.0 - iou_of(inter, union)
+    return (union - inter) / max(shadow, 1.0)
 
 
 class Objective:
@@ -122,7 +131,10 @@ class Objective:
 
     def __init__(self, space: ParameterSpace, labels: list[Label], instants_utc: pd.DatetimeIndex, fitted: list[int],
                  renderer: MaskRenderer, *, max_renders: int, should_stop: Callable[[], bool] | None = None,
-                 on_render: Callable[[int, float], None] | None = None):
+                 on_render: Callable[[int, float], None] | None = None, kind: str = "mismatch"):
+        if kind not in OBJECTIVES:
+            raise FitError(("objective",), f"must be one of {', '.join(OBJECTIVES)}")
+        self.kind = kind
         self.space = space
         self.labels = labels
         self.instants_utc = instants_utc
@@ -189,7 +201,7 @@ class Objective:
                     self._cache[key] = (INFEASIBLE, [])
                     continue
                 pairs = [level.compare(k, m) for k, m in zip(which, masks)]
-                f = float(np.mean([1.0 - iou_of(i, u) for i, u in pairs])) if pairs else 0.0
+                f = float(np.mean([frame_cost(self.kind, *c) for c in pairs])) if pairs else 0.0
                 self._cache[key] = (f, pairs)
         out = [self._cache[k][0] for k in keys]
         if which == self.fitted:
@@ -200,8 +212,8 @@ class Objective:
             self.on_render(self.renders, min((b[0] for b in self.best.values()), default=math.nan))
         return out
 
-    def pairs(self, values: Sequence[float], scale: float) -> list[tuple[float, float]]:
-        """The (intersection, union) per fitted label of a candidate already evaluated."""
+    def pairs(self, values: Sequence[float], scale: float) -> list[tuple[float, float, float]]:
+        """The (intersection, union, label's shadow) per fitted label of a candidate (rendered when it was not)."""
         key = (scale, tuple(self.fitted), tuple(round(float(v), 12) for v in values))
         if key not in self._cache:
             self.evaluate([values], scale, budget=False)
@@ -213,7 +225,7 @@ class Objective:
         pairs = self.pairs(values, scale)
         if not pairs:
             return math.nan
-        terms = [max(u - i, 1.0) / max(u, 1.0) ** 2 for i, u in pairs]
+        terms = [max(u - i, 1.0) / max(u if self.kind == "iou" else a, 1.0) ** 2 for i, u, a in pairs]
         return math.sqrt(sum(terms)) / len(pairs)
 
     def masks(self, values: Sequence[float], which: Sequence[int]) -> list[np.ndarray]:

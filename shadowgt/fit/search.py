@@ -50,7 +50,7 @@ CMA_SIGMA0 = 0.2
 """CMA-ES's first step size, a fraction of each parameter's bounds."""
 CMA_TOLX = (2e-3, 1e-3, 2.5e-4)
 """CMA-ES's stopping step size at the first, second and later levels (fractions of the bounds)."""
-CMA_MAX_ITERATIONS = (60, 40, 30)
+CMA_MAX_ITERATIONS = (30, 25, 25)
 """CMA-ES's most generations at the first, second and later levels."""
 LEVEL_SHARE = (0.5, 0.6, 1.0)
 """The share of the renders left that a level may spend (the first, second, later)."""
@@ -120,12 +120,12 @@ def search_1d(obj: Objective, space: ParameterSpace, i: int, base: Sequence[floa
         v[i] = float(min(p.high, max(p.low, x)))
         return v
 
-    xs = np.linspace(p.low, p.high, GRID_POINTS_1D)
     lo, hi = p.low, p.high
     try:
-        for n, scale in enumerate(levels[:-1]):
-            if n:
-                xs = np.linspace(lo, hi, 5)
+        # A grid over the bounds at the coarsest level (the finest too when there is one level), then
+        # the bracket round its best on a 5-point grid at each level between.
+        for n, scale in enumerate(levels[:-1] or levels[:1]):
+            xs = np.linspace(lo, hi, GRID_POINTS_1D if n == 0 else 5)
             fs = obj.evaluate([at(x) for x in xs], scale)
             k = _middle_of_minimum(fs)
             lo, hi = xs[max(k - 1, 0)], xs[min(k + 1, len(xs) - 1)]
