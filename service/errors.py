@@ -19,9 +19,12 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from service.responses import insufficient_storage_body
+
 from shadowgt.assets import AssetError
-from shadowgt.errors import JobNotFound, StorageError
-from shadowgt.models import RequestFieldError
+from shadowgt.errors import InsufficientStorage, JobNotFound, StorageError
+from shadowgt.request.error_text import plain_errors
+from shadowgt.quota import is_disk_full
 from shadowgt.settings import MAX_ERROR_INPUT_CHARS, MAX_ERRORS_REPORTED
 from shadowgt.task import TaskLimitReached
 
@@ -48,18 +51,12 @@ def _clip(text: str, limit: int) -> str:
 
 
 def validation_errors(exc: RequestValidationError) -> list[dict]:
-    """The 422's ``detail``: each error's loc, msg, type and an excerpt of its input."""
+    """The 422's ``detail``: each error's loc, msg, type and an excerpt of its input, in the contract's
+    field paths and plain words (:func:`shadowgt.request.error_text.plain_errors`)."""
     out = []
-    errors = exc.errors()
+    errors = plain_errors(exc.errors())
     for err in errors[:MAX_ERRORS_REPORTED]:
-        err = dict(err)
-        inner = (err.get("ctx") or {}).get("error")
-        if isinstance(inner, RequestFieldError):
-            err["loc"] = [*err.get("loc", ()), *inner.loc]
-            err["msg"] = inner.msg
-        elif isinstance(err.get("msg"), str) and err["msg"].startswith("Value error, "):
-            err["msg"] = err["msg"][len("Value error, "):]
-        err.pop("ctx", None)
+        err["loc"] = list(err["loc"])
         err.pop("url", None)
         if "input" in err:
             err["input"] = input_excerpt(err["input"])
@@ -121,12 +118,19 @@ async def _limit(request: Request, exc: TaskLimitReached):
                         status_code=429, headers={"Retry-After": "10"})
 
 
+async def _no_room(request: Request, exc: InsufficientStorage):
+    return JSONResponse(insufficient_storage_body(exc), status_code=507)
+
+
 async def _storage(request: Request, exc: StorageError):
+    if is_disk_full(exc.__cause__):  # a full disk is the 507 the docs promise, wherever it is met
+        return JSONResponse(insufficient_storage_body(InsufficientStorage("data_dir", str(exc))), status_code=507)
     return JSONResponse({"detail": f"the data directory is unavailable: {exc}"}, status_code=503)
 
 
 HANDLERS = {RequestValidationError: _invalid, StarletteHTTPException: _http, JobNotFound: _not_found,
-            AssetError: _bad_asset, redis.RedisError: _redis_down, TaskLimitReached: _limit, StorageError: _storage}
+            AssetError: _bad_asset, redis.RedisError: _redis_down, TaskLimitReached: _limit,
+            InsufficientStorage: _no_room, StorageError: _storage}
 
 
 def add_exception_handlers(app: FastAPI) -> None:

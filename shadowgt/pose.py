@@ -196,7 +196,9 @@ def _fit_pnp(obj: np.ndarray, img: np.ndarray, k: np.ndarray, dist: np.ndarray, 
         rvec, tvec = cv2.solvePnPRefineLM(obj[inlier], img[inlier], k, dist, rvec, tvec,
                                           criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-15))
     except cv2.error as e:
-        raise PoseError(f"OpenCV could not solve the pose: {str(e).strip().splitlines()[-1][:200]}") from None
+        # OpenCV's own words (an assertion in its source) mean nothing to the caller: say what to do.
+        raise PoseError("no pose can be solved from these points: spread them over the picture and over the world "
+                        f"(not on one line), and check their coordinates ({type(e).__name__})") from None
     return rvec, tvec, inlier
 
 
