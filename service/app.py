@@ -14,7 +14,7 @@ from service.params import strict_parameters
 from shadowgt.queue import JobQueue
 from service.responses import field_error_response  # noqa: F401  (kept importable from here)
 from service.routes import assets, calibrations, evaluate, health, jobs, lab, previews, sun
-from service.routes import camera_poses, footage, timezone
+from service.routes import camera_poses, fits, footage, timezone
 from service.routes import guide
 from shadowgt.settings import Settings, get_settings
 from shadowgt.store import DataDir
@@ -46,6 +46,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(assets.router)
     app.include_router(evaluate.router)
     app.include_router(calibrations.router)
+    app.include_router(fits.router)
     app.include_router(sun.router)
     app.include_router(health.router)
     app.include_router(previews.router)

@@ -24,7 +24,7 @@ from pydantic import BaseModel, ValidationError
 from pydantic.json_schema import models_json_schema
 
 from service.auth import CallerDep
-from service.schemas import PreviewCreate, SunRequest
+from service.schemas import FitCreate, PreviewCreate, SunRequest
 from shadowgt.models import JobRequest
 
 M = TypeVar("M", bound=BaseModel)
@@ -66,7 +66,7 @@ def json_body(model: type[M]):
 JobBody = Annotated[JobRequest, json_body(JobRequest)]
 PreviewBody = Annotated[PreviewCreate, json_body(PreviewCreate)]
 SunBody = Annotated[SunRequest, json_body(SunRequest)]
-BODY_MODELS = [JobRequest, PreviewCreate, SunRequest]
+BODY_MODELS = [JobRequest, PreviewCreate, SunRequest, FitCreate]
 """The JSON bodies the routes take: their schemas go into the OpenAPI components."""
 
 

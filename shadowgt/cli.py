@@ -6,6 +6,7 @@
     shadowgt sun REQUEST.json                print the frame table's time and sun columns as CSV
     shadowgt evaluate TRUTH_DIR PREDICTED_DIR   score predicted masks against ground truth
     shadowgt footage probe FOOTAGE           print a video's or stills' frame table (frame, pts_s, time_utc) as CSV
+    shadowgt fit REQUEST.json LABELS/ --free PATH=LOW:HIGH   fit camera, clock and objects to labelled frames
     shadowgt up [--workers N]                redis-server (when REDIS_URL is unset), workers and the API
     shadowgt api [--host H] [--port P]       the HTTP API and the lab form
     shadowgt worker [--burst]                one render worker on the job queue
@@ -174,6 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--interval-s", type=float, help="stills: seconds between stills, in name order from --start")
     fp.add_argument("--timezone", help="IANA zone of EXIF times without an offset (e.g. Europe/Paris)")
     fp.set_defaults(func=cmd_footage_probe)
+
+    from shadowgt.fit.command import add_command as add_fit_command
+
+    add_fit_command(sub)
 
     from shadowgt.stack import add_commands
 

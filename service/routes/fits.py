@@ -8,7 +8,8 @@ rasterised), the labels' pixels (binary, some shadow in a fitted label: decoded
 in a bounded child process, never in the API's), the free parameters (a number
 the request holds, bounds around its value, a valid request at each bound),
 the holdout and ``max_renders`` (at most ``max_fit_renders``). It then stores
-the body under ``SHADOWGT_DATA_DIR/fits/<id>/`` and queues the fit on the
+the body under ``SHADOWGT_DATA_DIR/fits/<id>/`` (counted to the key's quota;
+507 over it or on a nearly full disk) and queues the fit on the
 analysis queue (``worker/fits.py``); ``202`` with the status URL. A key may
 have ``max_active_fits_per_key`` fits queued or running (429 beyond).
 
@@ -34,7 +35,9 @@ from service.responses import field_error_response
 from service.schemas import BAD_BODY, FitCreate, FitStatus, TaskAccepted
 from shadowgt.assets import AssetNotFound, AssetStore, is_asset_id
 from shadowgt.errors import FitError, JobNotFound
+from shadowgt.fit.labels import check_label_pixels_bounded
 from shadowgt.models import RequestFieldError, check_assets
+from shadowgt.quota import check_room, writing
 from shadowgt.task import PARAMS_FILE, TaskKind, TaskStore
 
 router = APIRouter(prefix="/v1/fits", tags=["fits"])
@@ -42,8 +45,6 @@ KIND = TaskKind.fit
 PLOT_FILE = "plot.png"
 FIT_JOB_TIMEOUT_S = 4 * 3600
 """RQ's limit for one fit."""
-LABEL_CHECK_TIMEOUT_S = 30.0
-LABEL_CHECK_MEMORY_BYTES = 1 << 30
 
 FitBody = Annotated[FitCreate, json_body(FitCreate)]
 
@@ -54,6 +55,8 @@ RESPONSES = {
     **BAD_BODY, **UNAVAILABLE,
     401: {"description": "an API key is required (when the service has keys)"},
     413: {"description": "the body is over max_body_bytes"},
+    507: {"description": "storage refused: the key's byte quota is used up (`loc` names `quota_bytes_per_key`) or "
+                         "the data directory is nearly full (`data_dir`)"},
     422: {"description": "the body is not valid; the error names the field: the request or one of its assets; a "
                          "label's time (the sun below the horizon) or footage_frame; its mask (no such image asset, "
                          "the wrong size, not binary) or polygons; no cast shadow in any fitted label; a free "
@@ -123,21 +126,6 @@ def check_fit(body: FitCreate, data_root, owner: str, max_fit_renders: int) -> d
             "max_renders": max_renders, "method": body.method, "owner": owner}
 
 
-def check_label_pixels(specs: list[dict], holdout: list[int], paths: dict, width_px: int, height_px: int) -> None:
-    """The labels' pixels (binary, the camera's size, some shadow in a fitted label); FitError naming the field.
-
-    Runs in a bounded child process: ``paths`` maps each (label, key) asset to its file.
-    """
-    from shadowgt.fit import fitted_indices
-    from shadowgt.fit.labels import load_labels
-
-    def source(asset_id: str, loc: tuple):
-        return paths[(loc[1], loc[2])]
-
-    labels = load_labels(specs, width_px, height_px, source=source)
-    fitted_indices(labels, holdout)
-
-
 @router.post("", status_code=status.HTTP_202_ACCEPTED, response_model=TaskAccepted, responses=RESPONSES,
              openapi_extra=body_schema(FitCreate))
 async def create_fit(body: FitBody, response: Response, owner: CallerDep, queue: QueueDep, data: DataDirDep,
@@ -154,17 +142,23 @@ async def create_fit(body: FitBody, response: Response, owner: CallerDep, queue:
         source = asset_source(data.root, owner, cam.width_px, cam.height_px)
         paths = {(k, key): source(spec[key], ("labels", k, key)) for k, spec in enumerate(params["labels"])
                  for key in ("mask", "ignore") if key in spec}
-        await run_in_threadpool(_check_pixels_bounded, params["labels"], body.holdout, paths, cam.width_px,
+        await run_in_threadpool(check_label_pixels_bounded, params["labels"], body.holdout, paths, cam.width_px,
                                 cam.height_px)
     except FitError as e:
         raise _invalid(e) from None
+    blob = json.dumps(params).encode()
+    await run_in_threadpool(check_room, queue.redis, owner, data.root, quota_bytes=settings.quota_bytes_per_key,
+                            min_free_disk_bytes=settings.min_free_disk_bytes, incoming_bytes=len(blob),
+                            what="this fit's labels and request")
     tasks = TaskStore(queue.redis, data.root)
     fit_id = tasks.reserve(KIND, owner, settings.max_active_fits_per_key, "max_active_fits_per_key")
 
     def store() -> None:
         folder = tasks.folder(KIND, fit_id)
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / PARAMS_FILE).write_text(json.dumps(params), encoding="utf-8")
+        with writing("the fit's labels and request"):
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / PARAMS_FILE).write_bytes(blob)
+            tasks.charge(KIND, fit_id, owner)
 
     try:
         await run_in_threadpool(store)
@@ -175,16 +169,6 @@ async def create_fit(body: FitBody, response: Response, owner: CallerDep, queue:
     url = f"/v1/fits/{fit_id}"
     response.headers["Location"] = url
     return TaskAccepted(id=fit_id, status_url=url)
-
-
-def _check_pixels_bounded(specs, holdout, paths, width_px, height_px) -> None:
-    """:func:`check_label_pixels` in a child process (decoding never runs in the API's)."""
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    with ProcessPoolExecutor(max_workers=1, mp_context=get_context("forkserver")) as pool:
-        pool.submit(check_label_pixels, specs, holdout, paths, width_px, height_px).result(
-            timeout=LABEL_CHECK_TIMEOUT_S)
 
 
 @router.get("/{fit_id}", response_model=FitStatus, responses={**NOT_FOUND, **UNAVAILABLE})

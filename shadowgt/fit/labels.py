@@ -346,6 +346,37 @@ def load_labels(specs: Sequence[Mapping | Label], width_px: int, height_px: int,
     return out
 
 
+def check_label_pixels(specs: list[dict], holdout: Sequence[int], paths: dict, width_px: int, height_px: int) -> None:
+    """The labels' pixels: each mask binary and of the camera's size, some cast shadow in a fitted label.
+
+    ``paths`` maps each ``(label index, "mask" | "ignore")`` whose value is text (an asset id) to its
+    file. Raises FitError naming the field (:func:`load_labels`, :func:`shadowgt.fit.fitted_indices`).
+    """
+    from shadowgt.fit import fitted_indices
+
+    def source(text: str, loc: tuple):
+        return paths[(loc[1], loc[2])]
+
+    fitted_indices(load_labels(specs, width_px, height_px, source=source), holdout)
+
+
+def check_label_pixels_bounded(specs: list[dict], holdout: Sequence[int], paths: dict, width_px: int,
+                               height_px: int) -> None:
+    """:func:`check_label_pixels` in a bounded child process (:func:`shadowgt.bounded.run_bounded`): the API
+    decodes no image itself. A bound reached is a FitError naming ``labels``."""
+    from shadowgt.bounded import run_bounded
+    from shadowgt.errors import BoundedProcessError
+
+    try:
+        run_bounded(check_label_pixels, specs, list(holdout), paths, width_px, height_px,
+                    cpu_s=limits.ASSET_PARSE_CPU_S, memory_bytes=limits.ASSET_PARSE_MEMORY_BYTES,
+                    timeout_s=limits.ASSET_PARSE_TIMEOUT_S, file_bytes=0, preload=("numpy", "PIL.Image"),
+                    what="reading the labels")
+    except BoundedProcessError as e:
+        raise FitError(("labels",), f"{e}: the labels cost more to read than a fit may (fewer labels, or simpler "
+                                    "polygons)") from None
+
+
 def encode_label_png(mask: np.ndarray) -> bytes:
     """A bool mask as the contract's PNG (255 = cast shadow)."""
     from PIL import Image
