@@ -45,8 +45,12 @@ def render_at(request: dict, truth: dict, times_utc: pd.DatetimeIndex | None = N
     at the request's planned frames (camera clock), as a fit would render them."""
     req = JobRequest.model_validate(request)
     times = frame_times(request) if times_utc is None else times_utc
-    space = ParameterSpace(req, {k: [min(v, nominal_of(req, k)) - 1, max(v, nominal_of(req, k)) + 1]
-                                 for k, v in truth.items()})
+    bounds = {}
+    for k, v in truth.items():
+        n = nominal_of(req, k)
+        d = 0.05 * max(abs(n), abs(v), 1e-3)
+        bounds[k] = [min(v, n) - d, max(v, n) + d]
+    space = ParameterSpace(req, bounds)
     values = [truth[p.name] for p in space.params]
     cand = space.request_at(values)
     return MaskRenderer(parallel=4).render(cand, times + pd.Timedelta(seconds=space.clock_offset_s(values)))
@@ -56,6 +60,16 @@ def nominal_of(req: JobRequest, path: str) -> float:
     from shadowgt.fit.parameters import base_json, nominal_value
 
     return nominal_value(base_json(req, [path])[0], path)
+
+
+def polygons_of(mask: np.ndarray) -> list[list[float]]:
+    """COCO polygons whose rasterisation (a pixel is in when its centre is) is ``mask`` again: the outer
+    boundaries traced on the mask at twice its size, a quarter pixel inside the pixels' edges."""
+    import cv2
+
+    big = np.kron(mask.astype(np.uint8), np.ones((2, 2), np.uint8))
+    contours, _ = cv2.findContours(big, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    return [((c.reshape(-1, 2) + 0.5) / 2.0).ravel().tolist() for c in contours if len(c) >= 3]
 
 
 def labels_of(request: dict, masks: list[np.ndarray]) -> list[dict]:

@@ -17,7 +17,7 @@ import pytest
 
 import shadowgt
 from shadowgt.errors import FitError
-from tests.fit_scene import SCENE, labels_of, render_at, scene
+from tests.fit_scene import SCENE, labels_of, polygons_of, render_at
 
 pytestmark = pytest.mark.timeout(300)
 
@@ -108,21 +108,14 @@ def test_an_object_whose_shadow_is_in_no_label_is_not_identifiable():
     assert e.value.loc == ("free",)
 
 
-def polygons_of(mask: np.ndarray) -> list[list[float]]:
-    """COCO polygons tracing a mask's outer boundaries through its edge pixels' centres."""
-    import cv2
-
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    return [(c.reshape(-1, 2) + 0.5).ravel().tolist() for c in contours if len(c) >= 3]
-
-
 def test_png_coco_and_labelme_labels_give_the_same_fit(tmp_path):
     from shadowgt.fit.labels import encode_label_png, rasterize_coco
 
     masks = render_at(SCENE, {"time.clock_offset_s": 137.0})
     polys = [polygons_of(m) for m in masks]
     drawn = [rasterize_coco(p, 96, 72, ("x",)) for p in polys]
-    assert all(abs(int(a.sum()) - int(m.sum())) <= 0.25 * m.sum() for a, m in zip(drawn, masks))
+    # Holes (a pole's shadow across a building's) are not traced: the drawn labels hold them filled.
+    assert all((a | m).sum() - (a & m).sum() <= 0.02 * m.sum() for a, m in zip(drawn, masks))
     times = [lab["time"] for lab in labels_of(SCENE, masks)]
     as_png = [{"time": t, "mask": encode_label_png(m)} for t, m in zip(times, drawn)]
     as_coco = [{"time": t, "polygons": p} for t, p in zip(times, polys)]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from tests.fit_scene import H, SCENE, W, labels_of, render_at
+from tests.fit_scene import H, SCENE, W, labels_of, polygons_of, render_at
 from tests.stack import wait_for
 
 pytestmark = pytest.mark.timeout(420)
@@ -35,13 +35,6 @@ def upload(client, a: np.ndarray) -> str:
 @pytest.fixture(scope="module")
 def truth() -> list[np.ndarray]:
     return render_at(SCENE, {"time.clock_offset_s": TRUE_OFFSET_S})
-
-
-def polygons_of(mask: np.ndarray) -> list[list[float]]:
-    import cv2
-
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    return [(c.reshape(-1, 2) + 0.5).ravel().tolist() for c in contours if len(c) >= 3]
 
 
 def body(client, truth, **extra) -> dict:
@@ -72,9 +65,7 @@ def test_a_fit_runs_in_a_worker_and_answers_the_fitted_request(stack, truth):
     [p] = res["parameters"]
     assert p["name"] == "time.clock_offset_s" and abs(p["fitted"] - TRUE_OFFSET_S) <= 20 and p["identifiable"]
     assert [f["holdout"] for f in res["frames"]] == [False, False, True]
-    # The polygons trace the edge pixels' centres (about half of those pixels fall outside): a rougher label.
-    fitted, held = res["overall"]["fitted"], res["overall"]["holdout"]
-    assert fitted["after"]["iou"] > fitted["before"]["iou"] and held["after"]["iou"] >= 0.97
+    assert res["overall"]["fitted"]["after"]["iou"] >= 0.97 and res["overall"]["holdout"]["after"]["iou"] >= 0.97
     assert st["progress"]["renders"] == res["renders"] > 0
     plot = client.get(res["plot_url"])
     assert plot.status_code == 200 and plot.headers["content-type"] == "image/png"

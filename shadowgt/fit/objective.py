@@ -145,6 +145,7 @@ class Objective:
         self.on_render = on_render
         self._levels: dict[float, Level] = {}
         self._cache: dict[tuple, tuple[float, list]] = {}
+        self._kept: dict[tuple, list] = {}
         self.failures = 0
         self.best: dict[float, tuple[float, tuple]] = {}
         """Per level scale: (objective, values) of the best candidate so far."""
@@ -169,15 +170,17 @@ class Objective:
         return self.space.validate(scaled_json(d, req, level.width_px, level.height_px))
 
     def evaluate(self, points: Sequence[Sequence[float]], scale: float, which: Sequence[int] | None = None,
-                 *, budget: bool = True) -> list[float]:
+                 *, budget: bool = True, keep: bool = False) -> list[float]:
         """The objective at each of ``points`` (values in the fields' units) at level ``scale``, the
-        candidates rendered at once. ``which`` labels are scored (default the fitted ones)."""
+        candidates rendered at once. ``which`` labels are scored (default the fitted ones); ``keep``
+        keeps their renders (:meth:`rendered`)."""
         which = list(self.fitted if which is None else which)
         level = self.level(scale)
         keys = [(scale, tuple(which), tuple(round(float(v), 12) for v in p)) for p in points]
         todo, jobs = [], []
         for key, p in zip(keys, points):
-            if key in self._cache or key in todo:
+            if (key in self._cache and (not keep or key in self._kept or self._cache[key][0] == INFEASIBLE)) \
+                    or key in todo:
                 continue
             try:
                 jobs.append((self.candidate(p, level), self.instants(p, which)))
@@ -203,6 +206,8 @@ class Objective:
                 pairs = [level.compare(k, m) for k, m in zip(which, masks)]
                 f = float(np.mean([frame_cost(self.kind, *c) for c in pairs])) if pairs else 0.0
                 self._cache[key] = (f, pairs)
+                if keep:
+                    self._kept[key] = masks
         out = [self._cache[k][0] for k in keys]
         if which == self.fitted:
             for f, p in zip(out, points):
@@ -218,6 +223,15 @@ class Objective:
         if key not in self._cache:
             self.evaluate([values], scale, budget=False)
         return self._cache[key][1]
+
+    def rendered(self, values: Sequence[float], scale: float) -> list | None:
+        """The fitted labels' renders of a candidate evaluated with ``keep`` (None if none were kept)."""
+        return self._kept.get((scale, tuple(self.fitted), tuple(round(float(v), 12) for v in values)))
+
+    def weights(self, scale: float) -> list[np.ndarray]:
+        """Each fitted label's scored-pixel weights at ``scale`` (1 where scored)."""
+        level = self.level(scale)
+        return [level.targets[k][1] for k in self.fitted]
 
     def noise(self, values: Sequence[float], scale: float) -> float:
         """How much the objective moves by chance near ``values``: as if each frame's mismatched

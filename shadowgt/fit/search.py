@@ -19,14 +19,15 @@ Parameters are searched in ``[0, 1]`` (their bounds mapped linearly), and
 nowhere outside their bounds.
 
 Uncertainty (:func:`profile`): at the fitted values each parameter is stepped
-both ways, the step grown until the objective rises clearly above its noise,
-and a parabola through the three values gives the curvature ``c``; the
-uncertainty is ``sqrt(2 Δ / c)``, the change that raises the objective by its
-noise ``Δ``. The noise treats each frame's mismatched pixels ``M`` (of a union
-``U``) as counts: ``Δ = sqrt(Σ M_k / U_k²) / K`` over the ``K`` frames, the
-square root of a count being its chance spread. A parameter whose steps to its
-bounds leave the objective within the noise is not identifiable from the
-labels: it has no uncertainty, and the fit warns.
+both ways, the step grown (×4 from 0.2 % of its bounds) until the step raises
+the objective clearly: a step flips ``D`` rendered pixels and adds ``R`` more
+mismatched ones than it removes, and it is significant by ``z = R / sqrt(D)``
+(each frame weighted as the objective weighs it), the flipped pixels' chance
+spread being the square root of their count. ``z`` grows as a power of the
+step; the uncertainty is the step at which ``z = 1``, interpolated between the
+last two steps tried (on a log scale), on the less significant side. A parameter
+whose steps out to its bounds are never significant is not identifiable from
+the labels: it has no uncertainty, and the fit warns.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ LEVEL_SHARE = (0.5, 0.6, 1.0)
 PROFILE_STEP0 = 0.002
 """The profile's first step, a fraction of the bounds (grown ×4 until the objective rises)."""
 PROFILE_RISE = 3.0
-"""A step counts once it raises the objective by this many times its noise."""
+"""A step counts once its rise is this significant (``z``, see the module): the step grows until then."""
 
 
 @dataclass
@@ -262,9 +263,10 @@ def probe(obj: Objective, space: ParameterSpace, nominal: Sequence[float], scale
 def profile(obj: Objective, space: ParameterSpace, values: Sequence[float], active: Sequence[int],
             scale: float) -> dict[int, float | None]:
     """Each active parameter's uncertainty at ``values`` (see the module); None where not identifiable."""
-    f0 = obj.evaluate([values], scale, budget=False)[0]
-    noise = obj.noise(values, scale)
+    obj.evaluate([values], scale, budget=False, keep=True)
+    base = obj.rendered(values, scale)
     steps = {i: PROFILE_STEP0 for i in active}
+    seen: dict[int, list] = {i: [] for i in active}
     out: dict[int, float | None] = {}
     while steps:
         pts, where = [], []
@@ -275,30 +277,50 @@ def profile(obj: Objective, space: ParameterSpace, values: Sequence[float], acti
                 v[i] = min(p.high, max(p.low, values[i] + sign * h * p.span))
                 pts.append(v)
             where.append(i)
-        fs = obj.evaluate(pts, scale, budget=False)
+        obj.evaluate(pts, scale, budget=False, keep=True)
         grow = {}
         for k, i in enumerate(where):
             p = space.params[i]
-            fm, fp = fs[2 * k], fs[2 * k + 1]
-            hm, hp = values[i] - pts[2 * k][i], pts[2 * k + 1][i] - values[i]
-            if max(fm, fp) - f0 < PROFILE_RISE * noise and (hm < p.span or hp < p.span) and steps[i] < 1.0:
+            zs = [_significance(obj, base, values, pts[2 * k + j], scale) for j in (0, 1)]
+            seen[i].append((steps[i], zs))
+            if min(z for z in zs if z is not None) < PROFILE_RISE and steps[i] < 1.0:
                 grow[i] = steps[i] * 4.0
                 continue
-            out[i] = _parabola_sigma(f0, fm, fp, hm, hp, noise)
+            out[i] = _sigma_from_steps(seen[i], p.span)
         steps = grow
     return out
 
 
-def _parabola_sigma(f0: float, fm: float, fp: float, hm: float, hp: float, noise: float) -> float | None:
-    """``sqrt(2 Δ / c)`` for the parabola through (−hm, fm), (0, f0), (hp, fp); None when flat or curved down."""
-    if max(fm, fp) - f0 < PROFILE_RISE * noise:
+def _significance(obj: Objective, base: list, values: Sequence[float], point: Sequence[float],
+                  scale: float) -> float | None:
+    """How clearly the step from ``values`` to ``point`` raises the objective: the rise of each frame's
+    mismatch (pixels, weighted as the objective weighs frames) over the chance spread of the pixels the
+    step flips (their count's square root). None when the step is clipped to nothing (at a bound)."""
+    if list(point) == list(values):
         return None
-    if hm <= 0 or hp <= 0:
-        # At a bound: one side only, the rise as if quadratic from the fitted value.
-        h, f = (hp, fp) if hm <= 0 else (hm, fm)
-        c = 2.0 * (f - f0) / (h * h)
+    other = obj.rendered(point, scale)
+    if other is None:
+        return 0.0  # not renderable there: no evidence either way
+    rise = spread = 0.0
+    for (i0, u0, a), (i1, u1, _), m0, m1, w in zip(obj.pairs(values, scale), obj.pairs(point, scale), base, other,
+                                                     obj.weights(scale)):
+        norm = max(u0 if obj.kind == "iou" else a, 1.0)
+        flipped = float(np.sum(w * (m0 != m1)))
+        rise += ((u1 - i1) - (u0 - i0)) / norm
+        spread += flipped / norm ** 2
+    return rise / math.sqrt(spread) if spread > 0 else 0.0
+
+
+def _sigma_from_steps(seen: list, span: float) -> float | None:
+    """The step at which the rise's significance is 1, from the steps tried (significance grows as a
+    power of the step: interpolated between the last two on a log scale); None when never significant."""
+    pairs = [(h, min(z for z in zs if z is not None)) for h, zs in seen if any(z is not None for z in zs)]
+    if not pairs or pairs[-1][1] < 1.0:
+        return None
+    (h1, z1) = pairs[-1]
+    if len(pairs) > 1 and pairs[-2][1] > 0:
+        h0, z0 = pairs[-2]
+        gamma = max(0.25, math.log(z1 / z0) / math.log(h1 / h0)) if z1 > z0 else 0.5
     else:
-        c = 2.0 * (hm * (fp - f0) + hp * (fm - f0)) / (hp * hm * (hp + hm))
-    if not c > 0:
-        return None
-    return math.sqrt(2.0 * noise / c)
+        gamma = 0.5
+    return h1 * span * (1.0 / z1) ** (1.0 / gamma)
