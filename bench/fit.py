@@ -228,6 +228,7 @@ def markdown(res: dict) -> str:
                              "fit wall time", "CPU s"], score_rows, "lrrrrr")
     r0 = res["runs"][0]
     worst = min(r0["truth_after"]["iou_per_frame"])
+    comparison = methods_table()
     return "\n".join([
         BEGIN, "## M. Fitting the scene to labelled frames (issue 22)", "",
         f"Written by `python3 bench/fit.py` on {res['date_utc']} UTC, code at {res['git']}; load average "
@@ -245,7 +246,39 @@ def markdown(res: dict) -> str:
         "figures are on **synthetic** footage whose truth is known, so they measure how well the fit recovers a "
         "perturbation through label noise, not how well a model matches the world.", "",
         "![Precision and recall per labelled frame, before (faded, dashed) and after (solid) the fit; held-out "
-        "frames shaded](img/fit-before-after.png)", "", END])
+        "frames shaded](img/fit-before-after.png)", "", *comparison, END])
+
+
+METHODS_JSON = ROOT / "docs" / "fit_methods.json"
+"""The comparison that chose the default search and objective (``--method both --objective both --no-publish``,
+kept by hand): its table goes into the section."""
+
+
+def methods_table() -> list[str]:
+    if not METHODS_JSON.is_file():
+        return []
+    m = json.loads(METHODS_JSON.read_text())
+    rows = []
+    for r in m["runs"]:
+        e = r["errors"]
+        rows.append([r["method"], r["objective"], f"{r['wall_s']:.0f}", r["renders"],
+                     f"{e['camera.rotation_deg.yaw']:+.4f}", f"{e['camera.rotation_deg.pitch']:+.4f}",
+                     f"{e['time.clock_offset_s']:+.1f}", f"{100 * e['scene.objects[0].height_m'] / 9.72:+.2f} %",
+                     f"{r['truth_after']['iou']:.4f}", "yes" if all(r["within"].values()) else "**no**",
+                     f"{r['load_start']:.1f} / {r['load_end']:.1f}"])
+    return ["How the default was chosen (the same footage and labels, one run each, "
+            f"{m['date_utc']} UTC at {m['git']}; {m['note']}):", "",
+            md_table(["search", "objective", "wall s", "renders", "yaw error °", "pitch error °", "clock error s",
+                      "height error", "IoU vs truth", "all targets", "load start / end"], rows, "llrrrrrrrll"), "",
+            "CMA-ES renders each generation's candidates at once (8 POV-Ray processes, their start-up waits "
+            "overlapping); Powell's line searches render one candidate at a time, so DE + Powell took about three "
+            "times the wall time for the same accuracy. The mismatch objective (mismatched pixels over the "
+            "labelled shadow) is the default over 1 − IoU: maximising IoU against imperfect labels favours "
+            "larger shadows (a pixel raises the expected IoU once it is shadow with a chance above IoU / (1 + IoU), "
+            "below one half), while a mismatch counts a pixel for whichever it more likely is; with edge noise "
+            "that grew masks more than it shrank them, 1 − IoU put the building 1.3 % too tall (docs/fit.md). "
+            "The clock is the least constrained parameter here (a few seconds move the shadows' tips by a tenth "
+            "of a pixel): single runs scatter by several seconds either way.", ""]
 
 
 if __name__ == "__main__":
