@@ -68,6 +68,7 @@ nav:
   - Guides:
       - The lab form: lab.md
       - Real footage: footage.md
+      - Fitting the scene to footage: fit.md
       - Scenes: scenes.md
       - Cameras: cameras.md
       - What a job writes: outputs.md
@@ -85,6 +86,7 @@ nav:
           - shadowgt.camera: reference/camera.md
           - shadowgt.distortion: reference/distortion.md
           - shadowgt.evaluation: reference/evaluation.md
+          - shadowgt.fit: reference/fit.md
           - shadowgt.calibrate: reference/calibrate.md
           - shadowgt.pose: reference/pose.md
           - shadowgt.mask: reference/mask.md

@@ -151,7 +151,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="docs", help="where BENCHMARKS.md and fit_bench.json go (default docs/)")
     ap.add_argument("--no-publish", action="store_true", help="write the figures to --json only")
     ap.add_argument("--json", default=None, help="with --no-publish: where the figures go (default /tmp/fit_bench.json)")
+    ap.add_argument("--republish", action="store_true", help="rewrite the section from OUT/fit_bench.json (no fit)")
     a = ap.parse_args(argv)
+    if a.republish:
+        res = json.loads((ROOT / a.out / "fit_bench.json").read_text())
+        publish(res, markdown(res), page=ROOT / a.out / "BENCHMARKS.md", markers=(BEGIN, END), printed="")
+        return 0
     import subprocess
 
     uptime = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
@@ -233,7 +238,7 @@ def markdown(res: dict) -> str:
         BEGIN, "## M. Fitting the scene to labelled frames (issue 22)", "",
         f"Written by `python3 bench/fit.py` on {res['date_utc']} UTC, code at {res['git']}; load average "
         f"{r0['load_start'][0]:.2f} at the fit's start, {r0['load_end'][0]:.2f} at its end (`uptime` before: "
-        f"{res['uptime_start']}). Synthetic \"real\" footage: the nominal scene (two buildings, a pole, a kiosk, "
+        f"{res['uptime_start']}; the fit's CPU time, POV-Ray's included, is in the second table). Synthetic \"real\" footage: the nominal scene (two buildings, a pole, a kiosk, "
         "a tree; Querétaro, 23 June 2012, 8 frames 16:00 to 19:00 local) with a perturbation the fit is not told "
         "(yaw +2.0°, pitch −1.0°, clock +90 s, building A 8 % taller), its exact masks at 320 × 240 with label "
         "noise (every edge moved in or out by up to 1 px, a smooth random amount along it, then 1 % of the "
@@ -245,6 +250,8 @@ def markdown(res: dict) -> str:
         "recall, Fig. 10) is rendered truth against hand-labelled **real** footage with the nominal model; these "
         "figures are on **synthetic** footage whose truth is known, so they measure how well the fit recovers a "
         "perturbation through label noise, not how well a model matches the world.", "",
+        "The fit's own plot (against the noisy labels it was given, as a user sees it: the flipped pixels keep "
+        "recall below 1):", "",
         "![Precision and recall per labelled frame, before (faded, dashed) and after (solid) the fit; held-out "
         "frames shaded](img/fit-before-after.png)", "", *comparison, END])
 
@@ -272,13 +279,14 @@ def methods_table() -> list[str]:
                       "height error", "IoU vs truth", "all targets", "load start / end"], rows, "llrrrrrrrll"), "",
             "CMA-ES renders each generation's candidates at once (8 POV-Ray processes, their start-up waits "
             "overlapping); Powell's line searches render one candidate at a time, so DE + Powell took about three "
-            "times the wall time for the same accuracy. The mismatch objective (mismatched pixels over the "
-            "labelled shadow) is the default over 1 − IoU: maximising IoU against imperfect labels favours "
-            "larger shadows (a pixel raises the expected IoU once it is shadow with a chance above IoU / (1 + IoU), "
-            "below one half), while a mismatch counts a pixel for whichever it more likely is; with edge noise "
-            "that grew masks more than it shrank them, 1 − IoU put the building 1.3 % too tall (docs/fit.md). "
-            "The clock is the least constrained parameter here (a few seconds move the shadows' tips by a tenth "
-            "of a pixel): single runs scatter by several seconds either way.", ""]
+            "times the wall time for the same accuracy. Both objectives recover the geometry; the clock is the "
+            "least constrained parameter here (five seconds move the shadows' tips by about a tenth of a pixel) "
+            "and single runs scatter by several seconds either way. The mismatch objective (mismatched pixels over "
+            "the labelled shadow) is the default over 1 − IoU for a reason of principle (docs/fit.md): maximising "
+            "IoU against imperfect labels favours larger shadows (a pixel raises the expected IoU once it is "
+            "shadow with a chance above IoU / (1 + IoU), below one half), while a mismatch counts a pixel for "
+            "whichever it more likely is; here CMA-ES with it met every target and with 1 − IoU missed the clock.",
+            ""]
 
 
 if __name__ == "__main__":
