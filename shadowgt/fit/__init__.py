@@ -119,8 +119,36 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
         ``max_renders``); also when no free parameter moves any labelled pixel.
     """
     t0 = time.monotonic()
-    from shadowgt.api import as_request
     from shadowgt.settings import get_settings
+
+    settings = get_settings()
+    request, labels, fitted, space, instants, max_renders = _inputs(request, labels, free, holdout, max_renders,
+                                                                    method, source, settings.max_fit_renders)
+    cam = request.camera
+    renderer = MaskRenderer(runner, parallel=parallel or min(8, settings.render_processes), scratch_dir=scratch_dir)
+    stage = {"stage": "probe"}
+
+    def on_render(n: int, best: float) -> None:
+        if progress is not None:
+            progress({**stage, "renders": n, "max_renders": max_renders,
+                      "best_objective": None if math.isnan(best) else round(best, 6)})
+
+    obj = Objective(space, labels, instants, fitted, renderer, max_renders=max_renders - renders_reserved(len(space)),
+                    should_stop=should_stop, on_render=on_render, kind=objective)
+    levels = tuple(levels or default_levels(cam.width_px, cam.height_px))
+    values, moves, sigmas, report = _search(obj, space, method, levels, seed, stage, max_renders)
+    stage["stage"] = "score"
+    everything = list(range(len(labels)))
+    before = obj.masks(space.nominal, everything)
+    after = obj.masks(values, everything)
+    on_render(obj.renders, obj.best.get(levels[-1], (math.nan,))[0])
+    return _result(space, labels, fitted, instants, values, moves, sigmas, before, after, obj, report, levels,
+                   time.monotonic() - t0)
+
+
+def _inputs(request, labels, free, holdout, max_renders, method, source, limit: int) -> tuple:
+    """Every input checked before a render: (request, labels, fitted indices, space, instants, max_renders)."""
+    from shadowgt.api import as_request
 
     request = as_request(request)
     if method not in METHODS:
@@ -133,24 +161,17 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
     space = ParameterSpace(request, free, context=_context(request))
     instants = label_instants(request, labels)
     check_daylight(request, labels, instants)
-    settings = get_settings()
-    max_renders = check_max_renders(max_renders, len(space), settings.max_fit_renders)
-    renderer = MaskRenderer(runner, parallel=parallel or min(8, settings.render_processes), scratch_dir=scratch_dir)
-    stage = {"stage": "probe"}
+    return request, labels, fitted, space, instants, check_max_renders(max_renders, len(space), limit)
 
-    def on_render(n: int, best: float) -> None:
-        if progress is not None:
-            progress({**stage, "renders": n, "max_renders": max_renders,
-                      "best_objective": None if math.isnan(best) else round(best, 6)})
 
-    obj = Objective(space, labels, instants, fitted, renderer, max_renders=max_renders - renders_reserved(len(space)),
-                    should_stop=should_stop, on_render=on_render, kind=objective)
+def _search(obj: Objective, space: ParameterSpace, method: str, levels: tuple, seed: int, stage: dict,
+            max_renders: int) -> tuple:
+    """The probe, the search and the profile: (values, which parameters move, uncertainties, report)."""
     moves = probe(obj, space, space.nominal)
     active = [i for i, m in enumerate(moves) if m]
     if not active:
         raise FitError(("free",), "no free parameter moves a rendered shadow across any scored labelled pixel "
                                   "within its bounds: free parameters of objects whose shadows the labels show")
-    levels = tuple(levels or default_levels(cam.width_px, cam.height_px))
     report = SearchReport(method="exact-1d" if len(active) == 1 else method)
     stage["stage"] = "search"
     obj.max_renders = max_renders - renders_reserved(len(space)) + obj.renders
@@ -163,13 +184,7 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
     stage["stage"] = "profile"
     sigmas = profile(obj, space, values, active, levels[-1])
     values = list(obj.best[levels[-1]][1]) if levels[-1] in obj.best else values
-    stage["stage"] = "score"
-    everything = list(range(len(labels)))
-    before = obj.masks(space.nominal, everything)
-    after = obj.masks(values, everything)
-    on_render(obj.renders, obj.best.get(levels[-1], (math.nan,))[0])
-    return _result(space, labels, fitted, instants, values, moves, sigmas, before, after, obj, report, levels,
-                   time.monotonic() - t0)
+    return values, moves, sigmas, report
 
 
 def _context(request: JobRequest) -> dict:

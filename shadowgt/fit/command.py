@@ -40,14 +40,33 @@ def parse_free(items: list[str], request) -> dict[str, list[float]]:
     return out
 
 
+def _load_request(path: str):
+    """The request file validated (mesh paths relative to it), or None with the errors printed."""
+    from pydantic import ValidationError
+
+    from shadowgt.api import as_request
+    from shadowgt.models import RequestFieldError, format_validation_errors
+
+    try:
+        return as_request(Path(path))
+    except OSError as e:
+        print(f"shadowgt: cannot read {path}: {e.strerror}", file=sys.stderr)
+    except ValueError as e:
+        lines = format_validation_errors(e) if isinstance(e, ValidationError) else [
+            f"{'.'.join(map(str, e.loc))}: {e.msg}" if isinstance(e, RequestFieldError) else str(e)]
+        print(f"shadowgt: {path}: the request is not valid:", *(f"  {ln}" for ln in lines), sep="\n", file=sys.stderr)
+    return None
+
+
 def fit_command(args: argparse.Namespace) -> int:
     import shadowgt
-    from shadowgt.cli import load_request
     from shadowgt.errors import FitError
     from shadowgt.fit.labels import encode_label_png
     from shadowgt.progress import Progress
 
-    request = load_request(args.request)
+    request = _load_request(args.request)
+    if request is None:
+        return EXIT_BAD_INPUT
     try:
         free = parse_free(args.free or [], request)
         holdout = [int(x) for x in args.holdout.split(",") if x.strip()] if args.holdout else []
