@@ -20,6 +20,7 @@ PUBLIC = {
     "JobRequest", "RequestFieldError", "sun_table", "render", "RenderResult", "evaluate", "Evaluation",
     "EvaluationError", "ShadowgtError", "RenderError", "PovrayNotFound", "PovrayFailed", "PovrayTimeout",
     "PovrayOutputInvalid", "SceneRejected", "StorageError", "JobNotFound", "footage_times", "FootageError",
+    "fit", "FitResult", "FitError",
 }
 
 
@@ -32,6 +33,10 @@ def test_the_public_surface_is_what_all_names():
     import shadowgt.evaluation as ev_module
 
     assert shadowgt.evaluate is not ev_module and callable(shadowgt.evaluate)
+    # shadowgt.fit is the fit's package and callable as its function, its modules at hand either way.
+    import shadowgt.fit.labels as labels_module
+
+    assert callable(shadowgt.fit) and shadowgt.fit.labels is labels_module and shadowgt.fit.FitResult is shadowgt.FitResult
 
 
 def test_exception_tree():
