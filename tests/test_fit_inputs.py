@@ -179,10 +179,8 @@ def test_paths_and_the_request_at_given_values():
     assert np.allclose(a.forward, b.forward, atol=1e-12) and np.allclose(a.up, b.up, atol=1e-12)
     fitted = space.fitted_request([-33.0, 30.0])
     assert fitted.camera.look_at_m is None and fitted.camera.rotation_deg.yaw == -33.0
-    if "clock_offset_s" in type(fitted.time).model_fields:
-        assert fitted.time.clock_offset_s == 30.0
-    else:  # until time.clock_offset_s exists: the range moves with the clock
-        assert (fitted.start_utc - req.start_utc).total_seconds() == 30.0
+    assert fitted.time.clock_offset_s == 30.0 and fitted.time.start == req.time.start
+    assert (fitted.start_utc - req.start_utc).total_seconds() == 30.0
     b = buildings_with_height_scale({"type": "buildings", "height_property": "h", "default_height_m": 5.0,
                                      "geojson": {"type": "FeatureCollection", "features": [
                                          {"type": "Feature", "properties": {"h": "12 m"}},

@@ -70,7 +70,7 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
         method: str = "cmaes", objective: str = "mismatch", levels: Sequence[float] | None = None,
         parallel: int | None = None,
         runner=None, progress: Callable[[dict], None] | None = None, should_stop: Callable[[], bool] | None = None,
-        seed: int = 1, scratch_dir: str | Path | None = None, source=None) -> FitResult:
+        seed: int = 1, scratch_dir: str | Path | None = None, source=None, footage=None) -> FitResult:
     """Fit a request's free parameters to labelled frames.
 
     Parameters
@@ -107,6 +107,8 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
         The search's random seed (the same inputs and seed give the same fit).
     source : callable, optional
         Resolves a label's ``mask`` text (an asset id) to image bytes or a path.
+    footage : shadowgt.footage.FootageInfo, optional
+        A footage-timed request's footage: its frames' times, for labels given by ``footage_frame``.
 
     Returns
     -------
@@ -123,7 +125,7 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
 
     settings = get_settings()
     request, labels, fitted, space, instants, max_renders = _inputs(request, labels, free, holdout, max_renders,
-                                                                    method, source, settings.max_fit_renders)
+                                                                    method, source, settings.max_fit_renders, footage)
     cam = request.camera
     renderer = MaskRenderer(runner, parallel=parallel or min(8, settings.render_processes), scratch_dir=scratch_dir)
     stage = {"stage": "probe"}
@@ -146,7 +148,7 @@ def fit(request: JobRequest | Mapping[str, Any] | str | Path, labels: Sequence[M
                    time.monotonic() - t0)
 
 
-def _inputs(request, labels, free, holdout, max_renders, method, source, limit: int) -> tuple:
+def _inputs(request, labels, free, holdout, max_renders, method, source, limit: int, footage=None) -> tuple:
     """Every input checked before a render: (request, labels, fitted indices, space, instants, max_renders)."""
     from shadowgt.api import as_request
 
@@ -159,7 +161,7 @@ def _inputs(request, labels, free, holdout, max_renders, method, source, limit: 
     labels = load_labels(labels, cam.width_px, cam.height_px, source=source)
     fitted = fitted_indices(labels, holdout)
     space = ParameterSpace(request, free, context=_context(request))
-    instants = label_instants(request, labels)
+    instants = label_instants(request, labels, footage)
     check_daylight(request, labels, instants)
     return request, labels, fitted, space, instants, check_max_renders(max_renders, len(space), limit)
 
@@ -212,33 +214,49 @@ def fitted_indices(labels: list[Label], holdout: Sequence[int]) -> list[int]:
     return fitted
 
 
-def label_instants(request: JobRequest, labels: list[Label]) -> pd.DatetimeIndex:
+def label_instants(request: JobRequest, labels: list[Label], footage=None) -> pd.DatetimeIndex:
     """Each label's instant on the camera's clock (before any clock offset), UTC.
 
-    A ``time`` without an offset is local in ``location.timezone``; a ``footage_frame`` is that
-    frame of the request's frame table (its instant less the request's own clock offset).
+    A ``time`` without an offset is local in ``location.timezone``. A ``footage_frame`` of a
+    footage-timed request is that frame of its footage (``footage``: its
+    :class:`~shadowgt.footage.FootageInfo`), at the footage's own clock; of a range or a list of
+    instants, that frame of the request's frame table, less the request's own clock offset.
     """
     from shadowgt.request.time import localize
 
     zone = request.location.zone
-    plan = None
+    clock = None
     out = []
     for k, lab in enumerate(labels):
+        loc = ("labels", k, "time" if lab.time is not None else "footage_frame")
         if lab.time is not None:
             try:
                 out.append(pd.Timestamp(localize(lab.time, zone)).tz_convert("UTC"))
             except ValueError as e:
-                raise FitError(("labels", k, "time"), str(e)) from None
+                raise FitError(loc, str(e)) from None
             continue
-        if plan is None:
-            from shadowgt.plan import plan_frames
-
-            plan = plan_frames(request)
-        if not lab.footage_frame < len(plan):
-            raise FitError(("labels", k, "footage_frame"), f"the request plans {len(plan)} frames (0 to "
-                                                           f"{len(plan) - 1}); this label names frame {lab.footage_frame}")
-        out.append(plan.times_utc[lab.footage_frame] - pd.Timedelta(seconds=nominal_clock_offset_s(request)))
+        if clock is None:
+            clock, what = _frame_clock(request, footage, loc)
+        if not lab.footage_frame < len(clock):
+            raise FitError(loc, f"{what} {len(clock)} frames (0 to {len(clock) - 1}); this label names frame "
+                                f"{lab.footage_frame}")
+        out.append(pd.Timestamp(int(clock[lab.footage_frame]), unit="ns", tz="UTC"))
     return pd.DatetimeIndex(out)
+
+
+def _frame_clock(request: JobRequest, footage, loc: tuple):
+    """Every frame's camera-clock instant (int64 ns) that a ``footage_frame`` indexes, and what it counts."""
+    from shadowgt.models import TimeFootage
+
+    if isinstance(request.time, TimeFootage):
+        if footage is None:
+            raise FitError(loc, "a footage-timed request's frames are its footage's: give its times (the fit's "
+                                "footage), or label the frame by its time")
+        return np.asarray(footage.time_utc_ns, dtype=np.int64), "the footage has"
+    from shadowgt.plan import plan_frames
+
+    offset_ns = round(nominal_clock_offset_s(request) * 1e9)
+    return plan_frames(request).times_utc.asi8 - offset_ns, "the request plans"
 
 
 def check_daylight(request: JobRequest, labels: list[Label], instants: pd.DatetimeIndex) -> None:

@@ -169,7 +169,6 @@ class ParameterSpace:
         self.nominal_request = request
         self.context = dict(context or {})
         self.base, self.converted_from = base_json(request, list(free))
-        self.has_clock_field = isinstance(self.base.get("time"), dict) and "clock_offset_s" in self.base["time"]
         self.params = [self._parameter(name, bounds) for name, bounds in free.items()]
         for p in self.params:
             for bound in (p.low, p.high):
@@ -243,15 +242,10 @@ class ParameterSpace:
         return nominal_clock_offset_s(self.nominal_request)
 
     def fitted_request(self, values: Sequence[float]) -> JobRequest:
-        """The request at ``values`` as a job would take it: the clock offset in ``time.clock_offset_s``
-        where the request has that field, else ``time.start`` and ``time.end`` moved by it."""
+        """The request at ``values`` as a job would take it, the fitted clock offset in ``time.clock_offset_s``."""
         d = self.request_json(values)
-        offset = self.clock_offset_s(values)
         if CLOCK in self.names:
-            if self.has_clock_field:
-                d["time"]["clock_offset_s"] = offset
-            else:
-                _shift_time_range(d, self.nominal_request, offset)
+            d["time"]["clock_offset_s"] = self.clock_offset_s(values)
         return self.validate(d)
 
 
@@ -291,20 +285,8 @@ def base_json(request: JobRequest, names: Sequence[str]) -> tuple[dict, str | No
 
 
 def nominal_clock_offset_s(request: JobRequest) -> float:
-    """The request's own ``time.clock_offset_s`` (0 when its time form has none)."""
-    v = getattr(request.time, "clock_offset_s", 0.0)
-    return float(v or 0.0)
-
-
-def _shift_time_range(d: dict, request: JobRequest, offset_s: float) -> None:
-    # Without a clock_offset_s field the same frames are those of a range moved by the offset:
-    # the frame table then shows the corrected (true) instants.
-    from datetime import timedelta
-
-    t = d["time"]
-    for key, aware in (("start", request.start_utc), ("end", request.end_utc)):
-        local = (aware + timedelta(seconds=offset_s)).astimezone(request.location.zone)
-        t[key] = local.isoformat()
+    """The request's own ``time.clock_offset_s`` (seconds; every form of ``time`` has one, default 0)."""
+    return float(request.time.clock_offset_s)
 
 
 def keep_geometry(source: JobRequest, target: JobRequest) -> None:
