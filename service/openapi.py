@@ -98,6 +98,11 @@ LINKS = {
     },
     ("post", "/v1/assets", "201"): {"GetAsset": ("get", "/v1/assets/{asset_id}", {"asset_id": "$response.body#/id"})},
     ("post", "/v1/assets", "200"): {"GetAsset": ("get", "/v1/assets/{asset_id}", {"asset_id": "$response.body#/id"})},
+    ("post", "/v1/fits", "202"): {
+        "GetFit": ("get", "/v1/fits/{fit_id}", {"fit_id": "$response.body#/id"}),
+        "GetFitPlot": ("get", "/v1/fits/{fit_id}/plot.png", {"fit_id": "$response.body#/id"}),
+        "CancelFit": ("delete", "/v1/fits/{fit_id}", {"fit_id": "$response.body#/id"}),
+    },
     ("post", "/v1/calibrations", "202"): {
         "GetCalibration": ("get", "/v1/calibrations/{calibration_id}", {"calibration_id": "$response.body#/id"}),
     },

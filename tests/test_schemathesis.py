@@ -43,7 +43,7 @@ FILE_NAMES = ["mask.png", "image.png", "shadowless.png", "attached.png", "penumb
 def seeded_path_parameters(ids: dict[str, str]) -> dict[str, list]:
     """Path parameter → real values to draw from beside the generated one."""
     return {"job_id": [ids["job"]], "evaluation_id": [ids["evaluation"]], "preview_id": [ids["preview"]],
-            "calibration_id": [ids["calibration"]], "asset_id": [ids["image"], ids["mesh"]], "index": [0, 1],
+            "calibration_id": [ids["calibration"]], "fit_id": [ids["fit"]], "asset_id": [ids["image"], ids["mesh"]], "index": [0, 1],
             "name": FILE_NAMES}
 
 
