@@ -253,10 +253,12 @@ def _frame_clock(request: JobRequest, footage, loc: tuple):
             raise FitError(loc, "a footage-timed request's frames are its footage's: give its times (the fit's "
                                 "footage), or label the frame by its time")
         return np.asarray(footage.time_utc_ns, dtype=np.int64), "the footage has"
-    from shadowgt.plan import plan_frames
+    from shadowgt.plan import plan_frames, plan_times
 
     offset_ns = round(nominal_clock_offset_s(request) * 1e9)
-    return plan_frames(request).times_utc.asi8 - offset_ns, "the request plans"
+    # The instants alone unless night frames are dropped (which takes the sun at every one).
+    times = plan_frames(request).times_utc if request.time.skip_night else plan_times(request.location, request.time)[0]
+    return times.asi8 - offset_ns, "the request plans"
 
 
 def check_daylight(request: JobRequest, labels: list[Label], instants: pd.DatetimeIndex) -> None:
