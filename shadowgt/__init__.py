@@ -39,7 +39,11 @@ References
    Multimedia Tools and Applications.
 """
 
-from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
+from typing import TYPE_CHECKING
+
+# The exceptions cost nothing to import; everything else loads on first use (module __getattr__
+# below), so `import shadowgt`, and every command line start, pays only for what it touches:
+# pydantic, pandas, pvlib and PIL are most of a second.
 from shadowgt.errors import (
     FitError,
     FootageError,
@@ -53,27 +57,49 @@ from shadowgt.errors import (
     ShadowgtError,
     StorageError,
 )
-from shadowgt.evaluation import EvaluationError
-from shadowgt.request import JobRequest, RequestFieldError
+
+if TYPE_CHECKING:
+    from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
+    from shadowgt.evaluation import EvaluationError
+    from shadowgt.fit import FitResult
+    from shadowgt.footage.probe import footage_times
+    from shadowgt.request import JobRequest, RequestFieldError
 
 __version__ = "0.2.0"
 
+_LAZY = {
+    "JobRequest": "shadowgt.request",
+    "RequestFieldError": "shadowgt.request",
+    "sun_table": "shadowgt.api",
+    "render": "shadowgt.api",
+    "RenderResult": "shadowgt.api",
+    "evaluate": "shadowgt.api",
+    "Evaluation": "shadowgt.api",
+    "EvaluationError": "shadowgt.evaluation",
+    "footage_times": "shadowgt.footage.probe",
+    "fit": "shadowgt.fit",
+    "FitResult": "shadowgt.fit",
+}
+"""Public name → the module that defines it, imported when the name is first read."""
+
 
 def __getattr__(name: str):
-    # shadowgt.footage_times loads the footage package on first use: `import shadowgt` (and so
-    # every command line start) stays as it was.
-    if name == "footage_times":
-        from shadowgt.footage.probe import footage_times
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
+    import importlib
 
-        return footage_times
-    if name in ("fit", "FitResult"):
+    if name == "fit":
         # shadowgt.fit is the fit package, itself callable as the fit function (shadowgt.fit.fit), so
         # that shadowgt.fit(...) and its modules (shadowgt.fit.labels, ...) are both at hand.
-        import importlib
+        return importlib.import_module("shadowgt.fit")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # the next read is an ordinary attribute
+    return value
 
-        module = importlib.import_module("shadowgt.fit")
-        return module if name == "fit" else module.FitResult
-    raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 __all__ = [
