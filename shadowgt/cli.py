@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
     fp.add_argument("--timezone", help="IANA zone of EXIF times without an offset (e.g. Europe/Paris)")
     fp.set_defaults(func=cmd_footage_probe)
 
-    from shadowgt.fit.command import add_command as add_fit_command
+    from shadowgt.fit_command import add_command as add_fit_command
 
     add_fit_command(sub)
 

@@ -1,5 +1,8 @@
 """``shadowgt fit REQUEST.json LABELS/ --free PATH=LOW:HIGH ...``: fit a request to labelled frames.
 
+Outside the ``shadowgt.fit`` package, whose import loads numpy, pydantic and cma: ``shadowgt --help``
+builds this command's parser and must stay light (tests/test_startup.py).
+
 Writes into ``--out`` (default ``fit/``): ``request.json`` (the fitted request,
 ready for ``shadowgt render`` or ``POST /v1/jobs``), ``result.json`` (what
 ``GET /v1/fits/{id}`` answers as ``result``), ``plot.png`` (precision and recall
