@@ -1017,6 +1017,19 @@ MUTANTS = [
            "    if len(names) != frame_count:\n        return False\n", "    if not names:\n        return False\n",
            ("tests/test_startup.py::test_every_frame_of_a_batch_must_be_whole_before_povray_is_left",),
            "POV-Ray is killed once its first frame is whole, before the rest of the batch"),
+    Mutant("lab-fit-clicks-in-css-pixels", "service/static/js/fit.js",
+           "fit.current.push([round((ev.clientX - r.left) * c.width / r.width), round((ev.clientY - r.top) * c.height / r.height)]);",
+           "fit.current.push([round(ev.clientX - r.left), round(ev.clientY - r.top)]);",
+           ("tests/test_lab_browser.py::test_fit_labels_drawn_and_uploaded_recover_the_clock_and_make_a_new_job",),
+           "a polygon drawn on the lab's fit canvas is sent in CSS pixels, not the camera's: the label misses its shadow"),
+    Mutant("lab-fit-after-overlay-is-the-nominal", "service/static/js/fit.js",
+           "        previewMask(res.request, lab.frame)", "        previewMask(fit.sent.request, lab.frame)",
+           ("tests/test_lab_browser.py::test_fit_labels_drawn_and_uploaded_recover_the_clock_and_make_a_new_job",),
+           "the lab's after overlay renders the job's own request, not the fitted one"),
+    Mutant("lab-fit-new-job-from-the-nominal", "service/static/js/fit.js",
+           "  const req = fit?.result?.request;\n", "  const req = state.job?.request;\n",
+           ("tests/test_lab_browser.py::test_fit_labels_drawn_and_uploaded_recover_the_clock_and_make_a_new_job",),
+           "New job from the fitted request fills the form with the job's request: the fitted clock is lost"),
 ]
 
 

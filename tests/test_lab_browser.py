@@ -872,7 +872,7 @@ GUIDE_LINKS = {  # the anchor in /guide/lab/ -> where the page puts its link
     "location": "#fs-location legend", "time": "#fs-time legend", "camera": "#fs-camera legend",
     "footage": "#fs-footage legend", "pose-points": "#backdrop-box", "scene": "#fs-scene legend",
     "output": "#fs-output legend", "preview": ".preview h3", "job-page": "#job-view .job-head h1",
-    "api-key": "#key-form",
+    "api-key": "#key-form", "fit": "#fit-card h2",
 }
 
 
@@ -1406,3 +1406,86 @@ def test_axe_finds_no_violations_on_the_form_and_the_job_page(browser, stack, ap
             assert axe_violations(pg) == [], f"the job page at {w} px"
         finally:
             ctx.close()
+
+
+# ---------------------------------------------------------------------------- the fit (issue 22)
+
+FIT_OFFSET_S = 137.0  # the camera clock's error the labels carry and the fit is not told
+
+
+def pick_job_frame(page, i: int) -> None:
+    page.locator("#frame-slider").evaluate(f"(s) => {{ s.value = {i}; s.dispatchEvent(new Event('input')); }}")
+
+
+def click_polygons(page, polygons: list[list[float]], w: int, h: int) -> None:
+    """Click each polygon's corners on the fit's canvas (camera pixels → CSS pixels), closing each."""
+    box = page.locator("#fit-canvas").bounding_box()
+    for poly in polygons:
+        for x, y in zip(poly[0::2], poly[1::2]):
+            page.mouse.click(box["x"] + x * box["width"] / w, box["y"] + y * box["height"] / h)
+        page.click("#fit-close-poly")
+
+
+def test_fit_labels_drawn_and_uploaded_recover_the_clock_and_make_a_new_job(page, api, tmp_path):
+    """On a finished job's page: a mask uploaded for one frame and polygons drawn on another (held
+    out), the camera clock freed (its bounds filled around its value), the fit followed to its end,
+    the fitted offset with its uncertainty, the plot and the before/after overlays shown, and "New
+    job from the fitted request" carries the offset into the form. Bad input names the field."""
+    from playwright.sync_api import expect
+
+    from tests.fit_scene import H, SCENE, W, polygons_of, render_at
+
+    truth = render_at(SCENE, {"time.clock_offset_s": FIT_OFFSET_S})
+    mask_png = tmp_path / "frame3.png"  # the low sun's long shadows: they pin the clock
+    Image.fromarray(np.where(truth[3], 255, 0).astype(np.uint8)).save(mask_png)
+    job_id = api.post("/v1/jobs", json=SCENE).json()["id"]
+    page.goto(f"/jobs/{job_id}")
+    page.wait_for_selector("body[data-job-status='finished']", timeout=JOB_TIMEOUT_MS)
+    pick_job_frame(page, 3)
+    expect(page.locator("#fit-frame")).to_have_text("frame 3")
+    page.click("#fit-start")
+    expect(page.locator("#fit-error")).to_contain_text("labels: label the cast shadows")
+    page.set_input_files("#fit-mask-file", str(mask_png))
+    expect(page.locator("#fit-labels tr")).to_have_count(1)
+    pick_job_frame(page, 0)
+    expect(page.locator("#fit-frame")).to_have_text("frame 0")
+    click_polygons(page, polygons_of(truth[0]), W, H)
+    page.click("#fit-add-label")
+    expect(page.locator("#fit-labels tr")).to_have_count(2)
+    expect(page.locator("#fit-labels tr").nth(1)).to_contain_text("4 polygons")
+    page.locator("#fit-labels tr").nth(1).locator(".fit-holdout").check()
+    # The free parameter's bounds come around its value; bounds that leave it out are the API's 422.
+    row = page.locator("#fit-free tr").first
+    row.locator(".fit-path").fill("time.clock_offset_s")
+    row.locator(".fit-path").dispatch_event("change")
+    expect(row.locator(".fit-low")).to_have_value("-600")
+    expect(row.locator(".fit-high")).to_have_value("600")
+    row.locator(".fit-low").fill("60")
+    page.click("#fit-start")
+    expect(page.locator("#fit-error")).to_contain_text("free.time.clock_offset_s")
+    row.locator(".fit-low").fill("-600")
+    page.click("#fit-start")
+    page.wait_for_selector("body[data-fit-status='finished']", timeout=240_000)
+    fitted = page.locator("#fit-params tr").first.locator(".fit-fitted").inner_text()
+    value, unc = (float(x) for x in fitted.split(" ± "))
+    assert abs(value - FIT_OFFSET_S) <= 20 and 0 < unc < 120, fitted
+    expect(page.locator("#fit-overall tr")).to_have_count(2)  # the fitted and the held-out labels
+    # The drawn label, held out, is the truth traced pixel for pixel: the fitted clock renders it back.
+    held_iou = page.locator("#fit-overall tr").nth(1).locator("td").nth(1).inner_text()
+    assert float(held_iou.split(" → ")[1]) >= 0.95, held_iou
+    assert page.locator("#fit-plot").evaluate("(i) => i.complete && i.naturalWidth") == 900
+    page.wait_for_selector("#fit-overlays[data-done='1']", timeout=120_000)
+    # Each overlay pair: fewer pixels where label and render disagree after the fit than before.
+    wrong = page.evaluate("""() => [...document.querySelectorAll('#fit-overlays .fit-pair')].map((f) =>
+        [...f.querySelectorAll('canvas')].map((c) => {
+          const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data; let n = 0;
+          for (let i = 0; i < d.length; i += 4) if (d[i] === 214 || d[i] === 47) n++;
+          return n; }))""")
+    assert len(wrong) == 2 and all(len(p) == 2 and p[1] < p[0] for p in wrong), wrong
+    assert wrong[0][1] <= 0.1 * truth[3].sum(), wrong
+    page.click("#fit-apply")
+    page.wait_for_selector("#form-view:not([hidden])")
+    req = export_from_form(page)
+    assert req["time"]["clock_offset_s"] == pytest.approx(value, abs=1e-3)
+    assert {k: req["camera"]["rotation_deg"][k] for k in ("yaw", "pitch")} == SCENE["camera"]["rotation_deg"]
+    print(f"fit in the lab: {fitted} s, {held_iou} held-out IoU, disagreeing pixels before/after {wrong}")

@@ -11,6 +11,9 @@
  *   pose:changed      a pose point was added, moved, typed or removed (pose.js)
  *   sun:answered      POST /v1/sun answered the form's place and time (its warnings; [] when it failed)
  *   summary:changed   the summary (frame count, estimate) became stale or fresh again (summary.js): Submit follows
+ *   job:shown         the job page shows a job (its id): what belonged to the job before is dropped (fit.js)
+ *   job:loaded        the job's request came in (state.job.request)
+ *   job:frames        a page of the job's frame table came in (state.job.frames)
  *   assets:loaded     an asset record the sketch asked for came in (assets.js)
  */
 

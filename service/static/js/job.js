@@ -2,6 +2,7 @@
  * warnings), its frame table a page at a time, the frame slider and thumbnails, cancel,
  * the downloads, and "new job from this request". */
 import {api, apiKey, authHeaders} from "./api.js";
+import {emit} from "./bus.js";
 import {$, badge, el} from "./dom.js";
 import {saveDraft} from "./draft.js";
 import {fillForm} from "./form.js";
@@ -71,6 +72,7 @@ export function showJob(id) {
   $("#reuse-btn").classList.remove("primary");
   ["#download-link", "#download-istd", "#download-istd-test"].forEach((sel) => ($(sel).hidden = false));
   if (!jobRates) api("GET", "/v1/estimate-rates").then((r) => { if (r.ok) jobRates = r.data; });
+  emit("job:shown", id);
   pollJob();
 }
 
@@ -174,7 +176,9 @@ async function pollJob() {
   const job = r.data;
   const statusChanged = j.status !== job.status;
   j.status = job.status;
+  const first = !j.request;
   j.request = job.request;
+  if (first) emit("job:loaded");
   if (statusChanged) {
     const b = Object.assign(badge(job.status), {id: "job-status"});
     b.setAttribute("role", "status");
@@ -233,6 +237,7 @@ function updateFrames() {
   slider.max = Math.max(0, frames.length - 1);
   if (j.follow && done.length) slider.value = done[done.length - 1].index;
   showSliderFrame();
+  emit("job:frames");
   // Thumbnails: the latest frames rendered.
   const latest = done.slice(-8);
   const key = latest.map((f) => f.index).join(",");

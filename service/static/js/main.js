@@ -8,6 +8,7 @@ import {restoreDraft, wireDraft} from "./draft.js";
 import {linkErrors, setSlot} from "./errors.js";
 import {loadRates, updateEstimate} from "./estimate.js";
 import {formEdited, lensMode, orientMode, switchLensMode, switchOrientMode, updateDerived} from "./form.js";
+import {wireFit} from "./fit.js";
 import {closeJob, showJob, wireJob} from "./job.js";
 import {wirePose} from "./pose.js";
 import {PRESETS, loadPreset, wirePresets} from "./presets.js";
@@ -83,6 +84,7 @@ function wire() {
   wireSketch();
   wirePose();
   wireDraft();
+  wireFit();
   wireJob();
   wireLightbox();
   wireForm();
