@@ -69,6 +69,7 @@ nav:
       - The lab form: lab.md
       - Footage as the input: footage-input.md
       - Real footage: footage.md
+      - Fitting the scene to footage: fit.md
       - Scenes: scenes.md
       - Cameras: cameras.md
       - What a job writes: outputs.md
@@ -86,6 +87,7 @@ nav:
           - shadowgt.camera: reference/camera.md
           - shadowgt.distortion: reference/distortion.md
           - shadowgt.evaluation: reference/evaluation.md
+          - shadowgt.fit: reference/fit.md
           - shadowgt.calibrate: reference/calibrate.md
           - shadowgt.pose: reference/pose.md
           - shadowgt.mask: reference/mask.md

@@ -13,6 +13,7 @@ The Python API::
     result = shadowgt.render(req, "out/")         # masks/, images/, shadowless/, frames.csv
     shadowgt.evaluate("out/", "predicted/")       # precision, recall, IoU, BER
     shadowgt.footage_times("cam.mp4")             # frame, pts_s, time_utc of a video or stills (shadowgt.footage)
+    shadowgt.fit(req, "labels/", free={"camera.rotation_deg.yaw": [-5, 5]})   # register the scene to footage
 
 The package is the domain; ``service`` (HTTP) and ``worker`` (RQ) import it and
 never each other.
@@ -28,7 +29,8 @@ Exceptions (:mod:`shadowgt.errors`)::
     │   └── SceneRejected
     ├── StorageError
     ├── JobNotFound
-    └── FootageError
+    ├── FootageError
+    └── FitError
 
 References
 ----------
@@ -43,6 +45,7 @@ from typing import TYPE_CHECKING
 # below), so `import shadowgt`, and every command line start, pays only for what it touches:
 # pydantic, pandas, pvlib and PIL are most of a second.
 from shadowgt.errors import (
+    FitError,
     FootageError,
     JobNotFound,
     PovrayFailed,
@@ -58,6 +61,7 @@ from shadowgt.errors import (
 if TYPE_CHECKING:
     from shadowgt.api import Evaluation, RenderResult, evaluate, render, sun_table
     from shadowgt.evaluation import EvaluationError
+    from shadowgt.fit import FitResult
     from shadowgt.footage.probe import footage_times
     from shadowgt.request import JobRequest, RequestFieldError
 
@@ -73,6 +77,8 @@ _LAZY = {
     "Evaluation": "shadowgt.api",
     "EvaluationError": "shadowgt.evaluation",
     "footage_times": "shadowgt.footage.probe",
+    "fit": "shadowgt.fit",
+    "FitResult": "shadowgt.fit",
 }
 """Public name → the module that defines it, imported when the name is first read."""
 
@@ -83,6 +89,10 @@ def __getattr__(name: str):
         raise AttributeError(f"module 'shadowgt' has no attribute {name!r}")
     import importlib
 
+    if name == "fit":
+        # shadowgt.fit is the fit package, itself callable as the fit function (shadowgt.fit.fit), so
+        # that shadowgt.fit(...) and its modules (shadowgt.fit.labels, ...) are both at hand.
+        return importlib.import_module("shadowgt.fit")
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value  # the next read is an ordinary attribute
     return value
@@ -112,4 +122,7 @@ __all__ = [
     "JobNotFound",
     "footage_times",
     "FootageError",
+    "fit",
+    "FitResult",
+    "FitError",
 ]

@@ -9,6 +9,7 @@ import {linkErrors, setSlot} from "./errors.js";
 import {loadRates, updateEstimate} from "./estimate.js";
 import {formEdited, lensMode, orientMode, setTimeMode, switchLensMode, switchOrientMode, timeMode, updateDerived} from "./form.js";
 import {wireFootage} from "./footage.js";
+import {wireFit} from "./fit.js";
 import {closeJob, showJob, wireJob} from "./job.js";
 import {wirePose} from "./pose.js";
 import {PRESETS, loadPreset, wirePresets} from "./presets.js";
@@ -86,6 +87,7 @@ function wire() {
   wireSketch();
   wirePose();
   wireDraft();
+  wireFit();
   wireJob();
   wireLightbox();
   wireForm();
