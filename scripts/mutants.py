@@ -450,6 +450,12 @@ MUTANTS = [
            "                    return _kill_group(proc), True\n", "                    return b\"\", True\n",
            ("tests/test_povray_wait.py::test_frames_come_back_when_the_last_is_written_and_povray_is_killed",),
            "the frames are read and POV-Ray is left running in its sandbox"),
+    Mutant("fit-footage-not-looked-up", "service/routes/fits.py",
+           "        ref = footage_for(request, footage_store, owner) if footage_store is not None else None\n",
+           "        ref = None\n",
+           ("tests/test_key_isolation.py::test_another_key_cannot_use_an_object_from_a_body",),
+           "a fit of a footage-timed request takes any key's footage id unchecked, and cannot place a label "
+           "given by footage_frame"),
     Mutant("repeated-query-parameter-accepted", "service/app.py",
            "dependencies=[Depends(single_query_values),\n", "dependencies=[\n",
            ("tests/test_hostile_inputs.py::test_a_query_parameter_given_twice_is_422_naming_it[/v1/jobs-limit=1&limit=2-limit]",),

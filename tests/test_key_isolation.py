@@ -139,6 +139,9 @@ def body_with_reference(path: str, component: str, field: str, ids: dict) -> dic
         return req
     if path == "/v1/previews":
         return {"request": req, "frame_index": 0, **extra}
+    if path == "/v1/fits" and component == "TimeFootage":
+        # A label drawn, not uploaded: the only object of A's in the body is the request's footage.
+        return fit_body("", request=req, footage_frame=0, polygons=[LABEL_POLYGON])
     if path == "/v1/fits" and not extra:
         # A's label for the fit; B's request names A's mesh or texture first, and is refused for it.
         return fit_body(ids["label"], request=req)
@@ -213,7 +216,7 @@ def test_another_key_cannot_use_an_object_from_a_body(world, doc):
             ("/v1/previews", "Mesh", "asset"), ("/v1/jobs", "TimeFootage", "footage"),
             ("/v1/sun", "TimeFootage", "footage"), ("/v1/previews", "TimeFootage", "footage"),
             ("/v1/fits", "FitLabel", "mask"), ("/v1/fits", "FitLabel", "ignore"),
-            ("/v1/fits", "Mesh", "asset")} <= set(found), found
+            ("/v1/fits", "Mesh", "asset"), ("/v1/fits", "TimeFootage", "footage")} <= set(found), found
 
 
 def test_another_key_sees_none_of_a_keys_ids_in_any_listing(world, doc):

@@ -82,6 +82,7 @@ def _fit(store, fit_id: str, params: dict, cancel: threading.Event, folder):
         store.report(KIND, fit_id, {**p, "fraction": round(min(1.0, p["renders"] / total), 4)})
 
     request = JobRequest.model_validate(params["request"])
+    footage = _footage(store.redis, s.data_dir, request, owner)
     runner = PovrayRunner(povray=s.povray, timeout_s=s.povray_timeout_s, sandbox=s.sandbox, cancel=cancel)
     scratch = folder / SCRATCH_DIR
     scratch.mkdir(parents=True, exist_ok=True)
@@ -89,8 +90,21 @@ def _fit(store, fit_id: str, params: dict, cancel: threading.Event, folder):
         return shadowgt.fit(request, params["labels"], free=params["free"], holdout=params.get("holdout", []),
                             max_renders=params.get("max_renders"), method=params.get("method", "cmaes"),
                             runner=runner, progress=progress, should_stop=cancel.is_set, source=source,
-                            scratch_dir=scratch)
+                            scratch_dir=scratch, footage=footage)
     finally:
         import shutil
 
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _footage(connection, data_dir, request, owner: str):
+    """A footage-timed request's footage (its frames' times place ``footage_frame`` labels), or None."""
+    from shadowgt.footage.reference import footage_for
+    from shadowgt.footage.store import FootageStore
+    from shadowgt.models import RequestFieldError
+
+    try:
+        ref = footage_for(request, FootageStore(connection, data_dir), owner)
+    except RequestFieldError as e:
+        raise FitError(("request", *e.loc), f"{e.msg} (it was removed since the fit was posted)") from None
+    return ref.info if ref is not None else None

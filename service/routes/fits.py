@@ -36,6 +36,8 @@ from service.schemas import BAD_BODY, FitCreate, FitStatus, TaskAccepted
 from shadowgt.assets import AssetNotFound, AssetStore, is_asset_id
 from shadowgt.errors import FitError, JobNotFound
 from shadowgt.fit.labels import check_label_pixels_bounded
+from shadowgt.footage.reference import footage_for
+from shadowgt.footage.store import FootageStore
 from shadowgt.models import RequestFieldError, check_assets
 from shadowgt.quota import check_room, writing
 from shadowgt.task import PARAMS_FILE, TaskKind, TaskStore
@@ -91,8 +93,11 @@ def asset_source(data_root, owner: str, width_px: int, height_px: int):
     return source
 
 
-def check_fit(body: FitCreate, data_root, owner: str, max_fit_renders: int) -> dict:
-    """Every check of a fit but its labels' pixels; the params the worker runs (raises FitError)."""
+def check_fit(body: FitCreate, data_root, owner: str, max_fit_renders: int, footage_store=None) -> dict:
+    """Every check of a fit but its labels' pixels; the params the worker runs (raises FitError).
+
+    A footage-timed request's footage is looked up in ``footage_store`` for ``owner`` (another key's
+    is no such footage), and its frames' times place the labels given by ``footage_frame``."""
     from shadowgt.fit import check_daylight, check_max_renders, label_instants
     from shadowgt.fit.labels import Label
     from shadowgt.fit.parameters import ParameterSpace
@@ -100,8 +105,10 @@ def check_fit(body: FitCreate, data_root, owner: str, max_fit_renders: int) -> d
     request = body.request
     try:
         check_assets(request, AssetStore.in_data_dir(data_root), owner)
+        ref = footage_for(request, footage_store, owner) if footage_store is not None else None
     except RequestFieldError as e:
         raise FitError(("request", *e.loc), e.msg) from None
+    footage = ref.info if ref is not None else None
     cam = request.camera
     specs = [lab.model_dump(exclude_none=True) for lab in body.labels]
     source = asset_source(data_root, owner, cam.width_px, cam.height_px)
@@ -117,7 +124,7 @@ def check_fit(body: FitCreate, data_root, owner: str, max_fit_renders: int) -> d
 
     stand_ins = [Label(mask=np.zeros((1, 1), bool), time=_label_time(s["time"], ("labels", k, "time"))
                        if "time" in s else None, footage_frame=s.get("footage_frame")) for k, s in enumerate(specs)]
-    check_daylight(request, stand_ins, label_instants(request, stand_ins))
+    check_daylight(request, stand_ins, label_instants(request, stand_ins, footage))
     for j, k in enumerate(body.holdout):
         if not 0 <= k < len(specs):
             raise FitError(("holdout", j), f"must be a label's index, from 0 to {len(specs) - 1}")
@@ -137,7 +144,8 @@ async def create_fit(body: FitBody, response: Response, owner: CallerDep, queue:
     overall scores of the fitted and the held-out labels, and the plot's URL.
     """
     try:
-        params = await run_in_threadpool(check_fit, body, data.root, owner, settings.max_fit_renders)
+        params = await run_in_threadpool(check_fit, body, data.root, owner, settings.max_fit_renders,
+                                         FootageStore(queue.redis, data.root))
         cam = body.request.camera
         source = asset_source(data.root, owner, cam.width_px, cam.height_px)
         paths = {(k, key): source(spec[key], ("labels", k, key)) for k, spec in enumerate(params["labels"])
