@@ -160,7 +160,7 @@ def render_sequence(request_dict: dict, plan, indices=None, *, processes: int | 
 
     Returns wall seconds (FrameRenderer.render: render, masks, PNG encoding, atomic writes),
     the results, and the masks read back afterwards when asked (not timed)."""
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.store import FileKind, FrameStore
     from shadowgt.mask import read_mask_png
     from shadowgt.pipeline import FrameRenderer, FrameStatus

@@ -117,7 +117,7 @@ def scores_against(truth: list[np.ndarray], masks: list[np.ndarray]) -> dict:
 def clock_request(request: dict, offset_s: float) -> dict:
     """``request`` with its instants moved by the clock (``time.clock_offset_s`` where the request has it)."""
     from shadowgt.fit.parameters import ParameterSpace
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
 
     space = ParameterSpace(JobRequest.model_validate(request), {"time.clock_offset_s": [-3600.0, 3600.0]})
     return space.fitted_request([offset_s]).model_dump(mode="json")
@@ -167,7 +167,7 @@ def main(argv=None) -> int:
         nominal = render_masks(NOMINAL, work / "nominal")
         before = scores_against(truth, nominal)
         from shadowgt.plan import plan_frames
-        from shadowgt.models import JobRequest
+        from shadowgt.request import JobRequest
 
         times = plan_frames(JobRequest.model_validate(NOMINAL)).times_local
         labels = [{"time": t.isoformat(), "mask": noisy(m, rng)} for t, m in zip(times, truth)]

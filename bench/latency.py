@@ -71,7 +71,7 @@ BREAKDOWN = r"""
 import json, sys, tempfile, time, threading
 import numpy as np
 import shadowgt.povray as pv
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.pipeline import FrameRenderer
 from shadowgt.plan import plan_frames
 from shadowgt.store import FrameStore

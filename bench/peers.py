@@ -71,7 +71,7 @@ def scene(quick: bool) -> dict:
 
 def suns(req: dict, n: int) -> list[tuple[float, float]]:
     """(scene azimuth, apparent elevation) of ``n`` daylight frames spread over the example's sequence."""
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.plan import plan_frames
 
     plan = plan_frames(JobRequest.model_validate(req))
@@ -92,7 +92,7 @@ def sun_vector(az_deg: float, el_deg: float) -> np.ndarray:
 def run_shadowgt(req: dict, sun_list, images: bool, suns_per_frame: int | None = None):
     import shutil
 
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.plan import FramePlan
     from shadowgt.pipeline import FrameRenderer
     from shadowgt.store import FileKind, FrameStore

@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.common import load_example, log, machine_info, md_table, publish  # noqa: E402
-from shadowgt.models import JobRequest  # noqa: E402
+from shadowgt.request import JobRequest  # noqa: E402
 from shadowgt.passes import SunPasses, SunSet  # noqa: E402
 from shadowgt.penumbra import disc_sample_directions, disc_samples, penumbra_png_values  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402

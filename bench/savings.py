@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.common import publish  # noqa: E402
-from shadowgt.models import JobRequest  # noqa: E402
+from shadowgt.request import JobRequest  # noqa: E402
 from shadowgt.store import FileKind, FrameStore  # noqa: E402
 from shadowgt.mask import read_mask_png  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402

@@ -51,7 +51,7 @@ def big_mesh() -> dict:
     import trimesh
 
     from shadowgt.assets import parse_asset
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.scene import prepare_scene
 
     sphere = trimesh.creation.uv_sphere(radius=1.0, count=[225, 225])

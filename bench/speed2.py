@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.common import TreeCpu, known_sun_plan, log, md_table, publish  # noqa: E402
 from bench.scenes import sweep_request, sweep_suns  # noqa: E402
-from shadowgt.models import JobRequest  # noqa: E402
+from shadowgt.request import JobRequest  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
 from shadowgt.plan import plan_frames  # noqa: E402
 from shadowgt.store import FileKind, FrameStore  # noqa: E402

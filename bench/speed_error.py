@@ -121,7 +121,7 @@ def _median_time(fn, repeats: int = 5) -> float:
 def cost_split(cfgd: dict, pipeline: dict | None = None, grid_rows: list | None = None) -> dict:
     """Where one frame's time goes, from one instrumented render a pass (POV-Ray statistics on)."""
     from shadowgt import settings as scfg
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.store import atomic_write
     from shadowgt.mask import (default_difference_threshold, difference_cast_shadow_mask, encode_png,
                              exact_cast_shadow_mask, linear_to_srgb8)

@@ -35,7 +35,7 @@ def config(quick: bool) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.plan import plan_frames
 
     rows = []

@@ -37,7 +37,7 @@ def paper_way(request_dict: dict, plan, indices: list[int]) -> dict:
     """The paper's way: per frame, one POV-Ray process for the image with shadows, then one
     for the shadowless image, then the difference mask in numpy; images and mask stored as PNG."""
     from shadowgt import settings as cfg
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.store import FileKind, FrameStore
     from shadowgt.mask import default_difference_threshold, difference_cast_shadow_mask, encode_png, linear_to_srgb8
     from shadowgt.truth.cast import darkest_albedo
@@ -69,7 +69,7 @@ def paper_way(request_dict: dict, plan, indices: list[int]) -> dict:
 
 
 def run(quick: bool = False) -> dict:
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.store import FileKind
     from shadowgt.mask import read_mask_png
     from shadowgt.plan import plan_frames

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from bench.common import TreeCpu, load_example, log, machine_info, md_table, publish  # noqa: E402
-from shadowgt.models import JobRequest  # noqa: E402
+from shadowgt.request import JobRequest  # noqa: E402
 from shadowgt.pipeline import FrameRenderer, FrameStatus  # noqa: E402
 from shadowgt.plan import plan_frames  # noqa: E402
 from shadowgt.store import FrameStore  # noqa: E402

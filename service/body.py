@@ -25,7 +25,7 @@ from pydantic.json_schema import models_json_schema
 
 from service.auth import CallerDep
 from service.schemas import FitCreate, PreviewCreate, SunRequest
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 
 M = TypeVar("M", bound=BaseModel)
 

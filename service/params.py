@@ -1,7 +1,7 @@
 """One rule for the values of query, path and form parameters: the JSON text of the declared type.
 
 A JSON body cannot send ``"640"`` for an integer or ``640.0`` for a count (the request models
-take JSON numbers and booleans strictly: ``shadowgt.models.Number``, ``Count``, ``Flag``), but a
+take JSON numbers and booleans strictly: ``shadowgt.request.Number``, ``Count``, ``Flag``), but a
 query, path or form value arrives as text, and pydantic's lax parsing reads far more than the
 API documents: ``4_5`` as 45, ``1.0`` as frame 1, ``yes``, ``on`` and ``1`` as true. Here each
 such value must be written as JSON writes a value of its type:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import HTTPException
 
 from shadowgt.errors import InsufficientStorage
-from shadowgt.models import RequestFieldError
+from shadowgt.request import RequestFieldError
 
 STORAGE = {507: {"description": "storage refused: the key's byte quota would be passed (`loc` names "
                                 "`quota_bytes_per_key`) or the data directory is full or nearly full (`data_dir`)"}}

@@ -1,4 +1,4 @@
-"""The API's response models (the request model is ``shadowgt.models.JobRequest``)."""
+"""The API's response models (the request model is ``shadowgt.request.JobRequest``)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, field_validator, model_validator
 
-from shadowgt.models import (EXAMPLE_REQUEST, Count, Distortion, Intrinsics, IsoDatetime, JobRequest, Location, Number,
+from shadowgt.request import (EXAMPLE_REQUEST, Count, Distortion, Intrinsics, IsoDatetime, JobRequest, Location, Number,
                              TimeForm, TimeRange, check_time)
 from shadowgt.settings import MAX_IMAGE_SIDE_PX, POSE_MAX_POINTS
 from shadowgt.queue import JobStatus

@@ -24,13 +24,13 @@ from typing import Any, Callable, Mapping
 
 import pandas as pd
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 
 __all__ = ["RenderResult", "Evaluation", "as_request", "sun_table", "render", "evaluate"]
 
 
 def as_request(request: JobRequest | Mapping[str, Any] | str | Path) -> JobRequest:
-    """A validated :class:`~shadowgt.models.JobRequest` from a model, a dict or a JSON file.
+    """A validated :class:`~shadowgt.request.JobRequest` from a model, a dict or a JSON file.
 
     Parameters
     ----------
@@ -93,7 +93,7 @@ def sun_table(request: JobRequest | Mapping[str, Any] | str | Path, *, footage_o
 
     Raises
     ------
-    pydantic.ValidationError, shadowgt.models.RequestFieldError
+    pydantic.ValidationError, shadowgt.request.RequestFieldError
         When the request is not valid or cannot be planned.
 
     Notes
@@ -171,7 +171,7 @@ def render(request: JobRequest | Mapping[str, Any] | str | Path, out_dir: str | 
 
     Raises
     ------
-    pydantic.ValidationError, shadowgt.models.RequestFieldError
+    pydantic.ValidationError, shadowgt.request.RequestFieldError
         When the request is not valid or cannot be planned (nothing is written).
     shadowgt.errors.StorageError
         When ``out_dir`` cannot be written.

@@ -37,7 +37,7 @@ from shadowgt.store import atomic_write
 
 MESH_FORMATS = ("obj", "ply", "stl", "off", "glb")
 IMAGE_FORMATS = ("png", "jpeg")
-_ID = re.compile(r"[0-9a-f]{64}")  # as shadowgt.models.ASSET_ID
+_ID = re.compile(r"[0-9a-f]{64}")  # as shadowgt.request.ASSET_ID
 OPEN_OWNER = "_open"
 """Owner folder name of assets uploaded to a service without API keys."""
 PARSE_PRELOAD = ("numpy", "trimesh", "PIL.Image", "shadowgt.assets")
@@ -365,8 +365,8 @@ class AssetStore:
 
 
 def referenced_assets(request) -> set[str]:
-    """Ids of the assets a :class:`~shadowgt.models.JobRequest` uses: its meshes and textures."""
-    from shadowgt.models import Mesh, textured_surfaces
+    """Ids of the assets a :class:`~shadowgt.request.JobRequest` uses: its meshes and textures."""
+    from shadowgt.request import Mesh, textured_surfaces
 
     ids = {obj.asset for obj in request.scene.objects if isinstance(obj, Mesh)}
     ids |= {texture.asset for _, texture in textured_surfaces(request)}

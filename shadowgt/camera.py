@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from shadowgt.models import Camera
+from shadowgt.request import Camera
 
 UP_ENU = np.array([0.0, 0.0, 1.0])
 NORTH_ENU = np.array([0.0, 1.0, 0.0])

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shadowgt.models import Distortion
+from shadowgt.request import Distortion
 from shadowgt.camera import CameraFrame
 
 MAX_PAD_FRACTION = 0.5

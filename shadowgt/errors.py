@@ -24,7 +24,7 @@
     └── FitError                    a fit's input (labels, free parameters, limits) cannot be used; names the field
 
 Request validation errors are pydantic's ``ValidationError``; checks that span
-fields raise :class:`shadowgt.models.RequestFieldError`, which names the field.
+fields raise :class:`shadowgt.request.RequestFieldError`, which names the field.
 """
 
 from __future__ import annotations

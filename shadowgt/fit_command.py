@@ -48,7 +48,7 @@ def _load_request(path: str):
     from pydantic import ValidationError
 
     from shadowgt.api import as_request
-    from shadowgt.models import RequestFieldError, format_validation_errors
+    from shadowgt.request import RequestFieldError, format_validation_errors
 
     try:
         return as_request(Path(path))

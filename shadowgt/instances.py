@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shadowgt.models import Box, Buildings, Cone, CrownShape, Cylinder, JobRequest, Mesh, Prism, Sphere, Tree
+from shadowgt.request import Box, Buildings, Cone, CrownShape, Cylinder, JobRequest, Mesh, Prism, Sphere, Tree
 
 OBJECTS_DIR = "objects"
 SHADOWS_DIR = "shadows"

@@ -70,7 +70,7 @@ def objects_request(request_json: dict) -> dict:
     so object types added later (meshes, buildings) are covered without a list;
     the request is validated first, so colours left at their defaults are there to change.
     """
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
 
     req = JobRequest.model_validate(request_json).model_dump(mode="json")
 

@@ -42,7 +42,7 @@ from shadowgt.daylight import sequence_exposure
 from shadowgt.distortion import DistortionWarp, build_warp
 from shadowgt.errors import PovrayOutputInvalid, StorageError
 from shadowgt.mask import exact_cast_shadow_mask, unpack_cast_shadow_bits, unpack_exact_mask_passes
-from shadowgt.models import DistortionOutput, JobRequest, LightingModel
+from shadowgt.request import DistortionOutput, JobRequest, LightingModel
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
 from shadowgt.region import PixelRegion, cast_shadow_region, cover_rectangles

@@ -23,7 +23,7 @@ import numpy as np
 
 from shadowgt import settings as cfg
 from shadowgt.errors import RenderCanceled, RenderError, StorageError
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.passes import (  # noqa: F401  (CANVAS_SUPERSAMPLE … are imported from here too)
     CANVAS_SUPERSAMPLE,
     GBUFFER_CACHE_DIR,

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from shadowgt import settings as limits
-from shadowgt.models import (JobRequest, Location, NorthReference, RequestFieldError, TimeFootage, TimeInstants,
+from shadowgt.request import (JobRequest, Location, NorthReference, RequestFieldError, TimeFootage, TimeInstants,
                              TimeRange, check_time_range, footage_bounds, instants_utc_ns)
 from shadowgt.sun import decimal_year, spa_sun_position, sun_direction_enu, wmm_declination_deg
 

@@ -25,7 +25,7 @@ import numpy as np
 
 import povtemplates
 from shadowgt import settings as cfg
-from shadowgt.models import Box, Buildings, Cone, CrownShape, Cylinder, Heightfield, JobRequest, Mesh, Prism, Sphere, Tree
+from shadowgt.request import Box, Buildings, Cone, CrownShape, Cylinder, Heightfield, JobRequest, Mesh, Prism, Sphere, Tree
 from shadowgt.camera import CameraFrame, camera_frame
 from shadowgt.texture import file_name as texture_file_name
 from shadowgt.texture import load as load_texture

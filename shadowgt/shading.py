@@ -48,7 +48,7 @@ import numpy as np
 
 from shadowgt import settings as cfg
 from shadowgt.mask import linear_to_srgb8
-from shadowgt.models import (Box, Buildings, Cone, Cylinder, DistortionOutput, JobRequest, MaskMethod, Mesh, Prism,
+from shadowgt.request import (Box, Buildings, Cone, Cylinder, DistortionOutput, JobRequest, MaskMethod, Mesh, Prism,
                              Sphere, Tree)
 from shadowgt.scene import SKY_COLOR
 

@@ -10,7 +10,7 @@ Alpha is dropped (textures are opaque), EXIF orientation is not applied (the
 stored pixel order is the image).
 
 The file POV-Ray reads is named by index (``tex0.png``, ``tex1.png`` …, in the
-order :func:`shadowgt.models.textured_surfaces` first meets each asset),
+order :func:`shadowgt.request.textured_surfaces` first meets each asset),
 never from the request.
 """
 
@@ -23,7 +23,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from shadowgt.models import JobRequest, textured_surfaces
+from shadowgt.request import JobRequest, textured_surfaces
 from shadowgt.settings import MAX_TEXTURES_PER_SCENE
 
 FILE_NAME = re.compile(r"tex(\d+)\.png")

@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from shadowgt import settings as limits
-from shadowgt.models import JobRequest, Location, RequestFieldError
+from shadowgt.request import JobRequest, Location, RequestFieldError
 from shadowgt.plan import IRRADIANCE_COLUMNS, FramePlan, TimeSelection, _iso_utc, plan_at_times, select_instants
 from shadowgt.sun import spa_sun_position
 from shadowgt.store import FrameStore, atomic_write

@@ -54,7 +54,7 @@ def timezone_warnings(location, start: datetime) -> list[dict]:
 
     Parameters
     ----------
-    location : shadowgt.models.Location
+    location : shadowgt.request.Location
         The request's place (latitude, longitude, timezone).
     start : datetime
         The request's start; naive means local time in ``location.timezone``.
@@ -90,7 +90,7 @@ def timezone_warnings(location, start: datetime) -> list[dict]:
 
 
 def request_warnings(request, first_utc=None) -> list[dict]:
-    """Every warning of a :class:`~shadowgt.models.JobRequest`: its time zone, and its time (instants out
+    """Every warning of a :class:`~shadowgt.request.JobRequest`: its time zone, and its time (instants out
     of order or given twice). The zone is checked at ``first_utc`` (the first planned instant), else
     at the time's first instant as given (none for footage without ``start``)."""
     from shadowgt.request.time import first_instant, time_warnings

@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.store import FileKind, FrameStore
 from shadowgt.mask import read_mask_png
 from shadowgt.pipeline import FrameRenderer, FrameStatus

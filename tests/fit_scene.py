@@ -10,7 +10,7 @@ import pandas as pd
 
 from shadowgt.fit.parameters import ParameterSpace
 from shadowgt.fit.render import MaskRenderer
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.plan import plan_frames
 
 W, H = 96, 72

@@ -89,7 +89,7 @@ def test_a_sun_lifted_above_the_horizon_by_refraction_lights_the_scene(tmp_path)
     horizon but refraction lifts it ~0.3 deg above; lighting uses the apparent elevation
     (CONTRACT), so the 1 m pole casts its ~200 m shadow. Planned by SPA, not given."""
     from shadowgt.mask import read_mask_png
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.pipeline import FrameRenderer, FrameStatus
     from shadowgt.plan import plan_frames
     from shadowgt.store import FileKind, FrameStore

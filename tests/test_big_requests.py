@@ -15,7 +15,7 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.settings import Settings
 from tests.conftest import make_request
 from tests.stack import free_port, stack_env, start_api, stop_process

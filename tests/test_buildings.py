@@ -17,7 +17,7 @@ from pyproj import Transformer
 
 from shadowgt import settings as limits
 from shadowgt.geo import lonlat_to_enu
-from shadowgt.models import JobRequest, format_validation_errors
+from shadowgt.request import JobRequest, format_validation_errors
 from shadowgt.scene import shadow_casters
 from tests.conftest import BASE_REQUEST, make_request, render_known_suns
 

@@ -21,7 +21,7 @@ from fastapi.testclient import TestClient
 from PIL import Image
 
 from shadowgt.calibrate import DETECT_MAX_SIDE_PX, CalibrationInputError, calibrate_chessboard
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from tests.conftest import make_request, render_known_suns
 from tests.stack import wait_for
 

@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 import shadowgt
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.plan import plan_frames
 from tests.analytic import reference_masks
 from tests.conftest import make_request

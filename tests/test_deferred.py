@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.povray import PovrayRunner
 from shadowgt.mask import linear_to_srgb8

@@ -17,7 +17,7 @@ import pytest
 from PIL import Image
 from pydantic import ValidationError
 
-from shadowgt.models import JobRequest, format_validation_errors
+from shadowgt.request import JobRequest, format_validation_errors
 from tests import analytic
 from tests.analytic import boundary_band, iou
 from tests.conftest import make_request, render_known_suns
@@ -275,7 +275,7 @@ def test_output_options_validation():
 
 
 def test_distortion_apply_limits_the_image_size():
-    from shadowgt.models import DISTORTED_MAX_IMAGE_PIXELS
+    from shadowgt.request import DISTORTED_MAX_IMAGE_PIXELS
 
     req = make_request(output={"distortion": "apply"})
     req["camera"] = calibrated_camera(BARREL, width_px=4096, height_px=3072)

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from pydantic import ValidationError
 
-from shadowgt.models import JobRequest, format_validation_errors
+from shadowgt.request import JobRequest, format_validation_errors
 
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

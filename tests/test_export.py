@@ -108,7 +108,7 @@ def test_attached_mask_is_the_self_shadow_of_the_analytic_cylinder(tmp_path):
 
 
 def test_attached_mask_of_a_night_frame_is_empty(tmp_path):
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.store import FrameStore
     from shadowgt.pipeline import FrameRenderer
     from shadowgt.truth.attached import attached_path

@@ -145,7 +145,7 @@ def test_povray_that_writes_garbage_or_crashes_is_retried_then_the_frame_fails(s
     counter = tmp / "calls"
     job_req = make_request(time={"start": "2012-06-23T15:00:00", "end": "2012-06-23T15:05:00", "step_s": 60})
 
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.plan import plan_frames
     from shadowgt.scene import prepare_scene
 

@@ -13,7 +13,7 @@ from PIL import Image
 
 from shadowgt.fit.labels import encode_label_png
 from shadowgt.plan import plan_frames
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from tests.fit_scene import SCENE, render_at
 from tests.stack import ROOT
 

@@ -16,7 +16,7 @@ from shadowgt.errors import FitError
 from shadowgt.fit.labels import (encode_label_png, folder_label_specs, label_from_spec, labelme_polygons,
                                  rasterize_coco, stem_instant)
 from shadowgt.fit.parameters import ParameterSpace, buildings_with_height_scale, parse_path
-from shadowgt.models import EXAMPLE_REQUEST, JobRequest
+from shadowgt.request import EXAMPLE_REQUEST, JobRequest
 from tests.fit_scene import H, SCENE, W
 
 pytestmark = pytest.mark.timeout(60)

@@ -17,7 +17,7 @@ from fastapi import HTTPException
 from fastapi.testclient import TestClient
 
 from shadowgt import settings as limits
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.settings import Settings
 from tests.conftest import make_request
 
@@ -142,7 +142,7 @@ def test_times_that_cannot_be_planned_are_422(client, time_changes, loc):
 
 def test_a_step_of_5e_324_s_cannot_overflow_the_step_count():
     """check_time_range is public (SunRequest uses it): it must refuse, not overflow, whatever step it gets."""
-    from shadowgt.models import Location, RequestFieldError, TimeRange, check_time_range
+    from shadowgt.request import Location, RequestFieldError, TimeRange, check_time_range
 
     req = make_request()
     loc = Location.model_validate(req["location"])

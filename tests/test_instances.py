@@ -13,7 +13,7 @@ from PIL import Image
 from pycocotools import mask as coco_mask
 
 from shadowgt.instances import read_id_png
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.truth.instances import instance_path, write_instance_files
 from shadowgt.plan import FramePlan
@@ -293,7 +293,7 @@ def test_instance_ids_are_bounded_by_16_bits():
     """65,536 instances are refused, naming the field; one fewer passes that check."""
     from pydantic import ValidationError
 
-    from shadowgt.models import format_validation_errors
+    from shadowgt.request import format_validation_errors
 
     req = _over_the_id_limit()
     with pytest.raises(ValidationError) as e:

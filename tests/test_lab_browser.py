@@ -605,7 +605,7 @@ def export_from_form(page) -> dict:
 
 
 def normalised(req: dict) -> dict:
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
 
     return JobRequest.model_validate(req).model_dump(mode="json")
 
@@ -826,7 +826,7 @@ def test_backdrop_points_solve_the_pose_and_the_preview_shows_the_real_frame(pag
     from playwright.sync_api import expect
 
     from shadowgt.camera import camera_frame
-    from shadowgt.models import Camera
+    from shadowgt.request import Camera
 
     open_form(page)
     small_cylinder(page)
@@ -1160,7 +1160,7 @@ def test_pose_points_by_keyboard_drag_blank_rows_sigma_and_warnings(page, api, t
     from playwright.sync_api import expect
 
     from shadowgt.camera import camera_frame
-    from shadowgt.models import Camera
+    from shadowgt.request import Camera
 
     open_form(page)
     small_cylinder(page)
@@ -1266,7 +1266,7 @@ def test_backdrop_note_follows_the_camera_and_offers_the_photos_size(page, tmp_p
 
 def camera_frame_of(req: dict):
     from shadowgt.camera import camera_frame
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
 
     return camera_frame(JobRequest.model_validate(req).camera)
 

@@ -14,7 +14,7 @@ from pydantic import ValidationError
 from shadowgt.assets import AssetStore, parse_asset
 from shadowgt.camera import camera_frame
 from shadowgt.mask import read_mask_png
-from shadowgt.models import JobRequest, format_validation_errors
+from shadowgt.request import JobRequest, format_validation_errors
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.region import cast_shadow_region
 from shadowgt.scene import object_bounds, prepare_scene, shadow_casters

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from shadowgt.instances import read_id_png
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.plan import FramePlan
 from shadowgt.store import FrameStore

@@ -13,7 +13,7 @@ import pytest
 
 from shadowgt import settings as cfg
 from shadowgt.mask import exact_cast_shadow_mask, unpack_cast_shadow_bits, unpack_exact_mask_passes
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.pipeline import FrameRenderer, FrameStatus, render_cast_shadows, render_mask_passes
 from shadowgt.povray import PovrayRunner
 from shadowgt.store import FrameStore

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.penumbra import disc_sample_directions, disc_samples, solar_disc_radius_deg
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.truth.penumbra import penumbra_path

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from tests.conftest import make_request
 from shadowgt.plan import plan_frames
 

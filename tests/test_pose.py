@@ -16,7 +16,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from shadowgt.camera import camera_frame, rotation_forward_right_up
-from shadowgt.models import Camera, JobRequest
+from shadowgt.request import Camera, JobRequest
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.plan import FramePlan
 from shadowgt.pose import PoseError, rotation_deg_from_matrix, solve_pose

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from shadowgt.camera import camera_frame
-from shadowgt.models import Camera
+from shadowgt.request import Camera
 from shadowgt.pose import PoseError, solve_pose
 from shadowgt.pose_conditioning import pose_warnings
 

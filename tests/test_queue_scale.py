@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.plan import plan_frames
 from shadowgt.queue import (
     RECORD,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from tests.analytic import reference_masks, sun_vector
 from tests.conftest import make_request
 from shadowgt.camera import camera_frame

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.store import FileKind, FrameStore
 from tests.conftest import make_request
 from shadowgt.mask import read_mask_png

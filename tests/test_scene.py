@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from tests.analytic import assert_exact_mask, reference_masks
 from tests.conftest import make_request, render_known_suns
 from shadowgt.camera import camera_frame

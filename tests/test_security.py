@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from shadowgt.errors import SceneRejected
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.settings import Settings
 from tests.conftest import make_request
 from shadowgt.povray import PovrayRunner

@@ -330,6 +330,6 @@ def test_openapi_models_have_examples(stack):
     schemas = client.get("/openapi.json").json()["components"]["schemas"]
     for name in ("JobRequest", "JobAccepted", "JobPublic", "FrameWithAttached", "SunRequest", "Health"):
         assert schemas[name].get("examples"), name
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
 
     JobRequest.model_validate(schemas["JobRequest"]["examples"][0])

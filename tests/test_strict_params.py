@@ -239,7 +239,7 @@ def test_every_typed_field_of_every_json_body_takes_only_json_numbers_and_boolea
                     assert r.status_code == 422, (path, where, lax, r.status_code)
                     locs = [["body", *contract_loc(e["loc"][1:], body)] for e in r.json()["detail"]]
                     full = ["body", *where]
-                    # A boolean in a vector is named at the vector (shadowgt.models._Strict looks one level deep).
+                    # A boolean in a vector is named at the vector (shadowgt.request._Strict looks one level deep).
                     named = [full] + ([full[:-1]] if isinstance(full[-1], int) and lax is True else [])
                     assert len(locs) == 1 and locs[0] in named, (path, where, lax, r.json()["detail"])
                     assert not re.search(r"Value error|pydantic|function-", r.json()["detail"][0]["msg"])

@@ -7,7 +7,7 @@ import pytest
 from pydantic import ValidationError
 
 from shadowgt import settings as limits
-from shadowgt.models import JobRequest, format_validation_errors
+from shadowgt.request import JobRequest, format_validation_errors
 from shadowgt.region import cast_shadow_region
 from shadowgt.camera import camera_frame
 from shadowgt.scene import shadow_casters, terrain_mesh
@@ -82,7 +82,7 @@ def test_a_hill_shadows_the_plane_beyond_it(tmp_path):
 
 def test_cells_split_south_west_to_north_east():
     """One cell with its north-east corner raised: the diagonal decides the surface."""
-    from shadowgt.models import Heightfield
+    from shadowgt.request import Heightfield
 
     hf = Heightfield.model_validate({"origin_m": [0.0, 0.0], "cell_m": 1.0, "elevations_m": [[0.0, 0.0], [0.0, 1.0]]})
     _, f = terrain_mesh(hf, 0.0, 0.1)
@@ -109,7 +109,7 @@ def test_shadow_region_covers_terrain_casters():
 
 def test_terrain_mesh_two_triangles_a_cell_and_closed_walls():
     grid, z_plane = plane_grid(half=2.0, cell=1.0)
-    from shadowgt.models import Heightfield
+    from shadowgt.request import Heightfield
 
     v, f = terrain_mesh(Heightfield.model_validate(grid), z_plane, 0.5)
     cells = 4 * 4

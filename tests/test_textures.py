@@ -25,7 +25,7 @@ from shadowgt.assets import AssetStore, parse_asset
 from shadowgt.camera import camera_frame
 from shadowgt.errors import SceneRejected
 from shadowgt.mask import linear_to_srgb8
-from shadowgt.models import JobRequest, format_validation_errors
+from shadowgt.request import JobRequest, format_validation_errors
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.povray import PovrayRunner
 from shadowgt.scene import batch_scene_text, prepare_scene, Pass

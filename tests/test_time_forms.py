@@ -14,7 +14,7 @@ from pydantic import ValidationError
 
 import shadowgt
 from shadowgt.mask import read_mask_png
-from shadowgt.models import JobRequest, TimeFootage, TimeInstants, TimeRange, format_validation_errors
+from shadowgt.request import JobRequest, TimeFootage, TimeInstants, TimeRange, format_validation_errors
 from shadowgt.plan import footage_frames, plan_frames, plan_sun
 from shadowgt.store import FileKind, FrameStore
 from tests.conftest import make_request

@@ -16,7 +16,7 @@ from datetime import datetime
 import pytest
 from fastapi.testclient import TestClient
 
-from shadowgt.models import JobRequest, Location
+from shadowgt.request import JobRequest, Location
 from shadowgt.timezones import request_warnings, timezone_warnings, zone_at
 from tests.conftest import make_request
 

@@ -8,7 +8,7 @@ from PIL import Image
 
 from shadowgt import truth
 from shadowgt.mask import encode_png
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 from shadowgt.passes import FramePass
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.plan import plan_frames

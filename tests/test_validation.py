@@ -18,7 +18,7 @@ from pydantic import ValidationError
 
 from shadowgt import settings as limits
 from shadowgt.cli import EXIT_BAD_REQUEST, main
-from shadowgt.models import JobRequest, Output, RequestFieldError, format_validation_errors
+from shadowgt.request import JobRequest, Output, RequestFieldError, format_validation_errors
 from shadowgt.plan import plan_frames
 
 

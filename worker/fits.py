@@ -64,7 +64,7 @@ def run_fit(fit_id: str) -> dict:
 def _fit(store, fit_id: str, params: dict, cancel: threading.Event, folder):
     import shadowgt
     from shadowgt.assets import AssetNotFound, AssetStore
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.povray import PovrayRunner
 
     s = get_settings()
@@ -101,7 +101,7 @@ def _footage(connection, data_dir, request, owner: str):
     """A footage-timed request's footage (its frames' times place ``footage_frame`` labels), or None."""
     from shadowgt.footage.reference import footage_for
     from shadowgt.footage.store import FootageStore
-    from shadowgt.models import RequestFieldError
+    from shadowgt.request import RequestFieldError
 
     try:
         ref = footage_for(request, FootageStore(connection, data_dir), owner)

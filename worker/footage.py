@@ -49,7 +49,7 @@ def _connection() -> redis.Redis:
 def render_objects_mask(request_json: dict, work_dir: Path | str) -> np.ndarray:
     """Where the request's objects are seen: ``(H, W)`` bool, from one render of
     :func:`shadowgt.overlay.objects_request` (ground black, objects red)."""
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.pipeline import FrameRenderer, FrameStatus
     from shadowgt.plan import FramePlan
     from shadowgt.povray import PovrayRunner

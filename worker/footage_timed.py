@@ -21,7 +21,7 @@ from shadowgt.errors import StorageError
 from shadowgt.footage.overlays import VIDEO_FILE, default_fps, video_key, write_overlay_video
 from shadowgt.footage.reference import FootageRef
 from shadowgt.footage.store import FootageNotFound, FootageStore
-from shadowgt.models import JobRequest, TimeFootage
+from shadowgt.request import JobRequest, TimeFootage
 from shadowgt.quota import charge_job
 from shadowgt.queue import utc_now_iso
 from shadowgt.settings import get_settings

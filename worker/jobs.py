@@ -30,7 +30,7 @@ from shadowgt import settings as cfg
 from shadowgt.assets import AssetStore
 from shadowgt.errors import JobNotFound, RenderCanceled, StorageError
 from shadowgt.daylight import sequence_exposure
-from shadowgt.models import JobRequest, LightingModel
+from shadowgt.request import JobRequest, LightingModel
 from shadowgt.queue import TERMINAL, JobQueue, JobStatus, errors_key, job_key
 from shadowgt.settings import get_settings
 from shadowgt.store import DataDir, FileKind, FrameStore
@@ -42,7 +42,7 @@ from shadowgt.task import TaskKind, TaskStore
 from shadowgt.timeline import Timeline, table_rows
 from shadowgt.footage.overlays import video_key
 from shadowgt.footage.store import FootageStore
-from shadowgt.models import TimeFootage
+from shadowgt.request import TimeFootage
 from worker.cancel import CancelWatch
 from worker.footage_timed import enqueue_video
 

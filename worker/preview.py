@@ -49,7 +49,7 @@ def render_preview(preview_id: str) -> dict:
 
 
 def _render(conn: redis.Redis, preview_id: str, state: dict) -> dict:
-    from shadowgt.models import JobRequest
+    from shadowgt.request import JobRequest
     from shadowgt.pipeline import FrameRenderer, FrameStatus
     from shadowgt.footage.reference import footage_for
     from shadowgt.footage.store import FootageStore

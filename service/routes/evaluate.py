@@ -36,7 +36,7 @@ from service.schemas import BAD_BODY, EvaluationStatus, TaskAccepted
 from shadowgt.archive import archive_size
 from shadowgt.errors import JobNotFound
 from shadowgt.evaluation import EvaluationError, check_predictions, open_predictions, prediction_members
-from shadowgt.models import RequestFieldError
+from shadowgt.request import RequestFieldError
 from shadowgt.pipeline import FrameStatus
 from shadowgt.queue import JobStatus
 from shadowgt.quota import check_room, writing

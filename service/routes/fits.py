@@ -38,7 +38,7 @@ from shadowgt.errors import FitError, JobNotFound
 from shadowgt.fit.labels import check_label_pixels_bounded
 from shadowgt.footage.reference import footage_for
 from shadowgt.footage.store import FootageStore
-from shadowgt.models import RequestFieldError, check_assets
+from shadowgt.request import RequestFieldError, check_assets
 from shadowgt.quota import check_room, writing
 from shadowgt.task import PARAMS_FILE, TaskKind, TaskStore
 

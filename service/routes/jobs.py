@@ -18,7 +18,7 @@ from shadowgt import settings as cfg
 from shadowgt import asset_claims
 from shadowgt.assets import AssetStore, referenced_assets
 from shadowgt.errors import JobNotFound
-from shadowgt.models import JobRequest, Location, RequestFieldError, check_assets
+from shadowgt.request import JobRequest, Location, RequestFieldError, check_assets
 from shadowgt.queue import ActiveJobLimit, JobQueue, JobState, new_job_id
 from shadowgt.quota import check_room, writing
 from service.responses import STORAGE, field_error_response

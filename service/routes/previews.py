@@ -20,7 +20,7 @@ from service.body import PreviewBody, body_schema
 from service.deps import DataDirDep, QueueDep, SettingsDep
 from shadowgt.errors import JobNotFound
 from shadowgt.assets import AssetStore
-from shadowgt.models import JobRequest, RequestFieldError, check_assets
+from shadowgt.request import JobRequest, RequestFieldError, check_assets
 from shadowgt.queue import is_job_id, new_job_id, utc_now_iso
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, PreviewAccepted, PreviewCreate, PreviewPublic

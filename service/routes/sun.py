@@ -11,7 +11,7 @@ from service.body import SunBody, body_schema
 from service.deps import DataDirDep, QueueDep
 from shadowgt.footage.reference import footage_for
 from shadowgt.footage.store import FootageStore
-from shadowgt.models import RequestFieldError, first_instant, time_warnings
+from shadowgt.request import RequestFieldError, first_instant, time_warnings
 from service.responses import field_error_response
 from service.schemas import BAD_BODY, SunFrame, SunRequest
 from shadowgt.plan import plan_sun

@@ -36,7 +36,7 @@ from shadowgt.fit.parameters import CLOCK, ParameterSpace, nominal_clock_offset_
 from shadowgt.fit.render import MaskRenderer
 from shadowgt.fit.result import FitResult, four, frame_counts
 from shadowgt.fit.search import METHODS, SearchReport, default_levels, probe, profile, search_1d, search_cmaes, search_de_powell
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 
 __all__ = ["fit", "FitResult", "Label", "FitError", "METHODS", "renders_reserved"]
 
@@ -191,7 +191,7 @@ def _search(obj: Objective, space: ParameterSpace, method: str, levels: tuple, s
 
 def _context(request: JobRequest) -> dict:
     """The validation context a candidate needs: meshes loaded from files keep their geometry."""
-    from shadowgt.models import ASSET_ID, Mesh
+    from shadowgt.request import ASSET_ID, Mesh
 
     files = {o.asset: o.attached_geometry for o in request.scene.objects
              if isinstance(o, Mesh) and not ASSET_ID.fullmatch(o.asset) and o.attached_geometry is not None}
@@ -246,7 +246,7 @@ def label_instants(request: JobRequest, labels: list[Label], footage=None) -> pd
 
 def _frame_clock(request: JobRequest, footage, loc: tuple):
     """Every frame's camera-clock instant (int64 ns) that a ``footage_frame`` indexes, and what it counts."""
-    from shadowgt.models import TimeFootage
+    from shadowgt.request import TimeFootage
 
     if isinstance(request.time, TimeFootage):
         if footage is None:

@@ -30,7 +30,7 @@ from pydantic import ValidationError
 
 from shadowgt import settings as limits
 from shadowgt.errors import FitError
-from shadowgt.models import JobRequest, RequestFieldError
+from shadowgt.request import JobRequest, RequestFieldError
 
 CLOCK = "time.clock_offset_s"
 """The camera clock's offset (s): true time = camera clock + offset."""
@@ -226,7 +226,7 @@ class ParameterSpace:
         try:
             req = JobRequest.model_validate(d, context=self.context or None)
         except ValidationError as e:
-            from shadowgt.models import format_validation_errors
+            from shadowgt.request import format_validation_errors
 
             raise FitError(("request",), "; ".join(format_validation_errors(e))[:500]) from None
         except RequestFieldError as e:
@@ -291,7 +291,7 @@ def nominal_clock_offset_s(request: JobRequest) -> float:
 
 def keep_geometry(source: JobRequest, target: JobRequest) -> None:
     """Meshes whose geometry ``source`` holds (loaded from files) keep it in ``target``."""
-    from shadowgt.models import Mesh
+    from shadowgt.request import Mesh
 
     for a, b in zip(source.scene.objects, target.scene.objects):
         if isinstance(a, Mesh) and isinstance(b, Mesh) and a.attached_geometry is not None and b.attached_geometry is None:

@@ -19,7 +19,7 @@ import pandas as pd
 
 from shadowgt import settings as limits
 from shadowgt.errors import RenderError
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 
 
 def masks_only_json(d: dict) -> dict:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from shadowgt.evaluation import Counts, confusion, scores
-from shadowgt.models import JobRequest
+from shadowgt.request import JobRequest
 
 SCORE_KEYS = ("iou", "precision", "recall", "f_beta")
 """The four scores a frame and a set of frames report, before and after."""

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from typing import Any, Iterator, Mapping
 
-from shadowgt.models import JobRequest, Output
+from shadowgt.request import JobRequest, Output
 from shadowgt.store import FrameStore
 from shadowgt.truth.attached import AttachedShadow
 from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from shadowgt.mask import attached_shadow_mask, encode_png
-from shadowgt.models import Output
+from shadowgt.request import Output
 from shadowgt.passes import FramePass
 from shadowgt.scene import Pass
 from shadowgt.store import FrameStore

@@ -45,7 +45,7 @@ from typing import Any, Callable, ClassVar, Mapping
 import numpy as np
 
 from shadowgt.errors import StorageError
-from shadowgt.models import JobRequest, Output
+from shadowgt.request import JobRequest, Output
 from shadowgt.passes import FramePass, RenderJob, SunPasses
 from shadowgt.scene import Pass
 from shadowgt.store import FRAME_FILE_FORMAT, FrameStore, atomic_write

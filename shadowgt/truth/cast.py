@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from shadowgt.mask import default_difference_threshold, difference_cast_shadow_mask, encode_png
-from shadowgt.models import JobRequest, MaskMethod, Output, Tree
+from shadowgt.request import JobRequest, MaskMethod, Output, Tree
 from shadowgt.passes import FramePass
 from shadowgt.scene import Pass
 from shadowgt.store import FileKind

@@ -34,7 +34,7 @@ import numpy as np
 
 from shadowgt.errors import RenderError
 from shadowgt.mask import encode_png, exact_cast_shadow_mask, linear_to_srgb8
-from shadowgt.models import JobRequest, Output
+from shadowgt.request import JobRequest, Output
 from shadowgt.passes import FramePass
 from shadowgt.scene import Pass
 from shadowgt.shading import GBuffer, ImagesMethod, deferred_unsupported, images_supersample

@@ -26,7 +26,7 @@ import numpy as np
 
 from shadowgt import depth, occluder
 from shadowgt import instances as inst
-from shadowgt.models import JobRequest, Output
+from shadowgt.request import JobRequest, Output
 from shadowgt.passes import FramePass, SunPasses, SunSet
 from shadowgt.scene import Pass
 from shadowgt.store import FRAME_FILE_FORMAT, FrameStore, atomic_write

@@ -33,7 +33,7 @@ import numpy as np
 
 from shadowgt.errors import FootageError, RenderError, StorageError
 from shadowgt.mask import encode_png, read_mask_png
-from shadowgt.models import JobRequest, Output, RequestFieldError, TimeFootage
+from shadowgt.request import JobRequest, Output, RequestFieldError, TimeFootage
 from shadowgt.overlay import OBJECTS_FILE, footage_overlay
 from shadowgt.scene import Pass
 from shadowgt.store import FrameStore, atomic_write

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from shadowgt.mask import encode_png
-from shadowgt.models import Output
+from shadowgt.request import Output
 from shadowgt.passes import SunPasses, SunSet
 from shadowgt.penumbra import (RIM_PHASE, RIM_REFINE, coarse_disc_offsets, disc_directions, penumbra_png_values,
                                refined_rim_states, rim_hull_fraction, rim_refinement_offsets, solar_disc_radius_deg)
