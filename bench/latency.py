@@ -529,7 +529,7 @@ def markdown(res: dict) -> str:
             "The preview: the paper's cylinder at 512×384 (one frame, images on) through a real stack for each "
             "variant (redis-server, one worker, the API), its status polled as the page polls it, then the overlay "
             "PNG fetched.")
-    return "\n".join([BEGIN, "## M. Short sequences and the command line (issue 23)", "", head, "", table, "",
+    return "\n".join([BEGIN, "## N. Short sequences and the command line (issue 23)", "", head, "", table, "",
                       "Where the time goes, and what changed:", "", *findings, "", "Against the issue's targets:", "",
                       *targets, "", btable, "", ptable, "", otable, "", itable, "",
                       f"In **{last}**, pvlib, scipy and h5py are imported by the thread that computes the clear-sky "
