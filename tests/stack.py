@@ -75,7 +75,12 @@ def start_worker(env: dict, *, burst: bool = False, log: Path | None = None,
     return subprocess.Popen(args, env=env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
 
 
-def stop_process(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 20) -> None:
+def stop_process(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 5) -> None:
+    """Stop a test's worker or API: ``sig`` to its process group, SIGKILL after ``timeout`` s.
+
+    A worker's warm shutdown waits for the chunk it is on, which a test that is done no longer
+    needs (a SIGKILLed worker's horse and POV-Rays die with it): 20 s of waiting made some
+    teardowns take 20 s."""
     if proc.poll() is None:
         try:
             os.killpg(proc.pid, sig)
