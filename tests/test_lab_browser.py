@@ -176,6 +176,11 @@ def browser():
 def page(browser, stack):
     ctx = browser.new_context(viewport={"width": 1360, "height": 1000}, accept_downloads=True, base_url=stack.url)
     ctx.set_default_timeout(20_000)
+    # Playwright's expect() waits 5 s by default, not the context's 20 s: on a loaded 2-core machine a
+    # backdrop upload's box took longer and failed a test that passes alone.
+    from playwright.sync_api import expect
+
+    expect.set_options(timeout=20_000)
     pg = ctx.new_page()
     errors: list[str] = []
     pg.on("pageerror", lambda e: errors.append(str(e)))
