@@ -274,8 +274,8 @@ def test_expired_calibrations_and_evaluations_give_their_bytes_back(redis_server
         (folder / INPUT_DIR).mkdir(parents=True)
         (folder / INPUT_DIR / "x.bin").write_bytes(b"x" * 1000)
         assert tasks.charge(kind, ids[kind], "o1") == 1000
-    assert q.bytes_used("o1") == 2000
+    assert q.bytes_used("o1") == 1000 * len(TaskKind)  # calibrations, evaluations and fits
     assert sum(tasks.prune_old(kind) for kind in TaskKind) == 0, "not expired yet"
-    assert sum(tasks.prune_old(kind, now_s=time.time() + 8 * 86400) for kind in TaskKind) == 2
+    assert sum(tasks.prune_old(kind, now_s=time.time() + 8 * 86400) for kind in TaskKind) == len(TaskKind)
     assert q.bytes_used("o1") == 0
     assert not any(tasks.folder(kind, ids[kind]).exists() for kind in TaskKind)
