@@ -61,12 +61,13 @@ def known_sun_plan(suns: list[tuple[float, float]]) -> FramePlan:
     return FramePlan.for_known_suns(suns)
 
 
-def render_known_suns(request: dict, suns: list[tuple[float, float]], out_dir) -> list[np.ndarray]:
-    """Render ``request`` under the given suns; the cast-shadow masks, (H, W) bool each."""
+def render_known_suns(request: dict, suns: list[tuple[float, float]], out_dir, **renderer) -> list[np.ndarray]:
+    """Render ``request`` under the given suns (``renderer``: FrameRenderer's options); the cast-shadow
+    masks, (H, W) bool each."""
     req = JobRequest.model_validate(request)
     plan = known_sun_plan(suns)
     store = FrameStore(out_dir)
-    results = FrameRenderer(req, plan, store).render(range(len(plan)))
+    results = FrameRenderer(req, plan, store, **renderer).render(range(len(plan)))
     assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
     return [read_mask_png(store.frame_path(FileKind.mask, i)) for i in range(len(plan))]
 

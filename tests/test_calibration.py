@@ -64,7 +64,9 @@ def render_views(out_dir, distortion: dict | None, scale: float = 1.0, count: in
                            output={"mask_method": "exact", "images": True, "antialias": True,
                                    "distortion": "apply" if distortion else "none"})
         req["camera"] = cam
-        render_known_suns(req, [(200.0, 70.0)], out_dir / f"v{k}")
+        # POV-Ray's adaptive anti-aliasing: the calibration needs realistic images, not deferred shading's
+        # supersampled buffers, which took about 5x as long here (1.8 s against 8.7 s for 4 views).
+        render_known_suns(req, [(200.0, 70.0)], out_dir / f"v{k}", images_method="direct")
         return (out_dir / f"v{k}" / "images" / "000000.png").read_bytes()
 
     with ThreadPoolExecutor(max_workers=4) as pool:
