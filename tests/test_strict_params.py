@@ -62,7 +62,8 @@ def valid_text(doc: dict, param: dict) -> str:
     kind = scalar_type(doc, param["schema"])
     if kind:
         s = next(s for s in resolve(doc, param["schema"]) if s.get("type") != "null")
-        low = s.get("minimum", s.get("exclusiveMinimum", 0))
+        # The least allowed value (an exclusive minimum is not itself allowed: one above it).
+        low = s["minimum"] if "minimum" in s else s["exclusiveMinimum"] + 1 if "exclusiveMinimum" in s else 0
         return CANONICAL_TEXT["boolean"] if kind == "boolean" else str(int(low) if kind == "integer" else low)
     if param["in"] == "path":
         return PATH_TEXT.get(param["name"], SOME_ID)
@@ -83,6 +84,10 @@ def call(client, doc, path: str, method: str, values: dict[str, str]):
     return client.request(method.upper(), url, params=query)
 
 
+STRICT_WORDS = re.compile(r"as JSON writes one|true or false")
+"""What the strict rule's refusals say (service/params.py)."""
+
+
 def assert_names(r, loc: list, *, ours: bool = True) -> None:
     assert r.status_code == 422, (loc, r.status_code, r.text[:300])
     errors = r.json()["detail"]
@@ -90,7 +95,7 @@ def assert_names(r, loc: list, *, ours: bool = True) -> None:
     msg = errors[0]["msg"]
     assert not re.search(r"Value error|pydantic|function-|\[type=", msg), msg
     if ours:
-        assert "as JSON writes one" in msg or "true or false" in msg, msg
+        assert STRICT_WORDS.search(msg), msg
 
 
 def test_the_walk_finds_the_parameters_the_issue_names(doc):
@@ -124,12 +129,28 @@ def form_fields(doc: dict) -> list[tuple[str, str, dict, str, str]]:
     return out
 
 
+def canonical_text(doc: dict, prop: dict) -> str:
+    """A form field's least allowed value as its JSON text (1 where the schema gives no bound)."""
+    kind = scalar_type(doc, prop)
+    if kind == "boolean":
+        return CANONICAL_TEXT[kind]
+    s = next(s for s in resolve(doc, prop) if s.get("type") != "null")
+    low = s["minimum"] if "minimum" in s else s["exclusiveMinimum"] + 1 if "exclusiveMinimum" in s else 1
+    return str(int(low) if kind == "integer" else low)
+
+
 def post_form(client, doc, path: str, method: str, schema: dict, values: dict[str, str]):
+    """The form with ``values``, its other required typed fields canonical and in range (optional ones
+    left out: some exclude each other, as a video's ``speedup`` and stills' ``interval_s``), and a
+    stand-in file for each required file."""
     data, files = {}, []
+    required = set(schema.get("required", []))
     for name, prop in schema["properties"].items():
         kind = scalar_type(doc, prop)
         if name in values:
             data[name] = values[name]
+        elif kind and name not in required:
+            continue
         elif kind == "boolean":
             data[name] = CANONICAL_TEXT[kind]
         elif kind:
@@ -147,8 +168,11 @@ def test_every_typed_form_field_takes_only_its_json_text(client, doc):
                                                     ("/v1/calibrations", "square_size_m"),
                                                     ("/v1/jobs/{job_id}/evaluate", "ignore_penumbra")}, fields
     for path, method, schema, name, kind in fields:
-        r = post_form(client, doc, path, method, schema, {})  # every typed field canonical and in range
-        assert not (r.status_code == 422 and ["body", name] in [e["loc"] for e in r.json()["detail"]]), r.text
+        r = post_form(client, doc, path, method, schema, {name: canonical_text(doc, schema["properties"][name])})
+        # Its canonical text passes the strict rule (the route may still refuse the stand-in file, or a
+        # field that needs another: stills' interval_s with what is not a zip of stills).
+        assert not (r.status_code == 422 and any(e["loc"] == ["body", name] and STRICT_WORDS.search(e["msg"])
+                                                 for e in r.json()["detail"])), r.text
         for lax in LAX_TEXT[kind]:
             assert_names(post_form(client, doc, path, method, schema, {name: lax}), ["body", name])
 
