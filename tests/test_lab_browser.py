@@ -1508,10 +1508,13 @@ def pick_job_frame(page, i: int) -> None:
 
 def click_polygons(page, polygons: list[list[float]], w: int, h: int) -> None:
     """Click each polygon's corners on the fit's canvas (camera pixels → CSS pixels), closing each."""
-    box = page.locator("#fit-canvas").bounding_box()
+    # Clicks relative to the canvas where it is at each click (Playwright's position=), not to where it
+    # was once: images loading above it moved it under a loaded machine, and a corner opened the lightbox.
+    canvas = page.locator("#fit-canvas")
+    box = canvas.bounding_box()
     for poly in polygons:
         for x, y in zip(poly[0::2], poly[1::2]):
-            page.mouse.click(box["x"] + x * box["width"] / w, box["y"] + y * box["height"] / h)
+            canvas.click(position={"x": x * box["width"] / w, "y": y * box["height"] / h})
         page.click("#fit-close-poly")
 
 
