@@ -11,6 +11,7 @@ files; an asset's, a calibration's).
 from __future__ import annotations
 
 import copy
+import shutil
 
 import pytest
 import schemathesis
@@ -31,6 +32,10 @@ pytestmark = pytest.mark.timeout(900)  # the per-operation run alone takes ~3 mi
 # is not asserted. Everything else is: no 5xx, documented status codes, content types,
 # response bodies and headers.
 EXCLUDED = [oc.positive_data_acceptance]
+REQUEST_TIMEOUT_S = 60
+"""Schemathesis' 10 s default: a footage frame's decode (a bounded process started for it) took
+longer under a load of 20 on two cores, and a timed-out call is flaky, not a finding. A hang still
+fails, at this bound."""
 EXCLUDED_STATEFUL = [*EXCLUDED, oc.negative_data_rejection]
 """The stateful run puts a valid body in place of some generated ones (valid_bodies), which a case
 generated as negative elsewhere (a header, the query) would count as accepted negative data;
@@ -89,6 +94,7 @@ def api_schema(redis_server, tmp_path_factory):
         return st.fixed_dictionaries({k: st.sampled_from([v, *seeds.get(k, [])]) for k, v in path_parameters.items()})
 
     bodies = valid_bodies()
+    schema.snapshot = ServiceSnapshot(redis_server, data, tmp_path_factory.mktemp("data-snapshot"))
 
     @schema.hook
     def flatmap_case(context, case):
@@ -107,13 +113,35 @@ def api_schema(redis_server, tmp_path_factory):
     return schema
 
 
+class ServiceSnapshot:
+    """The service's state (Redis and the data directory) as the real objects left it, put back
+    before every stateful scenario. Hypothesis replays a scenario's choices and requires the same
+    rules to be enabled each time; which are depends on what the POSTs answered (an asset uploaded
+    again answers 200, not 201), so state left by an earlier scenario made the run flaky
+    (FlakyStrategyDefinition). The real objects stay, so path parameters drawn from them still
+    reach their files and results."""
+
+    def __init__(self, redis_server, data, copy_dir):
+        self.conn, self.data, self.copy_dir = redis_server.client(), data, copy_dir
+        self.keys = [(k, max(self.conn.pttl(k), 0), self.conn.dump(k)) for k in self.conn.scan_iter()]
+        shutil.copytree(data, copy_dir, dirs_exist_ok=True)
+
+    def restore(self) -> None:
+        self.conn.flushall()
+        for key, ttl_ms, value in self.keys:
+            self.conn.restore(key, ttl_ms, value, replace=True)
+        for child in self.data.iterdir():
+            shutil.rmtree(child) if child.is_dir() else child.unlink()
+        shutil.copytree(self.copy_dir, self.data, dirs_exist_ok=True)
+
+
 schema = schemathesis.pytest.from_fixture("api_schema")
 
 
 @schema.parametrize()
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
 def test_api_conforms_to_its_schema(case):
-    case.call_and_validate(excluded_checks=EXCLUDED)
+    case.call_and_validate(excluded_checks=EXCLUDED, timeout=REQUEST_TIMEOUT_S)
 
 
 def test_the_links_lead_from_each_new_object_to_where_it_is_used(api_schema):
@@ -131,6 +159,12 @@ def test_the_links_lead_from_each_new_object_to_where_it_is_used(api_schema):
 
 def test_linked_operations_conform_to_the_schema(api_schema):
     class Workflow(api_schema.as_state_machine()):
+        def setup(self):
+            api_schema.snapshot.restore()
+
+        def get_call_kwargs(self, case):
+            return {**super().get_call_kwargs(case), "timeout": REQUEST_TIMEOUT_S}
+
         def validate_response(self, response, case, additional_checks=None, **kwargs):
             case.validate_response(response, excluded_checks=EXCLUDED_STATEFUL, additional_checks=additional_checks,
                                    transport_kwargs=kwargs)
