@@ -11,10 +11,12 @@ import time
 import zipfile
 
 import numpy as np
+import redis
 from fastapi.testclient import TestClient
 from PIL import Image
 
 from service.app import create_app
+from shadowgt.preview import preview_key
 from shadowgt.settings import Settings
 from shadowgt.stack import worker_queues
 from tests.conftest import make_request
@@ -74,7 +76,13 @@ def test_a_job_does_not_wait_behind_forty_previews(stack):
     wait_for(lambda: c.get(job["status_url"], headers={"X-API-Key": KEYS[0]}).json()["status"] == "finished", 300,
              interval_s=0.1, what="the job")
     wait_s = time.monotonic() - t0
-    done = sum(c.get(u, headers={"X-API-Key": k}).json()["status"] == "finished" for k, u in previews)
+    job_finished_at = c.get(job["status_url"], headers={"X-API-Key": KEYS[0]}).json()["finished_at"]
+    # By the worker's own clock (both are utc_now_iso, to the millisecond): previews that ended
+    # while this test polled under load are not counted as ahead of the job.
+    conn = redis.Redis.from_url(c.app.state.settings.redis_url, decode_responses=True)
+    states = [conn.hgetall(preview_key(u.rsplit("/", 1)[-1])) for k, u in previews]
+    assert all(st.get("finished_at") for st in states if st.get("status") == "finished"), states
+    done = sum(1 for st in states if st.get("finished_at") and st["finished_at"] <= job_finished_at)
     print(f"job finished {wait_s:.1f} s after it was posted, behind {done} of {len(previews)} previews")
     # Taken in turn: the job's one chunk comes after at most a couple of previews, not all 40.
     assert done <= 5, done
