@@ -5,7 +5,9 @@
 #declare FrameCount = ${frame_count};
 #declare SunDirs = array[FrameCount] { ${sun_dirs} };
 #declare Passes = array[FrameCount] { ${passes} };
-#declare Casters = array[FrameCount] { ${casters} };
+// Frame K's casters in passes 11, 13 and 15: the instance ids casting shadows (-1 pads a row).
+#declare CasterWidth = ${caster_width};
+#declare Casters = array[FrameCount][CasterWidth] { ${casters} };
 #declare SunIntensities = array[FrameCount] { ${sun_intensities} };
 #declare SkyAmbients = array[FrameCount] { ${sky_ambients} };
 // Passes 12 to 15 (packed exact masks): frame K holds the passes of PackCounts[K] suns at once.
@@ -15,7 +17,7 @@
 #declare PackBits = ${pack_bits};
 #declare PackMax = ${pack_max};
 // Pass 0: the exact-mask pass. Pass 1: the image with shadows. Pass 2: shadowless.
-// Pass 10: instance ids (red = id / 65535). Pass 11: the exact-mask pass with only instance CasterId casting shadows.
+// Pass 10: instance ids (red = id / 65535). Pass 11: the exact-mask pass with only the instances Casters[K] casting shadows.
 // Passes 12 and 13: passes 0 and 11 of several suns in one frame (shadowgt.mask.unpack_exact_mask_passes).
 // Passes 14 and 15: only the cast shadows of passes 0 and 11, three times as many suns a frame
 // (shadowgt.mask.unpack_cast_shadow_bits).
@@ -24,7 +26,6 @@
 #declare K = frame_number;
 #declare Pass = Passes[K];
 #declare SunDir = SunDirs[K];
-#declare CasterId = Casters[K];
 #declare SunIntensity = SunIntensities[K];
 #declare SkyAmbient = SkyAmbients[K];
 // Each object (each feature of a buildings object) is preceded by its ObjId, the 1-based instance id
@@ -88,7 +89,11 @@ camera {
     pigment { rgb 1 }
     finish { ambient rgb <0, 0, (Pass < 14 ? 1 : 0)> emission 0 diffuse 1 brilliance 0 specular 0 phong 0 }
     #if (Pass = 11 | Pass = 13 | Pass = 15)
-      #if (ObjId != CasterId) no_shadow #end
+      #local Casts = false;
+      #for (J, 0, CasterWidth - 1)
+        #if (Casters[K][J] = ObjId) #local Casts = true; #end
+      #end
+      #if (!Casts) no_shadow #end
     #end
   #end
 #elseif (Pass = 10 | Pass = 21)

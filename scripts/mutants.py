@@ -363,6 +363,13 @@ MUTANTS = [
            "                  for _, shell, _, height in obj.footprints()]\n",
            ("tests/test_instances.py::test_a_city_block_traces_each_feature_only_in_its_own_shadow_region",),
            "each feature's one-caster pass traced over the whole block's shadow region (40 features: 40 times)"),
+    # Instances whose shadow regions are apart share a caster pass (issue 23)
+    Mutant("caster-pass-packs-meeting-regions", "shadowgt/region.py",
+           "        g = next((g for g in groups if not meets[k, g].any()), None)",
+           "        g = next((g for g in groups), None)",
+           ("tests/test_instances.py::test_instances_whose_shadow_regions_meet_never_share_a_caster_pass",),
+           "instances whose shadow regions meet cast in one caster pass: a shadow where both regions are is "
+           "given to each"),
     # The traced region, tighter (issue 15)
     Mutant("region-convex-drops-receivers", "shadowgt/region.py", "        meets[k] = False", "        meets[:] = False",
            ("tests/test_region.py::test_convex_region_masks_equal_whole_frame_traces",),

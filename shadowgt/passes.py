@@ -45,7 +45,7 @@ from shadowgt.mask import exact_cast_shadow_mask, unpack_cast_shadow_bits, unpac
 from shadowgt.request import DistortionOutput, JobRequest, LightingModel
 from shadowgt.plan import FramePlan
 from shadowgt.povray import PovrayRunner
-from shadowgt.region import PixelRegion, cast_shadow_region, cover_rectangles
+from shadowgt.region import PixelRegion, cast_shadow_region, cast_shadow_regions, cover_rectangles
 from shadowgt.scene import Pass, PreparedScene, batch_scene_text, prepare_scene, shadow_casters, shadow_casters_convex
 from shadowgt.store import FrameStore, atomic_write
 
@@ -101,8 +101,8 @@ class SunSet:
         One label a sun, handed back with its mask (a frame index, a (frame, sample) pair).
     region : PixelRegion or None
         Canvas pixels to trace (already at the canvas scale); None traces every pixel.
-    caster : int or None
-        Only this instance (1-based id, :mod:`shadowgt.instances`) casts shadows.
+    caster : int, tuple of int or None
+        Only this instance (1-based id, :mod:`shadowgt.instances`), or these, cast shadows.
     suns_per_process : int or None
         Spread the suns over processes of this many each, run at once; None: one process.
     """
@@ -110,7 +110,7 @@ class SunSet:
     suns_enu: np.ndarray
     labels: list
     region: PixelRegion | None = None
-    caster: int | None = None
+    caster: int | tuple[int, ...] | None = None
     suns_per_process: int | None = None
 
 
@@ -193,7 +193,8 @@ def window_scene(scene: PreparedScene, region: PixelRegion, width_px: int, heigh
 
 
 def render_mask_passes(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu: np.ndarray, width_px: int,
-                       height_px: int, *, region: PixelRegion | None = None, caster: int | None = None,
+                       height_px: int, *, region: PixelRegion | None = None,
+                       caster: int | tuple[int, ...] | None = None,
                        suns_per_frame: int = cfg.MASK_SUNS_PER_POVRAY_FRAME) -> list[np.ndarray]:
     """Exact-mask passes of the scene under each sun, packed ``suns_per_frame`` suns to a POV-Ray frame.
 
@@ -203,8 +204,8 @@ def render_mask_passes(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu:
         Unit vectors towards each sun (ENU).
     region : PixelRegion, optional
         Trace only these pixels (the rest reads as nothing hit).
-    caster : int, optional
-        Only this instance (1-based id) casts shadows (:attr:`Pass.caster`).
+    caster : int or tuple of int, optional
+        Only this instance (1-based id), or these, cast shadows (:attr:`Pass.caster`).
     suns_per_frame : int
         1 renders a frame a sun (:attr:`Pass.mask`); up to 16 packs that many suns into one frame
         (:attr:`Pass.mask_packed`, 8-bit output up to 8 suns, else 16-bit), which traces each
@@ -239,7 +240,8 @@ def render_mask_passes(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu:
 
 
 def render_cast_shadows(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu: np.ndarray, width_px: int,
-                        height_px: int, *, region: PixelRegion | None = None, caster: int | None = None,
+                        height_px: int, *, region: PixelRegion | None = None,
+                        caster: int | tuple[int, ...] | None = None,
                         suns_per_frame: int = cfg.MASK_SUNS_PER_POVRAY_FRAME) -> list[np.ndarray]:
     """The cast-shadow mask of the scene under each sun, packed up to ``suns_per_frame`` suns to a POV-Ray frame.
 
@@ -253,8 +255,8 @@ def render_cast_shadows(runner: PovrayRunner, scene: PreparedScene, sun_dirs_enu
         Unit vectors towards each sun (ENU).
     region : PixelRegion, optional
         Trace only these pixels (the rest reads as no cast shadow).
-    caster : int, optional
-        Only this instance (1-based id) casts shadows.
+    caster : int or tuple of int, optional
+        Only this instance (1-based id), or these, cast shadows.
     suns_per_frame : int
         1 renders a frame a sun (:attr:`Pass.mask`); up to 48 packs that many suns into one frame
         (8-bit output up to 24 suns, else 16-bit).
@@ -413,6 +415,12 @@ class RenderJob:
         if casters is None:
             return cast_shadow_region(self.scene.camera, self.bounds, sun_enu, self.ground_z, self.region_convex)
         return cast_shadow_region(self.scene.camera, casters, sun_enu, self.ground_z)
+
+    def shadow_regions(self, sun_enu: np.ndarray,
+                       items: list[list[tuple[np.ndarray, np.ndarray]]]) -> list[PixelRegion | None]:
+        """:meth:`shadow_region` of each item's casters (bounds), all at once
+        (:func:`shadowgt.region.cast_shadow_regions`)."""
+        return cast_shadow_regions(self.scene.camera, items, sun_enu, self.ground_z)
 
     def _shadow_parts(self, index: int) -> np.ndarray | None:
         """The boxes (rows and columns, inclusive) whose union holds frame ``index``'s cast shadows."""

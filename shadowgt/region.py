@@ -60,6 +60,11 @@ class PixelRegion:
         return PixelRegion(min(self.row0, other.row0), max(self.row1, other.row1),
                            min(self.col0, other.col0), max(self.col1, other.col1))
 
+    def meets(self, other: "PixelRegion") -> bool:
+        """Whether the two share a pixel."""
+        return (self.row0 <= other.row1 and other.row0 <= self.row1
+                and self.col0 <= other.col1 and other.col0 <= self.col1)
+
     def mask(self, height_px: int, width_px: int) -> np.ndarray:
         m = np.zeros((height_px, width_px), bool)
         m[self.row0 : self.row1 + 1, self.col0 : self.col1 + 1] = True
@@ -120,46 +125,78 @@ def cast_shadow_region(
         The region's bounding box; with ``boxes_only`` its parts, shape ``(M, 4)``: rows
         ``row0, row1, col0, col1`` (inclusive, inside the image). None when no cast shadow can be seen.
     """
-    w, h = camera.width_px, camera.height_px
     if sun_enu[2] <= 0 or not bounds:
         return None
     lo = np.array([b[0] for b in bounds], dtype=float)
     hi = np.array([b[1] for b in bounds], dtype=float)
-    corners = np.where(_CORNER_INDEX[None] == 1, hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
-    drop = np.maximum(corners[..., 2] - ground_z, 0.0) / sun_enu[2]
-    hull = np.concatenate([corners, corners - drop[..., None] * sun_enu], axis=1)  # (N, 16, 3)
+    hull = _shadow_volumes(lo, hi, sun_enu, ground_z)
     if convex is not None and np.any(convex):
         hull = _receiving_sets(hull, lo, hi, np.asarray(convex, dtype=bool), sun_enu, ground_z)
         if hull is None:
             return None
+    parts, _ = _volume_parts(camera, hull)
+    if len(parts) == 0:
+        return None
+    return parts if boxes_only else PixelRegion.bounding(parts)
+
+
+def cast_shadow_regions(camera: CameraFrame, items: list[list[tuple[np.ndarray, np.ndarray]]], sun_enu: np.ndarray,
+                        ground_z: float) -> list[PixelRegion | None]:
+    """:func:`cast_shadow_region` of each item's casters (bounds; none taken for convex) under sun ``sun_enu``,
+    every item at once: the region that can hold the shadows of that item alone (None: none seen)."""
+    out: list[PixelRegion | None] = [None] * len(items)
+    owner = np.array([k for k, b in enumerate(items) for _ in b], dtype=np.int64)
+    if sun_enu[2] <= 0 or len(owner) == 0:
+        return out
+    lo = np.array([b[0] for bs in items for b in bs], dtype=float)
+    hi = np.array([b[1] for bs in items for b in bs], dtype=float)
+    parts, which = _volume_parts(camera, _shadow_volumes(lo, hi, sun_enu, ground_z))
+    item = owner[which]
+    for k in np.unique(item):
+        out[int(k)] = PixelRegion.bounding(parts[item == k])
+    return out
+
+
+def _shadow_volumes(lo: np.ndarray, hi: np.ndarray, sun_enu: np.ndarray, ground_z: float) -> np.ndarray:
+    """Each box's 8 corners and their ground shadows under ``sun_enu``, shape ``(N, 16, 3)``: their hull
+    holds the box's shadow volume."""
+    corners = np.where(_CORNER_INDEX[None] == 1, hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
+    drop = np.maximum(corners[..., 2] - ground_z, 0.0) / sun_enu[2]
+    return np.concatenate([corners, corners - drop[..., None] * sun_enu], axis=1)
+
+
+def _volume_parts(camera: CameraFrame, hull: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The image box of each point set ``hull[k]`` (``(M, 16, 3)``) that can be seen: rows ``row0, row1,
+    col0, col1`` (inclusive, inside the image), shape ``(P, 4)``, and the ``k`` of each."""
+    w, h = camera.width_px, camera.height_px
     depth = (hull - camera.position) @ camera.forward
     span = np.ptp(hull, axis=1).max(axis=1) + np.abs(depth).max(axis=1)
     near = np.maximum(_MIN_DEPTH, 1e-9 * span)[:, None]
     in_front = depth >= near
     boxes = []  # (c0, c1, r0, r1) of each object's volume, before clipping to the image
     whole = in_front.all(axis=1)
+    partial = np.flatnonzero(in_front.any(axis=1) & ~whole)
     if whole.any():
         # Entirely in front of the camera (the usual case): all objects at once.
         col, row, _ = camera.project(hull[whole].reshape(-1, 3))
         col, row = col.reshape(-1, 16), row.reshape(-1, 16)
         boxes.append(np.column_stack([col.min(1), col.max(1), row.min(1), row.max(1)]))
-    for k in np.flatnonzero(in_front.any(axis=1) & ~whole):
+    for k in partial:
         clipped = _clip_in_front(camera, hull[k])
         col, row, _ = camera.project(clipped)
         boxes.append(np.array([[col.min(), col.max(), row.min(), row.max()]]))
     if not boxes:
-        return None
+        return np.zeros((0, 4), dtype=np.int64), np.zeros(0, dtype=np.int64)
     b = np.vstack(boxes)
+    which = np.concatenate([np.flatnonzero(whole), partial])
     c0 = np.floor(b[:, 0] - 0.5) - _MARGIN_PX
     c1 = np.ceil(b[:, 1] - 0.5) + _MARGIN_PX
     r0 = np.floor(b[:, 2] - 0.5) - _MARGIN_PX
     r1 = np.ceil(b[:, 3] - 0.5) + _MARGIN_PX
     seen = (c1 >= 0) & (r1 >= 0) & (c0 <= w - 1) & (r0 <= h - 1)
-    if not seen.any():
-        return None
     parts = np.column_stack([np.maximum(r0[seen], 0), np.minimum(r1[seen], h - 1),
                              np.maximum(c0[seen], 0), np.minimum(c1[seen], w - 1)]).astype(np.int64)
-    return parts if boxes_only else PixelRegion.bounding(parts)
+    return parts, which[seen]
 
 
 def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, sun_enu: np.ndarray,
@@ -326,3 +363,55 @@ def _best_cut(mask: np.ndarray, box: PixelRegion) -> tuple[int, PixelRegion, Pix
                 b = _bbox(mask, box.row0, box.row1, box.col0 + cut, box.col1)
             best = (int(cost[j]), a, b)
     return best
+
+
+def disjoint_groups(regions: list[list[PixelRegion | None]]) -> list[list[int]]:
+    """Items put together in groups whose regions never share a pixel in any one frame: a greedy colouring.
+
+    Where only the items of a group cast shadows, a shadowed pixel in item ``k``'s region of a frame is
+    ``k``'s shadow when no other item of the group has a region there in that frame: one pass a group
+    then tells every member's shadow apart (:mod:`shadowgt.truth.instances`).
+
+    Parameters
+    ----------
+    regions : list of list of PixelRegion or None
+        ``regions[k][f]``: where item ``k``'s shadow can be in frame ``f`` (None: nowhere); the same
+        frames for every item.
+
+    Returns
+    -------
+    list of list of int
+        Every item in exactly one group, each group's items in increasing order. The largest items
+        (pixels summed over the frames) are placed first, each into the first group it fits.
+
+    Examples
+    --------
+    >>> a, b, c = PixelRegion(0, 9, 0, 9), PixelRegion(5, 14, 5, 14), PixelRegion(20, 29, 0, 9)
+    >>> disjoint_groups([[a, None], [b, None], [c, None]])
+    [[0, 2], [1]]
+    >>> disjoint_groups([[a, c], [c, a]])  # apart in each frame, although each frame holds both boxes
+    [[0, 1]]
+    """
+    n = len(regions)
+    frames = max((len(r) for r in regions), default=0)
+    if any(len(r) != frames for r in regions):
+        raise ValueError("every item needs one region (or None) a frame")
+    box = np.zeros((n, frames, 4), dtype=np.int64)
+    seen = np.zeros((n, frames), dtype=bool)
+    for k, per in enumerate(regions):
+        for f, r in enumerate(per):
+            if r is not None:
+                box[k, f], seen[k, f] = (r.row0, r.row1, r.col0, r.col1), True
+    a, b = box[:, None], box[None, :]
+    # meets[k, j]: some frame has both regions and they share a pixel there.
+    meets = ((a[..., 0] <= b[..., 1]) & (b[..., 0] <= a[..., 1]) & (a[..., 2] <= b[..., 3]) & (b[..., 2] <= a[..., 3])
+             & seen[:, None] & seen[None, :]).any(axis=2)
+    size = ((box[..., 1] - box[..., 0] + 1) * (box[..., 3] - box[..., 2] + 1) * seen).sum(axis=1)
+    groups: list[list[int]] = []
+    for k in sorted(range(n), key=lambda k: (-int(size[k]), k)):
+        g = next((g for g in groups if not meets[k, g].any()), None)
+        if g is None:
+            groups.append([k])
+        else:
+            g.append(k)
+    return [sorted(g) for g in groups]

@@ -54,7 +54,7 @@ class Pass(IntEnum):
     objects = 10
     """Instance ids: red = the 1-based instance id (:mod:`shadowgt.instances`) of what is seen, / 65535 (0: ground, sky)."""
     caster = 11
-    """The exact-mask pass with one instance alone casting shadows (``casters`` gives its id a frame)."""
+    """The exact-mask pass with only some instances casting shadows (``casters`` gives their ids a frame)."""
     normals_pos = 3
     """Deferred shading: max(0, n · +x), max(0, n · +y), max(0, n · +z) (POV-Ray axes), shadowless."""
     normals_neg = 4
@@ -569,12 +569,13 @@ CAST_PASSES = frozenset({Pass.cast, Pass.caster_cast})
 
 
 def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: list[Pass],
-                     casters: list[int] | None = None, *, sun_intensities=None, sky_ambients=None,
+                     casters: list[int | tuple[int, ...]] | None = None, *, sun_intensities=None, sky_ambients=None,
                      packed_suns: list[np.ndarray] | None = None, packed_bits: int = 8,
                      occluder_rays: _Num | None = None) -> str:
     """A POV-Ray scene rendering ``len(passes)`` animation frames: frame ``k`` is
     ``passes[k]`` lit by the sun towards ``sun_dirs_enu[k]`` (ENU unit vector);
-    ``casters[k]`` is the one instance (its 1-based id) casting shadows in a ``Pass.caster`` frame;
+    ``casters[k]`` is the instance (its 1-based id), or the tuple of instances, casting shadows in a
+    ``Pass.caster`` frame (every other object casts none);
     ``sun_intensities[k]`` and ``sky_ambients[k]`` light the images (default: ``SUN_INTENSITY``, ``SKY_AMBIENT``).
 
     A :attr:`Pass.mask_packed` or :attr:`Pass.caster_packed` frame ``k`` is lit by the suns
@@ -593,9 +594,12 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
     if packed is not None and any(not 1 <= len(p) <= packed_bits * (3 if Pass(k) in CAST_PASSES else 1)
                                   for p, k in zip(packed, passes)):
         raise ValueError(f"a packed frame holds 1 to {packed_bits} suns, a cast-shadow frame 3 × {packed_bits}")
-    casters = [0] * len(passes) if casters is None else [int(c) for c in casters]
-    if len(casters) != len(passes):
-        raise ValueError("one caster per pass")
+    casters = [(0,)] * len(passes) if casters is None else [
+        tuple(int(x) for x in c) if isinstance(c, (tuple, list)) else (int(c),) for c in casters]
+    if len(casters) != len(passes) or not all(casters):
+        raise ValueError("one caster or a tuple of them per pass")
+    # POV-Ray arrays are rectangular: -1, no instance's id, pads the shorter rows.
+    caster_width = max(len(c) for c in casters)
     n = len(passes)
     sun_i = np.full(n, cfg.SUN_INTENSITY) if sun_intensities is None else np.asarray(sun_intensities, float)
     sky_a = np.full(n, cfg.SKY_AMBIENT) if sky_ambients is None else np.asarray(sky_ambients, float)
@@ -617,7 +621,9 @@ def batch_scene_text(scene: PreparedScene, sun_dirs_enu: np.ndarray, passes: lis
         pack_bits=packed_bits,
         pack_max=(1 << packed_bits) - 1,
         passes=_Num(", ".join(str(int(Pass(p))) for p in passes)),
-        casters=_Num(", ".join(str(c) for c in casters)),
+        caster_width=caster_width,
+        casters=_Num(", ".join("{" + ", ".join(str(x) for x in c + (-1,) * (caster_width - len(c))) + "}"
+                               for c in casters)),
         max_trace_level=1,
         light_distance=LIGHT_DISTANCE,
         sun_intensities=_Num(", ".join(_n(x) for x in sun_i)),

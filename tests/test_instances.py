@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import zipfile
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +14,8 @@ import pytest
 from PIL import Image
 from pycocotools import mask as coco_mask
 
-from shadowgt.instances import read_id_png
+from shadowgt.instances import instance_solids, read_id_png
+from shadowgt.povray import PovrayRunner
 from shadowgt.request import JobRequest
 from shadowgt.pipeline import FrameRenderer, FrameStatus
 from shadowgt.truth.instances import instance_path, write_instance_files
@@ -33,22 +36,65 @@ CAMERA = {"position_m": [1.5, -5.0, 3.0], "look_at_m": [0.8, 0.0, 0.2], "hfov_de
 SUNS = [(265.0, 18.0), (280.0, 30.0), (250.0, 12.0)]
 
 
-def render_instances(out, objects: list[dict]) -> FrameStore:
+@dataclass
+class RecordingRunner(PovrayRunner):
+    """The real POV-Ray, recording the traced region and the casting instances of each caster process
+    (passes 11, 13 and 15: only some instances cast shadows)."""
+
+    caster_passes: list = field(default_factory=list)
+
+    def render_batch(self, scene_text, *args, region=None, **kwargs):
+        if re.search(r"#declare Passes = array\[FrameCount\] \{ 1[135]\b", scene_text):
+            row = re.search(r"#declare Casters = array\[FrameCount\]\[CasterWidth\] \{ \{([^}]*)\}", scene_text)
+            self.caster_passes.append((region, {int(x) for x in row.group(1).split(",")} - {-1}))
+        return super().render_batch(scene_text, *args, region=region, **kwargs)
+
+
+def render_instances(out, objects: list[dict], runner: PovrayRunner | None = None) -> FrameStore:
     """``objects`` on a grey ground under SUNS, with ``output.instances``: the store, instance files written."""
     request = JobRequest.model_validate(make_request(
         camera=CAMERA, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": objects},
         output={"mask_method": "exact", "images": False, "instances": True}))
     plan = FramePlan.for_known_suns(SUNS)
     store = FrameStore(out)
-    results = FrameRenderer(request, plan, store).render(range(len(SUNS)))
+    results = FrameRenderer(request, plan, store, runner=runner).render(range(len(SUNS)))
     assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
     write_instance_files(store, request, plan, [r.index for r in results])
+    store.request, store.plan = request, plan
     return store
+
+
+def instance_regions(request: JobRequest, plan) -> dict[int, list]:
+    """Each instance's shadow region in each frame of ``plan`` (None: none seen), as the job finds them."""
+    job = FrameRenderer(request, plan, FrameStore(Path("/nonexistent"))).job
+    return {inst.id: [job.shadow_region(s, casters) for s in plan.sun_direction_enu]
+            for inst, _, casters in instance_solids(request)}
+
+
+def assert_passes_keep_shadows_apart(passes: list, regions: dict[int, list]) -> None:
+    """Every instance seen in exactly one caster pass, and no two instances of a pass with regions that
+    share a pixel in any frame (there a shadow could be either's); each pass traced in its instances'
+    regions' box."""
+    ids = sorted(k for _, members in passes for k in members)
+    assert ids == sorted(k for k, r in regions.items() if any(x is not None for x in r)), ids
+    for traced, members in passes:
+        box = None
+        for k in sorted(members):
+            for x in regions[k]:
+                box = box if x is None else x.union(box)
+            for j in sorted(members):
+                meet = [f for f, (a, b) in enumerate(zip(regions[k], regions[j]))
+                        if j > k and a is not None and b is not None and a.meets(b)]
+                assert not meet, f"instances {k} and {j} share a pass, their shadow regions meet in frames {meet}"
+        assert traced == box, (sorted(members), traced, box)
 
 
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    return render_instances(tmp_path_factory.mktemp("instances"), OBJECTS)
+    runner = RecordingRunner()
+    store = render_instances(tmp_path_factory.mktemp("instances"), OBJECTS, runner)
+    store.caster_passes = runner.caster_passes
+    return store
 
 
 def test_shadow_ids_are_the_nearest_occluder(rendered):
@@ -83,6 +129,14 @@ def test_shadow_ids_need_the_order_where_shadows_overlap(rendered):
         inner = also & ~boundary_band(ref > 0, *(ref == k for k in range(1, 4)), width=1)
         assert (shadows[inner] == ref[inner]).all(), f"sun {sun}: {int((shadows[inner] != ref[inner]).sum())} wrong"
     assert multi > 60, f"only {multi} pixels are blocked by more than one object: the test needs overlapping shadows"
+
+
+def test_instances_whose_shadow_regions_meet_never_share_a_caster_pass(rendered):
+    """A pass where several instances cast tells their shadows apart by region alone: here the tower's
+    shadow region meets the box's and the post's in every frame, so each needs a pass of its own."""
+    regions = instance_regions(rendered.request, rendered.plan)
+    assert any(a is not None and b is not None and a.meets(b) for a, b in zip(regions[1], regions[2]))
+    assert_passes_keep_shadows_apart(rendered.caster_passes, regions)
 
 
 def test_object_ids_are_the_visible_object(rendered):
@@ -317,24 +371,10 @@ def test_too_many_instance_ids_are_a_422_naming_output_instances(stack):
 
 
 def test_a_city_block_traces_each_feature_only_in_its_own_shadow_region(tmp_path):
-    """40 features, one frame: 40 one-caster passes, each traced in its feature's shadow region (a small
-    part of the image, not the whole), and every feature's id right against the analytic reference."""
-    import re
-    from dataclasses import dataclass, field
-
-    from shadowgt.povray import PovrayRunner
+    """40 features, one frame: each feature's shadow region a small part of the image, features whose
+    regions are apart packed into one caster pass traced in their regions' box (far fewer passes than
+    features), and every feature's id right against the analytic reference."""
     from tests.test_buildings import ring
-
-    @dataclass
-    class RecordingRunner(PovrayRunner):
-        """The real POV-Ray, recording the region of each one-caster (Pass 11) process."""
-
-        caster_regions: list = field(default_factory=list)
-
-        def render_batch(self, scene_text, *args, region=None, **kwargs):
-            if re.search(r"#declare Passes = array\[FrameCount\] \{ 11\b", scene_text):
-                self.caster_regions.append(region)
-            return super().render_batch(scene_text, *args, region=region, **kwargs)
 
     camera = {"position_m": [0.0, -7.0, 5.0], "look_at_m": [0.3, 0.3, 0.0], "hfov_deg": 36, "width_px": 160,
               "height_px": 120}
@@ -351,12 +391,17 @@ def test_a_city_block_traces_each_feature_only_in_its_own_shadow_region(tmp_path
     sun = (240.0, 25.0)
     runner = RecordingRunner()
     store = FrameStore(tmp_path)
-    [result] = FrameRenderer(request, FramePlan.for_known_suns([sun]), store, runner=runner).render([0])
+    plan = FramePlan.for_known_suns([sun])
+    [result] = FrameRenderer(request, plan, store, runner=runner).render([0])
     assert result.status is FrameStatus.done, result.error
     whole = camera["width_px"] * camera["height_px"]
-    traced = [r.pixels for r in runner.caster_regions]
-    assert len(traced) == 40 and max(traced) < whole / 8, (len(traced), max(traced))
-    assert sum(traced) < 4 * whole, f"the 40 one-caster passes traced {sum(traced)} pixels ({sum(traced) / whole:.2f} images)"
+    regions = instance_regions(request, plan)
+    own = [r[0].pixels for r in regions.values() if r[0] is not None]
+    assert len(own) == 40 and max(own) < whole / 8, (len(own), max(own))
+    assert_passes_keep_shadows_apart(runner.caster_passes, regions)
+    traced = [r.pixels for r, _ in runner.caster_passes]
+    assert len(traced) <= 20, f"{len(traced)} caster passes for 40 features"
+    assert sum(traced) < 4 * whole, f"{len(traced)} caster passes traced {sum(traced) / whole:.2f} images"
     shadows = read_id_png(instance_path(store, "shadows", 0))
     reference = [{"type": "prism", "footprint_m": sq, "height_m": h} for sq, h in zip(squares, heights)]
     _, ref = reference_instances(camera, reference, *sun)

@@ -28,6 +28,7 @@ from shadowgt import depth, occluder
 from shadowgt import instances as inst
 from shadowgt.request import JobRequest, Output
 from shadowgt.passes import FramePass, SunPasses, SunSet
+from shadowgt.region import disjoint_groups
 from shadowgt.scene import Pass
 from shadowgt.store import FRAME_FILE_FORMAT, FrameStore, atomic_write
 from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind
@@ -69,6 +70,7 @@ class Instances(TruthKind):
         super().__init__(job, options)
         self._lock = threading.Lock()
         self._ids_lock = threading.Lock()
+        self._depth_lock = threading.Lock()
         self._object_ids: np.ndarray | None = None
         self._instance_solids: list | None = None
         self._hulls: dict[int, np.ndarray] | None = None
@@ -103,50 +105,71 @@ class Instances(TruthKind):
             return self._instance_solids
 
     def sun_passes(self, indices: list[int]) -> SunPasses:
-        """One set an instance: the frames ``indices`` whose shadow of it can be seen, only it casting
-        shadows, traced only in the union of that instance's shadow regions over them."""
+        """One set a group of instances whose shadow regions never meet in a frame: the frames ``indices``
+        where a shadow of one of them can be seen, only they casting shadows, traced only in the union of
+        their shadow regions over those frames (:func:`shadowgt.region.disjoint_groups`)."""
+        # The static passes beside the caster passes, not after them: collect needs the depth pass where
+        # shadows overlap, finish the object ids.
         if len(self.instance_solids) >= 2 and self._seen_points is None:
-            # The depth pass beside the one-caster passes, not after them: collect needs it where shadows overlap.
-            threading.Thread(target=self._prefetch_seen_points, daemon=True).start()
+            threading.Thread(target=self._prefetch, args=(self.seen_points,), daemon=True).start()
+        if self._object_ids is None:
+            threading.Thread(target=self._prefetch, args=(self.object_ids,), daemon=True).start()
         return SunPasses(self._caster_sets(indices), parallel=CASTER_PROCESSES)
 
-    def _prefetch_seen_points(self) -> None:
+    @staticmethod
+    def _prefetch(render) -> None:
         try:
-            self.seen_points()
-        except Exception:  # noqa: BLE001 - only a head start: collect renders it again and raises there
+            render()
+        except Exception:  # noqa: BLE001 - only a head start: rendered again where needed, and raised there
             pass
 
     def _caster_sets(self, indices: list[int]) -> Iterator[SunSet]:
-        # A generator: each instance's processes start while the next instance's region is found.
+        # A generator: each group's processes start while the next group's set is made.
         job = self.job
         sun = job.plan.sun_direction_enu
+        ids = range(1, len(self.instance_solids) + 1)
+        if not job.trace_only_shadow_region:
+            # No regions tell one instance's shadow from another's: a pass an instance, traced everywhere.
+            for k in ids:
+                yield SunSet(sun[indices], [(i, ((k, None),)) for i in indices], None, caster=(k,))
+            return
         # Each instance's casters: a building feature's own polygons one by one (a box round the
         # whole block, or even round one feature's MultiPolygon, would trace far more).
-        for k, (_, _, casters) in enumerate(self.instance_solids, start=1):
-            frames, region = [], None
-            for i in indices:
-                if not job.trace_only_shadow_region:
-                    frames.append(i)
-                elif (r := job.shadow_region(sun[i], casters)) is not None:
-                    frames.append(i)
-                    region = r.union(region)
-            if frames:
-                region = None if region is None else region.scaled(job.canvas_scale)
-                yield SunSet(sun[frames], frames, region, caster=k)
+        items = [casters for _, _, casters in self.instance_solids]
+        regions = [list(r) for r in zip(*(job.shadow_regions(sun[i], items) for i in indices))]
+        seen = [k for k in range(len(regions)) if any(r is not None for r in regions[k])]
+        scale = job.canvas_scale
+        for group in disjoint_groups([regions[k] for k in seen]):
+            members = [seen[g] for g in group]
+            labels, region = [], None
+            for f, i in enumerate(indices):
+                here = tuple((ids[k], regions[k][f].scaled(scale)) for k in members if regions[k][f] is not None)
+                if here:
+                    labels.append((i, here))
+                    for _, r in here:
+                        region = r.union(region)
+            yield SunSet(sun[[i for i, _ in labels]], labels, region, caster=tuple(ids[k] for k in members))
 
     def collect(self, indices, passes, masks) -> dict[int, tuple[dict[int, np.ndarray], np.ndarray | None]]:
         """Per frame: where each instance alone casts a shadow (instance → canvas pixels), and where those
         overlap the nearest occluder's id (:meth:`occluder_hits`)."""
         out: dict[int, dict[int, np.ndarray]] = {i: {} for i in indices}
         for s, hits in zip(passes.sets, masks):
-            for i, hit in zip(s.labels, hits):
-                out[i][s.caster] = hit
+            for (i, here), hit in zip(s.labels, hits):
+                if len(s.caster) == 1:
+                    [(k, _)] = here
+                    out[i][k] = hit
+                    continue
+                # Several cast in this pass, their regions of frame i apart: within an instance's own
+                # region every shadow the pass holds is its own (its shadow lies nowhere else).
+                for k, region in here:
+                    out[i][k] = hit & region.mask(*hit.shape)
         nearest = self.occluder_hits(out)
         return {i: (out[i], nearest[i]) for i in indices}
 
     def seen_points(self) -> np.ndarray:
         """The point each canvas pixel sees (POV-Ray units, NaN: sky), from one depth pass of the job."""
-        with self._ids_lock:
+        with self._depth_lock:
             if self._seen_points is None:
                 [img] = self.job.render_static((Pass.depth,), cache=True)
                 raw = np.rint(img.astype(np.float64) * 65535.0)
