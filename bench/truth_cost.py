@@ -120,9 +120,10 @@ def markdown(res: dict) -> str:
         "interleaved rounds, medians; ratios against the exact mask alone in the same run. CPU: the renderer and its "
         "POV-Ray processes (a cpuacct cgroup).", "",
         table, "",
-        "- Instances: one flat id pass a sequence, then per frame one exact-mask pass per instance in which only it "
-        "casts shadows, traced in its own shadow region: the cost grows with the number of instances (37 on the "
-        "urban block), not with pixels.",
+        "- Instances: one flat id pass and one depth pass a sequence, then per batch one exact-mask pass a group of "
+        "instances whose shadow regions never meet in a frame, only they casting shadows, traced in their regions' "
+        "box (the urban block's 37 instances in 11 such passes at 256×192, a single frame needing as many), and one "
+        "nearest-occluder render where shadows overlap: the cost grows with the number of groups, not of instances.",
         "- Penumbra: 96 (`output.penumbra_samples`) a frame: 32 rim and 16 area samples in each frame's own shadow "
         "region, then 4 rim samples between two that disagree, in the penumbra band only (section K.1).",
         "- Clear-sky daylight changes only the images' lighting; such images render directly (deferred shading "
