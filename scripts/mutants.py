@@ -370,6 +370,12 @@ MUTANTS = [
            ("tests/test_instances.py::test_instances_whose_shadow_regions_meet_never_share_a_caster_pass",),
            "instances whose shadow regions meet cast in one caster pass: a shadow where both regions are is "
            "given to each"),
+    Mutant("caster-pass-shadows-read-outside-own-region", "shadowgt/truth/instances.py",
+           "                    out[i][k] = hit & region.mask(*hit.shape)",
+           "                    out[i][k] = hit",
+           ("tests/test_instances.py::test_shared_caster_passes_write_the_files_of_a_pass_an_instance",),
+           "each instance of a shared caster pass takes every shadow of the pass, its fellows' too (the "
+           "nearest-occluder rays then mend the ids, with many more rays)"),
     # The traced region, tighter (issue 15)
     Mutant("region-convex-drops-receivers", "shadowgt/region.py", "        meets[k] = False", "        meets[:] = False",
            ("tests/test_region.py::test_convex_region_masks_equal_whole_frame_traces",),

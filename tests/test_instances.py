@@ -39,11 +39,14 @@ SUNS = [(265.0, 18.0), (280.0, 30.0), (250.0, 12.0)]
 @dataclass
 class RecordingRunner(PovrayRunner):
     """The real POV-Ray, recording the traced region and the casting instances of each caster process
-    (passes 11, 13 and 15: only some instances cast shadows)."""
+    (passes 11, 13 and 15: only some instances cast shadows), and the rays of each nearest-occluder render."""
 
     caster_passes: list = field(default_factory=list)
+    occluder_rays: list = field(default_factory=list)
 
     def render_batch(self, scene_text, *args, region=None, **kwargs):
+        if re.search(r"#declare Passes = array\[FrameCount\] \{ 21\b", scene_text):
+            self.occluder_rays.append(args[1])  # one row, a pixel a ray
         if re.search(r"#declare Passes = array\[FrameCount\] \{ 1[135]\b", scene_text):
             row = re.search(r"#declare Casters = array\[FrameCount\]\[CasterWidth\] \{ \{([^}]*)\}", scene_text)
             self.caster_passes.append((region, {int(x) for x in row.group(1).split(",")} - {-1}))
@@ -137,6 +140,37 @@ def test_instances_whose_shadow_regions_meet_never_share_a_caster_pass(rendered)
     regions = instance_regions(rendered.request, rendered.plan)
     assert any(a is not None and b is not None and a.meets(b) for a, b in zip(regions[1], regions[2]))
     assert_passes_keep_shadows_apart(rendered.caster_passes, regions)
+
+
+def test_shared_caster_passes_write_the_files_of_a_pass_an_instance(tmp_path):
+    """Posts whose shadow regions are apart share caster passes (a tower's region meets some): the files
+    are byte for byte those of a pass an instance over the whole image (no regions at all), every frame,
+    and where two instances block a pixel is the same (as many nearest-occluder rays)."""
+    posts = [{"type": "cylinder", "base_m": [x, y, 0.0], "radius_m": 0.08, "height_m": 0.25}
+             for x, y in ((0.0, -1.6), (1.8, 1.2), (2.6, -1.2), (-0.6, 1.4), (0.9, -0.2), (3.2, 0.4))]
+    objects = [OBJECTS[1], *posts]
+    request = JobRequest.model_validate(make_request(
+        camera={**CAMERA, "width_px": 96, "height_px": 72}, scene={"objects": objects},
+        output={"mask_method": "exact", "images": False, "instances": True}))
+    plan = FramePlan.for_known_suns(SUNS)
+    files, rays = {}, {}
+    for name, regions in (("shared", True), ("alone", False)):
+        runner = RecordingRunner()
+        store = FrameStore(tmp_path / name)
+        res = FrameRenderer(request, plan, store, runner=runner,
+                            trace_only_shadow_region=regions).render(range(len(SUNS)))
+        assert all(r.status is FrameStatus.done for r in res), [r.error for r in res]
+        files[name] = {p.relative_to(store.root): p.read_bytes() for p in sorted(store.root.rglob("*.png"))}
+        passes, rays[name] = runner.caster_passes, sum(runner.occluder_rays)
+        if regions:
+            assert_passes_keep_shadows_apart(passes, instance_regions(request, plan))
+            assert max(len(m) for _, m in passes) >= 3 and len(passes) < len(objects), passes
+        else:
+            assert sorted(tuple(m) for _, m in passes) == [(k,) for k in range(1, len(objects) + 1)], passes
+    assert len(files["shared"]) == 3 * len(SUNS) and files["shared"] == files["alone"]
+    assert rays["shared"] == rays["alone"] > 0, rays
+    shadows = [read_id_png(tmp_path / "shared" / "shadows" / f"{i:06d}.png") for i in range(len(SUNS))]
+    assert all(len(np.unique(s)) == 1 + len(objects) for s in shadows), [np.unique(s) for s in shadows]
 
 
 def test_object_ids_are_the_visible_object(rendered):
