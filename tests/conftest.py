@@ -27,6 +27,21 @@ BASE_REQUEST = {
 }
 
 
+LONGEST_FIRST = ("test_schemathesis.py", "test_fit.py", "test_lab_browser.py", "test_calibration.py",
+                 "test_packed_masks.py", "test_queue_scale.py", "test_fits_api.py", "test_faults.py", "test_fit_cli.py",
+                 "test_service.py", "test_abandoned.py", "test_preview_fairness.py", "test_stack_up.py", "test_cli.py",
+                 "test_key_isolation.py", "test_load_script.py", "test_quota.py", "test_instances.py")
+"""The test files that take longest (--durations of full runs on two cores, longest first). The test
+command runs files on two processes (scripts/test.sh: pytest-xdist, --dist loadfile, in collection
+order); starting these first keeps a long one from running alone at the end. Order only: every
+file still runs, and each file's tests keep their order."""
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _povray_present():
     # Rendering tests need the real POV-Ray: fail loudly, never skip.
