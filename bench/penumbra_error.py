@@ -196,8 +196,10 @@ def markdown(res: dict) -> str:
         "renderer at 96×72 (a wall's straight top edge: the closed-form segment; a 3 m tank's straight side and "
         "rounded tip: a 6,400-point quadrature of the analytic ray cast), mean / max |error| over the band, the "
         "PNG's 1/255 rounding included. Plain: the sampling before issue 23 (two thirds of N over the area, one "
-        "third on the rim). Adaptive: N/3 rim and N/6 area samples, then 4 rim samples between each pair of rim "
-        "samples that disagree, in the band only (docs/design-truth.md).", "",
+        "third on the rim). Adaptive: N/3 samples on the rim, N/4 at 0.85 and N/6 at 0.5 of the disc's radius, then "
+        "2 (on the 0.5 circle 3) between each pair of neighbouring samples of a circle that disagree, in the band "
+        "only, traced in windows of their own; the fraction from the polyline through the edge's crossings of the "
+        "circles (docs/design-truth.md).", "",
         err_table, "",
         f"Cost on bench/truth_cost.py's scenes at 256×192, {res['frames']} daylight frames, {res['rounds']} "
         "interleaved rounds, medians, the same run:", "",

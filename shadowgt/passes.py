@@ -416,8 +416,13 @@ class RenderJob:
 
     def _shadow_parts(self, index: int) -> np.ndarray | None:
         """The boxes (rows and columns, inclusive) whose union holds frame ``index``'s cast shadows."""
-        return cast_shadow_region(self.scene.camera, self.bounds, self.plan.sun_direction_enu[index],
-                                  self.ground_z, self.region_convex, boxes_only=True)
+        return self.shadow_boxes(self.plan.sun_direction_enu[index])
+
+    def shadow_boxes(self, sun_enu: np.ndarray) -> np.ndarray | None:
+        """The boxes (rows and columns, inclusive, of the render camera's image) whose union holds every cast
+        shadow under ``sun_enu``, shape ``(M, 4)``; None when none can be seen (:meth:`shadow_region`'s box)."""
+        return cast_shadow_region(self.scene.camera, self.bounds, sun_enu, self.ground_z, self.region_convex,
+                                  boxes_only=True)
 
     def _windows(self, indices: list[int], parts: dict[int, np.ndarray | None], scale: int) -> list[PixelRegion]:
         """Rectangles of the ``scale``× canvas that cover every frame's shadow boxes, each traced as a window

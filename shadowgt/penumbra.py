@@ -8,17 +8,20 @@ pass with a parallel sun along one direction of the disc; the binary mask stays
 the disc centre's.
 
 The renderer samples the disc adaptively (:func:`coarse_disc_offsets`,
-:func:`rim_refinement_offsets`, :func:`rim_hull_fraction`): a first pass of
-``N // 3`` samples evenly on the rim and ``N // 6`` over the area (a sunflower,
-Vogel's spiral [1]_) everywhere a shadow can fall; then, only at the pixels
-where two neighbouring rim samples disagree, ``RIM_REFINE`` more rim samples
-between them, which find where the shadow's edge crosses the rim to 1/5 of the
-first pass's spacing. The hidden fraction is the area of the disc bounded by
-the hidden rim arcs and the chords joining them, exact for a straight edge
-(two crossings: a circular segment; four: a strip); where the edge crosses the
-rim four times or more the area samples pick whether the chords close the
-hidden or the lit arcs. A pixel is 0 only when no sample is hidden and 255 only
-when all are, so the lit set and the umbra stay as exact as the samples.
+:func:`circle_refinement_offsets`, :func:`disc_fraction`): a first pass on
+three circles (:data:`DISC_CIRCLES`: ``N // 3`` points on the rim, ``N // 4``
+at 0.85 and ``N // 6`` at 0.5 disc radii) everywhere a shadow can fall; then,
+only at the pixels where two neighbouring points of a circle disagree, a few
+more between them, which find where the shadow's edge crosses that circle.
+Where one edge crosses the disc the hidden fraction is the area the hidden rim
+arc and the polyline through the edge's crossings of every circle bound
+(:func:`crossing_polygon_fraction`): exact for a straight edge, and a curved
+one (the rounded end of a tank's shadow) is followed inside the disc instead
+of cut by the chord between its rim crossings. With two edges or more (a pole
+across the disc) the hidden rim arcs and their chords bound it, the inner
+circles' points choosing how the chords close (:func:`rim_hull_fraction`). A
+pixel is 0 only when no first-pass sample is hidden and 255 only when all are,
+so the lit set and the umbra stay as exact as the samples.
 :func:`disc_samples` is the plain sampling (two thirds over the area, one third
 on the rim weighing nothing) kept for comparison (``bench/penumbra_error.py``).
 
@@ -42,23 +45,23 @@ SUN_RADIUS_KM = 695_700.0
 ASTRONOMICAL_UNIT_KM = 149_597_870.7
 """IAU 2012 Resolution B2."""
 DEFAULT_SAMPLES = 96
-"""The first pass's budget a frame (``output.penumbra_samples``): 32 rim and 16 area samples, then at most
-96 more rim samples in the penumbra band (``bench/penumbra_error.py`` measures the error)."""
-RIM_REFINE = 4
-"""Rim samples added between two neighbouring first-pass rim samples that disagree at a pixel: the edge's
-crossing is then known to a fifth of their spacing (a straight edge's fraction to 0.012 at worst and
-0.0028 on average at N = 96 over every slope, before the PNG's rounding; 5 an interval did 0.010 and 0.0023
-for a quarter more samples in the band)."""
-RIM_PHASE = 1.0 / (4 * (RIM_REFINE + 1))
-"""Rim point 0 lies this many first-pass steps from the disc's first (horizontal) axis: a quarter of the
-refined step, so that no edge parallel or square to the horizon is a mirror axis of the rim's points (whose
-crossings would both be off the same way)."""
+"""The first pass's budget a frame (``output.penumbra_samples``): with :data:`DISC_CIRCLES` 32 rim samples and 24
+and 16 on two inner circles, then at most 160 more in the penumbra band (``bench/penumbra_error.py`` measures
+the error)."""
+DISC_CIRCLES = ((1.0, 3, 2), (0.85, 4, 2), (0.5, 6, 3))
+"""The circles the disc is sampled on: radius (disc radii), the budget's share (``N // divisor`` points, at
+least 4) and how many points are added between two neighbouring points that disagree (``refine``). The rim
+bounds the umbra and the lit set; the inner circles find where a curved edge runs inside the disc (the rounded
+end of a tank's shadow bulges up to 0.04 of the disc past the chord between its rim crossings); 0.85 leaves
+edges beyond it chords of at most 1.05 disc radii, 0.5 splits those through the centre. Chosen on the
+tests' tank tip, side and wall against the exact disc integral among one and two inner circles of 8 to 24
+points refined 2 to 4 times (docs/design-truth.md)."""
 GOLDEN_ANGLE_RAD = math.pi * (3.0 - math.sqrt(5.0))
 
 __all__ = ["solar_disc_radius_deg", "sunflower_disc_offsets", "disc_samples", "disc_sample_directions",
-           "disc_directions", "coarse_disc_offsets", "rim_refinement_offsets", "refined_rim_states",
-           "rim_hull_fraction", "penumbra_png_values", "RIM_REFINE", "RIM_PHASE",
-           "SUN_RADIUS_KM", "DEFAULT_SAMPLES"]
+           "disc_directions", "disc_circles", "circle_phase", "coarse_disc_offsets", "circle_points", "circle_refinement_offsets",
+           "inner_area_weights", "refined_rim_states", "rim_hull_fraction", "crossing_polygon_fraction",
+           "disc_fraction", "penumbra_png_values", "DISC_CIRCLES", "SUN_RADIUS_KM", "DEFAULT_SAMPLES"]
 
 
 def solar_disc_radius_deg(times_utc) -> np.ndarray:
@@ -179,55 +182,92 @@ def disc_directions(sun_enu: np.ndarray, radius_deg: float, offsets: np.ndarray)
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def coarse_disc_offsets(n: int) -> tuple[int, np.ndarray, np.ndarray]:
-    """The first pass of the adaptive sampling for a budget of ``n``: ``rim`` points evenly on the rim, then
-    the area points.
+def disc_circles(n: int) -> list[tuple[float, int, int]]:
+    """The first pass's circles for a budget of ``n``: ``(radius, points, refine)`` each, the rim first.
 
-    Returns
-    -------
-    rim : int
-        ``max(4, n // 3)`` rim points, point ``j`` at angle ``2π (j + RIM_PHASE) / rim``; they come first.
-    offsets : numpy.ndarray, shape (rim + m, 2)
-        The rim points, then ``m = max(1, n // 6)`` area points (:func:`sunflower_disc_offsets`).
-    weights : numpy.ndarray, shape (m,)
-        The area points' share of the disc, ``1 / m`` each.
+    :data:`DISC_CIRCLES` with ``max(4, n // divisor)`` points each: at ``n = 96`` 32 on the rim, 24 at 0.85
+    and 16 at 0.5 disc radii (72 samples, two packed POV-Ray frames).
 
     Examples
     --------
-    >>> rim, off, w = coarse_disc_offsets(96)
-    >>> rim, len(off), float(w.sum())
-    (32, 48, 1.0)
+    >>> disc_circles(96)
+    [(1.0, 32, 2), (0.85, 24, 2), (0.5, 16, 3)]
     """
-    rim = max(4, n // 3)
-    m = max(1, n // 6)
-    phi = 2 * math.pi * (np.arange(rim) + RIM_PHASE) / rim
-    offsets = np.concatenate([np.stack([np.cos(phi), np.sin(phi)], axis=-1), sunflower_disc_offsets(m)])
-    return rim, offsets, np.full(m, 1.0 / m)
+    return [(radius, max(4, n // divisor), refine) for radius, divisor, refine in DISC_CIRCLES]
 
 
-def rim_refinement_offsets(rim: int, intervals, refine: int = RIM_REFINE) -> np.ndarray:
-    """The rim points added in the first-pass intervals ``intervals`` (interval ``j`` runs from rim point
-    ``j`` to ``j + 1``): ``refine`` a interval, evenly between its ends, interval by interval; shape
-    ``(len(intervals) · refine, 2)``."""
+def circle_phase(refine: int) -> float:
+    """Where a circle's point 0 lies, in its first-pass steps from the disc's first (horizontal) axis: a quarter
+    of its refined step, so that no edge parallel or square to the horizon is a mirror axis of its points
+    (whose crossings would both be off the same way)."""
+    return 1.0 / (4 * (refine + 1))
+
+
+def coarse_disc_offsets(n: int) -> tuple[list[tuple[float, int, int]], np.ndarray]:
+    """The first pass of the adaptive sampling for a budget of ``n``: the circles (:func:`disc_circles`) and their
+    points, circle after circle, the rim first.
+
+    Returns
+    -------
+    circles : list of (float, int, int)
+        Radius (disc radii), points and refinement of each circle; point ``j`` of a circle of ``m`` points lies at
+        angle ``2π (j + circle_phase(refine)) / m``.
+    offsets : numpy.ndarray, shape (Σ points, 2)
+        The points on the unit disc.
+
+    Examples
+    --------
+    >>> circles, off = coarse_disc_offsets(96)
+    >>> len(off), float(np.hypot(*off[0])), float(np.hypot(*off[-1]))
+    (72, 1.0, 0.5)
+    """
+    circles = disc_circles(n)
+    return circles, circle_points(circles)
+
+
+def circle_points(circles: list[tuple[float, int, int]]) -> np.ndarray:
+    """The first-pass points of ``circles`` (:func:`disc_circles`), circle after circle; shape ``(Σ points, 2)``."""
+    parts = []
+    for radius, m, refine in circles:
+        phi = 2 * math.pi * (np.arange(m) + circle_phase(refine)) / m
+        parts.append(radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1))
+    return np.concatenate(parts)
+
+
+def circle_refinement_offsets(radius: float, m: int, refine: int, intervals) -> np.ndarray:
+    """The points added on a circle of ``m`` first-pass points in its intervals ``intervals`` (interval ``j``
+    runs from point ``j`` to ``j + 1``): ``refine`` an interval, evenly between its ends, interval by interval;
+    shape ``(len(intervals) · refine, 2)``."""
     j = np.repeat(np.asarray(list(intervals), dtype=float), refine)
     q = np.tile(np.arange(1, refine + 1, dtype=float), len(j) // refine if refine else 0)
-    phi = 2 * math.pi * (j + RIM_PHASE + q / (refine + 1)) / rim
-    return np.stack([np.cos(phi), np.sin(phi)], axis=-1).reshape(-1, 2)
+    phi = 2 * math.pi * (j + circle_phase(refine) + q / (refine + 1)) / m
+    return radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1).reshape(-1, 2)
 
 
-def refined_rim_states(rim_hidden: np.ndarray, added: dict[int, np.ndarray], refine: int = RIM_REFINE) -> np.ndarray:
-    """The rim at ``refine + 1`` times the first pass's resolution, shape ``(P, rim · (refine + 1))``.
+def inner_area_weights(circles: list[tuple[float, int, int]]) -> np.ndarray:
+    """Each inner circle's points' share of the disc, as area samples (the rim's weigh nothing): a circle stands
+    for the annulus from half-way to the next circle inwards (or the centre) to half-way to the next outwards
+    (or the rim, for the outermost inner circle)."""
+    radii = [r for r, _, _ in circles[1:]]
+    outer = [1.0] + [(a + b) / 2 for a, b in zip(radii, radii[1:])]
+    inner = outer[1:] + [0.0]
+    return np.concatenate([np.full(m, (o * o - i * i) / m) for (_, m, _), o, i in zip(circles[1:], outer, inner)])
+
+
+def refined_rim_states(rim_hidden: np.ndarray, added: dict[int, np.ndarray], refine: int) -> np.ndarray:
+    """A circle (the rim or an inner one) at ``refine + 1`` times the first pass's resolution, shape
+    ``(P, m · (refine + 1))``.
 
     Parameters
     ----------
-    rim_hidden : numpy.ndarray of bool, shape (P, rim)
-        The first pass's rim samples at ``P`` pixels.
+    rim_hidden : numpy.ndarray of bool, shape (P, m)
+        The first pass's samples on the circle at ``P`` pixels.
     added : dict
         Interval ``j`` → its ``refine`` added samples at those pixels, shape ``(P, refine)``; read only where
-        rim points ``j`` and ``j + 1`` disagree (elsewhere they may not have been traced).
+        points ``j`` and ``j + 1`` disagree (elsewhere they may not have been traced).
 
     Where the ends of an interval agree its added points take their state: an edge is taken to cross the
-    rim only between first-pass samples that disagree.
+    circle only between first-pass samples that disagree.
     """
     p, rim = rim_hidden.shape
     fine = np.repeat(rim_hidden, refine + 1, axis=1)
@@ -306,6 +346,87 @@ def rim_hull_fraction(rim_hidden: np.ndarray, area_hidden: np.ndarray, area_offs
     frac = np.where(moved, frac + against_lit @ w - against_hidden @ w, frac)
     out[rows] = np.clip(frac, 0.0, 1.0)
     return out
+
+
+def _crossings(fine: np.ndarray, start_rad: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel of a refined circle (shape ``(P, F)``): how many times its state changes, and the angles
+    (radians) half-way between the points where it first turns hidden and where it first turns lit, going
+    counter-clockwise."""
+    nxt = np.roll(fine, -1, axis=1)
+    change = fine != nxt
+    step = 2 * math.pi / fine.shape[1]
+    into, out_of = np.argmax(change & nxt, axis=1), np.argmax(change & ~nxt, axis=1)
+    return change.sum(axis=1), start_rad + (into + 0.5) * step, start_rad + (out_of + 0.5) * step
+
+
+def crossing_polygon_fraction(fines: list[np.ndarray], radii: list[float],
+                              starts_rad: list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """The hidden share of the disc where one edge crosses it: the region the hidden rim arc and the polyline
+    through the edge's crossings of every circle bound.
+
+    Parameters
+    ----------
+    fines : list of numpy.ndarray of bool, shape (P, F_c) each
+        The refined circles (:func:`refined_rim_states`), the rim first, then inwards.
+    radii, starts_rad : list of float
+        Each circle's radius (disc radii) and the angle of its point 0 (radians).
+
+    Returns
+    -------
+    fraction : numpy.ndarray, shape (P,)
+    one_edge : numpy.ndarray of bool, shape (P,)
+        Where the rim changes state twice and each inner circle twice or, from some circle inwards, never:
+        one edge, crossing the circles down to the innermost it reaches; ``fraction`` holds only there.
+
+    Going counter-clockwise the rim turns hidden at A and lit at D; the edge runs back from D to A through
+    each circle's crossings, inwards through the points where they turn lit and outwards through those
+    where they turn hidden. By Green's theorem the area is ``½ (α + Σ p_k × p_(k+1))``, α the arc from A to D
+    and the sum over the polyline: exact for a straight edge, and the chords of a curved one are the circles'
+    spacing long, not the rim's.
+    """
+    p = fines[0].shape[0]
+    count, into, out_of = _crossings(fines[0], starts_rad[0])
+    one_edge = count == 2
+    reached = np.ones(p, dtype=bool)
+    turn_lit, turn_hidden = [], []
+    for fine, radius, start in zip(fines[1:], radii[1:], starts_rad[1:]):
+        c, a_in, a_out = _crossings(fine, start)
+        one_edge &= (c == 0) | ((c == 2) & reached)
+        reached &= c == 2
+        turn_lit.append((reached.copy(), radius * np.cos(a_out), radius * np.sin(a_out)))
+        turn_hidden.append((reached.copy(), radius * np.cos(a_in), radius * np.sin(a_in)))
+    always = np.ones(p, dtype=bool)
+    path = [(always, np.cos(out_of), np.sin(out_of))] + turn_lit + turn_hidden[::-1] + [(always, np.cos(into), np.sin(into))]
+    area = 0.5 * ((out_of - into) % (2 * math.pi))
+    x, y = path[0][1].copy(), path[0][2].copy()
+    for has, px, py in path[1:]:
+        area += np.where(has, 0.5 * (x * py - y * px), 0.0)
+        x, y = np.where(has, px, x), np.where(has, py, y)
+    return np.clip(area / math.pi, 0.0, 1.0), one_edge
+
+
+def disc_fraction(fines: list[np.ndarray], first_inner: np.ndarray, circles: list[tuple[float, int, int]]) -> np.ndarray:
+    """The hidden share of the disc at ``P`` pixels of the penumbra band from its refined circles.
+
+    Parameters
+    ----------
+    fines : list of numpy.ndarray of bool, shape (P, F_c) each
+        The refined circles, as :func:`coarse_disc_offsets` orders them.
+    first_inner : numpy.ndarray of bool, shape (P, m)
+        The inner circles' first-pass samples, circle after circle.
+    circles : list of (float, int, int)
+        :func:`disc_circles`.
+
+    Where one edge crosses the disc, :func:`crossing_polygon_fraction`; elsewhere (two edges or more: a pole
+    crossing the disc, two occluders) :func:`rim_hull_fraction` of the refined rim with the inner circles'
+    first-pass points as area samples (:func:`inner_area_weights`).
+    """
+    radii = [r for r, _, _ in circles]
+    starts = [2 * math.pi * circle_phase(refine) / m for _, m, refine in circles]
+    inner = circle_points(circles)[circles[0][1]:]
+    frac = rim_hull_fraction(fines[0], first_inner, inner, inner_area_weights(circles), starts[0])
+    poly, one_edge = crossing_polygon_fraction(fines, radii, starts)
+    return np.where(one_edge, poly, frac)
 
 
 def penumbra_png_values(hidden_fraction: np.ndarray, hidden_samples: np.ndarray, n: int) -> np.ndarray:

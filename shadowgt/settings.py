@@ -286,6 +286,10 @@ WINDOW_COST_PX = 20_000
 """What one more POV-Ray process costs, in traced pixels: its start-up, about 10–15 ms of CPU, traces
 15,000–25,000 pixels of a mask pass (0.6–1 µs a pixel). A batch's region is cut into one more window
 only when that saves this many pixels summed over the batch's frames."""
+PENUMBRA_PROCESS_COST_SUN_PX = 250_000
+"""What one more POV-Ray process costs the penumbra, in traced sun-pixels (a pixel under one packed sun): its
+start-up took about 0.1 s of CPU, and a sun-pixel about 0.4 µs, on bench/truth_cost.py's scenes (2026-12).
+A frame's disc samples are split into one more window only where that saves this many sun-pixels."""
 IMAGES_METHOD = "deferred"
 """How beauty images are made (``SHADOWGT_IMAGES_METHOD``): ``"deferred"`` composes them from buffers
 rendered once a sequence and each frame's exact mask (``shadowgt.shading``); ``"direct"`` renders two

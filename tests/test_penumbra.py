@@ -268,9 +268,9 @@ def tank_camera(x_m, y_m, half_width_m):
 
 # The shadow's east side, 7 m short of its tip: the edge of a generator line, straight.
 TANK_SIDE_CAMERA = tank_camera(3.0, TANK_TIP_Y_M - 7.5, 1.0)
-# Its rounded tip (the top's circle): the hidden set's edge is curved within the disc, and the chords between
-# the rim's crossings leave out the bulge (up to 0.04 of the disc): this view is held to what the method
-# reaches there (today's sampling: mean 0.010, max 0.043), not to the straight edge's targets.
+# Its rounded tip (the top's circle): the hidden set's edge is curved within the disc, a few disc radii
+# round where the tip meets the side, so a chord between the rim's crossings leaves out a bulge of up to 0.04
+# of the disc (the rim alone: mean 0.0088, max 0.041); held to the same targets as the straight edges.
 TANK_TIP_CAMERA = tank_camera(1.5, TANK_TIP_Y_M - 1.5, 2.0)
 
 
@@ -368,9 +368,8 @@ def test_a_straight_edge_s_penumbra_is_the_exact_disc_segment():
     assert not ((penumbra >= 1.0) & (ref < 0.996)).any() and not ((penumbra <= 0.0) & (ref > 0.004)).any()
 
 
-@pytest.mark.parametrize("camera, mean_max, worst_max", [(TANK_SIDE_CAMERA, 0.005, 0.02),
-                                                         (TANK_TIP_CAMERA, 0.010, 0.045)], ids=["side", "tip"])
-def test_a_cylinder_s_penumbra_is_the_disc_integral(camera, mean_max, worst_max):
+@pytest.mark.parametrize("camera", [TANK_SIDE_CAMERA, TANK_TIP_CAMERA], ids=["side", "tip"])
+def test_a_cylinder_s_penumbra_is_the_disc_integral(camera):
     penumbra, radius = render_penumbra(camera, [TANK], TANK_SUN)
     partial = (penumbra > 0) & (penumbra < 1)
     # The band and a pixel around it (the umbra and lit pixels next to it must be right too).
@@ -382,5 +381,35 @@ def test_a_cylinder_s_penumbra_is_the_disc_integral(camera, mean_max, worst_max)
     band = (ref > 0.002) & (ref < 0.998)
     assert band.sum() > 500, "the view must hold a real penumbra"
     e = np.abs(got - ref)[band]
-    assert e.mean() <= mean_max and e.max() <= worst_max, f"mean {e.mean():.4f}, max {e.max():.4f} over {int(band.sum())} px"
+    assert e.mean() <= 0.005 and e.max() <= 0.02, f"mean {e.mean():.4f}, max {e.max():.4f} over {int(band.sum())} px"
     assert not ((got >= 1.0) & (ref < 0.996)).any() and not ((got <= 0.0) & (ref > 0.004)).any()
+
+
+def test_windows_of_their_own_change_no_pixel(monkeypatch):
+    """Two tanks' shadow tips far apart: the first pass and the refinement traced in windows of their own (cut
+    whatever they save) give the same penumbra, pixel for pixel, as one box around everything."""
+    from shadowgt import settings
+    from shadowgt.region import PixelRegion
+    from shadowgt.truth import penumbra as kind
+
+    tanks = [dict(TANK, base_m=[x, 0, 0]) for x in (-10.0, 10.0)]
+    camera = dict(tank_camera(0.0, TANK_TIP_Y_M - 3.0, 16.0), width_px=128, height_px=96)
+    cuts, cut = [], kind.cover_rectangles
+
+    def counted(mask, **kw):
+        windows = cut(mask, **kw)
+        cuts.append(len(windows))
+        return windows
+
+    def one_box(mask, **kw):
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        return [PixelRegion(int(rows[0]), int(rows[-1]), int(cols[0]), int(cols[-1]))] if len(rows) else []
+
+    monkeypatch.setattr(settings, "PENUMBRA_PROCESS_COST_SUN_PX", 1)
+    monkeypatch.setattr(kind, "cover_rectangles", counted)
+    windowed, _ = render_penumbra(camera, tanks, TANK_SUN)
+    assert len(cuts) == 2 and min(cuts) >= 2, f"windows of the first pass and the refinement: {cuts}"
+    monkeypatch.setattr(kind, "cover_rectangles", one_box)
+    boxed, _ = render_penumbra(camera, tanks, TANK_SUN)
+    assert ((boxed > 0) & (boxed < 1)).sum() > 300, "the view must hold a real penumbra"
+    assert np.array_equal(windowed, boxed), f"{int((windowed != boxed).sum())} pixels differ"

@@ -72,10 +72,11 @@ class Output(_Strict):
         not with ``reuse_tolerance_px``).
     penumbra_samples : int, default 96
         The solar disc's sampling for ``penumbra``, 8 to 1024: a first pass of
-        a third of it on the rim and a sixth over the area (they bound the
-        umbra and the lit set), then 4 rim samples between two rim samples
-        that disagree, in the penumbra band only (the fraction is the area the
-        hidden rim arcs and their chords bound).
+        a third of it on the rim, a quarter at 0.85 and a sixth at 0.5 of the
+        disc's radius (they bound the umbra and the lit set), then 2 or 3
+        samples between two neighbouring samples of a circle that disagree, in
+        the penumbra band only (the fraction is the area the hidden rim arc and
+        the edge's crossings of the circles bound).
     """
 
     _schema_summary = False  # the contract's schema has no description for it
@@ -124,7 +125,7 @@ class Output(_Strict):
         ge=8,
         le=1024,
         strict=True,
-        description="the solar disc's sampling for output.penumbra: a first pass of a third of it on the rim and a sixth over the area (they bound the umbra and the lit set), then 4 rim samples between two rim samples that disagree, in the penumbra band only",
+        description="the solar disc's sampling for output.penumbra: a first pass of a third of it on the rim, a quarter at 0.85 and a sixth at 0.5 of the disc's radius (they bound the umbra and the lit set), then 2 or 3 samples between two neighbouring samples of a circle that disagree, in the penumbra band only",
     )
 
     @model_validator(mode="after")

@@ -5,17 +5,21 @@ pixel, how much of the sun's disc is hidden from it: 0 fully lit, 255 umbra
 (:func:`shadowgt.penumbra.penumbra_png_values`). The disc's angular radius
 comes from the frame's Earth–Sun distance (:func:`shadowgt.penumbra.solar_disc_radius_deg`)
 and it is sampled adaptively, each sample an exact-mask pass under a parallel
-sun along it: a first pass of ``output.penumbra_samples // 3`` rim and ``// 6``
-area samples (:func:`shadowgt.penumbra.coarse_disc_offsets`), each frame's
-traced in its own cast-shadow region, then ``RIM_REFINE`` more rim samples
-between each pair of neighbouring rim samples that disagree somewhere, traced
-only in the window around the pixels where they do (the penumbra band). The
-fraction is the area the hidden rim arcs and their chords bound
-(:func:`shadowgt.penumbra.rim_hull_fraction`); the umbra (every first-pass
-sample hidden) and the lit set (none) are as before. Passes are packed
-``suns_per_frame`` a POV-Ray frame and spread over processes of
-``PENUMBRA_PACKED_FRAMES_PER_PROCESS`` packed frames each. The binary mask stays
-the disc centre's (the cast-shadow kind's).
+sun along it: a first pass on three circles (the rim and two inner ones,
+:func:`shadowgt.penumbra.coarse_disc_offsets`), each frame's traced in a few
+windows that cover its samples' shadow boxes, then a few more samples between
+each pair of neighbouring samples of a circle that disagree somewhere, traced
+only in windows round the pixels where they do (the penumbra band), each window
+with only the intervals that disagree in it. Where one edge crosses the disc
+the fraction is the area the hidden rim arc and the polyline through the
+edge's crossings of the circles bound (:func:`shadowgt.penumbra.disc_fraction`);
+the umbra (every first-pass sample hidden) and the lit set (none) are as
+before. Passes are packed ``suns_per_frame`` a POV-Ray frame and spread over
+processes of ``PENUMBRA_PACKED_FRAMES_PER_PROCESS`` packed frames each; one
+more window is cut only where it saves what a process costs
+(:data:`shadowgt.settings.PENUMBRA_PROCESS_COST_SUN_PX`). The windows change
+no pixel: a sample is read only where it was traced. The binary mask stays the
+disc centre's (the cast-shadow kind's).
 """
 
 from __future__ import annotations
@@ -25,9 +29,10 @@ import numpy as np
 from shadowgt.mask import encode_png
 from shadowgt.request import Output
 from shadowgt.passes import SunPasses, SunSet
-from shadowgt.penumbra import (RIM_PHASE, RIM_REFINE, coarse_disc_offsets, disc_directions, penumbra_png_values,
-                               refined_rim_states, rim_hull_fraction, rim_refinement_offsets, solar_disc_radius_deg)
-from shadowgt.region import PixelRegion
+from shadowgt.penumbra import (circle_refinement_offsets, coarse_disc_offsets, disc_directions, disc_fraction,
+                               penumbra_png_values, refined_rim_states, solar_disc_radius_deg)
+from shadowgt import settings as cfg
+from shadowgt.region import PixelRegion, cover_rectangles
 from shadowgt.store import FrameStore
 from shadowgt.truth.base import FileOut, Frame, FrameFile, TruthKind
 
@@ -72,22 +77,28 @@ class Penumbra(TruthKind):
 
     def sun_passes(self, indices: list[int]) -> SunPasses:
         """The first pass of disc samples of each frame of ``indices`` that can see a cast shadow: a set a
-        frame, traced in the union of that frame's samples' shadow regions."""
+        window, the windows a few rectangles that cover that frame's samples' shadow boxes
+        (:func:`shadowgt.region.cover_rectangles`; without ``trace_only_shadow_region`` one set a frame)."""
         job = self.job
-        _, offsets, _ = coarse_disc_offsets(job.request.output.penumbra_samples)
+        _, offsets = coarse_disc_offsets(job.request.output.penumbra_samples)
         sun = job.plan.sun_direction_enu
         sets = []
         for i in indices:
             dirs = disc_directions(sun[i], float(self.disc_radius_deg[i]), offsets)
-            region = None
-            if job.trace_only_shadow_region:
-                rs = [r for r in (job.shadow_region(d) for d in dirs) if r is not None]
-                if not rs:
-                    continue
-                for r in rs:
-                    region = r.union(region)
-                region = region.scaled(job.canvas_scale)
-            sets.append(SunSet(dirs, [(i, k) for k in range(len(dirs))], region, suns_per_process=self._per_process))
+            labels = [(i, k) for k in range(len(dirs))]
+            if not job.trace_only_shadow_region:
+                sets.append(SunSet(dirs, labels, None, suns_per_process=self._per_process))
+                continue
+            cam = job.render_camera
+            cover = np.zeros((cam.height_px, cam.width_px), dtype=bool)
+            for boxes in (job.shadow_boxes(d) for d in dirs):
+                for r0, r1, c0, c1 in () if boxes is None else boxes:
+                    cover[r0 : r1 + 1, c0 : c1 + 1] = True
+            # A window is a POV-Ray process: cut one more only where it saves what a process costs.
+            windows = cover_rectangles(cover, max_parts=job.max_windows,
+                                       min_saving_px=-(-cfg.PENUMBRA_PROCESS_COST_SUN_PX // len(dirs)))
+            sets += [SunSet(dirs, labels, w.scaled(job.canvas_scale), suns_per_process=self._per_process)
+                     for w in windows]
         return SunPasses(sets)
 
     @property
@@ -98,45 +109,63 @@ class Penumbra(TruthKind):
 
     def collect(self, indices, passes, masks) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Per frame, the hidden share of the solar disc at each canvas pixel, and how many first-pass samples
-        are hidden there; the rim is refined first where its samples disagree (:meth:`_refine`)."""
+        are hidden there; each circle is refined first where its samples disagree (:meth:`_refine`)."""
         w, h = self.job.canvas_size
-        n = self.job.request.output.penumbra_samples
-        rim, offsets, weights = coarse_disc_offsets(n)
+        circles, offsets = coarse_disc_offsets(self.job.request.output.penumbra_samples)
+        ends = np.cumsum([0] + [m for _, m, _ in circles])
         out = {i: (np.zeros((h, w)), np.zeros((h, w), dtype=np.uint16)) for i in indices}
-        first = {s.labels[0][0]: np.stack(hits) for s, hits in zip(passes.sets, masks)}
-        added = self._refine(first, rim)
+        first: dict[int, np.ndarray] = {}
+        for s, hits in zip(passes.sets, masks):
+            i = s.labels[0][0]
+            # A frame's windows do not overlap: outside its own window a set reads as lit.
+            first[i] = np.stack(hits) if i not in first else first[i] | np.stack(hits)
+        added = self._refine(first, circles, ends)
         for i, hits in first.items():
             count = hits.sum(axis=0, dtype=np.uint16)
             band = (count > 0) & (count < len(offsets))
             frac = (count == len(offsets)).astype(float)
             if band.any():
-                fine = refined_rim_states(hits[:rim, band].T, {j: a[:, band].T for j, a in added.get(i, {}).items()})
-                frac[band] = rim_hull_fraction(fine, hits[rim:, band].T, offsets[rim:], weights,
-                                               2 * np.pi * RIM_PHASE / rim)
+                fines = [refined_rim_states(hits[a:b, band].T,
+                                            {j: x[:, band].T for (c2, j), x in added.get(i, {}).items() if c2 == c}, refine)
+                         for c, ((_, _, refine), a, b) in enumerate(zip(circles, ends, ends[1:]))]
+                frac[band] = disc_fraction(fines, hits[ends[1]:, band].T, circles)
             out[i] = (frac, count)
         return out
 
-    def _refine(self, first: dict[int, np.ndarray], rim: int) -> dict[int, dict[int, np.ndarray]]:
-        """The added rim samples of each frame: ``RIM_REFINE`` in each interval between first-pass rim samples
-        that disagree at some pixel, traced in the box around the pixels where some do; by frame, then
-        interval, shape ``(RIM_REFINE, h, w)``."""
+    def _refine(self, first: dict[int, np.ndarray], circles, ends) -> dict[int, dict[tuple[int, int], np.ndarray]]:
+        """The added samples of each frame: ``refine`` in each interval between neighbouring first-pass samples
+        of a circle that disagree at some pixel, traced in a few windows that cover the pixels where some do,
+        each window with the intervals that disagree in it; by frame, then (circle, interval), shape
+        ``(refine, h, w)``."""
         job, sun, sets = self.job, self.job.plan.sun_direction_enu, []
         for i, hits in first.items():
-            differ = hits[:rim] != np.roll(hits[:rim], -1, axis=0)
-            intervals = np.flatnonzero(differ.any(axis=(1, 2)))
-            if not len(intervals):
+            differ = {}
+            for c, ((radius, m, refine), a, b) in enumerate(zip(circles, ends, ends[1:])):
+                d = hits[a:b] != np.roll(hits[a:b], -1, axis=0)
+                differ.update({(c, int(j)): d[j] for j in np.flatnonzero(d.any(axis=(1, 2)))})
+            if not differ:
                 continue
-            rows, cols = np.nonzero(differ.any(axis=0))
-            region = PixelRegion(int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max()))
-            dirs = disc_directions(sun[i], float(self.disc_radius_deg[i]), rim_refinement_offsets(rim, intervals))
-            labels = [(i, int(j)) for j in intervals for _ in range(RIM_REFINE)]
-            sets.append(SunSet(dirs, labels, region, suns_per_process=self._per_process))
-        added: dict[int, dict[int, np.ndarray]] = {}
+            suns = sum(circles[c][2] for c, _ in differ)
+            windows = cover_rectangles(np.logical_or.reduce(list(differ.values())), max_parts=job.max_windows,
+                                       min_saving_px=-(-cfg.PENUMBRA_PROCESS_COST_SUN_PX // suns))
+            for w in windows:
+                inside = [(c, j) for (c, j), d in differ.items() if d[w.row0 : w.row1 + 1, w.col0 : w.col1 + 1].any()]
+                offsets = [circle_refinement_offsets(*circles[c], [j]) for c, j in inside]
+                dirs = disc_directions(sun[i], float(self.disc_radius_deg[i]), np.concatenate(offsets))
+                labels = [(i, c, j) for c, j in inside for _ in range(circles[c][2])]
+                sets.append(SunSet(dirs, labels, w, suns_per_process=self._per_process))
+        added: dict[int, dict[tuple[int, int], np.ndarray]] = {}
         if sets:
             for s, hits in zip(sets, job.render_sun_passes(SunPasses(sets))):
-                for q in range(0, len(hits), RIM_REFINE):
-                    i, j = s.labels[q]
-                    added.setdefault(i, {})[j] = np.stack(hits[q : q + RIM_REFINE])
+                q = 0
+                while q < len(hits):
+                    i, c, j = s.labels[q]
+                    refine = circles[c][2]
+                    got = np.stack(hits[q : q + refine])
+                    # The windows do not overlap: outside its own, a set reads as lit.
+                    was = added.setdefault(i, {}).get((c, j))
+                    added[i][(c, j)] = got if was is None else was | got
+                    q += refine
         return added
 
     def finish(self, frame: Frame) -> list[FileOut]:
@@ -150,3 +179,4 @@ class Penumbra(TruthKind):
     def night(self, index: int) -> list[FileOut]:
         cam = self.job.request.camera
         return [(PENUMBRA_FILE, encode_png(np.zeros((cam.height_px, cam.width_px), dtype=np.uint8)))]
+
