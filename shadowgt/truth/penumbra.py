@@ -24,6 +24,8 @@ disc centre's (the cast-shadow kind's).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from shadowgt.mask import encode_png
@@ -99,13 +101,21 @@ class Penumbra(TruthKind):
                                        min_saving_px=-(-cfg.PENUMBRA_PROCESS_COST_SUN_PX // len(dirs)))
             sets += [SunSet(dirs, labels, w.scaled(job.canvas_scale), suns_per_process=self._per_process)
                      for w in windows]
-        return SunPasses(sets)
+        return SunPasses(self._merged(sets))
 
     @property
     def _per_process(self) -> int:
         # POV-Ray waits about a quarter of a second between animation frames whatever their work: the
         # samples go to several processes at once, each with a few packed frames.
         return self.job.suns_per_frame * PENUMBRA_PACKED_FRAMES_PER_PROCESS
+
+    def _merged(self, sets: list[SunSet]) -> list[SunSet]:
+        """``sets`` merged where that saves (:func:`merge_small_sets`), their suns spread over the renderer's
+        processes: a stage's wall time is its longest process's packed frames, and POV-Ray mostly waits."""
+        spf = self.job.suns_per_frame
+        total = sum(len(s.suns_enu) for s in sets)
+        per = min(self._per_process, spf * max(1, -(-total // (spf * max(1, self.job.processes)))))
+        return [replace(s, suns_per_process=per) for s in merge_small_sets(sets, per)]
 
     def collect(self, indices, passes, masks) -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Per frame, the hidden share of the solar disc at each canvas pixel, and how many first-pass samples
@@ -116,9 +126,11 @@ class Penumbra(TruthKind):
         out = {i: (np.zeros((h, w)), np.zeros((h, w), dtype=np.uint16)) for i in indices}
         first: dict[int, np.ndarray] = {}
         for s, hits in zip(passes.sets, masks):
-            i = s.labels[0][0]
-            # A frame's windows do not overlap: outside its own window a set reads as lit.
-            first[i] = np.stack(hits) if i not in first else first[i] | np.stack(hits)
+            for (i, k), hit in zip(s.labels, hits):
+                if i not in first:
+                    first[i] = np.zeros((len(offsets), h, w), dtype=bool)
+                # A frame's windows do not overlap: outside its own window a set reads as lit.
+                first[i][k] |= hit
         added = self._refine(first, circles, ends)
         for i, hits in first.items():
             count = hits.sum(axis=0, dtype=np.uint16)
@@ -156,6 +168,7 @@ class Penumbra(TruthKind):
                 sets.append(SunSet(dirs, labels, w, suns_per_process=self._per_process))
         added: dict[int, dict[tuple[int, int], np.ndarray]] = {}
         if sets:
+            sets = self._merged(sets)
             for s, hits in zip(sets, job.render_sun_passes(SunPasses(sets))):
                 q = 0
                 while q < len(hits):
@@ -180,3 +193,31 @@ class Penumbra(TruthKind):
         cam = self.job.request.camera
         return [(PENUMBRA_FILE, encode_png(np.zeros((cam.height_px, cam.width_px), dtype=np.uint8)))]
 
+
+def merge_small_sets(sets: list[SunSet], per_process: int) -> list[SunSet]:
+    """``sets`` (one window each, of one frame or several) merged where one window around two traces fewer
+    sun-pixels than the two plus the POV-Ray processes it saves (:data:`shadowgt.settings.PENUMBRA_PROCESS_COST_SUN_PX`).
+
+    A small scene's frames then share processes and fill their packed frames (72 first-pass samples are one
+    and a half packed frames alone); a large one keeps its windows. No pixel changes: a sample is read only
+    where its own frame's window, or its interval's disagreement, put it, and beyond its frame's shadow boxes
+    a first-pass sample is lit wherever it is traced.
+    """
+    def cost(region, suns: int) -> int:
+        px = (region.row1 - region.row0 + 1) * (region.col1 - region.col0 + 1)
+        return cfg.PENUMBRA_PROCESS_COST_SUN_PX * -(-suns // per_process) + suns * px
+
+    out: list[SunSet] = []
+    for s in sets:
+        last = out[-1] if out else None
+        if last is None or last.region is None or s.region is None:
+            out.append(s)
+            continue
+        both = s.region.union(last.region)
+        n, m = len(last.suns_enu), len(s.suns_enu)
+        if cost(both, n + m) <= cost(last.region, n) + cost(s.region, m):
+            out[-1] = SunSet(np.concatenate([last.suns_enu, s.suns_enu]), last.labels + s.labels, both,
+                             suns_per_process=per_process)
+        else:
+            out.append(s)
+    return out
