@@ -413,3 +413,36 @@ def test_windows_of_their_own_change_no_pixel(monkeypatch):
     boxed, _ = render_penumbra(camera, tanks, TANK_SUN)
     assert ((boxed > 0) & (boxed < 1)).sum() > 300, "the view must hold a real penumbra"
     assert np.array_equal(windowed, boxed), f"{int((windowed != boxed).sum())} pixels differ"
+
+
+def test_frames_sharing_processes_change_no_pixel(monkeypatch):
+    """Two frames of the tank's tip, their small windows merged into shared POV-Ray processes (as on a small
+    scene), give the same penumbra, pixel for pixel, as each frame's windows alone."""
+    import tempfile
+
+    from shadowgt.truth import penumbra as kind
+
+    merges, merge = [], kind.merge_small_sets
+
+    def counted(sets, per):
+        out = merge(sets, per)
+        merges.append((len(sets), len(out)))
+        return out
+
+    def render():
+        req = JobRequest.model_validate(make_request(
+            camera=TANK_TIP_CAMERA, scene={"ground": {"color": [0.5, 0.5, 0.5]}, "objects": [TANK]},
+            output={"mask_method": "exact", "images": False, "penumbra": True}))
+        with tempfile.TemporaryDirectory() as tmp:
+            store = FrameStore(tmp)
+            results = FrameRenderer(req, FramePlan.for_known_suns([TANK_SUN, (182.0, 35.5)]), store).render([0, 1])
+            assert all(r.status is FrameStatus.done for r in results), [r.error for r in results]
+            return [np.asarray(Image.open(penumbra_path(store, i))) for i in (0, 1)]
+
+    monkeypatch.setattr(kind, "merge_small_sets", counted)
+    merged = render()
+    assert merges and merges[0] == (2, 1), f"the first pass's sets before and after merging: {merges}"
+    monkeypatch.setattr(kind, "merge_small_sets", lambda sets, per: sets)
+    apart = render()
+    for a, b in zip(merged, apart):
+        assert ((a > 0) & (a < 255)).sum() > 300 and np.array_equal(a, b), f"{int((a != b).sum())} pixels differ"
