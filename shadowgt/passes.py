@@ -420,7 +420,8 @@ class RenderJob:
 
     def shadow_boxes(self, sun_enu: np.ndarray) -> np.ndarray | None:
         """The boxes (rows and columns, inclusive, of the render camera's image) whose union holds every cast
-        shadow under ``sun_enu``, shape ``(M, 4)``; None when none can be seen (:meth:`shadow_region`'s box)."""
+        shadow under ``sun_enu`` (or under each of several suns, shape ``(S, 3)``), shape ``(M, 4)``; None when
+        none can be seen (:meth:`shadow_region`'s box)."""
         return cast_shadow_region(self.scene.camera, self.bounds, sun_enu, self.ground_z, self.region_convex,
                                   boxes_only=True)
 

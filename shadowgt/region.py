@@ -101,7 +101,8 @@ def cast_shadow_region(
     *,
     boxes_only: bool = False,
 ) -> PixelRegion | np.ndarray | None:
-    """The image region that can hold cast shadows under sun ``sun_enu`` (unit ENU, z > 0).
+    """The image region that can hold cast shadows under sun ``sun_enu`` (unit ENU, z > 0), or under any of
+    several suns (shape ``(S, 3)``: a region that holds each one's, e.g. a solar disc's samples at once).
 
     Parameters
     ----------
@@ -121,15 +122,18 @@ def cast_shadow_region(
         ``row0, row1, col0, col1`` (inclusive, inside the image). None when no cast shadow can be seen.
     """
     w, h = camera.width_px, camera.height_px
-    if sun_enu[2] <= 0 or not bounds:
+    suns = np.asarray(sun_enu, dtype=float).reshape(-1, 3)
+    suns = suns[suns[:, 2] > 0]  # a sun below the horizon casts nothing
+    if not len(suns) or not bounds:
         return None
     lo = np.array([b[0] for b in bounds], dtype=float)
     hi = np.array([b[1] for b in bounds], dtype=float)
     corners = np.where(_CORNER_INDEX[None] == 1, hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
-    drop = np.maximum(corners[..., 2] - ground_z, 0.0) / sun_enu[2]
-    hull = np.concatenate([corners, corners - drop[..., None] * sun_enu], axis=1)  # (N, 16, 3)
+    drop = np.maximum(corners[..., 2] - ground_z, 0.0)
+    # (N, 8 + 8 S, 3): the corners, then their shadows along each sun (one sun: (N, 16, 3), as ever).
+    hull = np.concatenate([corners] + [corners - (drop / s[2])[..., None] * s for s in suns], axis=1)
     if convex is not None and np.any(convex):
-        hull = _receiving_sets(hull, lo, hi, np.asarray(convex, dtype=bool), sun_enu, ground_z)
+        hull = _receiving_sets(hull, lo, hi, np.asarray(convex, dtype=bool), suns, ground_z)
         if hull is None:
             return None
     depth = (hull - camera.position) @ camera.forward
@@ -141,7 +145,7 @@ def cast_shadow_region(
     if whole.any():
         # Entirely in front of the camera (the usual case): all objects at once.
         col, row, _ = camera.project(hull[whole].reshape(-1, 3))
-        col, row = col.reshape(-1, 16), row.reshape(-1, 16)
+        col, row = col.reshape(-1, hull.shape[1]), row.reshape(-1, hull.shape[1])
         boxes.append(np.column_stack([col.min(1), col.max(1), row.min(1), row.max(1)]))
     for k in np.flatnonzero(in_front.any(axis=1) & ~whole):
         clipped = _clip_in_front(camera, hull[k])
@@ -162,9 +166,10 @@ def cast_shadow_region(
     return parts if boxes_only else PixelRegion.bounding(parts)
 
 
-def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, sun_enu: np.ndarray,
+def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, suns: np.ndarray,
                     ground_z: float) -> np.ndarray | None:
-    """Point sets, shape ``(M, 16, 3)``, whose projected hulls together bound every cast shadow.
+    """Point sets, shape ``(M, 8 + 8 S, 3)`` for ``S`` suns (``suns``, shape ``(S, 3)``), whose projected hulls
+    together bound every cast shadow under each sun.
 
     A non-convex caster keeps its whole volume ``hull[k]``. A convex one gives the
     ground shadow of its box above the ground (a ray from a ground point towards the
@@ -175,21 +180,22 @@ def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np
     if len(convex) != len(lo):
         raise ValueError("convex needs one flag a caster")
     sets = [hull[~convex]]
+    copies = hull.shape[1] // 8  # each set padded to the hull's points by repeating its own
     vol_lo, vol_hi = hull.min(axis=1), hull.max(axis=1)
     for k in np.flatnonzero(convex):
         top = hi[k, 2]
         if top > ground_z:
             above_lo = np.array([lo[k, 0], lo[k, 1], max(lo[k, 2], ground_z)])
             c = box_corners(above_lo, np.array([hi[k, 0], hi[k, 1], top]))
-            ground = c - ((c[:, 2] - ground_z) / sun_enu[2])[:, None] * sun_enu
-            sets.append(np.concatenate([ground, ground])[None])
+            ground = [c - ((c[:, 2] - ground_z) / s[2])[:, None] * s for s in suns]
+            sets.append(np.concatenate(ground[:1] + ground)[None])
         meet_lo = np.maximum(lo, vol_lo[k])
         meet_hi = np.minimum(hi, vol_hi[k])
         meets = np.all(meet_lo <= meet_hi, axis=1)
         meets[k] = False
         for j in np.flatnonzero(meets):
             c = box_corners(meet_lo[j], meet_hi[j])
-            sets.append(np.concatenate([c, c])[None])
+            sets.append(np.concatenate([c] * copies)[None])
     sets = [x for x in sets if len(x)]
     return np.concatenate(sets) if sets else None
 

@@ -93,9 +93,11 @@ class Penumbra(TruthKind):
                 continue
             cam = job.render_camera
             cover = np.zeros((cam.height_px, cam.width_px), dtype=bool)
-            for boxes in (job.shadow_boxes(d) for d in dirs):
-                for r0, r1, c0, c1 in () if boxes is None else boxes:
-                    cover[r0 : r1 + 1, c0 : c1 + 1] = True
+            # One region for every sample at once (each caster's box round its volumes under all of them):
+            # a 72nd of the cost of a region a sample, and it holds each sample's.
+            boxes = job.shadow_boxes(dirs)
+            for r0, r1, c0, c1 in () if boxes is None else boxes:
+                cover[r0 : r1 + 1, c0 : c1 + 1] = True
             # A window is a POV-Ray process: cut one more only where it saves what a process costs.
             windows = cover_rectangles(cover, max_parts=job.max_windows,
                                        min_saving_px=-(-cfg.PENUMBRA_PROCESS_COST_SUN_PX // len(dirs)))
