@@ -220,3 +220,34 @@ def test_several_windows_trace_the_same_masks_as_one(tmp_path):
     assert all(m.sum() > 50 for m in masks["whole"])
     for i in range(len(suns)):
         assert np.array_equal(masks["one"][i], masks["whole"][i]) and np.array_equal(masks["four"][i], masks["whole"][i])
+
+
+def test_a_region_under_several_suns_holds_each_one_s():
+    """One region for several suns (the penumbra's disc samples at once) holds every reference shadow pixel and
+    every box of each sun's own region, convex casters included; below the horizon a sun casts nothing."""
+    from shadowgt.scene import shadow_casters, shadow_casters_convex
+
+    rng = np.random.default_rng(23)
+    checked = 0
+    for _ in range(25):
+        cam = {"position_m": [float(rng.uniform(-4, 4)), float(rng.uniform(-6, -3)), float(rng.uniform(0.5, 6))],
+               "look_at_m": [float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)), 0.0],
+               "hfov_deg": float(rng.uniform(40, 90)), "width_px": 96, "height_px": 72}
+        objs = _mixed_objects(rng)
+        req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": objs}))
+        frame, casters, convex = camera_frame(req.camera), shadow_casters(req), shadow_casters_convex(req)
+        az, el = float(rng.uniform(0, 360)), float(rng.uniform(15, 70))
+        suns = [(az, el), (az + 25.0, el - 10.0), (az - 30.0, el + 12.0), (az, -5.0)]
+        boxes = cast_shadow_region(frame, casters, np.array([sun_vector(*s) for s in suns]), 0.0, convex, boxes_only=True)
+        cover = np.zeros((72, 96), dtype=bool)
+        for r0, r1, c0, c1 in () if boxes is None else boxes:
+            cover[r0 : r1 + 1, c0 : c1 + 1] = True
+        for s in suns[:3]:
+            ref, _ = reference_masks(cam, objs, *s)
+            own = cast_shadow_region(frame, casters, sun_vector(*s), 0.0, convex, boxes_only=True)
+            for r0, r1, c0, c1 in () if own is None else own:
+                assert cover[r0 : r1 + 1, c0 : c1 + 1].all(), (cam, s)
+            assert not (ref & ~cover).any(), (cam, s)
+            checked += int(ref.any())
+    assert checked > 30, checked
+    assert cast_shadow_region(frame, casters, np.array([sun_vector(0.0, -5.0)] * 2), 0.0, convex) is None
