@@ -43,7 +43,8 @@ PENUMBRA_DIR = "penumbra"
 PENUMBRA_FILE = FrameFile(PENUMBRA_DIR, "penumbra.png", "penumbra_url", counts_to_quota=False)
 """``penumbra/000000.png``, served as ``penumbra.png`` (its bytes are not counted to the quota, as before)."""
 PENUMBRA_PACKED_FRAMES_PER_PROCESS = 4
-"""Packed frames of disc samples a POV-Ray process renders (96 samples a frame are 6 packed frames)."""
+"""Most packed frames of disc samples a POV-Ray process renders (fewer where the batch's samples spread over the
+renderer's processes fill them: :meth:`Penumbra._merged`)."""
 
 
 def penumbra_path(store: FrameStore, index: int):
