@@ -106,7 +106,8 @@ def cast_shadow_region(
     *,
     boxes_only: bool = False,
 ) -> PixelRegion | np.ndarray | None:
-    """The image region that can hold cast shadows under sun ``sun_enu`` (unit ENU, z > 0).
+    """The image region that can hold cast shadows under sun ``sun_enu`` (unit ENU, z > 0), or under any of
+    several suns (shape ``(S, 3)``: a region that holds each one's, e.g. a solar disc's samples at once).
 
     Parameters
     ----------
@@ -125,13 +126,15 @@ def cast_shadow_region(
         The region's bounding box; with ``boxes_only`` its parts, shape ``(M, 4)``: rows
         ``row0, row1, col0, col1`` (inclusive, inside the image). None when no cast shadow can be seen.
     """
-    if sun_enu[2] <= 0 or not bounds:
+    suns = np.asarray(sun_enu, dtype=float).reshape(-1, 3)
+    suns = suns[suns[:, 2] > 0]  # a sun below the horizon casts nothing
+    if not len(suns) or not bounds:
         return None
     lo = np.array([b[0] for b in bounds], dtype=float)
     hi = np.array([b[1] for b in bounds], dtype=float)
-    hull = _shadow_volumes(lo, hi, sun_enu, ground_z)
+    hull = _shadow_volumes(lo, hi, suns, ground_z)
     if convex is not None and np.any(convex):
-        hull = _receiving_sets(hull, lo, hi, np.asarray(convex, dtype=bool), sun_enu, ground_z)
+        hull = _receiving_sets(hull, lo, hi, np.asarray(convex, dtype=bool), suns, ground_z)
         if hull is None:
             return None
     parts, _ = _volume_parts(camera, hull)
@@ -150,23 +153,24 @@ def cast_shadow_regions(camera: CameraFrame, items: list[list[tuple[np.ndarray, 
         return out
     lo = np.array([b[0] for bs in items for b in bs], dtype=float)
     hi = np.array([b[1] for bs in items for b in bs], dtype=float)
-    parts, which = _volume_parts(camera, _shadow_volumes(lo, hi, sun_enu, ground_z))
+    parts, which = _volume_parts(camera, _shadow_volumes(lo, hi, np.reshape(sun_enu, (1, 3)), ground_z))
     item = owner[which]
     for k in np.unique(item):
         out[int(k)] = PixelRegion.bounding(parts[item == k])
     return out
 
 
-def _shadow_volumes(lo: np.ndarray, hi: np.ndarray, sun_enu: np.ndarray, ground_z: float) -> np.ndarray:
-    """Each box's 8 corners and their ground shadows under ``sun_enu``, shape ``(N, 16, 3)``: their hull
-    holds the box's shadow volume."""
+def _shadow_volumes(lo: np.ndarray, hi: np.ndarray, suns: np.ndarray, ground_z: float) -> np.ndarray:
+    """Each box's 8 corners, then their ground shadows along each sun of ``suns`` (shape ``(S, 3)``,
+    z > 0): shape ``(N, 8 + 8 S, 3)``, ``(N, 16, 3)`` for one sun. Their hull holds the box's shadow
+    volume under each sun."""
     corners = np.where(_CORNER_INDEX[None] == 1, hi[:, None, :], lo[:, None, :])  # (N, 8, 3)
-    drop = np.maximum(corners[..., 2] - ground_z, 0.0) / sun_enu[2]
-    return np.concatenate([corners, corners - drop[..., None] * sun_enu], axis=1)
+    drop = np.maximum(corners[..., 2] - ground_z, 0.0)
+    return np.concatenate([corners] + [corners - (drop / s[2])[..., None] * s for s in suns], axis=1)
 
 
 def _volume_parts(camera: CameraFrame, hull: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The image box of each point set ``hull[k]`` (``(M, 16, 3)``) that can be seen: rows ``row0, row1,
+    """The image box of each point set ``hull[k]`` (``(M, K, 3)``) that can be seen: rows ``row0, row1,
     col0, col1`` (inclusive, inside the image), shape ``(P, 4)``, and the ``k`` of each."""
     w, h = camera.width_px, camera.height_px
     depth = (hull - camera.position) @ camera.forward
@@ -179,7 +183,7 @@ def _volume_parts(camera: CameraFrame, hull: np.ndarray) -> tuple[np.ndarray, np
     if whole.any():
         # Entirely in front of the camera (the usual case): all objects at once.
         col, row, _ = camera.project(hull[whole].reshape(-1, 3))
-        col, row = col.reshape(-1, 16), row.reshape(-1, 16)
+        col, row = col.reshape(-1, hull.shape[1]), row.reshape(-1, hull.shape[1])
         boxes.append(np.column_stack([col.min(1), col.max(1), row.min(1), row.max(1)]))
     for k in partial:
         clipped = _clip_in_front(camera, hull[k])
@@ -199,9 +203,10 @@ def _volume_parts(camera: CameraFrame, hull: np.ndarray) -> tuple[np.ndarray, np
     return parts, which[seen]
 
 
-def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, sun_enu: np.ndarray,
+def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np.ndarray, suns: np.ndarray,
                     ground_z: float) -> np.ndarray | None:
-    """Point sets, shape ``(M, 16, 3)``, whose projected hulls together bound every cast shadow.
+    """Point sets, shape ``(M, 8 + 8 S, 3)`` for ``S`` suns (``suns``, shape ``(S, 3)``), whose projected hulls
+    together bound every cast shadow under each sun.
 
     A non-convex caster keeps its whole volume ``hull[k]``. A convex one gives the
     ground shadow of its box above the ground (a ray from a ground point towards the
@@ -212,21 +217,22 @@ def _receiving_sets(hull: np.ndarray, lo: np.ndarray, hi: np.ndarray, convex: np
     if len(convex) != len(lo):
         raise ValueError("convex needs one flag a caster")
     sets = [hull[~convex]]
+    copies = hull.shape[1] // 8  # each set padded to the hull's points by repeating its own
     vol_lo, vol_hi = hull.min(axis=1), hull.max(axis=1)
     for k in np.flatnonzero(convex):
         top = hi[k, 2]
         if top > ground_z:
             above_lo = np.array([lo[k, 0], lo[k, 1], max(lo[k, 2], ground_z)])
             c = box_corners(above_lo, np.array([hi[k, 0], hi[k, 1], top]))
-            ground = c - ((c[:, 2] - ground_z) / sun_enu[2])[:, None] * sun_enu
-            sets.append(np.concatenate([ground, ground])[None])
+            ground = [c - ((c[:, 2] - ground_z) / s[2])[:, None] * s for s in suns]
+            sets.append(np.concatenate(ground[:1] + ground)[None])
         meet_lo = np.maximum(lo, vol_lo[k])
         meet_hi = np.minimum(hi, vol_hi[k])
         meets = np.all(meet_lo <= meet_hi, axis=1)
         meets[k] = False
         for j in np.flatnonzero(meets):
             c = box_corners(meet_lo[j], meet_hi[j])
-            sets.append(np.concatenate([c, c])[None])
+            sets.append(np.concatenate([c] * copies)[None])
     sets = [x for x in sets if len(x)]
     return np.concatenate(sets) if sets else None
 
