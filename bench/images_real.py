@@ -19,7 +19,7 @@ deferred images against direct ones (8-bit levels, every pixel of every frame), 
 against a fixed supersampled direct render (POV-Ray's image pass at 3× a side, one ray a sub-sample,
 box-filtered in linear light), and every setting's masks byte for byte against the mask alone.
 
-Writes section M of docs/BENCHMARKS.md (between its markers) and docs/images_real.json.
+Writes section O of docs/BENCHMARKS.md (between its markers) and docs/images_real.json.
 
     python3 bench/images_real.py [--rounds 3]
 """
@@ -245,7 +245,7 @@ def markdown(res: dict) -> str:
     camp = s["campus"]
     cyl = s["cylinder"]
     return "\n".join([
-        BEGIN, "## M. Images for real scenes, and anti-aliased (issue 23 item 6)", "",
+        BEGIN, "## O. Images for real scenes, and anti-aliased (issue 23 item 6)", "",
         f"Written by `python3 bench/images_real.py` on {m['date_utc']} in {res['minutes']:.1f} min, code at {m['git']}; "
         f"{m['nproc']} CPUs, {m['povray']}; load average {res['load_start'][0]:.2f} at start, {res['load_end'][0]:.2f} "
         f"at end (`uptime` at start: {res['uptime_start']}). `FrameRenderer` in-process with the worker's defaults, "
