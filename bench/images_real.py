@@ -57,14 +57,24 @@ SETTINGS = [
 
 
 def request(scene: str, output: dict):
-    import shadowgt
+    import json
+    import re
+
+    from shadowgt.api import as_request
     from shadowgt.plan import plan_frames
 
     name, size, frames = SCENES[scene]
-    req = shadowgt.api.as_request(ROOT / "examples" / name)
+    d = json.loads((ROOT / "examples" / name).read_text(encoding="utf-8"))
+    for obj in d["scene"].get("objects", []):
+        asset = obj.get("asset") if obj.get("type") == "mesh" else None
+        if asset and not re.fullmatch(r"[0-9a-f]{64}", asset):
+            obj["asset"] = str(ROOT / "examples" / asset)  # a dict's paths are read from the working directory
     if size is not None:
-        req = req.model_copy(update={"camera": req.camera.model_copy(update={"width_px": size[0], "height_px": size[1]})})
-    req = req.model_copy(update={"output": req.output.model_copy(update={"mask_method": "exact", **output})})
+        d["camera"].update(width_px=size[0], height_px=size[1])
+    d.setdefault("output", {}).update(mask_method="exact", **output)
+    # Validated, not model_copy(update=...): that left plain strings where the request has enums
+    # (mask_method "exact" is not MaskMethod.exact), and every setting silently rendered directly.
+    req = as_request(d)
     plan = plan_frames(req)
     return req, plan, [i for i in range(len(plan)) if plan.sun_up[i]][:frames]
 

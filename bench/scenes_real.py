@@ -84,12 +84,12 @@ def big_mesh() -> dict:
 
 
 def campus() -> dict:
-    import shadowgt
+    from shadowgt.api import as_request
     from shadowgt.plan import plan_frames
 
     rows = []
     for images in (False, True):
-        req = shadowgt.api.as_request(ROOT / "examples" / "campus.json")
+        req = as_request(ROOT / "examples" / "campus.json")
         req = req.model_copy(update={"output": req.output.model_copy(update={"images": images})})
         plan = plan_frames(req)
         log(f"campus, images {images}: rendering {len(plan)} frames")
