@@ -95,7 +95,7 @@ def deferred_unsupported(request: JobRequest) -> str | None:
     out = request.output
     if not out.images:
         return "no images"
-    if out.mask_method is not MaskMethod.exact:
+    if out.mask_method != MaskMethod.exact:
         return "the difference method renders the paper's image pair: its mask is their difference"
     if out.antialias:
         samples = supersampled_samples(request)

@@ -62,7 +62,7 @@ class CastShadow(TruthKind):
 
     def __init__(self, job, options=None):
         super().__init__(job, options)
-        self.exact = job.request.output.mask_method is MaskMethod.exact
+        self.exact = job.request.output.mask_method == MaskMethod.exact
         # Only the difference method's default threshold needs it (a texture's darkest texel reads the image).
         self._darkest = 1.0 if self.exact else darkest_albedo(job.request)
 
