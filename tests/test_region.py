@@ -65,6 +65,13 @@ def _mixed_objects(rng) -> list[dict]:
     ]
 
 
+def _camera_on_mixed_objects(rng) -> dict:
+    """A 96×72 camera south of :func:`_mixed_objects`, looking down at them."""
+    return {"position_m": [float(rng.uniform(-4, 4)), float(rng.uniform(-6, -3)), float(rng.uniform(0.5, 6))],
+            "look_at_m": [float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)), 0.0],
+            "hfov_deg": float(rng.uniform(40, 90)), "width_px": 96, "height_px": 72}
+
+
 def test_convex_flags_name_the_solids_that_cannot_shadow_themselves():
     from shadowgt.scene import shadow_casters_convex
 
@@ -83,9 +90,7 @@ def test_convex_region_contains_every_reference_shadow_pixel():
     rng = np.random.default_rng(11)
     checked = on_objects = 0
     for _ in range(50):
-        cam = {"position_m": [float(rng.uniform(-4, 4)), float(rng.uniform(-6, -3)), float(rng.uniform(0.5, 6))],
-               "look_at_m": [float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)), 0.0],
-               "hfov_deg": float(rng.uniform(40, 90)), "width_px": 96, "height_px": 72}
+        cam = _camera_on_mixed_objects(rng)
         objs = _mixed_objects(rng)
         az, el = float(rng.uniform(0, 360)), float(rng.uniform(3, 85))
         req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": objs}))
@@ -230,9 +235,7 @@ def test_a_region_under_several_suns_holds_each_one_s():
     rng = np.random.default_rng(23)
     checked = 0
     for _ in range(25):
-        cam = {"position_m": [float(rng.uniform(-4, 4)), float(rng.uniform(-6, -3)), float(rng.uniform(0.5, 6))],
-               "look_at_m": [float(rng.uniform(-0.5, 0.5)), float(rng.uniform(-0.5, 0.5)), 0.0],
-               "hfov_deg": float(rng.uniform(40, 90)), "width_px": 96, "height_px": 72}
+        cam = _camera_on_mixed_objects(rng)
         objs = _mixed_objects(rng)
         req = JobRequest.model_validate(make_request(camera=cam, scene={"objects": objs}))
         frame, casters, convex = camera_frame(req.camera), shadow_casters(req), shadow_casters_convex(req)
