@@ -253,7 +253,8 @@ MUTANTS = [
             "tests/test_penumbra.py::test_a_cylinder_s_penumbra_is_the_disc_integral[side]"),
            "the adaptive step traces its added samples in the interval after the one whose ends disagree"),
     Mutant("penumbra-inner-circles-unused", "shadowgt/penumbra.py",
-           "    return np.where(one_edge, poly, frac)", "    return frac",
+           "    rest = ~one_edge  # rim_hull_fraction is pixel by pixel: only where the polygon does not hold",
+           "    rest = np.ones_like(one_edge)",
            ("tests/test_penumbra.py::test_a_cylinder_s_penumbra_is_the_disc_integral[tip]",),
            "the inner circles' crossings are traced but not used: a curved edge's bulge past the chord between its "
            "rim crossings is lost (the rim-only fraction of issue 23's first round)"),

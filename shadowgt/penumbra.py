@@ -423,10 +423,13 @@ def disc_fraction(fines: list[np.ndarray], first_inner: np.ndarray, circles: lis
     """
     radii = [r for r, _, _ in circles]
     starts = [2 * math.pi * circle_phase(refine) / m for _, m, refine in circles]
-    inner = circle_points(circles)[circles[0][1]:]
-    frac = rim_hull_fraction(fines[0], first_inner, inner, inner_area_weights(circles), starts[0])
-    poly, one_edge = crossing_polygon_fraction(fines, radii, starts)
-    return np.where(one_edge, poly, frac)
+    frac, one_edge = crossing_polygon_fraction(fines, radii, starts)
+    rest = ~one_edge  # rim_hull_fraction is pixel by pixel: only where the polygon does not hold
+    if rest.any():
+        inner = circle_points(circles)[circles[0][1]:]
+        frac[rest] = rim_hull_fraction(fines[0][rest], first_inner[rest], inner, inner_area_weights(circles),
+                                       starts[0])
+    return frac
 
 
 def penumbra_png_values(hidden_fraction: np.ndarray, hidden_samples: np.ndarray, n: int) -> np.ndarray:
